@@ -1,0 +1,269 @@
+//! The control core: observations in, decisions out.
+//!
+//! Pure code: no tokio, no zenoh, no filesystem, no clock and no randomness of its own. Time reaches a
+//! controller only as the `dt` of each observation. A controller never panics on odd input: a NaN,
+//! negative or missing reading is "not measured" and the decision says so.
+
+mod baselines;
+mod capacity;
+mod frontier;
+mod guard;
+mod measure;
+mod paper;
+mod params;
+mod signal;
+
+pub use baselines::{Fixed, Ondemand};
+pub use capacity::CapacityModel;
+pub use frontier::Frontier;
+pub use guard::Guard;
+pub use measure::{Measurement, Meter};
+pub use paper::Paper;
+pub use params::{ControlParams, ControllerKind, ParamError, ParamsInput, PinnedInput};
+pub use signal::{EntropyWatch, Reading};
+
+use crate::units::{Bits, EventsPerSecond, JoulesPerMetre, Khz, Metres, MetresPerSecond, Watts};
+use std::time::Duration;
+
+/// One configuration of the grid: a CPU frequency index and a motor level index.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
+pub struct Cell {
+    /// Index into [`Grid::freqs`].
+    pub freq: usize,
+    /// Index into [`Grid::speeds`].
+    pub level: usize,
+}
+
+impl Cell {
+    /// A cell from its two indices.
+    pub const fn new(freq: usize, level: usize) -> Self {
+        Self { freq, level }
+    }
+}
+
+/// The configuration space of one robot: its CPU frequency table and its motor levels.
+///
+/// Both lists are strictly increasing and non-empty (checked where a grid is built from a file).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Grid {
+    /// Available CPU frequencies, ascending.
+    pub freqs: Vec<Khz>,
+    /// Steady-state speed of each motor level, ascending.
+    pub speeds: Vec<MetresPerSecond>,
+}
+
+impl Grid {
+    /// Highest frequency index.
+    pub fn max_freq(&self) -> usize {
+        self.freqs.len().saturating_sub(1)
+    }
+
+    /// Highest motor level index.
+    pub fn max_level(&self) -> usize {
+        self.speeds.len().saturating_sub(1)
+    }
+
+    /// The middle frequency index (the paper's "medium V/f").
+    pub fn mid_freq(&self) -> usize {
+        self.max_freq() / 2
+    }
+
+    /// The middle motor level (the paper's "medium speed").
+    pub fn mid_level(&self) -> usize {
+        self.max_level() / 2
+    }
+
+    /// Whether the cell lies inside the grid.
+    pub fn contains(&self, cell: Cell) -> bool {
+        cell.freq < self.freqs.len() && cell.level < self.speeds.len()
+    }
+
+    /// The frequency of a cell.
+    pub fn freq(&self, cell: Cell) -> Khz {
+        self.freqs[cell.freq.min(self.max_freq())]
+    }
+
+    /// The steady-state speed of a cell.
+    pub fn speed(&self, cell: Cell) -> MetresPerSecond {
+        self.speeds[cell.level.min(self.max_level())]
+    }
+
+    /// Index of an exact frequency of the table.
+    pub fn freq_index(&self, f: Khz) -> Option<usize> {
+        self.freqs.iter().position(|&x| x == f)
+    }
+
+    /// Index of the motor level whose speed matches `v` (within 0.5 mm/s).
+    pub fn level_index(&self, v: MetresPerSecond) -> Option<usize> {
+        self.speeds.iter().position(|s| (s.0 - v.0).abs() < 5e-4)
+    }
+
+    /// The up to eight neighbours of a cell (frequency and/or level one step away), in a fixed order.
+    pub fn neighbours(&self, c: Cell) -> Vec<Cell> {
+        let mut out = Vec::with_capacity(8);
+        for df in [-1i64, 0, 1] {
+            for dl in [-1i64, 0, 1] {
+                if df == 0 && dl == 0 {
+                    continue;
+                }
+                let f = c.freq as i64 + df;
+                let l = c.level as i64 + dl;
+                if f >= 0 && l >= 0 && (f as usize) < self.freqs.len() && (l as usize) < self.speeds.len() {
+                    out.push(Cell::new(f as usize, l as usize));
+                }
+            }
+        }
+        out
+    }
+}
+
+/// What the robot's sensors reported over one control tick. `None` means the sensor gave nothing.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Observation {
+    /// Length of the tick the readings average over.
+    pub dt: Duration,
+    /// The configuration in force during the tick.
+    pub cell: Cell,
+    /// Mean CPU rail power.
+    pub cpu_power: Option<Watts>,
+    /// Mean motor power.
+    pub motor_power: Option<Watts>,
+    /// Mean power of the rest of the board (camera, SoC, memory), where a rail measures it.
+    pub base_power: Option<Watts>,
+    /// Measured speed.
+    pub speed: Option<MetresPerSecond>,
+    /// Processed over arrived events during the tick, in [0, 1].
+    pub throughput: Option<f64>,
+    /// Entropy of the camera frame.
+    pub entropy: Option<Bits>,
+    /// Camera events arriving per second.
+    pub event_rate: Option<EventsPerSecond>,
+    /// Busy fraction of the cores the vision app runs on, in [0, 1].
+    pub utilisation: Option<f64>,
+    /// Distance driven since the mission started (wheel odometry).
+    pub odometer: Metres,
+}
+
+/// Where a controller is in its work.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Phase {
+    /// Applying the safe values and waiting for the first valid readings.
+    Starting,
+    /// Trying configurations.
+    Searching,
+    /// Holding the best configuration found.
+    Converged,
+    /// Back on the safe values after a safety condition.
+    Fallback,
+    /// Holding a configuration by design (baselines) or by operator pin.
+    Fixed,
+}
+
+impl Phase {
+    /// Stable lower-case name, used in logs and on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Phase::Starting => "starting",
+            Phase::Searching => "searching",
+            Phase::Converged => "converged",
+            Phase::Fallback => "fallback",
+            Phase::Fixed => "fixed",
+        }
+    }
+}
+
+/// Why a retune or a fallback happened.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Trigger {
+    /// First tuning of the mission.
+    Start,
+    /// Entropy moved from the reference by more than the threshold.
+    EntropyShift { from: Bits, to: Bits },
+    /// Throughput fell below the minimum while holding a configuration.
+    ThroughputLoss { throughput: f64 },
+    /// A sensor gave no valid reading for longer than the grace period.
+    SensorFault { field: &'static str },
+}
+
+/// Something a controller wants recorded (logged, published as an event).
+#[derive(Debug, Clone, PartialEq)]
+pub enum ControlEvent {
+    /// A search started.
+    RetuneStarted { trigger: Trigger },
+    /// A search ended on `cell`.
+    Converged { cell: Cell, j_per_m: JoulesPerMetre, probes: u32 },
+    /// The controller returned to the safe values.
+    SafetyFallback { trigger: Trigger },
+    /// A reading was not usable this tick (NaN, negative, out of range).
+    InvalidReading { field: &'static str },
+    /// A probe was skipped because the model predicts it loses events.
+    SkippedInfeasible { cell: Cell },
+}
+
+/// One configuration measured during a search: the raw material of the energy surface.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Probe {
+    /// The measured configuration.
+    pub cell: Cell,
+    /// What was measured there.
+    pub measurement: Measurement,
+    /// Throughput met the minimum.
+    pub feasible: bool,
+    /// The controller took it as its new best.
+    pub accepted: bool,
+}
+
+/// A controller's answer to one observation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decision {
+    /// The configuration to apply (unchanged when holding).
+    pub target: Cell,
+    /// The controller's phase after this tick.
+    pub phase: Phase,
+    /// A probe finished this tick.
+    pub probe: Option<Probe>,
+    /// Events to record; empty on most ticks.
+    pub events: Vec<ControlEvent>,
+}
+
+impl Decision {
+    /// Hold `target` with nothing to report.
+    pub fn hold(target: Cell, phase: Phase) -> Self {
+        Self { target, phase, probe: None, events: Vec::new() }
+    }
+}
+
+/// A run-time policy over the (frequency x motor level) grid.
+pub trait Controller: Send {
+    /// The controller's name as chosen on the command line.
+    fn kind(&self) -> ControllerKind;
+    /// The configuration to apply before the first observation.
+    fn initial(&self) -> Cell;
+    /// One control tick.
+    fn decide(&mut self, obs: &Observation) -> Decision;
+}
+
+/// Builds the controller named in `params` for `grid`.
+///
+/// `oracle` is not built here: it needs the simulator's model (see `plant::sim::oracle`), so this
+/// returns `None` for it.
+pub fn build(params: &ControlParams, grid: &Grid) -> Option<Box<dyn Controller>> {
+    if let Some(pin) = params.pinned {
+        return Some(Box::new(Fixed::new(params.controller, pin)));
+    }
+    let c: Box<dyn Controller> = match params.controller {
+        ControllerKind::Paper => Box::new(Paper::new(grid.clone(), params.clone())),
+        ControllerKind::Frontier => Box::new(Frontier::new(grid.clone(), params.clone())),
+        ControllerKind::Hs => Box::new(Fixed::new(ControllerKind::Hs, Cell::new(grid.max_freq(), grid.max_level()))),
+        ControllerKind::As => Box::new(Fixed::new(ControllerKind::As, Cell::new(grid.max_freq(), grid.mid_level()))),
+        ControllerKind::AsStar => {
+            Box::new(Fixed::new(ControllerKind::AsStar, Cell::new(grid.mid_freq(), grid.mid_level())))
+        }
+        ControllerKind::Ondemand => Box::new(Ondemand::new(grid.clone())),
+        ControllerKind::Oracle => return None,
+    };
+    Some(c)
+}
+
+#[cfg(test)]
+pub(crate) mod testkit;

@@ -1,0 +1,352 @@
+//! The thresholds and safe initial values of a controller: one validated struct.
+//!
+//! Every change goes through [`ControlParams::with`], which validates the whole result against the
+//! robot's grid before anything is replaced, so a rejected proposal changes nothing.
+
+use super::{Cell, Grid};
+use crate::units::{Bits, JoulesPerMetre, Khz, MetresPerSecond};
+use std::fmt;
+use std::str::FromStr;
+use std::time::Duration;
+
+/// Names of the controllers, as chosen on the command line and over the API.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ControllerKind {
+    /// The paper's Algorithm 1: hill climbing over all neighbours.
+    Paper,
+    /// Ours: model-predicted feasibility, a walk along the frontier, warm starts.
+    Frontier,
+    /// Maximum speed, maximum frequency.
+    Hs,
+    /// Medium speed, maximum frequency.
+    As,
+    /// Medium speed, medium frequency.
+    AsStar,
+    /// Medium speed, frequency following utilisation like Linux's ondemand governor.
+    Ondemand,
+    /// Exhaustive search of the noiseless model (simulation only).
+    Oracle,
+}
+
+impl ControllerKind {
+    /// Every controller, in the order tables print them.
+    pub const ALL: [ControllerKind; 7] = [
+        ControllerKind::Oracle,
+        ControllerKind::Frontier,
+        ControllerKind::Paper,
+        ControllerKind::Ondemand,
+        ControllerKind::Hs,
+        ControllerKind::As,
+        ControllerKind::AsStar,
+    ];
+
+    /// The name on the command line and on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ControllerKind::Paper => "paper",
+            ControllerKind::Frontier => "frontier",
+            ControllerKind::Hs => "hs",
+            ControllerKind::As => "as",
+            ControllerKind::AsStar => "as-star",
+            ControllerKind::Ondemand => "ondemand",
+            ControllerKind::Oracle => "oracle",
+        }
+    }
+}
+
+impl fmt::Display for ControllerKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl FromStr for ControllerKind {
+    type Err = ParamError;
+    fn from_str(s: &str) -> Result<Self, ParamError> {
+        Self::ALL.into_iter().find(|k| k.as_str() == s).ok_or_else(|| ParamError::UnknownController {
+            name: s.to_owned(),
+            allowed: Self::ALL.iter().map(|k| k.as_str()).collect::<Vec<_>>().join(", "),
+        })
+    }
+}
+
+/// A value that was refused, naming the field and what it allows.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ParamError {
+    /// A number outside its allowed range (NaN and infinities included).
+    #[error("{field} must be {allowed}, got {value}")]
+    OutOfRange { field: &'static str, value: String, allowed: String },
+    /// A frequency or speed that is not one of the robot's grid values.
+    #[error("{field} must be one of the robot's values ({allowed}), got {value}")]
+    NotInGrid { field: &'static str, value: String, allowed: String },
+    /// A controller name nobody knows.
+    #[error("controller must be one of {allowed}, got {name:?}")]
+    UnknownController { name: String, allowed: String },
+}
+
+impl ParamError {
+    /// The field the error is about.
+    pub fn field(&self) -> &'static str {
+        match self {
+            ParamError::OutOfRange { field, .. } | ParamError::NotInGrid { field, .. } => field,
+            ParamError::UnknownController { .. } => "controller",
+        }
+    }
+}
+
+/// A manual override: hold this configuration instead of searching.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PinnedInput {
+    /// Frequency from the robot's table.
+    pub freq_khz: u32,
+    /// Speed of one of the robot's motor levels.
+    pub speed_mps: f64,
+}
+
+/// A proposed change, in raw numbers as they arrive from a command line or the network.
+/// `None` leaves a value as it is; `pinned: Some(None)` removes the pin.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ParamsInput {
+    pub controller: Option<String>,
+    pub entropy_threshold: Option<f64>,
+    pub energy_threshold: Option<f64>,
+    pub settle_ms: Option<u64>,
+    pub measure_ms: Option<u64>,
+    pub grace_ms: Option<u64>,
+    pub throughput_min: Option<f64>,
+    pub safe_freq_khz: Option<u32>,
+    pub safe_speed_mps: Option<f64>,
+    pub pinned: Option<Option<PinnedInput>>,
+}
+
+/// Validated thresholds and safe initial values.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControlParams {
+    /// Which policy runs.
+    pub controller: ControllerKind,
+    /// Retune when the (filtered) entropy moves more than this from the value of the last tuning.
+    pub entropy_threshold: Bits,
+    /// A candidate replaces the best only if it improves J/m by more than this.
+    pub energy_threshold: JoulesPerMetre,
+    /// Wait after applying a configuration before measuring it.
+    pub settle: Duration,
+    /// Length of the window a measurement averages over.
+    pub measure: Duration,
+    /// How long throughput may stay below the minimum (or a sensor stay silent) before falling back.
+    pub grace: Duration,
+    /// Minimum acceptable throughput, in (0, 1].
+    pub throughput_min: f64,
+    /// The configuration applied at start and on fallback.
+    pub safe: Cell,
+    /// Operator override: hold this configuration.
+    pub pinned: Option<Cell>,
+}
+
+/// Allowed ranges, shared by validation and by whoever documents them (API, dashboard).
+pub mod limits {
+    /// Entropy threshold range in bits (entropy of an 8-bit frame is at most 8 bits).
+    pub const ENTROPY_THRESHOLD: (f64, f64) = (0.01, 8.0);
+    /// Energy threshold range in J/m.
+    pub const ENERGY_THRESHOLD: (f64, f64) = (0.0, 100.0);
+    /// Settle delay range in ms.
+    pub const SETTLE_MS: (u64, u64) = (100, 60_000);
+    /// Measurement window range in ms.
+    pub const MEASURE_MS: (u64, u64) = (100, 60_000);
+    /// Grace period range in ms.
+    pub const GRACE_MS: (u64, u64) = (100, 600_000);
+    /// Minimum throughput range (lower bound exclusive).
+    pub const THROUGHPUT_MIN: (f64, f64) = (0.0, 1.0);
+}
+
+impl ControlParams {
+    /// The defaults for a grid: safe values are the maximum frequency and the slowest level, the one
+    /// configuration that keeps every app and environment of the paper lossless.
+    pub fn defaults(grid: &Grid, controller: ControllerKind) -> Self {
+        Self {
+            controller,
+            entropy_threshold: Bits(0.25),
+            energy_threshold: JoulesPerMetre(0.02),
+            settle: Duration::from_millis(500),
+            measure: Duration::from_millis(1000),
+            grace: Duration::from_millis(2000),
+            throughput_min: 1.0,
+            safe: Cell::new(grid.max_freq(), 0),
+            pinned: None,
+        }
+    }
+
+    /// The safe frequency in kHz.
+    pub fn safe_freq(&self, grid: &Grid) -> Khz {
+        grid.freq(self.safe)
+    }
+
+    /// The safe speed.
+    pub fn safe_speed(&self, grid: &Grid) -> MetresPerSecond {
+        grid.speed(self.safe)
+    }
+
+    /// These parameters with `input` applied, or the first invalid field. `self` is never changed.
+    pub fn with(&self, input: &ParamsInput, grid: &Grid) -> Result<ControlParams, ParamError> {
+        let mut next = self.clone();
+        if let Some(name) = &input.controller {
+            next.controller = name.parse()?;
+        }
+        if let Some(v) = input.entropy_threshold {
+            next.entropy_threshold = Bits(check_f64("entropy_threshold", v, limits::ENTROPY_THRESHOLD, "bits", false)?);
+        }
+        if let Some(v) = input.energy_threshold {
+            next.energy_threshold =
+                JoulesPerMetre(check_f64("energy_threshold", v, limits::ENERGY_THRESHOLD, "J/m", true)?);
+        }
+        if let Some(v) = input.settle_ms {
+            next.settle = Duration::from_millis(check_u64("settle_ms", v, limits::SETTLE_MS)?);
+        }
+        if let Some(v) = input.measure_ms {
+            next.measure = Duration::from_millis(check_u64("measure_ms", v, limits::MEASURE_MS)?);
+        }
+        if let Some(v) = input.grace_ms {
+            next.grace = Duration::from_millis(check_u64("grace_ms", v, limits::GRACE_MS)?);
+        }
+        if let Some(v) = input.throughput_min {
+            next.throughput_min = check_f64("throughput_min", v, limits::THROUGHPUT_MIN, "", false)?;
+            if next.throughput_min <= 0.0 {
+                return Err(out_of_range("throughput_min", v, "a number in (0, 1]"));
+            }
+        }
+        if let Some(f) = input.safe_freq_khz {
+            next.safe.freq = freq_in_grid("safe_freq_khz", f, grid)?;
+        }
+        if let Some(v) = input.safe_speed_mps {
+            next.safe.level = speed_in_grid("safe_speed_mps", v, grid)?;
+        }
+        if let Some(pin) = input.pinned {
+            next.pinned = match pin {
+                None => None,
+                Some(p) => Some(Cell::new(
+                    freq_in_grid("pinned.freq_khz", p.freq_khz, grid)?,
+                    speed_in_grid("pinned.speed_mps", p.speed_mps, grid)?,
+                )),
+            };
+        }
+        Ok(next)
+    }
+}
+
+fn out_of_range(field: &'static str, value: impl fmt::Display, allowed: impl Into<String>) -> ParamError {
+    ParamError::OutOfRange { field, value: value.to_string(), allowed: allowed.into() }
+}
+
+fn check_f64(
+    field: &'static str,
+    v: f64,
+    (lo, hi): (f64, f64),
+    unit: &str,
+    lo_inclusive: bool,
+) -> Result<f64, ParamError> {
+    let open = if lo_inclusive { '[' } else { '(' };
+    let allowed = format!("a number in {open}{lo}, {hi}]{}{unit}", if unit.is_empty() { "" } else { " " });
+    let low_ok = if lo_inclusive { v >= lo } else { v > lo };
+    if v.is_finite() && low_ok && v <= hi { Ok(v) } else { Err(out_of_range(field, v, allowed)) }
+}
+
+fn check_u64(field: &'static str, v: u64, (lo, hi): (u64, u64)) -> Result<u64, ParamError> {
+    if (lo..=hi).contains(&v) { Ok(v) } else { Err(out_of_range(field, v, format!("an integer in [{lo}, {hi}] ms"))) }
+}
+
+fn freq_in_grid(field: &'static str, f: u32, grid: &Grid) -> Result<usize, ParamError> {
+    grid.freq_index(Khz(f)).ok_or_else(|| ParamError::NotInGrid {
+        field,
+        value: format!("{f} kHz"),
+        allowed: grid.freqs.iter().map(|k| k.0.to_string()).collect::<Vec<_>>().join(", ") + " kHz",
+    })
+}
+
+fn speed_in_grid(field: &'static str, v: f64, grid: &Grid) -> Result<usize, ParamError> {
+    let found = if v.is_finite() { grid.level_index(MetresPerSecond(v)) } else { None };
+    found.ok_or_else(|| ParamError::NotInGrid {
+        field,
+        value: format!("{v} m/s"),
+        allowed: grid.speeds.iter().map(|s| format!("{}", s.0)).collect::<Vec<_>>().join(", ") + " m/s",
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::testkit::grid_4x4;
+
+    fn input() -> ParamsInput {
+        ParamsInput::default()
+    }
+
+    #[test]
+    fn invalid_values_are_rejected_with_the_field_named_and_change_nothing() {
+        let grid = grid_4x4();
+        let base = ControlParams::defaults(&grid, ControllerKind::Frontier);
+        let cases: Vec<(&str, ParamsInput)> = vec![
+            ("entropy_threshold", ParamsInput { entropy_threshold: Some(f64::NAN), ..input() }),
+            ("entropy_threshold", ParamsInput { entropy_threshold: Some(-1.0), ..input() }),
+            ("entropy_threshold", ParamsInput { entropy_threshold: Some(0.0), ..input() }),
+            ("energy_threshold", ParamsInput { energy_threshold: Some(f64::INFINITY), ..input() }),
+            ("energy_threshold", ParamsInput { energy_threshold: Some(-0.1), ..input() }),
+            ("settle_ms", ParamsInput { settle_ms: Some(10), ..input() }),
+            ("measure_ms", ParamsInput { measure_ms: Some(0), ..input() }),
+            ("grace_ms", ParamsInput { grace_ms: Some(10_000_000), ..input() }),
+            ("throughput_min", ParamsInput { throughput_min: Some(1.5), ..input() }),
+            ("throughput_min", ParamsInput { throughput_min: Some(0.0), ..input() }),
+            ("safe_freq_khz", ParamsInput { safe_freq_khz: Some(123), ..input() }),
+            ("safe_speed_mps", ParamsInput { safe_speed_mps: Some(9.0), ..input() }),
+            ("safe_speed_mps", ParamsInput { safe_speed_mps: Some(f64::NAN), ..input() }),
+            ("controller", ParamsInput { controller: Some("fastest".into()), ..input() }),
+            (
+                "pinned.speed_mps",
+                ParamsInput { pinned: Some(Some(PinnedInput { freq_khz: 1000, speed_mps: 0.33 })), ..input() },
+            ),
+            // A valid field before an invalid one must not be half-applied.
+            ("throughput_min", ParamsInput { entropy_threshold: Some(1.0), throughput_min: Some(-3.0), ..input() }),
+        ];
+        for (field, proposal) in cases {
+            let before = base.clone();
+            let err = base.with(&proposal, &grid).expect_err(field);
+            assert_eq!(err.field(), field, "{err}");
+            let msg = err.to_string();
+            assert!(msg.starts_with(field) || field == "controller", "message names the field: {msg}");
+            assert!(msg.contains("must be"), "message gives the allowed range: {msg}");
+            assert_eq!(base, before);
+        }
+    }
+
+    #[test]
+    fn valid_values_are_applied() {
+        let grid = grid_4x4();
+        let base = ControlParams::defaults(&grid, ControllerKind::Paper);
+        let next = base
+            .with(
+                &ParamsInput {
+                    controller: Some("frontier".into()),
+                    entropy_threshold: Some(0.5),
+                    settle_ms: Some(800),
+                    safe_freq_khz: Some(2000),
+                    safe_speed_mps: Some(0.2),
+                    pinned: Some(Some(PinnedInput { freq_khz: 1000, speed_mps: 0.4 })),
+                    ..input()
+                },
+                &grid,
+            )
+            .expect("valid");
+        assert_eq!(next.controller, ControllerKind::Frontier);
+        assert_eq!(next.entropy_threshold, Bits(0.5));
+        assert_eq!(next.settle, Duration::from_millis(800));
+        assert_eq!(next.safe, Cell::new(1, 1));
+        assert_eq!(next.pinned, Some(Cell::new(0, 3)));
+        let unpinned = next.with(&ParamsInput { pinned: Some(None), ..input() }, &grid).expect("valid");
+        assert_eq!(unpinned.pinned, None);
+    }
+
+    #[test]
+    fn every_controller_name_round_trips() {
+        for k in ControllerKind::ALL {
+            assert_eq!(k.as_str().parse::<ControllerKind>(), Ok(k));
+        }
+    }
+}

@@ -1,0 +1,254 @@
+//! Cleaning of raw observations: bad readings become "not measured", entropy is filtered.
+
+use super::{ControlEvent, Observation};
+use crate::units::{Bits, EventsPerSecond, MetresPerSecond, Watts};
+use std::time::Duration;
+
+/// An observation whose every present value is finite and inside its physical range.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Reading {
+    pub cpu_power: Option<Watts>,
+    pub motor_power: Option<Watts>,
+    pub base_power: Option<Watts>,
+    pub speed: Option<MetresPerSecond>,
+    pub throughput: Option<f64>,
+    pub entropy: Option<Bits>,
+    pub event_rate: Option<EventsPerSecond>,
+    pub utilisation: Option<f64>,
+}
+
+fn in_range(v: Option<f64>, lo: f64, hi: f64) -> Result<Option<f64>, ()> {
+    match v {
+        None => Ok(None),
+        Some(x) if x.is_finite() && x >= lo && x <= hi => Ok(Some(x)),
+        Some(_) => Err(()),
+    }
+}
+
+impl Reading {
+    /// Keeps the valid values of `obs`; each invalid one is dropped and reported in `events`.
+    pub fn sanitise(obs: &Observation, events: &mut Vec<ControlEvent>) -> Reading {
+        let mut check = |field: &'static str, v: Option<f64>, lo: f64, hi: f64| match in_range(v, lo, hi) {
+            Ok(x) => x,
+            Err(()) => {
+                events.push(ControlEvent::InvalidReading { field });
+                None
+            }
+        };
+        Reading {
+            cpu_power: check("cpu_power", obs.cpu_power.map(|w| w.0), 0.0, f64::MAX).map(Watts),
+            motor_power: check("motor_power", obs.motor_power.map(|w| w.0), 0.0, f64::MAX).map(Watts),
+            base_power: check("base_power", obs.base_power.map(|w| w.0), 0.0, f64::MAX).map(Watts),
+            speed: check("speed", obs.speed.map(|v| v.0), 0.0, f64::MAX).map(MetresPerSecond),
+            throughput: check("throughput", obs.throughput, 0.0, 1.0),
+            entropy: check("entropy", obs.entropy.map(|b| b.0), 0.0, 64.0).map(Bits),
+            event_rate: check("event_rate", obs.event_rate.map(|r| r.0), 0.0, f64::MAX).map(EventsPerSecond),
+            utilisation: check("utilisation", obs.utilisation, 0.0, 1.0),
+        }
+    }
+
+    /// Total measured power, when the rails the objective needs (CPU and motor) both read.
+    pub fn total_power(&self) -> Option<Watts> {
+        Some(self.cpu_power? + self.motor_power? + self.base_power.unwrap_or(Watts::ZERO))
+    }
+}
+
+/// Watches the entropy for a lasting move away from the value the last tuning was made for.
+///
+/// Raw entropy is noisy, so it is smoothed (exponential) and a shift counts only once it has lasted
+/// `persist`. The smoothing adapts to the noise it measures: its time constant is at least `tau` and
+/// grows (up to [`MAX_TAU`]) until the smoothed value's noise is a seventh of the threshold, so that
+/// noise alone does not retune while a real change of the scene still does within seconds.
+#[derive(Debug, Clone)]
+pub struct EntropyWatch {
+    tau: Duration,
+    persist: Duration,
+    filtered: Option<f64>,
+    reference: f64,
+    outside_for: Duration,
+    recent: [f64; RECENT],
+    seen: usize,
+    diffs: [f64; DIFFS],
+}
+
+/// Raw readings kept for [`EntropyWatch::recent`].
+const RECENT: usize = 5;
+/// Consecutive differences kept for the noise estimate.
+const DIFFS: usize = 20;
+/// Longest smoothing time constant.
+pub const MAX_TAU: Duration = Duration::from_secs(8);
+
+impl EntropyWatch {
+    /// A watch whose reference is `reference` (the paper starts from zero entropy).
+    pub fn new(tau: Duration, persist: Duration, reference: Bits) -> Self {
+        Self {
+            tau,
+            persist,
+            filtered: None,
+            reference: reference.0,
+            outside_for: Duration::ZERO,
+            recent: [0.0; RECENT],
+            seen: 0,
+            diffs: [0.0; DIFFS],
+        }
+    }
+
+    /// Mean of the last few raw readings: noisier than [`Self::filtered`] but without its lag, for
+    /// recognising a scene right after it changed.
+    pub fn recent(&self) -> Option<Bits> {
+        let n = self.seen.min(RECENT);
+        (n > 0).then(|| Bits(self.recent[..n].iter().sum::<f64>() / n as f64))
+    }
+
+    /// The smoothed entropy, once a reading has arrived.
+    pub fn filtered(&self) -> Option<Bits> {
+        self.filtered.map(Bits)
+    }
+
+    /// The entropy the current configuration was tuned for.
+    pub fn reference(&self) -> Bits {
+        Bits(self.reference)
+    }
+
+    /// Makes the current smoothed value the reference.
+    pub fn rebase(&mut self) {
+        if let Some(f) = self.filtered {
+            self.reference = f;
+        }
+        self.outside_for = Duration::ZERO;
+    }
+
+    /// The smoothing time constant for the noise seen so far.
+    fn tau_for(&self, dt: Duration, threshold: Bits) -> Duration {
+        let n = self.seen.saturating_sub(1).min(DIFFS);
+        if n < 3 || threshold.0 <= 0.0 {
+            return self.tau;
+        }
+        let mut d = self.diffs;
+        let d = &mut d[..n];
+        d.sort_unstable_by(f64::total_cmp);
+        // Median |x_t - x_{t-1}| of Gaussian noise is 0.954 sigma.
+        let sigma = d[n / 2] / 0.954;
+        // An exponential filter leaves sigma^2 dt / (2 tau) of variance: solve for sigma_f = threshold / 7.
+        let needed = dt.as_secs_f64() / 2.0 * (7.0 * sigma / threshold.0).powi(2);
+        Duration::from_secs_f64(needed.clamp(self.tau.as_secs_f64(), MAX_TAU.as_secs_f64()))
+    }
+
+    /// Feeds one reading; returns `(reference, filtered)` when the shift exceeds `threshold` and has
+    /// lasted long enough. The first reading seeds the filter.
+    pub fn update(&mut self, entropy: Option<Bits>, dt: Duration, threshold: Bits) -> Option<(Bits, Bits)> {
+        let e = entropy?.0;
+        if self.seen > 0 {
+            let prev = self.recent[(self.seen - 1) % RECENT];
+            self.diffs[(self.seen - 1) % DIFFS] = (e - prev).abs();
+        }
+        self.recent[self.seen % RECENT] = e;
+        self.seen += 1;
+        let tau = self.tau_for(dt, threshold);
+        let f = match self.filtered {
+            None => e,
+            Some(prev) => {
+                // A plain running mean until the filter has seen enough to be trusted.
+                let alpha = (dt.as_secs_f64() / (tau.as_secs_f64() + dt.as_secs_f64())).max(1.0 / self.seen as f64);
+                prev + alpha * (e - prev)
+            }
+        };
+        self.filtered = Some(f);
+        if (f - self.reference).abs() > threshold.0 {
+            self.outside_for += dt;
+            if self.outside_for >= self.persist {
+                return Some((Bits(self.reference), Bits(f)));
+            }
+        } else {
+            self.outside_for = Duration::ZERO;
+        }
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TICK: Duration = Duration::from_millis(100);
+
+    fn watch() -> EntropyWatch {
+        let mut w = EntropyWatch::new(Duration::from_secs(1), Duration::from_millis(300), Bits(0.0));
+        for _ in 0..50 {
+            w.update(Some(Bits(6.0)), TICK, Bits(100.0));
+        }
+        w.rebase();
+        w
+    }
+
+    #[test]
+    fn shifts_larger_than_the_threshold_trigger_and_smaller_ones_do_not() {
+        // (step in bits, threshold, expect a trigger within 5 s)
+        let table = [(0.8, 0.25, true), (0.3, 0.25, true), (0.2, 0.25, false), (-0.8, 0.25, true), (0.5, 1.0, false)];
+        for (step, threshold, expect) in table {
+            let mut w = watch();
+            let fired = (0..50).any(|_| w.update(Some(Bits(6.0 + step)), TICK, Bits(threshold)).is_some());
+            assert_eq!(fired, expect, "step {step} threshold {threshold}");
+        }
+    }
+
+    #[test]
+    fn noise_alone_does_not_trigger_but_a_real_shift_still_does() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand::rngs::SmallRng::seed_from_u64(3);
+        let noise = Normal::new(0.0, 0.37).expect("finite");
+        let mut w = EntropyWatch::new(Duration::from_secs(1), Duration::from_millis(500), Bits(0.0));
+        for _ in 0..100 {
+            w.update(Some(Bits(7.4 + noise.sample(&mut rng))), TICK, Bits(0.25));
+        }
+        w.rebase();
+        // Ten minutes of 5 % noise on 7.4 bits: no trigger.
+        for i in 0..6000 {
+            let t = w.update(Some(Bits(7.4 + noise.sample(&mut rng))), TICK, Bits(0.25));
+            assert!(t.is_none(), "tick {i}: {t:?}, tau {:?}", w.tau_for(TICK, Bits(0.25)));
+        }
+        // The scene changes by 0.8 bits: a trigger within ten seconds.
+        let fired = (0..100).any(|_| w.update(Some(Bits(6.6 + noise.sample(&mut rng))), TICK, Bits(0.25)).is_some());
+        assert!(fired);
+    }
+
+    #[test]
+    fn a_single_outlier_does_not_trigger() {
+        let mut w = watch();
+        assert!(w.update(Some(Bits(9.0)), TICK, Bits(0.25)).is_none());
+        for _ in 0..20 {
+            assert!(w.update(Some(Bits(6.0)), TICK, Bits(0.25)).is_none());
+        }
+    }
+
+    #[test]
+    fn invalid_readings_are_dropped_and_reported() {
+        let obs = Observation {
+            cpu_power: Some(Watts(f64::NAN)),
+            motor_power: Some(Watts(-1.0)),
+            speed: Some(MetresPerSecond(0.5)),
+            throughput: Some(1.2),
+            entropy: Some(Bits(f64::INFINITY)),
+            utilisation: Some(0.5),
+            ..Observation::default()
+        };
+        let mut events = Vec::new();
+        let r = Reading::sanitise(&obs, &mut events);
+        assert_eq!(r.cpu_power, None);
+        assert_eq!(r.motor_power, None);
+        assert_eq!(r.throughput, None);
+        assert_eq!(r.entropy, None);
+        assert_eq!(r.speed, Some(MetresPerSecond(0.5)));
+        assert_eq!(r.utilisation, Some(0.5));
+        let fields: Vec<_> = events
+            .iter()
+            .map(|e| match e {
+                ControlEvent::InvalidReading { field } => *field,
+                other => panic!("unexpected {other:?}"),
+            })
+            .collect();
+        assert_eq!(fields, ["cpu_power", "motor_power", "throughput", "entropy"]);
+        assert_eq!(r.total_power(), None);
+    }
+}

@@ -1,0 +1,11 @@
+//! The fleet-energy robot agent: a controller that tunes CPU frequency and motor speed together to
+//! minimise energy per metre without losing camera events, the robots it runs on (simulated or real),
+//! and the loop that owns the clock.
+//!
+//! See `ARCHITECTURE.md` at the repository root for the code map and the invariants.
+
+pub mod bench;
+pub mod control;
+pub mod plant;
+pub mod runtime;
+pub mod units;

@@ -1,0 +1,389 @@
+//! Simulated robot profiles and environments: TOML files, validated into domain types.
+
+use crate::control::Grid;
+use crate::units::{Bits, Khz, Metres, MetresPerSecond, Watts};
+use serde::Deserialize;
+use std::path::Path;
+
+/// The built-in profile's TOML text.
+pub const TX2_TOML: &str = include_str!("../../../profiles/tx2.toml");
+/// The built-in environments' TOML text.
+pub const ENVIRONMENTS_TOML: &str = include_str!("../../../profiles/environments.toml");
+
+/// A profile or environment file that could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ProfileError {
+    /// The file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Read { path: String, source: std::io::Error },
+    /// The file is not valid TOML of the expected shape.
+    #[error("{origin}: {source}")]
+    Parse { origin: String, source: Box<toml::de::Error> },
+    /// A value is outside what the simulator accepts.
+    #[error("{origin}: {field} {problem}")]
+    Invalid { origin: String, field: String, problem: String },
+    /// A name that is neither built in nor a file.
+    #[error("unknown {what} {name:?} (built in: {known})")]
+    Unknown { what: &'static str, name: String, known: String },
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ProfileFile {
+    name: String,
+    tick_s: f64,
+    base_power_w: f64,
+    #[serde(default)]
+    noise: f64,
+    cpu: CpuFile,
+    motor: MotorFile,
+    apps: Vec<AppFile>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CpuFile {
+    freqs_khz: Vec<u32>,
+    volts: Vec<f64>,
+    idle_w: f64,
+    capacitance_f: f64,
+    leakage_w_per_v3: f64,
+    ipc: Option<Vec<f64>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MotorFile {
+    speeds_mps: Vec<f64>,
+    p0_w: f64,
+    a_w_per_mps: f64,
+    b_w_per_mps2: f64,
+    lag_s: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct AppFile {
+    name: String,
+    cycles_per_event: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct EnvironmentsFile {
+    environments: Vec<EnvironmentFile>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct EnvironmentFile {
+    name: String,
+    segments: Vec<SegmentFile>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SegmentFile {
+    length_m: f64,
+    entropy_bits: f64,
+    events: f64,
+}
+
+/// CPU power and capacity model: P = idle + C V^2 f u + k V^3, capacity = f x ipc / cycles.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CpuModel {
+    pub volts: Vec<f64>,
+    pub ipc: Vec<f64>,
+    pub idle: Watts,
+    pub capacitance_f: f64,
+    pub leakage_w_per_v3: f64,
+}
+
+/// Motor power P = p0 + a v + b v^2 with a first-order speed lag.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MotorModel {
+    pub p0: Watts,
+    pub a: f64,
+    pub b: f64,
+    pub lag_s: f64,
+}
+
+/// A vision app by its cost per event.
+#[derive(Debug, Clone, PartialEq)]
+pub struct App {
+    pub name: String,
+    pub cycles_per_event: f64,
+}
+
+/// A simulated robot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Profile {
+    pub name: String,
+    pub tick_s: f64,
+    pub base_power: Watts,
+    pub noise: f64,
+    pub grid: Grid,
+    pub cpu: CpuModel,
+    pub motor: MotorModel,
+    pub apps: Vec<App>,
+}
+
+/// A stretch of path with constant complexity.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Segment {
+    pub length: Metres,
+    pub entropy: Bits,
+    pub events_per_metre: f64,
+}
+
+/// A path: segments driven in order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Environment {
+    pub name: String,
+    pub segments: Vec<Segment>,
+}
+
+impl Environment {
+    /// Total path length.
+    pub fn length(&self) -> Metres {
+        Metres(self.segments.iter().map(|s| s.length.0).sum())
+    }
+
+    /// The segment at distance `d` from the start (the last one past the end), and where it ends.
+    pub fn segment_at(&self, d: Metres) -> (&Segment, Metres) {
+        let mut end = 0.0;
+        for s in &self.segments {
+            end += s.length.0;
+            if d.0 < end {
+                return (s, Metres(end));
+            }
+        }
+        let last = self.segments.last().expect("validated: at least one segment");
+        (last, Metres(end))
+    }
+}
+
+struct Check<'a> {
+    origin: &'a str,
+}
+
+impl Check<'_> {
+    fn fail(&self, field: impl Into<String>, problem: impl Into<String>) -> ProfileError {
+        ProfileError::Invalid { origin: self.origin.to_owned(), field: field.into(), problem: problem.into() }
+    }
+
+    fn positive(&self, field: &str, v: f64) -> Result<f64, ProfileError> {
+        if v.is_finite() && v > 0.0 { Ok(v) } else { Err(self.fail(field, format!("must be a positive number, got {v}"))) }
+    }
+
+    fn non_negative(&self, field: &str, v: f64) -> Result<f64, ProfileError> {
+        if v.is_finite() && v >= 0.0 { Ok(v) } else { Err(self.fail(field, format!("must be >= 0, got {v}"))) }
+    }
+
+    fn ascending(&self, field: &str, v: &[f64]) -> Result<(), ProfileError> {
+        if v.is_empty() {
+            return Err(self.fail(field, "must not be empty"));
+        }
+        if v.windows(2).any(|w| !(w[0] < w[1])) {
+            return Err(self.fail(field, "must be strictly increasing"));
+        }
+        Ok(())
+    }
+}
+
+impl Profile {
+    /// The built-in `tx2` profile.
+    pub fn tx2() -> Profile {
+        Self::from_toml(TX2_TOML, "built-in tx2").expect("the built-in profile is valid")
+    }
+
+    /// `tx2` or a profile file.
+    pub fn load(name_or_path: &str) -> Result<Profile, ProfileError> {
+        if name_or_path == "tx2" {
+            return Ok(Self::tx2());
+        }
+        let text = read(Path::new(name_or_path))?;
+        Self::from_toml(&text, name_or_path)
+    }
+
+    /// Parses and validates profile TOML; `origin` names it in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Profile, ProfileError> {
+        let f: ProfileFile = toml::from_str(text)
+            .map_err(|e| ProfileError::Parse { origin: origin.to_owned(), source: Box::new(e) })?;
+        let c = Check { origin };
+        let n = f.cpu.freqs_khz.len();
+        let freqs: Vec<f64> = f.cpu.freqs_khz.iter().map(|&k| f64::from(k)).collect();
+        c.ascending("cpu.freqs_khz", &freqs)?;
+        if f.cpu.freqs_khz[0] == 0 {
+            return Err(c.fail("cpu.freqs_khz", "must be above 0"));
+        }
+        if f.cpu.volts.len() != n {
+            return Err(c.fail("cpu.volts", format!("needs one voltage per frequency ({n}), got {}", f.cpu.volts.len())));
+        }
+        for (i, &v) in f.cpu.volts.iter().enumerate() {
+            c.positive(&format!("cpu.volts[{i}]"), v)?;
+        }
+        let ipc = f.cpu.ipc.unwrap_or_else(|| vec![1.0; n]);
+        if ipc.len() != n {
+            return Err(c.fail("cpu.ipc", format!("needs one value per frequency ({n}), got {}", ipc.len())));
+        }
+        for (i, &v) in ipc.iter().enumerate() {
+            c.positive(&format!("cpu.ipc[{i}]"), v)?;
+        }
+        c.ascending("motor.speeds_mps", &f.motor.speeds_mps)?;
+        c.positive("motor.speeds_mps[0]", f.motor.speeds_mps[0])?;
+        if f.apps.is_empty() {
+            return Err(c.fail("apps", "must list at least one app"));
+        }
+        for (i, a) in f.apps.iter().enumerate() {
+            c.positive(&format!("apps[{i}].cycles_per_event"), a.cycles_per_event)?;
+        }
+        let noise = c.non_negative("noise", f.noise)?;
+        if noise > 0.5 {
+            return Err(c.fail("noise", format!("must be at most 0.5, got {noise}")));
+        }
+        Ok(Profile {
+            name: f.name,
+            tick_s: c.positive("tick_s", f.tick_s)?,
+            base_power: Watts(c.non_negative("base_power_w", f.base_power_w)?),
+            noise,
+            grid: Grid {
+                freqs: f.cpu.freqs_khz.into_iter().map(Khz).collect(),
+                speeds: f.motor.speeds_mps.into_iter().map(MetresPerSecond).collect(),
+            },
+            cpu: CpuModel {
+                volts: f.cpu.volts,
+                ipc,
+                idle: Watts(c.non_negative("cpu.idle_w", f.cpu.idle_w)?),
+                capacitance_f: c.positive("cpu.capacitance_f", f.cpu.capacitance_f)?,
+                leakage_w_per_v3: c.non_negative("cpu.leakage_w_per_v3", f.cpu.leakage_w_per_v3)?,
+            },
+            motor: MotorModel {
+                p0: Watts(c.non_negative("motor.p0_w", f.motor.p0_w)?),
+                a: c.non_negative("motor.a_w_per_mps", f.motor.a_w_per_mps)?,
+                b: c.non_negative("motor.b_w_per_mps2", f.motor.b_w_per_mps2)?,
+                lag_s: c.positive("motor.lag_s", f.motor.lag_s)?,
+            },
+            apps: f
+                .apps
+                .into_iter()
+                .map(|a| App { name: a.name, cycles_per_event: a.cycles_per_event })
+                .collect(),
+        })
+    }
+
+    /// The app called `name`.
+    pub fn app(&self, name: &str) -> Result<&App, ProfileError> {
+        self.apps.iter().find(|a| a.name == name).ok_or_else(|| ProfileError::Unknown {
+            what: "app",
+            name: name.to_owned(),
+            known: self.apps.iter().map(|a| a.name.as_str()).collect::<Vec<_>>().join(", "),
+        })
+    }
+}
+
+fn read(path: &Path) -> Result<String, ProfileError> {
+    std::fs::read_to_string(path).map_err(|source| ProfileError::Read { path: path.display().to_string(), source })
+}
+
+fn environments_from_toml(text: &str, origin: &str) -> Result<Vec<Environment>, ProfileError> {
+    let f: EnvironmentsFile =
+        toml::from_str(text).map_err(|e| ProfileError::Parse { origin: origin.to_owned(), source: Box::new(e) })?;
+    let c = Check { origin };
+    f.environments
+        .into_iter()
+        .map(|e| {
+            if e.segments.is_empty() {
+                return Err(c.fail(format!("environment {}", e.name), "needs at least one segment"));
+            }
+            let segments = e
+                .segments
+                .iter()
+                .enumerate()
+                .map(|(i, s)| {
+                    let at = |f: &str| format!("{}.segments[{i}].{f}", e.name);
+                    let length = c.positive(&at("length_m"), s.length_m)?;
+                    Ok(Segment {
+                        length: Metres(length),
+                        entropy: Bits(c.non_negative(&at("entropy_bits"), s.entropy_bits)?),
+                        events_per_metre: c.non_negative(&at("events"), s.events)? / length,
+                    })
+                })
+                .collect::<Result<_, ProfileError>>()?;
+            Ok(Environment { name: e.name, segments })
+        })
+        .collect()
+}
+
+/// The built-in environments: `low`, `medium`, `high`, `mixed`.
+pub fn builtin_environments() -> Vec<Environment> {
+    environments_from_toml(ENVIRONMENTS_TOML, "built-in environments").expect("the built-in environments are valid")
+}
+
+/// A built-in environment by name, or every environment of a file (same format as the built-ins).
+pub fn load_environments(name_or_path: &str) -> Result<Vec<Environment>, ProfileError> {
+    if let Some(e) = builtin_environments().into_iter().find(|e| e.name == name_or_path) {
+        return Ok(vec![e]);
+    }
+    let path = Path::new(name_or_path);
+    if !path.exists() {
+        return Err(ProfileError::Unknown {
+            what: "environment",
+            name: name_or_path.to_owned(),
+            known: builtin_environments().iter().map(|e| e.name.clone()).collect::<Vec<_>>().join(", "),
+        });
+    }
+    environments_from_toml(&read(path)?, name_or_path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_builtins_load() {
+        let p = Profile::tx2();
+        assert_eq!(p.grid.freqs.len(), 12);
+        assert_eq!(p.grid.freqs[0], Khz(345_600));
+        assert_eq!(p.grid.freqs[11], Khz(2_035_200));
+        let envs = builtin_environments();
+        let names: Vec<_> = envs.iter().map(|e| e.name.as_str()).collect();
+        assert_eq!(names, ["low", "medium", "high", "mixed"]);
+        assert_eq!(envs[0].segments[0].events_per_metre, 64_000.0);
+        assert_eq!(envs[3].length(), Metres(300.0));
+        assert_eq!(envs[3].segment_at(Metres(150.0)).0.entropy, Bits(7.39));
+    }
+
+    #[test]
+    fn bad_profiles_name_the_field() {
+        // (edit to the built-in text, field named in the error)
+        let table = [
+            ("volts = [0.80, 0.80,", "cpu.volts"),
+            ("idle_w = 0.25", "cpu.idle_w"),
+            ("speeds_mps = [0.10, 0.15, 0.20, 0.25, 0.30, 0.40, 0.50", "motor.speeds_mps"),
+            ("cycles_per_event = 22000", "apps[0].cycles_per_event"),
+            ("lag_s = 0.12", "motor.lag_s"),
+        ];
+        let replacements = [
+            "volts = [0.80,",
+            "idle_w = -1.0",
+            "speeds_mps = [0.10, 0.15, 0.15, 0.25, 0.30, 0.40, 0.50",
+            "cycles_per_event = nan",
+            "lag_s = 0.0",
+        ];
+        for ((from, field), to) in table.into_iter().zip(replacements) {
+            let text = TX2_TOML.replacen(from, to, 1);
+            assert_ne!(text, TX2_TOML, "edit {from} applies");
+            let err = Profile::from_toml(&text, "test").expect_err(field).to_string();
+            assert!(err.contains(field), "{err}");
+        }
+        let err = Profile::from_toml("name = 3", "x.toml").expect_err("not a profile").to_string();
+        assert!(err.starts_with("x.toml"), "{err}");
+    }
+
+    #[test]
+    fn unknown_environment_lists_the_builtins() {
+        let err = load_environments("moon").expect_err("unknown").to_string();
+        assert!(err.contains("low, medium, high, mixed"), "{err}");
+    }
+}

@@ -1,0 +1,170 @@
+//! The loop that owns the clock: read sensors, ask the controller, actuate, report.
+//!
+//! [`Agent::step`] is one tick and knows nothing of time; the caller decides whether ticks follow a
+//! simulated clock (benchmarks: a 100 m mission in milliseconds) or the wall clock ([`run_realtime`]).
+//! The controller cannot tell the difference.
+
+use crate::control::{Cell, ControlEvent, Controller, Decision, Observation, Probe};
+use crate::plant::{Plant, PlantError};
+use std::time::{Duration, Instant};
+
+/// What one tick did.
+#[derive(Debug, Clone)]
+pub struct TickReport {
+    /// The readings the controller saw.
+    pub observation: Observation,
+    /// What it decided.
+    pub decision: Decision,
+    /// The configuration in force after actuation.
+    pub applied: Cell,
+    /// Whether actuation changed the configuration this tick.
+    pub changed: bool,
+    /// A knob that refused the controller's choice.
+    pub actuation_error: Option<String>,
+    /// Wall time the controller's decision took.
+    pub decide_time: Duration,
+}
+
+impl TickReport {
+    /// The probe finished this tick, if any.
+    pub fn probe(&self) -> Option<&Probe> {
+        self.decision.probe.as_ref()
+    }
+
+    /// The controller's events this tick.
+    pub fn events(&self) -> &[ControlEvent] {
+        &self.decision.events
+    }
+}
+
+/// One robot's control loop.
+pub struct Agent<P: Plant> {
+    plant: P,
+    controller: Box<dyn Controller>,
+    tick: Duration,
+    applied: Cell,
+    target: Cell,
+    deferred_for: Duration,
+}
+
+impl<P: Plant> std::fmt::Debug for Agent<P> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Agent")
+            .field("controller", &self.controller.kind())
+            .field("applied", &self.applied)
+            .field("target", &self.target)
+            .finish()
+    }
+}
+
+/// Longest a frequency drop waits for the robot to slow down.
+const MAX_DEFER: Duration = Duration::from_secs(1);
+
+impl<P: Plant> Agent<P> {
+    /// Applies the controller's initial configuration to `plant`.
+    pub fn new(mut plant: P, controller: Box<dyn Controller>, tick: Duration) -> Result<Self, PlantError> {
+        let initial = controller.initial();
+        plant.apply(initial)?;
+        Ok(Self { plant, controller, tick, applied: initial, target: initial, deferred_for: Duration::ZERO })
+    }
+
+    /// The robot.
+    pub fn plant(&self) -> &P {
+        &self.plant
+    }
+
+    /// The robot, mutably (for configuration changes by the caller).
+    pub fn plant_mut(&mut self) -> &mut P {
+        &mut self.plant
+    }
+
+    /// The controller.
+    pub fn controller(&self) -> &dyn Controller {
+        self.controller.as_ref()
+    }
+
+    /// Replaces the controller (a new configuration); its initial cell is applied at once.
+    pub fn replace_controller(&mut self, controller: Box<dyn Controller>) -> Result<(), PlantError> {
+        let initial = controller.initial();
+        self.plant.apply(initial)?;
+        self.controller = controller;
+        self.applied = initial;
+        self.target = initial;
+        Ok(())
+    }
+
+    /// The configuration in force.
+    pub fn applied(&self) -> Cell {
+        self.applied
+    }
+
+    /// The tick length.
+    pub fn tick(&self) -> Duration {
+        self.tick
+    }
+
+    /// One tick: let time pass, observe, decide, actuate.
+    pub fn step(&mut self) -> TickReport {
+        self.plant.advance(self.tick);
+        let mut observation = self.plant.observe(self.tick);
+        observation.cell = self.applied;
+        let started = Instant::now();
+        let decision = self.controller.decide(&observation);
+        let decide_time = started.elapsed();
+        self.target = decision.target;
+        let before = self.applied;
+        let actuation_error = self.actuate(&observation).err().map(|e| e.to_string());
+        TickReport { observation, decision, applied: self.applied, changed: self.applied != before, actuation_error, decide_time }
+    }
+
+    /// Moves towards the target. Lowering both frequency and speed at once would leave the robot
+    /// fast on a slow CPU while the motors lag, so then the speed goes first and the frequency
+    /// follows once the measured speed has come down (or after [`MAX_DEFER`]).
+    fn actuate(&mut self, obs: &Observation) -> Result<(), PlantError> {
+        let t = self.target;
+        if t == self.applied {
+            self.deferred_for = Duration::ZERO;
+            return Ok(());
+        }
+        if t.level != self.applied.level {
+            self.plant.set_level(t.level)?;
+            self.applied.level = t.level;
+        }
+        if t.freq != self.applied.freq {
+            let slowing = t.freq < self.applied.freq;
+            let target_speed = self.plant.grid().speed(t).0;
+            let slow_enough = obs.speed.is_none_or(|v| !(v.0 > target_speed * 1.02));
+            if slowing && !slow_enough && self.deferred_for < MAX_DEFER {
+                self.deferred_for += self.tick;
+                return Ok(());
+            }
+            self.plant.set_frequency(t.freq)?;
+            self.applied.freq = t.freq;
+        }
+        self.deferred_for = Duration::ZERO;
+        Ok(())
+    }
+}
+
+/// Runs `agent` against the wall clock, `speedup` times faster than real time, handing every tick
+/// to `on_tick`, until `on_tick` returns `false` or the process is interrupted.
+pub async fn run_realtime<P, F>(agent: &mut Agent<P>, speedup: f64, mut on_tick: F)
+where
+    P: Plant,
+    F: FnMut(&TickReport) -> bool,
+{
+    let period = agent.tick().div_f64(speedup.max(1e-3));
+    let mut interval = tokio::time::interval(period);
+    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        tokio::select! {
+            _ = interval.tick() => {
+                let report = agent.step();
+                if !on_tick(&report) {
+                    return;
+                }
+            }
+            _ = tokio::signal::ctrl_c() => return,
+        }
+    }
+}
