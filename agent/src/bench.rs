@@ -21,6 +21,8 @@ pub struct BenchOptions {
     pub seed: u64,
     /// Reading noise; `None` keeps the profile's.
     pub noise: Option<f64>,
+    /// Print every controller event and probe to stderr.
+    pub trace: bool,
 }
 
 /// Energy saved against each of the paper's baselines, in percent.
@@ -57,8 +59,11 @@ pub struct RunReport {
     pub decide_us_mean: f64,
     /// 99th percentile of one decision, microseconds.
     pub decide_us_p99: f64,
-    /// Slowest decision of the mission, microseconds.
+    /// Slowest decision of the mission, microseconds (includes any preemption by the OS).
     pub decide_us_max: f64,
+    /// Median cost of the decisions that end a probe and plan the next step, microseconds: the
+    /// controller's most expensive kind of tick.
+    pub decide_us_planning_median: f64,
 }
 
 /// The whole bench.
@@ -80,6 +85,7 @@ struct Mission {
     below_fraction: f64,
     changes_after_converge: u32,
     decide_ns: Vec<u64>,
+    planning_ns: Vec<u64>,
 }
 
 /// A bench failure: an unknown app, mostly.
@@ -108,6 +114,7 @@ fn controller_for(
 
 fn mission(opts: &BenchOptions, env: &Environment, app: &str, kind: ControllerKind) -> Result<Mission, BenchError> {
     let profile = &opts.profile;
+    let app_name = app;
     let app = profile.app(app)?.clone();
     let controller = controller_for(kind, profile, &app, env)?;
     let mut robot = SimRobot::new(profile.clone(), app, env.clone(), opts.seed, false);
@@ -123,6 +130,7 @@ fn mission(opts: &BenchOptions, env: &Environment, app: &str, kind: ControllerKi
     let (mut ticks, mut below, mut probes, mut searching) = (0u64, 0u64, 0u32, 0u64);
     let (mut converged_once, mut changes) = (false, 0u32);
     let mut decide_ns = Vec::new();
+    let mut planning_ns = Vec::new();
     while agent.plant().odometer().0 < length && ticks < max_ticks {
         let r = agent.step();
         ticks += 1;
@@ -130,8 +138,23 @@ fn mission(opts: &BenchOptions, env: &Environment, app: &str, kind: ControllerKi
         if agent.plant().truth().throughput < throughput_min - 1e-9 {
             below += 1;
         }
+        if opts.trace && !opts.controllers.contains(&kind) {
+            // Only the controllers asked for are traced.
+        } else if opts.trace {
+            let at = agent.plant().odometer().0;
+            for e in r.events().iter().filter(|e| !matches!(e, ControlEvent::InvalidReading { .. })) {
+                eprintln!("{kind} {}/{app_name} {at:8.2} m  {e:?}", env.name);
+            }
+            if let Some(p) = r.probe() {
+                eprintln!(
+                    "{kind} {}/{app_name} {at:8.2} m  probe {:?} j/m {:.3} thr {:.3} feasible {} accepted {}",
+                    env.name, p.cell, p.measurement.j_per_m.0, p.measurement.throughput, p.feasible, p.accepted
+                );
+            }
+        }
         if r.probe().is_some() {
             probes += 1;
+            planning_ns.push(r.decide_time.as_nanos() as u64);
         }
         if r.decision.phase == Phase::Searching || r.decision.phase == Phase::Starting {
             searching += 1;
@@ -154,6 +177,7 @@ fn mission(opts: &BenchOptions, env: &Environment, app: &str, kind: ControllerKi
         below_fraction: below as f64 / ticks.max(1) as f64,
         changes_after_converge: changes,
         decide_ns,
+        planning_ns,
     })
 }
 
@@ -188,6 +212,8 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
                 let saving = |b: ControllerKind| 100.0 * (1.0 - j / jpm(b));
                 let mut ns = m.decide_ns.clone();
                 ns.sort_unstable();
+                let mut planning = m.planning_ns.clone();
+                planning.sort_unstable();
                 runs.push(RunReport {
                     controller: k.as_str().to_owned(),
                     environment: env.name.clone(),
@@ -208,6 +234,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
                     decide_us_mean: ns.iter().sum::<u64>() as f64 / ns.len().max(1) as f64 / 1e3,
                     decide_us_p99: percentile(&ns, 0.99),
                     decide_us_max: percentile(&ns, 1.0),
+                    decide_us_planning_median: percentile(&planning, 0.5),
                 });
             }
         }
@@ -227,7 +254,18 @@ pub fn table(report: &BenchReport) -> String {
     let _ = writeln!(
         out,
         "{:<8} {:<17} {:<9} {:>8} {:>7} {:>7} {:>9} {:>7} {:>7} {:>7} {:>7} {:>7}",
-        "env", "app", "ctrl", "J/m", "xoracle", "probes", "search_s", "below%", "changes", "vs_hs%", "vs_as%", "vs_as*%"
+        "env",
+        "app",
+        "ctrl",
+        "J/m",
+        "xoracle",
+        "probes",
+        "search_s",
+        "below%",
+        "changes",
+        "vs_hs%",
+        "vs_as%",
+        "vs_as*%"
     );
     for r in &report.runs {
         let _ = writeln!(
@@ -247,21 +285,34 @@ pub fn table(report: &BenchReport) -> String {
             r.savings_vs.as_star
         );
     }
-    let mut by: Vec<(&str, f64, f64, f64, usize)> = Vec::new();
+    let mut by: Vec<(&str, f64, f64, f64, f64, usize)> = Vec::new();
     for r in &report.runs {
         match by.iter_mut().find(|(c, ..)| *c == r.controller) {
             Some(e) => {
                 e.1 += r.decide_us_mean;
                 e.2 = e.2.max(r.decide_us_p99);
-                e.3 = e.3.max(r.decide_us_max);
-                e.4 += 1;
+                e.3 = e.3.max(r.decide_us_planning_median);
+                e.4 = e.4.max(r.decide_us_max);
+                e.5 += 1;
             }
-            None => by.push((&r.controller, r.decide_us_mean, r.decide_us_p99, r.decide_us_max, 1)),
+            None => by.push((
+                &r.controller,
+                r.decide_us_mean,
+                r.decide_us_p99,
+                r.decide_us_planning_median,
+                r.decide_us_max,
+                1,
+            )),
         }
     }
-    let _ = writeln!(out, "decision cost (wall clock, this machine; the paper's unit takes 50 ms to find the optimum):");
-    for (c, mean, p99, max, n) in by {
-        let _ = writeln!(out, "  {c:<9} mean {:.2} us  p99 {:.2} us  max {:.2} us", mean / n as f64, p99, max);
+    let _ =
+        writeln!(out, "decision cost (wall clock, this machine; the paper's unit takes 50 ms to find the optimum):");
+    for (c, mean, p99, planning, max, n) in by {
+        let _ = writeln!(
+            out,
+            "  {c:<9} mean {:.2} us  p99 {p99:.2} us  planning tick median {planning:.2} us (worst run)  max {max:.1} us (includes preemption)",
+            mean / n as f64
+        );
     }
     out
 }

@@ -49,6 +49,9 @@ struct BenchArgs {
     /// Also write the report as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Print every controller event and probe of the chosen controllers to stderr.
+    #[arg(long)]
+    trace: bool,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -90,9 +93,7 @@ struct RunArgs {
 
 fn main() -> Result<()> {
     tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
         .with_writer(std::io::stderr)
         .init();
     match Cli::parse().command {
@@ -126,7 +127,15 @@ fn bench_command(args: BenchArgs) -> Result<()> {
     {
         bail!("--noise must be in [0, 0.5], got {n}");
     }
-    let opts = BenchOptions { profile, environments, apps, controllers, seed: args.seed, noise: args.noise };
+    let opts = BenchOptions {
+        profile,
+        environments,
+        apps,
+        controllers,
+        seed: args.seed,
+        noise: args.noise,
+        trace: args.trace,
+    };
     let report = bench::run(&opts)?;
     print!("{}", bench::table(&report));
     if let Some(path) = args.json {

@@ -114,7 +114,14 @@ impl<P: Plant> Agent<P> {
         self.target = decision.target;
         let before = self.applied;
         let actuation_error = self.actuate(&observation).err().map(|e| e.to_string());
-        TickReport { observation, decision, applied: self.applied, changed: self.applied != before, actuation_error, decide_time }
+        TickReport {
+            observation,
+            decision,
+            applied: self.applied,
+            changed: self.applied != before,
+            actuation_error,
+            decide_time,
+        }
     }
 
     /// Moves towards the target. Lowering both frequency and speed at once would leave the robot
@@ -133,7 +140,7 @@ impl<P: Plant> Agent<P> {
         if t.freq != self.applied.freq {
             let slowing = t.freq < self.applied.freq;
             let target_speed = self.plant.grid().speed(t).0;
-            let slow_enough = obs.speed.is_none_or(|v| !(v.0 > target_speed * 1.02));
+            let slow_enough = obs.speed.is_none_or(|v| v.0.is_nan() || v.0 <= target_speed * 1.02);
             if slowing && !slow_enough && self.deferred_for < MAX_DEFER {
                 self.deferred_for += self.tick;
                 return Ok(());
@@ -166,5 +173,64 @@ where
             }
             _ = tokio::signal::ctrl_c() => return,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::{ControllerKind, Decision, Phase};
+    use crate::plant::sim::{Profile, SimRobot, builtin_environments};
+
+    /// Goes to `first`, then after `switch_after` ticks to `second`.
+    struct Script {
+        first: Cell,
+        second: Cell,
+        switch_after: u32,
+        ticks: u32,
+    }
+
+    impl Controller for Script {
+        fn kind(&self) -> ControllerKind {
+            ControllerKind::Hs
+        }
+        fn initial(&self) -> Cell {
+            self.first
+        }
+        fn decide(&mut self, _: &Observation) -> Decision {
+            self.ticks += 1;
+            let target = if self.ticks > self.switch_after { self.second } else { self.first };
+            Decision::hold(target, Phase::Fixed)
+        }
+    }
+
+    fn agent(first: Cell, second: Cell) -> Agent<SimRobot> {
+        let p = Profile::tx2();
+        let app = p.app("corners").expect("app").clone();
+        let robot = SimRobot::new(p, app, builtin_environments()[0].clone(), 1, false);
+        let script = Script { first, second, switch_after: 20, ticks: 0 };
+        Agent::new(robot, Box::new(script), Duration::from_millis(100)).expect("applies")
+    }
+
+    #[test]
+    fn lowering_speed_and_frequency_together_slows_down_first() {
+        // At 0.4 m/s frequency 3 would lose events; at 0.2 m/s it keeps up.
+        let mut a = agent(Cell::new(11, 5), Cell::new(3, 2));
+        let mut order = Vec::new();
+        for _ in 0..40 {
+            let r = a.step();
+            if r.changed {
+                order.push(r.applied);
+            }
+            assert!(a.plant().truth().throughput >= 1.0, "no event lost on the way down: {r:?}");
+        }
+        assert_eq!(order, [Cell::new(11, 2), Cell::new(3, 2)]);
+    }
+
+    #[test]
+    fn raising_both_applies_both_at_once() {
+        let mut a = agent(Cell::new(6, 4), Cell::new(11, 8));
+        let changes: Vec<_> = (0..40).map(|_| a.step()).filter(|r| r.changed).map(|r| r.applied).collect();
+        assert_eq!(changes, [Cell::new(11, 8)]);
     }
 }

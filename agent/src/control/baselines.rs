@@ -95,7 +95,13 @@ mod tests {
         let grid = s.grid();
         let mut c = Ondemand::new(grid.clone());
         // (utilisation, throughput, expected frequency index)
-        let table = [(Some(0.95), Some(1.0), grid.max_freq()), (Some(0.0), Some(1.0), 0), (Some(0.5), Some(1.0), 6), (Some(0.1), Some(0.7), grid.max_freq()), (None, None, grid.max_freq())];
+        let table = [
+            (Some(0.95), Some(1.0), grid.max_freq()),
+            (Some(0.0), Some(1.0), 0),
+            (Some(0.5), Some(1.0), 6),
+            (Some(0.1), Some(0.7), grid.max_freq()),
+            (None, None, grid.max_freq()),
+        ];
         for (u, thr, want) in table {
             let obs = Observation { dt: TICK, utilisation: u, throughput: thr, ..Observation::default() };
             let d = c.decide(&obs);

@@ -30,7 +30,7 @@ impl CapacityModel {
     /// Learns from a measurement taken at frequency index `freq`.
     pub fn learn(&mut self, freq: usize, m: &Measurement) {
         let Some(EventsPerSecond(rate)) = m.event_rate else { return };
-        if !(rate > 0.0) {
+        if rate.is_nan() || rate <= 0.0 {
             return;
         }
         let f = self.freqs_hz[freq];

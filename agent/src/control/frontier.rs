@@ -64,7 +64,10 @@ impl Search {
 enum State {
     /// Waiting for a valid reading before the first search.
     Starting(Meter),
-    Measuring { cell: Cell, meter: Meter },
+    Measuring {
+        cell: Cell,
+        meter: Meter,
+    },
     Holding,
 }
 
@@ -105,11 +108,13 @@ impl EventDensity {
         self.last = Some(x);
     }
 
-    /// Re-estimates from the last ticks (after the scene changed).
-    fn refresh(&mut self) {
-        let n = self.seen.min(self.recent.len());
+    /// Re-estimates from the last `n` ticks (after the scene changed).
+    fn refresh(&mut self, n: usize) {
+        let n = self.seen.min(self.recent.len()).min(n);
         if n > 0 {
-            self.value = Some(self.recent[..n].iter().sum::<f64>() / n as f64);
+            let len = self.recent.len();
+            let sum: f64 = (1..=n).map(|k| self.recent[(self.seen - k) % len]).sum();
+            self.value = Some(sum / n as f64);
         }
     }
 
@@ -177,6 +182,11 @@ impl Frontier {
         }
     }
 
+    fn meter_for(&self, cell: Cell) -> Meter {
+        Meter::new(self.params.settle, self.params.measure)
+            .abort_below(self.params.throughput_min, self.grid.speed(cell).0)
+    }
+
     fn meter(&self) -> Meter {
         Meter::new(self.params.settle, self.params.measure)
     }
@@ -221,8 +231,11 @@ impl Frontier {
     }
 
     fn open_search(&mut self, trigger: Trigger, events: &mut Vec<ControlEvent>) {
-        if trigger != Trigger::Start {
-            self.density.refresh();
+        match trigger {
+            Trigger::Start => {}
+            // The lossy ticks that triggered are the only ones known to be on the new path.
+            Trigger::ThroughputLoss { .. } => self.density.refresh(LOSS_TICKS as usize),
+            _ => self.density.refresh(5),
         }
         events.push(ControlEvent::RetuneStarted { trigger });
         self.watch.rebase();
@@ -234,8 +247,15 @@ impl Frontier {
                 .min_by(|a, b| (a.entropy.0 - h.0).abs().total_cmp(&(b.entropy.0 - h.0).abs()))
                 .map(|m| (m.cell, m.j_per_m))
         });
-        self.search =
-            Some(Search { trigger, measured: Vec::new(), position: None, direction: None, warm, refined: false, probes: 0 });
+        self.search = Some(Search {
+            trigger,
+            measured: Vec::new(),
+            position: None,
+            direction: None,
+            warm,
+            refined: false,
+            probes: 0,
+        });
         self.phase = Phase::Searching;
     }
 
@@ -245,7 +265,7 @@ impl Frontier {
         let step = self.plan(&mut s, events);
         let cell = match step {
             Some(cell) => {
-                self.state = State::Measuring { cell, meter: self.meter() };
+                self.state = State::Measuring { cell, meter: self.meter_for(cell) };
                 cell
             }
             None => {

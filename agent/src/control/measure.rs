@@ -41,6 +41,7 @@ pub struct Meter {
     thr_min: f64,
     rate: (f64, u32),
     util: (f64, u32),
+    abort_below: Option<(f64, f64)>,
 }
 
 impl Meter {
@@ -49,10 +50,23 @@ impl Meter {
         Self { settle, window, thr_min: 1.0, ..Self::default() }
     }
 
-    /// Feeds one tick; returns the measurement when the window is full.
+    /// Ends the measurement at the first tick whose throughput is below `min` once the robot has
+    /// come down to `speed` (m/s): the configuration is infeasible, and every further tick on it
+    /// would lose events. Lossy ticks while the robot is still faster than the new speed say nothing
+    /// of the new configuration (the motors lag), so they do not abort.
+    pub fn abort_below(mut self, min: f64, speed: f64) -> Self {
+        self.abort_below = Some((min, speed));
+        self
+    }
+
+    /// Feeds one tick; returns the measurement when the window is full (or the probe was aborted).
     pub fn feed(&mut self, r: &Reading, dt: Duration) -> Option<Measurement> {
         self.elapsed += dt;
-        if self.elapsed <= self.settle {
+        let lossy = match (self.abort_below, r.throughput, r.speed) {
+            (Some((min, speed)), Some(t), Some(v)) => t < min - 1e-9 && self.elapsed > dt && v.0 <= speed * 1.02,
+            _ => false,
+        };
+        if self.elapsed <= self.settle && !lossy {
             return None;
         }
         let (Some(total), Some(v), Some(thr), Some(cpu), Some(motor)) =
@@ -60,6 +74,10 @@ impl Meter {
         else {
             return None;
         };
+        if lossy {
+            // Keep only this tick: it alone is known to be on the new configuration.
+            *self = Meter { settle: self.settle, window: self.window, thr_min: 1.0, ..Meter::default() };
+        }
         self.n += 1;
         self.measured += dt;
         self.power += total.0;
@@ -76,7 +94,7 @@ impl Meter {
             self.util.0 += u;
             self.util.1 += 1;
         }
-        (self.measured >= self.window).then(|| self.result())
+        (self.measured >= self.window || lossy).then(|| self.result())
     }
 
     fn result(&self) -> Measurement {
@@ -127,6 +145,20 @@ mod tests {
         assert!((out.j_per_m.0 - 8.0).abs() < 1e-9);
         assert!((out.throughput - 0.975).abs() < 1e-9);
         assert_eq!(out.throughput_min, 0.9);
+    }
+
+    #[test]
+    fn an_aborting_meter_stops_at_the_first_lossy_tick() {
+        let tick = Duration::from_millis(100);
+        let mut m = Meter::new(Duration::from_millis(500), Duration::from_millis(1000)).abort_below(1.0, 0.3);
+        // The first tick may still carry the previous configuration: ignored.
+        assert!(m.feed(&reading(1.0, 1.0, 0.3, 0.5), tick).is_none());
+        assert!(m.feed(&reading(1.0, 1.0, 0.3, 1.0), tick).is_none());
+        // Still decelerating towards 0.3 m/s: the loss is the old speed's.
+        assert!(m.feed(&reading(1.0, 1.0, 0.4, 0.7), tick).is_none());
+        let out = m.feed(&reading(2.0, 1.0, 0.3, 0.8), tick).expect("aborted");
+        assert_eq!(out.throughput, 0.8);
+        assert!((out.j_per_m.0 - 10.0).abs() < 1e-9);
     }
 
     #[test]

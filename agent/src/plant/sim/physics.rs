@@ -31,10 +31,12 @@ pub fn capacity(p: &Profile, app: &App, freq: usize) -> f64 {
 pub fn state(p: &Profile, app: &App, freq: usize, v: f64, events_per_metre: f64) -> State {
     let rate = events_per_metre * v.max(0.0);
     let cap = capacity(p, app, freq);
-    let (throughput, utilisation) = if rate <= 0.0 { (1.0, 0.0) } else { ((cap / rate).min(1.0), (rate / cap).min(1.0)) };
+    let (throughput, utilisation) =
+        if rate <= 0.0 { (1.0, 0.0) } else { ((cap / rate).min(1.0), (rate / cap).min(1.0)) };
     let volts = p.cpu.volts[freq];
     let f = p.grid.freqs[freq].hz();
-    let cpu_w = p.cpu.idle.0 + p.cpu.capacitance_f * volts * volts * f * utilisation + p.cpu.leakage_w_per_v3 * volts.powi(3);
+    let cpu_w =
+        p.cpu.idle.0 + p.cpu.capacitance_f * volts * volts * f * utilisation + p.cpu.leakage_w_per_v3 * volts.powi(3);
     let m = &p.motor;
     let motor_w = m.p0.0 + m.a * v + m.b * v * v;
     State { throughput, utilisation, event_rate: rate, cpu_w, motor_w, base_w: p.base_power.0 }

@@ -173,7 +173,11 @@ impl Check<'_> {
     }
 
     fn positive(&self, field: &str, v: f64) -> Result<f64, ProfileError> {
-        if v.is_finite() && v > 0.0 { Ok(v) } else { Err(self.fail(field, format!("must be a positive number, got {v}"))) }
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
+        } else {
+            Err(self.fail(field, format!("must be a positive number, got {v}")))
+        }
     }
 
     fn non_negative(&self, field: &str, v: f64) -> Result<f64, ProfileError> {
@@ -184,7 +188,7 @@ impl Check<'_> {
         if v.is_empty() {
             return Err(self.fail(field, "must not be empty"));
         }
-        if v.windows(2).any(|w| !(w[0] < w[1])) {
+        if v.windows(2).any(|w| w[0].partial_cmp(&w[1]) != Some(std::cmp::Ordering::Less)) {
             return Err(self.fail(field, "must be strictly increasing"));
         }
         Ok(())
@@ -208,8 +212,8 @@ impl Profile {
 
     /// Parses and validates profile TOML; `origin` names it in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Profile, ProfileError> {
-        let f: ProfileFile = toml::from_str(text)
-            .map_err(|e| ProfileError::Parse { origin: origin.to_owned(), source: Box::new(e) })?;
+        let f: ProfileFile =
+            toml::from_str(text).map_err(|e| ProfileError::Parse { origin: origin.to_owned(), source: Box::new(e) })?;
         let c = Check { origin };
         let n = f.cpu.freqs_khz.len();
         let freqs: Vec<f64> = f.cpu.freqs_khz.iter().map(|&k| f64::from(k)).collect();
@@ -218,7 +222,9 @@ impl Profile {
             return Err(c.fail("cpu.freqs_khz", "must be above 0"));
         }
         if f.cpu.volts.len() != n {
-            return Err(c.fail("cpu.volts", format!("needs one voltage per frequency ({n}), got {}", f.cpu.volts.len())));
+            return Err(
+                c.fail("cpu.volts", format!("needs one voltage per frequency ({n}), got {}", f.cpu.volts.len()))
+            );
         }
         for (i, &v) in f.cpu.volts.iter().enumerate() {
             c.positive(&format!("cpu.volts[{i}]"), v)?;
@@ -264,11 +270,7 @@ impl Profile {
                 b: c.non_negative("motor.b_w_per_mps2", f.motor.b_w_per_mps2)?,
                 lag_s: c.positive("motor.lag_s", f.motor.lag_s)?,
             },
-            apps: f
-                .apps
-                .into_iter()
-                .map(|a| App { name: a.name, cycles_per_event: a.cycles_per_event })
-                .collect(),
+            apps: f.apps.into_iter().map(|a| App { name: a.name, cycles_per_event: a.cycles_per_event }).collect(),
         })
     }
 

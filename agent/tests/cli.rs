@@ -1,0 +1,119 @@
+//! The `fleet-agent` command line: the bench's JSON shape and clear errors for bad input.
+
+use std::process::Command;
+
+fn agent_cmd() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_fleet-agent"))
+}
+
+#[test]
+fn bench_writes_the_documented_json() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let json = dir.path().join("bench.json");
+    let out = agent_cmd()
+        .args(["bench", "--environment", "low", "--app", "corners", "--controller", "frontier", "--json"])
+        .arg(&json)
+        .output()
+        .expect("runs");
+    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(table.contains("frontier"), "{table}");
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&json).expect("json written")).expect("valid json");
+    assert_eq!(v["profile"], "tx2");
+    let runs = v["runs"].as_array().expect("runs");
+    assert_eq!(runs.len(), 1, "only the controller asked for is reported: {v}");
+    let r = &runs[0];
+    for key in [
+        "controller",
+        "environment",
+        "app",
+        "energy_j",
+        "distance_m",
+        "j_per_m",
+        "ratio_to_oracle",
+        "probes",
+        "converge_s",
+        "below_throughput_fraction",
+        "config_changes_after_converge",
+    ] {
+        assert!(!r[key].is_null(), "{key} missing in {r}");
+    }
+    for key in ["hs", "as", "as-star"] {
+        assert!(r["savings_vs"][key].is_f64(), "savings_vs.{key} missing in {r}");
+    }
+    let e = r["energy_j"].as_f64().expect("number");
+    let d = r["distance_m"].as_f64().expect("number");
+    assert!((r["j_per_m"].as_f64().expect("number") - e / d).abs() < 1e-9);
+    assert!(d >= 100.0, "the whole path is driven: {d}");
+}
+
+#[test]
+fn bad_input_is_refused_with_a_message_naming_it() {
+    // (arguments, text the error must contain)
+    let table: [(&[&str], &str); 5] = [
+        (&["bench", "--controller", "fastest"], "controller must be one of"),
+        (&["bench", "--app", "slam"], "unknown app \"slam\""),
+        (&["bench", "--environment", "moon"], "unknown environment \"moon\""),
+        (&["bench", "--noise", "2"], "--noise must be in [0, 0.5]"),
+        (&["run", "--robot-id", "Robot_1"], "--robot-id must match"),
+    ];
+    for (args, expected) in table {
+        let out = agent_cmd().args(args).output().expect("runs");
+        assert!(!out.status.success(), "{args:?} must fail");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(expected), "{args:?}: {stderr}");
+    }
+}
+
+#[test]
+fn a_broken_profile_file_names_the_file_and_the_field() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("bad.toml");
+    let broken = include_str!("../profiles/tx2.toml").replace("idle_w = 0.25", "idle_w = -0.25");
+    std::fs::write(&path, broken).expect("write");
+    let out = agent_cmd().args(["bench", "--profile"]).arg(&path).output().expect("runs");
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("bad.toml") && stderr.contains("cpu.idle_w"), "{stderr}");
+}
+
+#[test]
+fn run_logs_what_the_controller_decides_and_why() {
+    use std::io::{BufRead, BufReader};
+    use std::sync::mpsc;
+    use std::time::Duration;
+    let mut child = agent_cmd()
+        .args(["run", "--robot-id", "r1", "--environment", "low", "--speedup", "50"])
+        .env("RUST_LOG", "info")
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawns");
+    let stderr = child.stderr.take().expect("piped");
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let mut seen = Vec::new();
+    let converged = loop {
+        match rx.recv_timeout(Duration::from_secs(30)) {
+            Ok(line) => {
+                let done = line.contains("Converged");
+                seen.push(line);
+                if done {
+                    break true;
+                }
+            }
+            Err(_) => break false,
+        }
+    };
+    let _ = child.kill();
+    let _ = child.wait();
+    let log = seen.join("\n");
+    assert!(converged, "no convergence logged within 30 s:\n{log}");
+    assert!(log.contains("RetuneStarted") && log.contains("probe"), "{log}");
+}
