@@ -5,7 +5,11 @@
 //! See `ARCHITECTURE.md` at the repository root for the code map and the invariants.
 
 pub mod bench;
+pub mod bus;
 pub mod control;
 pub mod plant;
 pub mod runtime;
+pub mod service;
+pub mod simrobot;
 pub mod units;
+pub mod wire;

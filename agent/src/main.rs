@@ -1,9 +1,11 @@
 //! `fleet-agent`: one robot's agent, and the controller benchmark.
 
 use agent::bench::{self, BenchOptions};
-use agent::control::{self, ControlEvent, ControlParams, ControllerKind};
-use agent::plant::sim::{self, Oracle, Profile, SimRobot};
-use agent::runtime::{self, Agent};
+use agent::bus::ZenohOptions;
+use agent::control::ControllerKind;
+use agent::plant::sim::{self, Profile};
+use agent::simrobot::{self, SimSetup};
+use agent::wire;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
@@ -89,6 +91,39 @@ struct RunArgs {
     /// Relative standard deviation of the simulated readings.
     #[arg(long)]
     noise: Option<f64>,
+    /// Telemetry period in milliseconds (100 to 60000).
+    #[arg(long, default_value_t = 1000, env = "FLEET_TELEMETRY_PERIOD_MS")]
+    telemetry_period_ms: u64,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+/// How to join the Zenoh network.
+#[derive(Debug, clap::Args)]
+struct ZenohArgs {
+    /// Zenoh endpoint to connect to, e.g. `tcp/192.168.1.10:7447` (repeatable).
+    #[arg(long, env = "FLEET_ZENOH_CONNECT", value_delimiter = ',')]
+    connect: Vec<String>,
+    /// Zenoh endpoint to listen on, e.g. `tcp/0.0.0.0:7448` (repeatable).
+    #[arg(long, env = "FLEET_ZENOH_LISTEN", value_delimiter = ',')]
+    listen: Vec<String>,
+    /// Zenoh json5 configuration file, passed through (routers, TLS, user/password auth).
+    #[arg(long, env = "FLEET_ZENOH_CONFIG")]
+    zenoh_config: Option<PathBuf>,
+    /// Discover peers by UDP multicast.
+    #[arg(long)]
+    multicast_scouting: bool,
+}
+
+impl ZenohArgs {
+    fn options(&self) -> ZenohOptions {
+        ZenohOptions {
+            connect: self.connect.clone(),
+            listen: self.listen.clone(),
+            config_file: self.zenoh_config.clone(),
+            multicast_scouting: self.multicast_scouting,
+        }
+    }
 }
 
 fn main() -> Result<()> {
@@ -145,59 +180,48 @@ fn bench_command(args: BenchArgs) -> Result<()> {
     Ok(())
 }
 
-fn valid_robot_id(id: &str) -> bool {
-    (1..=64).contains(&id.len()) && id.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-')
-}
-
 fn run_command(args: RunArgs) -> Result<()> {
-    if !valid_robot_id(&args.robot_id) {
+    if !wire::valid_robot_id(&args.robot_id) {
         bail!("--robot-id must match [a-z0-9-]{{1,64}}, got {:?}", args.robot_id);
     }
     if !(args.speedup.is_finite() && args.speedup > 0.0) {
         bail!("--speedup must be a positive number, got {}", args.speedup);
     }
-    let PlantKind::Sim = args.plant;
-    let profile = Profile::load(&args.profile).context("loading the profile")?;
-    let env = sim::load_environments(&args.environment)?.into_iter().next().context("the environment file is empty")?;
-    let app = profile.app(&args.app)?.clone();
-    let kind: ControllerKind = args.controller.parse()?;
-    let params = ControlParams::defaults(&profile.grid, kind);
-    let controller: Box<dyn control::Controller> = match kind {
-        ControllerKind::Oracle => Box::new(Oracle::new(&profile, &app, &env, params.throughput_min, true)),
-        _ => control::build(&params, &profile.grid).context("building the controller")?,
-    };
-    let tick = Duration::from_secs_f64(profile.tick_s);
-    let grid = profile.grid.clone();
-    let mut robot = SimRobot::new(profile, app, env, args.seed, true);
-    if let Some(n) = args.noise {
-        robot = robot.with_noise(n);
+    if !(100..=60_000).contains(&args.telemetry_period_ms) {
+        bail!("--telemetry-period-ms must be in [100, 60000], got {}", args.telemetry_period_ms);
     }
-    let mut agent = Agent::new(robot, controller, tick)?;
-    tracing::info!(robot = %args.robot_id, controller = %kind, "agent started");
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
-    rt.block_on(runtime::run_realtime(&mut agent, args.speedup, |r| {
-        for e in r.events() {
-            match e {
-                ControlEvent::InvalidReading { .. } => tracing::debug!(event = ?e, "reading dropped"),
-                _ => tracing::info!(event = ?e, "controller"),
+    let PlantKind::Sim = args.plant;
+    let setup = SimSetup {
+        robot: args.robot_id.clone(),
+        profile: args.profile,
+        environment: args.environment,
+        app: args.app,
+        controller: args.controller.parse()?,
+        seed: args.seed,
+        noise: args.noise,
+        period: Duration::from_millis(args.telemetry_period_ms),
+        speedup: args.speedup,
+    };
+    let zenoh = args.zenoh.options();
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    rt.block_on(async move {
+        let session = zenoh.open().await.context("joining the zenoh network")?;
+        let shutdown = async {
+            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending().await } } => {}
             }
-        }
-        if let Some(p) = r.probe() {
-            tracing::info!(
-                freq = %grid.freq(p.cell),
-                speed = %grid.speed(p.cell),
-                j_per_m = %p.measurement.j_per_m,
-                throughput = p.measurement.throughput,
-                feasible = p.feasible,
-                accepted = p.accepted,
-                "probe"
-            );
-        }
-        if let Some(err) = &r.actuation_error {
-            tracing::warn!(%err, "actuation refused");
-        }
-        true
-    }));
-    tracing::info!(robot = %args.robot_id, "agent stopped");
-    Ok(())
+        };
+        let summary = simrobot::run(&session, setup, shutdown).await.context("running the robot")?;
+        tracing::info!(
+            robot = %args.robot_id,
+            telemetry = summary.telemetry_sent,
+            energy_j = summary.energy_total_j,
+            distance_m = summary.distance_total_m,
+            "agent stopped"
+        );
+        session.close().await.map_err(|e| anyhow::anyhow!("closing the zenoh session: {e}"))?;
+        Ok(())
+    })
 }

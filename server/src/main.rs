@@ -1,15 +1,164 @@
-//! `fleet-server`: serves the fleet (the ingest, API and dashboard arrive in the next issues).
+//! `fleet-server`: serves the fleet; `demo` runs a whole simulated fleet in one command.
 
-use clap::Parser;
+use agent::bus::ZenohOptions;
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use server::bench::IngestBench;
+use server::ingest::IngestOptions;
+use server::serve::{self, ServeOptions};
+use std::net::SocketAddr;
+use std::path::PathBuf;
 
-/// The fleet-energy server.
+/// The fleet-energy server: Zenoh ingest into SQLite, REST API, dashboard.
 #[derive(Debug, Parser)]
 #[command(version = server::VERSION, about)]
-struct Cli {}
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
 
-fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt().init();
-    let _cli = Cli::parse();
-    tracing::info!("fleet-server {}: nothing to serve yet", server::VERSION);
-    Ok(())
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Serve the fleet: subscribe over Zenoh, store in SQLite, serve HTTP.
+    Serve(ServeArgs),
+    /// The server plus simulated robots on loopback Zenoh, in one command.
+    Demo(DemoArgs),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+#[derive(Debug, clap::Args)]
+struct ServeArgs {
+    /// SQLite database URL.
+    #[arg(long, env = "FLEET_DB", default_value = server::db::DEFAULT_URL)]
+    db: String,
+    /// HTTP address to bind.
+    #[arg(long, env = "FLEET_HTTP", default_value = "127.0.0.1:8080")]
+    http: SocketAddr,
+    /// Zenoh endpoint to connect to (repeatable).
+    #[arg(long, env = "FLEET_ZENOH_CONNECT", value_delimiter = ',')]
+    connect: Vec<String>,
+    /// Zenoh endpoint to listen on (repeatable).
+    #[arg(long, env = "FLEET_ZENOH_LISTEN", value_delimiter = ',')]
+    listen: Vec<String>,
+    /// Zenoh json5 configuration file, passed through (routers, TLS, user/password auth).
+    #[arg(long, env = "FLEET_ZENOH_CONFIG")]
+    zenoh_config: Option<PathBuf>,
+    /// Discover peers by UDP multicast.
+    #[arg(long)]
+    multicast_scouting: bool,
+    /// Messages the ingest queue holds before applying back-pressure.
+    #[arg(long, default_value_t = IngestOptions::default().queue_capacity)]
+    queue_capacity: usize,
+}
+
+impl ServeArgs {
+    fn options(&self) -> ServeOptions {
+        ServeOptions {
+            db_url: self.db.clone(),
+            http: self.http,
+            zenoh: ZenohOptions {
+                connect: self.connect.clone(),
+                listen: self.listen.clone(),
+                config_file: self.zenoh_config.clone(),
+                multicast_scouting: self.multicast_scouting,
+            },
+            ingest: IngestOptions { queue_capacity: self.queue_capacity, ..IngestOptions::default() },
+        }
+    }
+}
+
+#[derive(Debug, clap::Args)]
+struct DemoArgs {
+    /// Number of simulated robots.
+    #[arg(long, default_value_t = 3)]
+    robots: usize,
+    /// HTTP address to bind.
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    http: SocketAddr,
+    /// SQLite database URL.
+    #[arg(long, default_value = "sqlite://fleet-demo.db?mode=rwc")]
+    db: String,
+    /// Zenoh endpoint the server listens on; the robots (and yours) connect to it.
+    #[arg(long, default_value = "tcp/127.0.0.1:7447")]
+    listen: String,
+}
+
+#[derive(Debug, Subcommand)]
+enum BenchCommand {
+    /// N simulated publishers over loopback Zenoh into a fresh database.
+    Ingest(IngestArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct IngestArgs {
+    /// Number of simulated robots.
+    #[arg(long, default_value_t = 1000)]
+    robots: usize,
+    /// Telemetry rate per robot (Hz).
+    #[arg(long, default_value_t = 10.0)]
+    rate: f64,
+    /// Publishing time (s).
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// Zenoh sessions the publishers are spread over.
+    #[arg(long, default_value_t = 2)]
+    sessions: usize,
+    /// Also write the figures as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,zenoh=warn,zenoh_ext=warn,sqlx=warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    rt.block_on(async move {
+        match cli.command {
+            Command::Serve(args) => {
+                let running = serve::start(&args.options()).await.context("starting the server")?;
+                serve::signal().await;
+                running.stop().await;
+                Ok(())
+            }
+            Command::Demo(args) => {
+                if args.robots > 100 {
+                    bail!("--robots must be at most 100 for the demo, got {}", args.robots);
+                }
+                let opts = ServeOptions {
+                    db_url: args.db,
+                    http: args.http,
+                    zenoh: ZenohOptions { listen: vec![args.listen], ..ZenohOptions::default() },
+                    ingest: IngestOptions::default(),
+                };
+                server::demo::run(opts, server::demo::robots(args.robots)).await.context("running the demo")
+            }
+            Command::Bench(BenchCommand::Ingest(args)) => {
+                if args.robots == 0 || !(args.rate > 0.0) || !(args.seconds > 0.0) {
+                    bail!("--robots, --rate and --seconds must be positive");
+                }
+                let dir = tempfile::tempdir().context("creating a temporary directory")?;
+                let cfg = IngestBench {
+                    robots: args.robots,
+                    rate_hz: args.rate,
+                    seconds: args.seconds,
+                    publisher_sessions: args.sessions,
+                };
+                let report = server::bench::run(&cfg, dir.path()).await?;
+                let text = serde_json::to_string_pretty(&report)?;
+                println!("{text}");
+                if let Some(path) = args.json {
+                    std::fs::write(&path, &text).with_context(|| format!("writing {}", path.display()))?;
+                }
+                Ok(())
+            }
+        }
+    })
 }

@@ -234,7 +234,7 @@ impl Decision {
 }
 
 /// A run-time policy over the (frequency x motor level) grid.
-pub trait Controller: Send {
+pub trait Controller: Send + Sync {
     /// The controller's name as chosen on the command line.
     fn kind(&self) -> ControllerKind;
     /// The configuration to apply before the first observation.

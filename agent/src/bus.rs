@@ -1,0 +1,286 @@
+//! The only agent code that knows Zenoh: session set-up and one robot's link to the fleet.
+//!
+//! A robot publishes `fleet/<id>/telemetry` (advanced publisher: a cache of at least ten minutes of
+//! samples and sample-miss detection, so a server that restarts or reconnects recovers what it
+//! missed), `probe`, `event` and `info`, holds the liveliness token `fleet/<id>/alive`, and answers
+//! queries on `fleet/<id>/config` (a get returns the reported configuration; a get with a payload
+//! proposes a new one) and `fleet/<id>/info`.
+
+use crate::wire::{self, ConfigProposal, ConfigReply, ConfigWire, EventMsg, Info, ProbeMsg, SCHEMA_VERSION, Telemetry};
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::sync::{mpsc, oneshot};
+use zenoh::bytes::Encoding;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::Publisher;
+use zenoh::qos::CongestionControl;
+use zenoh::{Config, Session};
+use zenoh_ext::{AdvancedPublisher, AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
+
+/// A Zenoh failure, with what was being done.
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    /// The configuration was refused.
+    #[error("zenoh configuration: {0}")]
+    Config(String),
+    /// A Zenoh call failed.
+    #[error("zenoh: {what}: {reason}")]
+    Zenoh { what: String, reason: String },
+}
+
+fn zerr(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> BusError {
+    let what = what.into();
+    move |e| BusError::Zenoh { what, reason: e.to_string() }
+}
+
+/// How to join the Zenoh network. Shared by the agent and the server.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ZenohOptions {
+    /// Endpoints to connect to (`tcp/host:port`).
+    pub connect: Vec<String>,
+    /// Endpoints to listen on.
+    pub listen: Vec<String>,
+    /// A json5 Zenoh configuration file, passed through (routers, TLS, user/password auth).
+    pub config_file: Option<PathBuf>,
+    /// Whether to discover peers by UDP multicast (off unless asked: fleets name their routers).
+    pub multicast_scouting: bool,
+}
+
+impl ZenohOptions {
+    /// The Zenoh configuration: the file (if any), then the endpoints and scouting given here.
+    pub fn to_config(&self) -> Result<Config, BusError> {
+        let mut c = match &self.config_file {
+            Some(path) => {
+                Config::from_file(path).map_err(|e| BusError::Config(format!("cannot use {}: {e}", path.display())))?
+            }
+            None => Config::default(),
+        };
+        let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
+        let set = |c: &mut Config, key: &str, value: String| {
+            c.insert_json5(key, &value).map_err(|e| BusError::Config(format!("{key} = {value}: {e}")))
+        };
+        if !self.connect.is_empty() {
+            set(&mut c, "connect/endpoints", list(&self.connect))?;
+        }
+        if !self.listen.is_empty() {
+            set(&mut c, "listen/endpoints", list(&self.listen))?;
+        }
+        if self.config_file.is_none() || self.multicast_scouting {
+            set(&mut c, "scouting/multicast/enabled", self.multicast_scouting.to_string())?;
+        }
+        Ok(c)
+    }
+
+    /// Opens a session.
+    pub async fn open(&self) -> Result<Session, BusError> {
+        zenoh::open(self.to_config()?).await.map_err(zerr("opening the session"))
+    }
+}
+
+/// A configuration proposal handed to the control loop, with where to send the answer.
+#[derive(Debug)]
+pub struct ConfigRequest {
+    pub proposal: ConfigProposal,
+    pub reply: oneshot::Sender<ConfigReply>,
+}
+
+/// How long a configuration query waits for the control loop.
+pub const CONFIG_ANSWER_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Telemetry samples kept for late or returning subscribers.
+pub fn cache_samples(period: Duration) -> usize {
+    // Ten minutes at the configured period, and never fewer than 600.
+    ((600.0 / period.as_secs_f64().max(1e-3)).ceil() as usize).max(600)
+}
+
+/// One robot's publishers, token and queryables.
+pub struct RobotLink {
+    robot: String,
+    telemetry: AdvancedPublisher<'static>,
+    probe: Publisher<'static>,
+    event: Publisher<'static>,
+    info: Publisher<'static>,
+    info_msg: Arc<Mutex<Info>>,
+    reported: Arc<Mutex<ConfigWire>>,
+    _alive: LivelinessToken,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+}
+
+impl std::fmt::Debug for RobotLink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RobotLink").field("robot", &self.robot).finish()
+    }
+}
+
+impl RobotLink {
+    /// Declares everything for robot `info.robot` on `session`; configuration proposals go to `configs`.
+    pub async fn open(
+        session: &Session,
+        info: Info,
+        period: Duration,
+        configs: mpsc::Sender<ConfigRequest>,
+    ) -> Result<RobotLink, BusError> {
+        let robot = info.robot.clone();
+        let json = || Encoding::APPLICATION_JSON;
+        let telemetry = session
+            .declare_publisher(wire::key(&robot, "telemetry"))
+            .encoding(json())
+            .congestion_control(CongestionControl::Block)
+            .cache(CacheConfig::default().max_samples(cache_samples(period)))
+            .sample_miss_detection(MissDetectionConfig::default().heartbeat(period.max(Duration::from_millis(100))))
+            .publisher_detection()
+            .await
+            .map_err(zerr("declaring the telemetry publisher"))?;
+        let plain = |kind: &str| {
+            session
+                .declare_publisher(wire::key(&robot, kind))
+                .encoding(json())
+                .congestion_control(CongestionControl::Block)
+        };
+        let probe = plain("probe").await.map_err(zerr("declaring the probe publisher"))?;
+        let event = plain("event").await.map_err(zerr("declaring the event publisher"))?;
+        let info_pub = plain("info").await.map_err(zerr("declaring the info publisher"))?;
+        let alive = session
+            .liveliness()
+            .declare_token(wire::key(&robot, "alive"))
+            .await
+            .map_err(zerr("declaring the liveliness token"))?;
+        let reported = Arc::new(Mutex::new(info.config.clone()));
+        let info_msg = Arc::new(Mutex::new(info));
+
+        let config_q = session
+            .declare_queryable(wire::key(&robot, "config"))
+            .await
+            .map_err(zerr("declaring the config queryable"))?;
+        let reported_q = reported.clone();
+        let config_task = tokio::spawn(async move {
+            while let Ok(query) = config_q.recv_async().await {
+                let answer = match query.payload() {
+                    None => ConfigReply::Applied { schema: SCHEMA_VERSION, config: lock(&reported_q).clone() },
+                    Some(p) => match wire::decode::<ConfigProposal>(&p.to_bytes()) {
+                        Err(e) => ConfigReply::Rejected {
+                            schema: SCHEMA_VERSION,
+                            field: "payload".into(),
+                            reason: e.to_string(),
+                        },
+                        Ok(proposal) => ask(&configs, proposal).await,
+                    },
+                };
+                let key = query.key_expr().clone();
+                if let Err(e) = query.reply(key, wire::encode(&answer)).encoding(Encoding::APPLICATION_JSON).await {
+                    tracing::warn!(%e, "cannot answer a config query");
+                }
+            }
+        });
+        let info_q =
+            session.declare_queryable(wire::key(&robot, "info")).await.map_err(zerr("declaring the info queryable"))?;
+        let info_for_q = info_msg.clone();
+        let info_task = tokio::spawn(async move {
+            while let Ok(query) = info_q.recv_async().await {
+                let body = wire::encode(&*lock(&info_for_q));
+                let key = query.key_expr().clone();
+                if let Err(e) = query.reply(key, body).encoding(Encoding::APPLICATION_JSON).await {
+                    tracing::warn!(%e, "cannot answer an info query");
+                }
+            }
+        });
+        let link = RobotLink {
+            robot,
+            telemetry,
+            probe,
+            event,
+            info: info_pub,
+            info_msg,
+            reported,
+            _alive: alive,
+            tasks: vec![config_task, info_task],
+        };
+        link.publish_info().await?;
+        Ok(link)
+    }
+
+    /// The robot id.
+    pub fn robot(&self) -> &str {
+        &self.robot
+    }
+
+    /// Publishes one telemetry sample.
+    pub async fn publish_telemetry(&self, t: &Telemetry) -> Result<(), BusError> {
+        self.telemetry.put(wire::encode(t)).await.map_err(zerr("publishing telemetry"))
+    }
+
+    /// Publishes one probe.
+    pub async fn publish_probe(&self, p: &ProbeMsg) -> Result<(), BusError> {
+        self.probe.put(wire::encode(p)).await.map_err(zerr("publishing a probe"))
+    }
+
+    /// Publishes one event.
+    pub async fn publish_event(&self, e: &EventMsg) -> Result<(), BusError> {
+        self.event.put(wire::encode(e)).await.map_err(zerr("publishing an event"))
+    }
+
+    /// Publishes the robot's info (at start and whenever the configuration changes).
+    pub async fn publish_info(&self) -> Result<(), BusError> {
+        let body = wire::encode(&*lock(&self.info_msg));
+        self.info.put(body).await.map_err(zerr("publishing info"))
+    }
+
+    /// Records the configuration in force (answered to gets, carried in info).
+    pub fn set_reported(&self, config: ConfigWire) {
+        lock(&self.info_msg).config = config.clone();
+        *lock(&self.reported) = config;
+    }
+}
+
+impl Drop for RobotLink {
+    fn drop(&mut self) {
+        for t in &self.tasks {
+            t.abort();
+        }
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+async fn ask(configs: &mpsc::Sender<ConfigRequest>, proposal: ConfigProposal) -> ConfigReply {
+    let (tx, rx) = oneshot::channel();
+    let busy = || ConfigReply::Rejected {
+        schema: SCHEMA_VERSION,
+        field: "agent".into(),
+        reason: "the control loop did not answer in time; nothing changed".into(),
+    };
+    if configs.send(ConfigRequest { proposal, reply: tx }).await.is_err() {
+        return busy();
+    }
+    match tokio::time::timeout(CONFIG_ANSWER_TIMEOUT, rx).await {
+        Ok(Ok(reply)) => reply,
+        _ => busy(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_cache_holds_ten_minutes_at_any_period() {
+        assert_eq!(cache_samples(Duration::from_secs(1)), 600);
+        assert_eq!(cache_samples(Duration::from_millis(100)), 6000);
+        assert_eq!(cache_samples(Duration::from_secs(5)), 600);
+    }
+
+    #[test]
+    fn options_become_a_config_and_bad_endpoints_are_refused() {
+        let ok = ZenohOptions { listen: vec!["tcp/127.0.0.1:7447".into()], ..ZenohOptions::default() };
+        assert!(ok.to_config().is_ok());
+        let bad = ZenohOptions { connect: vec!["nonsense".into()], ..ZenohOptions::default() };
+        let err = bad.to_config().expect_err("bad endpoint").to_string();
+        assert!(err.contains("connect/endpoints"), "{err}");
+        let missing = ZenohOptions { config_file: Some("/nonexistent.json5".into()), ..ZenohOptions::default() };
+        let err = missing.to_config().expect_err("missing file").to_string();
+        assert!(err.contains("/nonexistent.json5"), "{err}");
+    }
+}

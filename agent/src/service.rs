@@ -1,0 +1,432 @@
+//! One robot online: the control loop of [`crate::runtime`] joined to the fleet through
+//! [`crate::bus`]. It aggregates ticks into telemetry periods, publishes probes and events as they
+//! happen, and applies configuration proposals between ticks (validated whole, or refused whole).
+
+use crate::bus::{BusError, ConfigRequest, RobotLink};
+use crate::control::{Cell, ControlEvent, ControlParams, Controller, Grid, Phase};
+use crate::plant::Plant;
+use crate::runtime::{Agent, TickReport};
+use crate::units::Metres;
+use crate::wire::{ConfigReply, ConfigWire, EventMsg, Info, ProbeMsg, SCHEMA_VERSION, Telemetry};
+use std::collections::HashMap;
+use std::future::Future;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use tokio::sync::mpsc;
+use zenoh::Session;
+
+/// Builds a controller for new parameters; `Err` names why it cannot (the controller field).
+pub type ControllerFactory = Box<dyn Fn(&ControlParams) -> Result<Box<dyn Controller>, String> + Send + Sync>;
+
+/// Who the robot is and how it reports.
+#[derive(Debug, Clone)]
+pub struct RobotSpec {
+    pub robot: String,
+    pub boot: String,
+    /// Telemetry period, in the robot's (possibly simulated) time.
+    pub period: Duration,
+    /// Wall-clock speed-up of the loop (1 on real hardware).
+    pub speedup: f64,
+    pub plant: String,
+    pub profile: String,
+    pub app: String,
+}
+
+impl RobotSpec {
+    /// A fresh boot id.
+    pub fn new_boot() -> String {
+        uuid::Uuid::new_v4().simple().to_string()
+    }
+}
+
+/// Unix time in milliseconds.
+pub fn now_ms() -> i64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_millis() as i64).unwrap_or(0)
+}
+
+/// Accumulates ticks into one telemetry period.
+#[derive(Debug, Clone, Default)]
+pub struct TelemetryWindow {
+    elapsed: Duration,
+    cpu: f64,
+    motor: f64,
+    base: f64,
+    speed: f64,
+    thr: f64,
+    thr_min: f64,
+    entropy: f64,
+    rate: f64,
+    n: u32,
+    energy: f64,
+    start_odometer: Option<Metres>,
+    end_odometer: Metres,
+}
+
+impl TelemetryWindow {
+    /// Adds one tick. Energy is the measured power times the tick; distance the odometry's.
+    pub fn add(&mut self, r: &TickReport) {
+        let o = &r.observation;
+        let secs = o.dt.as_secs_f64();
+        self.elapsed += o.dt;
+        let w = |x: Option<crate::units::Watts>| x.map(|w| w.0).filter(|v| v.is_finite() && *v >= 0.0).unwrap_or(0.0);
+        let (cpu, motor, base) = (w(o.cpu_power), w(o.motor_power), w(o.base_power));
+        if self.n == 0 {
+            self.thr_min = 1.0;
+        }
+        self.n += 1;
+        self.cpu += cpu;
+        self.motor += motor;
+        self.base += base;
+        self.speed += o.speed.map(|v| v.0).filter(|v| v.is_finite() && *v >= 0.0).unwrap_or(0.0);
+        let thr = o.throughput.filter(|t| (0.0..=1.0).contains(t)).unwrap_or(0.0);
+        self.thr += thr;
+        self.thr_min = self.thr_min.min(thr);
+        self.entropy += o.entropy.map(|b| b.0).filter(|v| v.is_finite() && *v >= 0.0).unwrap_or(0.0);
+        self.rate += o.event_rate.map(|r| r.0).filter(|v| v.is_finite() && *v >= 0.0).unwrap_or(0.0);
+        self.energy += (cpu + motor + base) * secs;
+        self.start_odometer.get_or_insert(o.odometer);
+        self.end_odometer = o.odometer;
+    }
+
+    /// Time covered so far.
+    pub fn elapsed(&self) -> Duration {
+        self.elapsed
+    }
+
+    /// Closes the period into (energy J, distance m, means), and starts the next one where this ended.
+    fn close(&mut self) -> Option<Closed> {
+        if self.n == 0 {
+            return None;
+        }
+        let n = f64::from(self.n);
+        let start = self.start_odometer.unwrap_or(self.end_odometer);
+        let closed = Closed {
+            cpu: self.cpu / n,
+            motor: self.motor / n,
+            base: self.base / n,
+            speed: self.speed / n,
+            thr: self.thr / n,
+            thr_min: self.thr_min,
+            entropy: self.entropy / n,
+            rate: self.rate / n,
+            energy: self.energy,
+            distance: (self.end_odometer.0 - start.0).max(0.0),
+        };
+        *self = TelemetryWindow { start_odometer: Some(self.end_odometer), ..TelemetryWindow::default() };
+        Some(closed)
+    }
+}
+
+struct Closed {
+    cpu: f64,
+    motor: f64,
+    base: f64,
+    speed: f64,
+    thr: f64,
+    thr_min: f64,
+    entropy: f64,
+    rate: f64,
+    energy: f64,
+    distance: f64,
+}
+
+/// What a robot did while online.
+#[derive(Debug, Clone, Default)]
+pub struct Summary {
+    pub telemetry_sent: u64,
+    pub energy_total_j: f64,
+    pub distance_total_m: f64,
+}
+
+/// The info message for a robot.
+pub fn info_for(spec: &RobotSpec, grid: &Grid, config: ConfigWire) -> Info {
+    Info {
+        schema: SCHEMA_VERSION,
+        robot: spec.robot.clone(),
+        boot: spec.boot.clone(),
+        t_ms: now_ms(),
+        agent_version: env!("CARGO_PKG_VERSION").to_owned(),
+        plant: spec.plant.clone(),
+        profile: spec.profile.clone(),
+        app: spec.app.clone(),
+        freqs_khz: grid.freqs.iter().map(|f| f.0).collect(),
+        speeds_mps: grid.speeds.iter().map(|s| s.0).collect(),
+        telemetry_period_ms: spec.period.as_millis() as u32,
+        config,
+    }
+}
+
+struct Online<P: Plant> {
+    agent: Agent<P>,
+    params: ControlParams,
+    factory: ControllerFactory,
+    spec: RobotSpec,
+    link: RobotLink,
+    window: TelemetryWindow,
+    seq: u64,
+    energy_total: f64,
+    distance_total: f64,
+    phase: Phase,
+    sensor_errors: HashMap<&'static str, Duration>,
+    clock: Duration,
+}
+
+/// Runs a robot online until `shutdown` resolves; the liveliness token goes when it returns.
+pub async fn run<P: Plant>(
+    session: &Session,
+    agent: Agent<P>,
+    params: ControlParams,
+    factory: ControllerFactory,
+    spec: RobotSpec,
+    shutdown: impl Future<Output = ()>,
+) -> Result<Summary, BusError> {
+    let grid = agent.plant().grid().clone();
+    let (tx, mut configs) = mpsc::channel::<ConfigRequest>(8);
+    let config = ConfigWire::from_params(&params, &grid);
+    let link = RobotLink::open(session, info_for(&spec, &grid, config), spec.period, tx).await?;
+    tracing::info!(robot = %spec.robot, boot = %spec.boot, "robot online");
+    let tick = agent.tick().div_f64(spec.speedup.max(1e-3));
+    let mut online = Online {
+        agent,
+        params,
+        factory,
+        spec,
+        link,
+        window: TelemetryWindow::default(),
+        seq: 0,
+        energy_total: 0.0,
+        distance_total: 0.0,
+        phase: Phase::Starting,
+        sensor_errors: HashMap::new(),
+        clock: Duration::ZERO,
+    };
+    let mut interval = tokio::time::interval(tick);
+    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    tokio::pin!(shutdown);
+    loop {
+        tokio::select! {
+            _ = &mut shutdown => break,
+            Some(req) = configs.recv() => online.configure(req).await,
+            _ = interval.tick() => online.tick().await,
+        }
+    }
+    online.flush().await;
+    Ok(Summary {
+        telemetry_sent: online.seq,
+        energy_total_j: online.energy_total,
+        distance_total_m: online.distance_total,
+    })
+}
+
+impl<P: Plant> Online<P> {
+    fn event(&self, kind: &str, detail: String) -> EventMsg {
+        EventMsg {
+            schema: SCHEMA_VERSION,
+            robot: self.spec.robot.clone(),
+            boot: self.spec.boot.clone(),
+            t_ms: now_ms(),
+            kind: kind.to_owned(),
+            detail,
+        }
+    }
+
+    async fn send_event(&self, e: EventMsg) {
+        tracing::info!(robot = %e.robot, kind = %e.kind, detail = %e.detail, "event");
+        if let Err(err) = self.link.publish_event(&e).await {
+            tracing::warn!(%err, "event not published");
+        }
+    }
+
+    fn describe(&self, c: Cell) -> String {
+        let g = self.agent.plant().grid();
+        format!("{} kHz, {} m/s", g.freq(c).0, g.speed(c).0)
+    }
+
+    async fn tick(&mut self) {
+        let r = self.agent.step();
+        self.clock += r.observation.dt;
+        self.phase = r.decision.phase;
+        self.window.add(&r);
+        for e in r.events() {
+            let msg = match e {
+                ControlEvent::RetuneStarted { trigger } => Some(("retune_started", format!("{trigger:?}"))),
+                ControlEvent::Converged { cell, j_per_m, probes } => Some((
+                    "converged",
+                    format!("{} at {:.3} J/m after {probes} probes", self.describe(*cell), j_per_m.0),
+                )),
+                ControlEvent::SafetyFallback { trigger } => Some(("safety_fallback", format!("{trigger:?}"))),
+                ControlEvent::SkippedInfeasible { cell } => {
+                    Some(("skipped_infeasible", format!("{} predicted to lose events", self.describe(*cell))))
+                }
+                ControlEvent::InvalidReading { field } => {
+                    // At most one report per field every ten seconds.
+                    let last = self.sensor_errors.get(field).copied();
+                    if last.is_none_or(|t| self.clock.saturating_sub(t) >= Duration::from_secs(10)) {
+                        self.sensor_errors.insert(field, self.clock);
+                        Some(("sensor_error", format!("{field} gave no valid reading")))
+                    } else {
+                        None
+                    }
+                }
+            };
+            if let Some((kind, detail)) = msg {
+                self.send_event(self.event(kind, detail)).await;
+            }
+        }
+        if let Some(err) = &r.actuation_error {
+            self.send_event(self.event("actuation_error", err.clone())).await;
+        }
+        if let Some(p) = r.probe() {
+            let g = self.agent.plant().grid();
+            let msg = ProbeMsg {
+                schema: SCHEMA_VERSION,
+                robot: self.spec.robot.clone(),
+                boot: self.spec.boot.clone(),
+                t_ms: now_ms(),
+                app: self.spec.app.clone(),
+                freq_khz: g.freq(p.cell).0,
+                speed_mps: g.speed(p.cell).0,
+                entropy_bits: r.observation.entropy.map(|b| b.0).filter(|v| v.is_finite() && *v >= 0.0).unwrap_or(0.0),
+                j_per_m: if p.measurement.j_per_m.0.is_finite() { p.measurement.j_per_m.0 } else { 0.0 },
+                throughput: p.measurement.throughput.clamp(0.0, 1.0),
+                feasible: p.feasible,
+                accepted: p.accepted,
+            };
+            if let Err(err) = self.link.publish_probe(&msg).await {
+                tracing::warn!(%err, "probe not published");
+            }
+        }
+        if self.window.elapsed() >= self.spec.period {
+            self.publish_telemetry().await;
+        }
+    }
+
+    async fn publish_telemetry(&mut self) {
+        let Some(c) = self.window.close() else { return };
+        self.energy_total += c.energy;
+        self.distance_total += c.distance;
+        let g = self.agent.plant().grid();
+        let cell = self.agent.applied();
+        let t = Telemetry {
+            schema: SCHEMA_VERSION,
+            robot: self.spec.robot.clone(),
+            boot: self.spec.boot.clone(),
+            seq: self.seq,
+            t_ms: now_ms(),
+            period_ms: self.spec.period.as_millis().max(1) as u32,
+            freq_khz: g.freq(cell).0,
+            speed_target_mps: g.speed(cell).0,
+            cpu_w: c.cpu,
+            motor_w: c.motor,
+            base_w: c.base,
+            speed_mps: c.speed,
+            throughput_mean: c.thr.clamp(0.0, 1.0),
+            throughput_min: c.thr_min.clamp(0.0, 1.0),
+            entropy_bits: c.entropy,
+            event_rate: c.rate,
+            controller: self.params.controller.as_str().to_owned(),
+            phase: self.phase.as_str().to_owned(),
+            energy_j: c.energy,
+            distance_m: c.distance,
+            energy_total_j: self.energy_total,
+            distance_total_m: self.distance_total,
+        };
+        match self.link.publish_telemetry(&t).await {
+            Ok(()) => self.seq += 1,
+            Err(err) => tracing::warn!(%err, seq = t.seq, "telemetry not published"),
+        }
+    }
+
+    async fn configure(&mut self, req: ConfigRequest) {
+        let grid = self.agent.plant().grid().clone();
+        let actor = req.proposal.actor.clone().unwrap_or_else(|| "unknown".into());
+        let outcome =
+            self.params.with(&req.proposal.to_input(), &grid).map_err(|e| ConfigReply::rejected(&e)).and_then(|next| {
+                let controller = (self.factory)(&next).map_err(|reason| ConfigReply::Rejected {
+                    schema: SCHEMA_VERSION,
+                    field: "controller".into(),
+                    reason,
+                })?;
+                Ok((next, controller))
+            });
+        let reply = match outcome {
+            Err(rejected) => rejected,
+            Ok((next, controller)) => match self.agent.replace_controller(controller) {
+                Err(e) => ConfigReply::Rejected {
+                    schema: SCHEMA_VERSION,
+                    field: "plant".into(),
+                    reason: format!("the robot refused the safe values: {e}"),
+                },
+                Ok(()) => {
+                    self.params = next;
+                    let config = ConfigWire::from_params(&self.params, &grid);
+                    self.link.set_reported(config.clone());
+                    if let Err(err) = self.link.publish_info().await {
+                        tracing::warn!(%err, "info not published");
+                    }
+                    ConfigReply::Applied { schema: SCHEMA_VERSION, config }
+                }
+            },
+        };
+        let (kind, detail) = match &reply {
+            ConfigReply::Applied { config, .. } => {
+                ("config_applied", format!("by {actor}: {}", serde_json::to_string(config).unwrap_or_default()))
+            }
+            ConfigReply::Rejected { field, reason, .. } => {
+                ("config_rejected", format!("by {actor}: {field}: {reason}"))
+            }
+        };
+        self.send_event(self.event(kind, detail)).await;
+        let _ = req.reply.send(reply);
+    }
+
+    async fn flush(&mut self) {
+        if self.window.elapsed() > Duration::ZERO {
+            self.publish_telemetry().await;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::{Decision, Observation};
+    use crate::units::{MetresPerSecond, Watts};
+
+    fn report(p: f64, v: f64, thr: f64, odometer: f64) -> TickReport {
+        TickReport {
+            observation: Observation {
+                dt: Duration::from_millis(100),
+                cpu_power: Some(Watts(p)),
+                motor_power: Some(Watts(p)),
+                base_power: None,
+                speed: Some(MetresPerSecond(v)),
+                throughput: Some(thr),
+                odometer: Metres(odometer),
+                ..Observation::default()
+            },
+            decision: Decision::hold(Cell::new(0, 0), Phase::Converged),
+            applied: Cell::new(0, 0),
+            changed: false,
+            actuation_error: None,
+            decide_time: Duration::ZERO,
+        }
+    }
+
+    #[test]
+    fn a_window_sums_energy_and_distance_and_averages_the_rest() {
+        let mut w = TelemetryWindow::default();
+        w.add(&report(1.0, 0.5, 1.0, 10.0));
+        w.add(&report(3.0, 0.7, 0.5, 10.06));
+        assert_eq!(w.elapsed(), Duration::from_millis(200));
+        let c = w.close().expect("two ticks");
+        assert!((c.energy - (2.0 * 0.1 + 6.0 * 0.1)).abs() < 1e-9);
+        assert!((c.distance - 0.06).abs() < 1e-9);
+        assert!((c.cpu - 2.0).abs() < 1e-9);
+        assert_eq!(c.thr_min, 0.5);
+        // The next period starts where this one ended.
+        w.add(&report(1.0, 0.5, 1.0, 10.11));
+        let c = w.close().expect("one tick");
+        assert!((c.distance - 0.05).abs() < 1e-9);
+        assert!(w.close().is_none());
+    }
+}

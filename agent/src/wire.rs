@@ -1,0 +1,465 @@
+//! What crosses the network: versioned JSON messages on the `fleet/<robot>/...` keys.
+//!
+//! Every message carries `schema`; a reader refuses a version it does not know. Only this module
+//! defines wire types (domain types do not derive `Serialize`), and its validation is the one both
+//! ends use, so a message the agent publishes is by construction one the server accepts.
+
+use crate::control::{ControlParams, Grid, ParamError, ParamsInput, PinnedInput};
+use serde::{Deserialize, Serialize};
+
+/// The schema version of every message defined here.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// Key of one robot's message kind: `fleet/<robot>/<kind>`.
+pub fn key(robot: &str, kind: &str) -> String {
+    format!("fleet/{robot}/{kind}")
+}
+
+/// Whether `id` is a valid robot id: `[a-z0-9-]{1,64}`.
+pub fn valid_robot_id(id: &str) -> bool {
+    (1..=64).contains(&id.len()) && id.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-')
+}
+
+/// The robot id in a `fleet/<robot>/<kind>` key, if the key has that shape.
+pub fn robot_of_key<'a>(key: &'a str, kind: &str) -> Option<&'a str> {
+    let rest = key.strip_prefix("fleet/")?;
+    let (robot, k) = rest.split_once('/')?;
+    (k == kind).then_some(robot)
+}
+
+/// A message that must not be stored.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WireError {
+    /// Not JSON, or not the message's shape.
+    #[error("malformed payload: {0}")]
+    Malformed(String),
+    /// A schema version this build does not know.
+    #[error("unknown schema version {found} (this build speaks {SCHEMA_VERSION})")]
+    Schema { found: u32 },
+    /// The robot id inside differs from the one in the key, or is not a valid id.
+    #[error("robot id {inside:?} does not match the key's {in_key:?}")]
+    RobotMismatch { inside: String, in_key: String },
+    /// A value outside its physical range.
+    #[error("{field} {problem}")]
+    Invalid { field: &'static str, problem: String },
+}
+
+/// Parses a message of type `T` and checks its schema version.
+pub fn decode<T: for<'de> Deserialize<'de> + Versioned>(bytes: &[u8]) -> Result<T, WireError> {
+    #[derive(Deserialize)]
+    struct Header {
+        schema: u32,
+    }
+    let header: Header = serde_json::from_slice(bytes).map_err(|e| WireError::Malformed(e.to_string()))?;
+    if header.schema != SCHEMA_VERSION {
+        return Err(WireError::Schema { found: header.schema });
+    }
+    serde_json::from_slice(bytes).map_err(|e| WireError::Malformed(e.to_string()))
+}
+
+/// Serialises a message (infallible for these types: no maps with non-string keys, no NaN allowed
+/// through validation).
+pub fn encode<T: Serialize>(msg: &T) -> Vec<u8> {
+    serde_json::to_vec(msg).unwrap_or_default()
+}
+
+/// A message type with a schema version.
+pub trait Versioned {}
+
+fn finite(field: &'static str, v: f64) -> Result<f64, WireError> {
+    if v.is_finite() { Ok(v) } else { Err(WireError::Invalid { field, problem: format!("must be finite, got {v}") }) }
+}
+
+fn non_negative(field: &'static str, v: f64) -> Result<f64, WireError> {
+    finite(field, v)?;
+    if v >= 0.0 { Ok(v) } else { Err(WireError::Invalid { field, problem: format!("must be >= 0, got {v}") }) }
+}
+
+fn fraction(field: &'static str, v: f64) -> Result<f64, WireError> {
+    finite(field, v)?;
+    if (0.0..=1.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(WireError::Invalid { field, problem: format!("must be in [0, 1], got {v}") })
+    }
+}
+
+fn same_robot(inside: &str, in_key: &str) -> Result<(), WireError> {
+    if inside == in_key && valid_robot_id(inside) {
+        Ok(())
+    } else {
+        Err(WireError::RobotMismatch { inside: inside.to_owned(), in_key: in_key.to_owned() })
+    }
+}
+
+/// One telemetry period of one robot (`fleet/<robot>/telemetry`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Telemetry {
+    pub schema: u32,
+    pub robot: String,
+    /// A new id every time the agent starts, so sequence numbers restart safely.
+    pub boot: String,
+    /// Starts at 0 for each boot, +1 per period.
+    pub seq: u64,
+    /// End of the period, Unix milliseconds.
+    pub t_ms: i64,
+    pub period_ms: u32,
+    /// Configuration in force at the end of the period.
+    pub freq_khz: u32,
+    pub speed_target_mps: f64,
+    pub cpu_w: f64,
+    pub motor_w: f64,
+    /// Board power besides CPU and motors, where measured (0 otherwise).
+    pub base_w: f64,
+    pub speed_mps: f64,
+    pub throughput_mean: f64,
+    pub throughput_min: f64,
+    pub entropy_bits: f64,
+    pub event_rate: f64,
+    pub controller: String,
+    pub phase: String,
+    /// Energy and distance of this period.
+    pub energy_j: f64,
+    pub distance_m: f64,
+    /// Running totals since boot, so totals survive a lost sample.
+    pub energy_total_j: f64,
+    pub distance_total_m: f64,
+}
+
+impl Versioned for Telemetry {}
+
+impl Telemetry {
+    /// Checks every value; `key_robot` is the robot id taken from the key it arrived on.
+    pub fn validate(&self, key_robot: &str) -> Result<(), WireError> {
+        same_robot(&self.robot, key_robot)?;
+        if self.boot.is_empty() || self.boot.len() > 64 {
+            return Err(WireError::Invalid { field: "boot", problem: "must be 1 to 64 characters".into() });
+        }
+        for (field, v) in [
+            ("cpu_w", self.cpu_w),
+            ("motor_w", self.motor_w),
+            ("base_w", self.base_w),
+            ("speed_mps", self.speed_mps),
+            ("speed_target_mps", self.speed_target_mps),
+            ("entropy_bits", self.entropy_bits),
+            ("event_rate", self.event_rate),
+            ("energy_j", self.energy_j),
+            ("distance_m", self.distance_m),
+            ("energy_total_j", self.energy_total_j),
+            ("distance_total_m", self.distance_total_m),
+        ] {
+            non_negative(field, v)?;
+        }
+        fraction("throughput_mean", self.throughput_mean)?;
+        fraction("throughput_min", self.throughput_min)?;
+        if self.period_ms == 0 {
+            return Err(WireError::Invalid { field: "period_ms", problem: "must be above 0".into() });
+        }
+        Ok(())
+    }
+}
+
+/// One configuration measured during a search (`fleet/<robot>/probe`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ProbeMsg {
+    pub schema: u32,
+    pub robot: String,
+    pub boot: String,
+    pub t_ms: i64,
+    pub app: String,
+    pub freq_khz: u32,
+    pub speed_mps: f64,
+    pub entropy_bits: f64,
+    pub j_per_m: f64,
+    pub throughput: f64,
+    pub feasible: bool,
+    pub accepted: bool,
+}
+
+impl Versioned for ProbeMsg {}
+
+impl ProbeMsg {
+    /// Checks every value against the key's robot id.
+    pub fn validate(&self, key_robot: &str) -> Result<(), WireError> {
+        same_robot(&self.robot, key_robot)?;
+        non_negative("speed_mps", self.speed_mps)?;
+        non_negative("entropy_bits", self.entropy_bits)?;
+        non_negative("j_per_m", self.j_per_m)?;
+        fraction("throughput", self.throughput)?;
+        Ok(())
+    }
+}
+
+/// A controller or agent event (`fleet/<robot>/event`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EventMsg {
+    pub schema: u32,
+    pub robot: String,
+    pub boot: String,
+    pub t_ms: i64,
+    /// `retune_started`, `converged`, `safety_fallback`, `config_applied`, `config_rejected`,
+    /// `sensor_error`, `skipped_infeasible`, `actuation_error`.
+    pub kind: String,
+    /// Human-readable detail.
+    pub detail: String,
+}
+
+impl Versioned for EventMsg {}
+
+impl EventMsg {
+    /// Checks the robot id and the kind.
+    pub fn validate(&self, key_robot: &str) -> Result<(), WireError> {
+        same_robot(&self.robot, key_robot)?;
+        if self.kind.is_empty() || self.kind.len() > 64 {
+            return Err(WireError::Invalid { field: "kind", problem: "must be 1 to 64 characters".into() });
+        }
+        Ok(())
+    }
+}
+
+/// The configuration a robot reports: thresholds, safe values, controller, pin.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConfigWire {
+    pub controller: String,
+    pub entropy_threshold: f64,
+    pub energy_threshold: f64,
+    pub settle_ms: u64,
+    pub measure_ms: u64,
+    pub grace_ms: u64,
+    pub throughput_min: f64,
+    pub safe_freq_khz: u32,
+    pub safe_speed_mps: f64,
+    pub pinned: Option<PinnedWire>,
+}
+
+/// A pinned configuration on the wire.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PinnedWire {
+    pub freq_khz: u32,
+    pub speed_mps: f64,
+}
+
+impl ConfigWire {
+    /// The wire form of validated parameters.
+    pub fn from_params(p: &ControlParams, grid: &Grid) -> Self {
+        Self {
+            controller: p.controller.as_str().to_owned(),
+            entropy_threshold: p.entropy_threshold.0,
+            energy_threshold: p.energy_threshold.0,
+            settle_ms: p.settle.as_millis() as u64,
+            measure_ms: p.measure.as_millis() as u64,
+            grace_ms: p.grace.as_millis() as u64,
+            throughput_min: p.throughput_min,
+            safe_freq_khz: grid.freq(p.safe).0,
+            safe_speed_mps: grid.speed(p.safe).0,
+            pinned: p.pinned.map(|c| PinnedWire { freq_khz: grid.freq(c).0, speed_mps: grid.speed(c).0 }),
+        }
+    }
+}
+
+/// A proposed change: every field optional; `pinned: null` removes a pin. Unknown fields are refused.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConfigProposal {
+    pub schema: u32,
+    /// Who asks (recorded in the agent's event).
+    #[serde(default)]
+    pub actor: Option<String>,
+    #[serde(default)]
+    pub controller: Option<String>,
+    #[serde(default)]
+    pub entropy_threshold: Option<f64>,
+    #[serde(default)]
+    pub energy_threshold: Option<f64>,
+    #[serde(default)]
+    pub settle_ms: Option<u64>,
+    #[serde(default)]
+    pub measure_ms: Option<u64>,
+    #[serde(default)]
+    pub grace_ms: Option<u64>,
+    #[serde(default)]
+    pub throughput_min: Option<f64>,
+    #[serde(default)]
+    pub safe_freq_khz: Option<u32>,
+    #[serde(default)]
+    pub safe_speed_mps: Option<f64>,
+    /// Absent: unchanged; `null`: unpin; a value: pin.
+    #[serde(default, with = "double_option")]
+    pub pinned: Option<Option<PinnedWire>>,
+}
+
+impl Versioned for ConfigProposal {}
+
+impl ConfigProposal {
+    /// The proposal as controller input.
+    pub fn to_input(&self) -> ParamsInput {
+        ParamsInput {
+            controller: self.controller.clone(),
+            entropy_threshold: self.entropy_threshold,
+            energy_threshold: self.energy_threshold,
+            settle_ms: self.settle_ms,
+            measure_ms: self.measure_ms,
+            grace_ms: self.grace_ms,
+            throughput_min: self.throughput_min,
+            safe_freq_khz: self.safe_freq_khz,
+            safe_speed_mps: self.safe_speed_mps,
+            pinned: self.pinned.map(|p| p.map(|p| PinnedInput { freq_khz: p.freq_khz, speed_mps: p.speed_mps })),
+        }
+    }
+}
+
+mod double_option {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer, T: Serialize>(v: &Option<Option<T>>, s: S) -> Result<S::Ok, S::Error> {
+        match v {
+            None => s.serialize_none(),
+            Some(inner) => inner.serialize(s),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>, T: Deserialize<'de>>(d: D) -> Result<Option<Option<T>>, D::Error> {
+        Option::<T>::deserialize(d).map(Some)
+    }
+}
+
+/// The agent's answer to a configuration query.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "outcome", rename_all = "snake_case")]
+pub enum ConfigReply {
+    /// The reported configuration (a get without payload, or after an applied proposal).
+    Applied { schema: u32, config: ConfigWire },
+    /// Nothing changed.
+    Rejected { schema: u32, field: String, reason: String },
+}
+
+impl Versioned for ConfigReply {}
+
+impl ConfigReply {
+    /// A rejection from a parameter error.
+    pub fn rejected(e: &ParamError) -> Self {
+        ConfigReply::Rejected { schema: SCHEMA_VERSION, field: e.field().to_owned(), reason: e.to_string() }
+    }
+}
+
+/// A robot's hardware profile and versions (`fleet/<robot>/info`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Info {
+    pub schema: u32,
+    pub robot: String,
+    pub boot: String,
+    pub t_ms: i64,
+    pub agent_version: String,
+    pub plant: String,
+    pub profile: String,
+    pub app: String,
+    pub freqs_khz: Vec<u32>,
+    pub speeds_mps: Vec<f64>,
+    pub telemetry_period_ms: u32,
+    pub config: ConfigWire,
+}
+
+impl Versioned for Info {}
+
+impl Info {
+    /// Checks the robot id and the grid.
+    pub fn validate(&self, key_robot: &str) -> Result<(), WireError> {
+        same_robot(&self.robot, key_robot)?;
+        if self.freqs_khz.is_empty() || self.speeds_mps.is_empty() {
+            return Err(WireError::Invalid { field: "freqs_khz", problem: "the grid must not be empty".into() });
+        }
+        for &s in &self.speeds_mps {
+            non_negative("speeds_mps", s)?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) fn telemetry(robot: &str) -> Telemetry {
+        Telemetry {
+            schema: SCHEMA_VERSION,
+            robot: robot.into(),
+            boot: "b1".into(),
+            seq: 0,
+            t_ms: 1,
+            period_ms: 1000,
+            freq_khz: 345_600,
+            speed_target_mps: 0.5,
+            cpu_w: 1.0,
+            motor_w: 2.0,
+            base_w: 0.5,
+            speed_mps: 0.5,
+            throughput_mean: 1.0,
+            throughput_min: 1.0,
+            entropy_bits: 6.5,
+            event_rate: 1e5,
+            controller: "frontier".into(),
+            phase: "converged".into(),
+            energy_j: 3.5,
+            distance_m: 0.5,
+            energy_total_j: 3.5,
+            distance_total_m: 0.5,
+        }
+    }
+
+    #[test]
+    fn telemetry_round_trips_and_bad_values_are_named() {
+        let t = telemetry("r1");
+        let bytes = encode(&t);
+        assert_eq!(decode::<Telemetry>(&bytes), Ok(t.clone()));
+        assert_eq!(t.validate("r1"), Ok(()));
+        // (edit, error text)
+        let cases: Vec<(Box<dyn Fn(&mut Telemetry)>, &str)> = vec![
+            (Box::new(|t| t.cpu_w = -1.0), "cpu_w must be >= 0"),
+            (Box::new(|t| t.throughput_mean = 1.5), "throughput_mean must be in [0, 1]"),
+            (Box::new(|t| t.throughput_min = -0.1), "throughput_min must be in [0, 1]"),
+            (Box::new(|t| t.robot = "r2".into()), "does not match"),
+            (Box::new(|t| t.motor_w = f64::INFINITY), "motor_w must be finite"),
+        ];
+        for (edit, text) in cases {
+            let mut bad = telemetry("r1");
+            edit(&mut bad);
+            let err = bad.validate("r1").expect_err(text).to_string();
+            assert!(err.contains(text), "{err}");
+        }
+    }
+
+    #[test]
+    fn malformed_and_unknown_versions_are_refused() {
+        assert!(matches!(decode::<Telemetry>(b"not json"), Err(WireError::Malformed(_))));
+        let mut v = serde_json::to_value(telemetry("r1")).expect("json");
+        v["schema"] = 99.into();
+        assert_eq!(decode::<Telemetry>(v.to_string().as_bytes()), Err(WireError::Schema { found: 99 }));
+        // NaN is not JSON: a NaN power arrives as null or as text, and is malformed.
+        let text = encode(&telemetry("r1"));
+        let nan = String::from_utf8(text).expect("utf-8").replace("\"cpu_w\":1.0", "\"cpu_w\":NaN");
+        assert!(matches!(decode::<Telemetry>(nan.as_bytes()), Err(WireError::Malformed(_))));
+    }
+
+    #[test]
+    fn keys_name_the_robot() {
+        assert_eq!(key("r-1", "telemetry"), "fleet/r-1/telemetry");
+        assert_eq!(robot_of_key("fleet/r-1/telemetry", "telemetry"), Some("r-1"));
+        assert_eq!(robot_of_key("fleet/r-1/probe", "telemetry"), None);
+        assert!(valid_robot_id("robot-07"));
+        assert!(!valid_robot_id("Robot"));
+        assert!(!valid_robot_id(""));
+    }
+
+    #[test]
+    fn proposals_distinguish_absent_null_and_pinned() {
+        let p: ConfigProposal = serde_json::from_str(r#"{"schema":1}"#).expect("json");
+        assert_eq!(p.pinned, None);
+        let p: ConfigProposal = serde_json::from_str(r#"{"schema":1,"pinned":null}"#).expect("json");
+        assert_eq!(p.pinned, Some(None));
+        let p: ConfigProposal =
+            serde_json::from_str(r#"{"schema":1,"pinned":{"freq_khz":345600,"speed_mps":0.1}}"#).expect("json");
+        assert_eq!(p.pinned, Some(Some(PinnedWire { freq_khz: 345_600, speed_mps: 0.1 })));
+        assert!(serde_json::from_str::<ConfigProposal>(r#"{"schema":1,"speed":3}"#).is_err());
+    }
+}

@@ -1,0 +1,234 @@
+//! `fleet-server bench ingest`: N simulated publishers over loopback Zenoh into a server with a fresh
+//! database, beside a raw SQLite ceiling measured in the same run.
+
+use crate::db::Db;
+use crate::ingest::{Ingest, IngestOptions};
+use agent::bus::ZenohOptions;
+use agent::service::now_ms;
+use agent::wire::{self, SCHEMA_VERSION, Telemetry};
+use serde::Serialize;
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+use zenoh::qos::CongestionControl;
+use zenoh_ext::{AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct IngestBench {
+    pub robots: usize,
+    pub rate_hz: f64,
+    pub seconds: f64,
+    /// Zenoh sessions the publishers are spread over.
+    pub publisher_sessions: usize,
+}
+
+/// Latency quantiles, publish to committed.
+#[derive(Debug, Clone, Serialize)]
+pub struct LatencyMs {
+    pub p50: Option<f64>,
+    pub p99: Option<f64>,
+}
+
+/// The figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct IngestReport {
+    pub robots: usize,
+    pub rate_hz: f64,
+    pub seconds: f64,
+    pub published: u64,
+    pub stored: u64,
+    pub lost: u64,
+    pub duplicates: u64,
+    pub samples_per_s: f64,
+    pub latency_ms: LatencyMs,
+    pub raw_sqlite_rows_per_s: f64,
+    pub ratio_to_raw: f64,
+    pub backpressure: u64,
+    pub batches: u64,
+}
+
+/// A bench failure.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    #[error("bench: {0}")]
+    Setup(String),
+}
+
+fn err(e: impl std::fmt::Display) -> BenchError {
+    BenchError::Setup(e.to_string())
+}
+
+fn sample(robot: &str, seq: u64, period_ms: u32) -> Telemetry {
+    Telemetry {
+        schema: SCHEMA_VERSION,
+        robot: robot.to_owned(),
+        boot: "bench".into(),
+        seq,
+        t_ms: now_ms(),
+        period_ms,
+        freq_khz: 1_267_200,
+        speed_target_mps: 0.5,
+        cpu_w: 1.7,
+        motor_w: 2.5,
+        base_w: 0.5,
+        speed_mps: 0.49,
+        throughput_mean: 1.0,
+        throughput_min: 1.0,
+        entropy_bits: 6.54,
+        event_rate: 84_000.0,
+        controller: "frontier".into(),
+        phase: "converged".into(),
+        energy_j: 0.47,
+        distance_m: 0.049,
+        energy_total_j: seq as f64 * 0.47,
+        distance_total_m: seq as f64 * 0.049,
+    }
+}
+
+fn free_port() -> Result<u16, BenchError> {
+    Ok(std::net::TcpListener::bind("127.0.0.1:0").map_err(err)?.local_addr().map_err(err)?.port())
+}
+
+/// Runs the bench in `dir` (a fresh database is created there).
+pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchError> {
+    let url = format!("sqlite://{}?mode=rwc", dir.join("bench.db").display());
+    let db = Db::open(&url).await.map_err(err)?;
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+    let server =
+        ZenohOptions { listen: vec![endpoint.clone()], ..ZenohOptions::default() }.open().await.map_err(err)?;
+    let ingest = Ingest::start(&server, db.clone(), IngestOptions::default()).await.map_err(err)?;
+    let stats = ingest.stats();
+
+    let published = Arc::new(AtomicU64::new(0));
+    let sessions = cfg.publisher_sessions.clamp(1, cfg.robots.max(1));
+    let period = Duration::from_secs_f64(1.0 / cfg.rate_hz.max(0.001));
+    let ticks = (cfg.seconds * cfg.rate_hz).round().max(1.0) as u64;
+    let mut tasks = Vec::new();
+    for s in 0..sessions {
+        let client =
+            ZenohOptions { connect: vec![endpoint.clone()], ..ZenohOptions::default() }.open().await.map_err(err)?;
+        let mine: Vec<String> = (0..cfg.robots).filter(|i| i % sessions == s).map(|i| format!("bench-{i}")).collect();
+        let mut pubs = Vec::new();
+        for robot in &mine {
+            let p = client
+                .declare_publisher(wire::key(robot, "telemetry"))
+                .congestion_control(CongestionControl::Block)
+                .cache(CacheConfig::default().max_samples(10))
+                .sample_miss_detection(MissDetectionConfig::default())
+                .publisher_detection()
+                .await
+                .map_err(err)?;
+            pubs.push((robot.clone(), p));
+        }
+        let published = published.clone();
+        let period_ms = period.as_millis().max(1) as u32;
+        tasks.push(tokio::spawn(async move {
+            let mut interval = tokio::time::interval(period);
+            interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
+            for seq in 0..ticks {
+                interval.tick().await;
+                for (robot, p) in &pubs {
+                    if p.put(wire::encode(&sample(robot, seq, period_ms))).await.is_ok() {
+                        published.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            }
+            drop(pubs);
+            client
+        }));
+    }
+    // Give late-joiner detection a moment to settle so the history query does not count as load.
+    let started = Instant::now();
+    let mut clients = Vec::new();
+    for t in tasks {
+        clients.push(t.await.map_err(err)?);
+    }
+    let publishing = started.elapsed();
+    let total = published.load(Ordering::Relaxed);
+    // Wait for the queue to drain (bounded).
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while stats.stored.load(Ordering::Relaxed) + stats.duplicates.load(Ordering::Relaxed) < total
+        && Instant::now() < deadline
+    {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let elapsed = started.elapsed();
+    let snap = stats.snapshot();
+    for c in clients {
+        let _ = c.close().await;
+    }
+    ingest.shutdown().await;
+    let _ = server.close().await;
+    db.close().await;
+
+    let rows = total.max(1) as usize;
+    let raw = raw_ceiling(&dir.join("raw.db"), rows.min(2_000_000), cfg.robots.max(1)).map_err(err)?;
+    let samples_per_s = snap.stored as f64 / elapsed.as_secs_f64().max(publishing.as_secs_f64()).max(1e-9);
+    Ok(IngestReport {
+        robots: cfg.robots,
+        rate_hz: cfg.rate_hz,
+        seconds: cfg.seconds,
+        published: total,
+        stored: snap.stored,
+        lost: total.saturating_sub(snap.stored),
+        duplicates: snap.duplicates,
+        samples_per_s,
+        latency_ms: LatencyMs { p50: snap.latency_ms_p50, p99: snap.latency_ms_p99 },
+        raw_sqlite_rows_per_s: raw,
+        ratio_to_raw: samples_per_s / raw,
+        backpressure: snap.backpressure,
+        batches: snap.batches,
+    })
+}
+
+/// The same schema and rows, inserted straight into SQLite (rusqlite, prepared statement, WAL,
+/// synchronous=NORMAL, 20,000 rows per transaction, robots interleaved as they arrive): the ceiling.
+fn raw_ceiling(path: &Path, rows: usize, robots: usize) -> Result<f64, rusqlite::Error> {
+    let _ = std::fs::remove_file(path);
+    let mut conn = rusqlite::Connection::open(path)?;
+    conn.pragma_update(None, "journal_mode", "WAL")?;
+    conn.pragma_update(None, "synchronous", "NORMAL")?;
+    let schema = include_str!("../../migrations/0001_fleet.sql");
+    conn.execute_batch(schema)?;
+    let start = Instant::now();
+    let mut done = 0;
+    while done < rows {
+        let tx = conn.transaction()?;
+        {
+            let mut st = tx.prepare(
+                "INSERT OR IGNORE INTO telemetry VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            )?;
+            for i in done..(done + 20_000).min(rows) {
+                let (robot, seq) = ((i % robots) as i64, (i / robots) as i64);
+                st.execute(rusqlite::params![
+                    robot,
+                    1,
+                    seq,
+                    seq * 100,
+                    100,
+                    1_267_200,
+                    0.5,
+                    1.7,
+                    2.5,
+                    0.5,
+                    0.49,
+                    1.0,
+                    1.0,
+                    6.54,
+                    84_000.0,
+                    "frontier",
+                    "converged",
+                    0.47,
+                    0.049,
+                    0.47,
+                    0.049
+                ])?;
+            }
+        }
+        tx.commit()?;
+        done = (done + 20_000).min(rows);
+    }
+    Ok(rows as f64 / start.elapsed().as_secs_f64())
+}

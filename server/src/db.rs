@@ -1,0 +1,299 @@
+//! The only code that holds SQL: the SQLite store of the fleet (sqlx, WAL, migrations at start).
+
+use agent::wire::{EventMsg, ProbeMsg, Telemetry};
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{QueryBuilder, Sqlite, SqliteConnection, SqlitePool};
+use std::str::FromStr;
+use std::time::Duration;
+
+/// A database failure.
+#[derive(Debug, thiserror::Error)]
+pub enum DbError {
+    #[error("cannot open database {url}: {source}")]
+    Open { url: String, source: sqlx::Error },
+    #[error("cannot migrate the database: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+    #[error("database: {0}")]
+    Sql(#[from] sqlx::Error),
+}
+
+/// The default database URL.
+pub const DEFAULT_URL: &str = "sqlite://fleet.db?mode=rwc";
+
+/// Columns of one telemetry row, in insert order.
+const TELEMETRY_COLUMNS: &str = "robot_id, boot_id, seq, t_ms, period_ms, freq_khz, speed_target_mps, cpu_w, motor_w, \
+     base_w, speed_mps, throughput_mean, throughput_min, entropy_bits, event_rate, controller, phase, energy_j, \
+     distance_m, energy_total_j, distance_total_m";
+const TELEMETRY_COLUMN_COUNT: usize = 21;
+/// SQLite allows 32,766 bound parameters per statement.
+pub const TELEMETRY_ROWS_PER_STATEMENT: usize = 32_766 / TELEMETRY_COLUMN_COUNT;
+
+/// The pool over one SQLite file.
+#[derive(Debug, Clone)]
+pub struct Db {
+    pool: SqlitePool,
+}
+
+/// A telemetry row as stored.
+#[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
+pub struct TelemetryRow {
+    pub robot: String,
+    pub boot: String,
+    pub seq: i64,
+    pub t_ms: i64,
+    pub freq_khz: i64,
+    pub speed_target_mps: f64,
+    pub cpu_w: f64,
+    pub motor_w: f64,
+    pub speed_mps: f64,
+    pub throughput_mean: f64,
+    pub entropy_bits: f64,
+    pub controller: String,
+    pub phase: String,
+    pub energy_j: f64,
+    pub distance_m: f64,
+    pub energy_total_j: f64,
+}
+
+/// A robot as stored.
+#[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
+pub struct RobotRow {
+    pub name: String,
+    pub online: bool,
+    pub last_seen_ms: Option<i64>,
+    pub app: Option<String>,
+    pub profile: Option<String>,
+    pub info_json: Option<String>,
+}
+
+impl Db {
+    /// Opens (creating if the URL allows) and migrates the database; WAL, NORMAL sync, busy timeout.
+    pub async fn open(url: &str) -> Result<Db, DbError> {
+        let open_err = |source| DbError::Open { url: url.to_owned(), source };
+        let options = SqliteConnectOptions::from_str(url)
+            .map_err(open_err)?
+            .journal_mode(SqliteJournalMode::Wal)
+            // WAL + NORMAL: a committed transaction survives a process crash (the WAL is written
+            // before commit returns); only an OS crash or power cut can lose the last commits.
+            .synchronous(SqliteSynchronous::Normal)
+            .busy_timeout(Duration::from_secs(5))
+            .foreign_keys(true)
+            .pragma("cache_size", "-65536")
+            .pragma("temp_store", "memory");
+        let pool = SqlitePoolOptions::new().max_connections(4).connect_with(options).await.map_err(open_err)?;
+        sqlx::migrate!("../migrations").run(&pool).await?;
+        Ok(Db { pool })
+    }
+
+    /// The connection pool (readers use it directly).
+    pub fn pool(&self) -> &SqlitePool {
+        &self.pool
+    }
+
+    /// Closes every connection.
+    pub async fn close(&self) {
+        self.pool.close().await;
+    }
+
+    /// `PRAGMA integrity_check`: "ok" for a sound file.
+    pub async fn integrity_check(&self) -> Result<String, DbError> {
+        Ok(sqlx::query_scalar("PRAGMA integrity_check").fetch_one(&self.pool).await?)
+    }
+
+    /// Every robot marked offline (at start: liveliness will say who is back).
+    pub async fn mark_all_offline(&self) -> Result<(), DbError> {
+        sqlx::query("UPDATE robots SET online = 0").execute(&self.pool).await?;
+        Ok(())
+    }
+
+    /// All robots by name.
+    pub async fn robots(&self) -> Result<Vec<RobotRow>, DbError> {
+        Ok(sqlx::query_as("SELECT name, online, last_seen_ms, app, profile, info_json FROM robots ORDER BY name")
+            .fetch_all(&self.pool)
+            .await?)
+    }
+
+    /// One robot's telemetry in sequence order (all boots, oldest boot first).
+    pub async fn telemetry_of(&self, robot: &str) -> Result<Vec<TelemetryRow>, DbError> {
+        Ok(sqlx::query_as(
+            "SELECT r.name AS robot, b.boot, t.seq, t.t_ms, t.freq_khz, t.speed_target_mps, t.cpu_w, t.motor_w, \
+             t.speed_mps, t.throughput_mean, t.entropy_bits, t.controller, t.phase, t.energy_j, t.distance_m, \
+             t.energy_total_j \
+             FROM telemetry t JOIN robots r ON r.id = t.robot_id JOIN boots b ON b.id = t.boot_id \
+             WHERE r.name = ? ORDER BY b.id, t.seq",
+        )
+        .bind(robot)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// Number of telemetry rows.
+    pub async fn telemetry_count(&self) -> Result<i64, DbError> {
+        Ok(sqlx::query_scalar("SELECT COUNT(*) FROM telemetry").fetch_one(&self.pool).await?)
+    }
+
+    /// Event kinds of one robot, oldest first.
+    pub async fn event_kinds_of(&self, robot: &str) -> Result<Vec<(String, String)>, DbError> {
+        Ok(sqlx::query_as(
+            "SELECT e.kind, e.detail FROM events e JOIN robots r ON r.id = e.robot_id WHERE r.name = ? ORDER BY e.id",
+        )
+        .bind(robot)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// Number of probes of one robot.
+    pub async fn probe_count_of(&self, robot: &str) -> Result<i64, DbError> {
+        Ok(sqlx::query_scalar("SELECT COUNT(*) FROM probes p JOIN robots r ON r.id = p.robot_id WHERE r.name = ?")
+            .bind(robot)
+            .fetch_one(&self.pool)
+            .await?)
+    }
+}
+
+/// Writes of the ingest task, on one connection inside one transaction.
+#[derive(Debug)]
+pub struct Writer<'c> {
+    pub conn: &'c mut SqliteConnection,
+}
+
+impl Writer<'_> {
+    /// The id of robot `name`, created if new.
+    pub async fn robot_id(&mut self, name: &str) -> Result<i64, DbError> {
+        sqlx::query("INSERT INTO robots (name) VALUES (?) ON CONFLICT (name) DO NOTHING")
+            .bind(name)
+            .execute(&mut *self.conn)
+            .await?;
+        Ok(sqlx::query_scalar("SELECT id FROM robots WHERE name = ?").bind(name).fetch_one(&mut *self.conn).await?)
+    }
+
+    /// The id of `boot` of robot `robot_id`, created if new, and the highest sequence stored for it.
+    pub async fn boot_id(&mut self, robot_id: i64, boot: &str, t_ms: i64) -> Result<(i64, Option<i64>), DbError> {
+        sqlx::query("INSERT INTO boots (robot_id, boot, first_ms) VALUES (?, ?, ?) ON CONFLICT DO NOTHING")
+            .bind(robot_id)
+            .bind(boot)
+            .bind(t_ms)
+            .execute(&mut *self.conn)
+            .await?;
+        let id: i64 = sqlx::query_scalar("SELECT id FROM boots WHERE robot_id = ? AND boot = ?")
+            .bind(robot_id)
+            .bind(boot)
+            .fetch_one(&mut *self.conn)
+            .await?;
+        let max: Option<i64> = sqlx::query_scalar("SELECT MAX(seq) FROM telemetry WHERE robot_id = ? AND boot_id = ?")
+            .bind(robot_id)
+            .bind(id)
+            .fetch_one(&mut *self.conn)
+            .await?;
+        Ok((id, max))
+    }
+
+    /// Inserts telemetry rows `(robot_id, boot_id, sample)`, ignoring ones already stored.
+    /// Returns how many were new.
+    pub async fn insert_telemetry(&mut self, rows: &[(i64, i64, &Telemetry)]) -> Result<u64, DbError> {
+        let mut inserted = 0;
+        for chunk in rows.chunks(TELEMETRY_ROWS_PER_STATEMENT) {
+            let mut qb: QueryBuilder<Sqlite> =
+                QueryBuilder::new(format!("INSERT OR IGNORE INTO telemetry ({TELEMETRY_COLUMNS}) "));
+            qb.push_values(chunk, |mut b, (robot_id, boot_id, t)| {
+                b.push_bind(*robot_id)
+                    .push_bind(*boot_id)
+                    .push_bind(t.seq as i64)
+                    .push_bind(t.t_ms)
+                    .push_bind(i64::from(t.period_ms))
+                    .push_bind(i64::from(t.freq_khz))
+                    .push_bind(t.speed_target_mps)
+                    .push_bind(t.cpu_w)
+                    .push_bind(t.motor_w)
+                    .push_bind(t.base_w)
+                    .push_bind(t.speed_mps)
+                    .push_bind(t.throughput_mean)
+                    .push_bind(t.throughput_min)
+                    .push_bind(t.entropy_bits)
+                    .push_bind(t.event_rate)
+                    .push_bind(t.controller.clone())
+                    .push_bind(t.phase.clone())
+                    .push_bind(t.energy_j)
+                    .push_bind(t.distance_m)
+                    .push_bind(t.energy_total_j)
+                    .push_bind(t.distance_total_m);
+            });
+            inserted += qb.build().execute(&mut *self.conn).await?.rows_affected();
+        }
+        Ok(inserted)
+    }
+
+    /// Inserts one probe.
+    pub async fn insert_probe(&mut self, robot_id: i64, boot_id: i64, p: &ProbeMsg) -> Result<(), DbError> {
+        sqlx::query(
+            "INSERT INTO probes (robot_id, boot_id, t_ms, app, freq_khz, speed_mps, entropy_bits, j_per_m, \
+             throughput, feasible, accepted) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        )
+        .bind(robot_id)
+        .bind(boot_id)
+        .bind(p.t_ms)
+        .bind(&p.app)
+        .bind(i64::from(p.freq_khz))
+        .bind(p.speed_mps)
+        .bind(p.entropy_bits)
+        .bind(p.j_per_m)
+        .bind(p.throughput)
+        .bind(p.feasible)
+        .bind(p.accepted)
+        .execute(&mut *self.conn)
+        .await?;
+        Ok(())
+    }
+
+    /// Inserts one event.
+    pub async fn insert_event(&mut self, robot_id: i64, boot_id: i64, e: &EventMsg) -> Result<(), DbError> {
+        sqlx::query("INSERT INTO events (robot_id, boot_id, t_ms, kind, detail) VALUES (?, ?, ?, ?, ?)")
+            .bind(robot_id)
+            .bind(boot_id)
+            .bind(e.t_ms)
+            .bind(&e.kind)
+            .bind(&e.detail)
+            .execute(&mut *self.conn)
+            .await?;
+        Ok(())
+    }
+
+    /// Records a robot's info message and what it says about the robot.
+    pub async fn set_info(&mut self, robot_id: i64, json: &str, app: &str, profile: &str) -> Result<(), DbError> {
+        sqlx::query("UPDATE robots SET info_json = ?, app = ?, profile = ? WHERE id = ?")
+            .bind(json)
+            .bind(app)
+            .bind(profile)
+            .bind(robot_id)
+            .execute(&mut *self.conn)
+            .await?;
+        Ok(())
+    }
+
+    /// Records a liveliness transition.
+    pub async fn set_presence(&mut self, robot_id: i64, online: bool, t_ms: i64) -> Result<(), DbError> {
+        sqlx::query("UPDATE robots SET online = ?, last_seen_ms = ? WHERE id = ?")
+            .bind(online)
+            .bind(t_ms)
+            .bind(robot_id)
+            .execute(&mut *self.conn)
+            .await?;
+        sqlx::query("INSERT INTO presence (robot_id, t_ms, online) VALUES (?, ?, ?)")
+            .bind(robot_id)
+            .bind(t_ms)
+            .bind(online)
+            .execute(&mut *self.conn)
+            .await?;
+        Ok(())
+    }
+
+    /// Moves a robot's last-seen time forward.
+    pub async fn touch(&mut self, robot_id: i64, t_ms: i64) -> Result<(), DbError> {
+        sqlx::query("UPDATE robots SET last_seen_ms = MAX(COALESCE(last_seen_ms, 0), ?) WHERE id = ?")
+            .bind(t_ms)
+            .bind(robot_id)
+            .execute(&mut *self.conn)
+            .await?;
+        Ok(())
+    }
+}
