@@ -58,6 +58,7 @@ CREATE TABLE probes (
     id            INTEGER PRIMARY KEY,
     robot_id      INTEGER NOT NULL,
     boot_id       INTEGER NOT NULL,
+    seq           INTEGER NOT NULL,
     t_ms          INTEGER NOT NULL,
     app           TEXT NOT NULL,
     freq_khz      INTEGER NOT NULL,
@@ -66,7 +67,9 @@ CREATE TABLE probes (
     j_per_m       REAL NOT NULL,
     throughput    REAL NOT NULL,
     feasible      INTEGER NOT NULL,
-    accepted      INTEGER NOT NULL
+    accepted      INTEGER NOT NULL,
+    -- Probes are recovered from the robot's cache after an outage: the same probe is one row.
+    UNIQUE (robot_id, boot_id, seq)
 );
 CREATE INDEX probes_robot_time ON probes (robot_id, t_ms);
 
@@ -75,9 +78,11 @@ CREATE TABLE events (
     id        INTEGER PRIMARY KEY,
     robot_id  INTEGER NOT NULL,
     boot_id   INTEGER NOT NULL,
+    seq       INTEGER NOT NULL,
     t_ms      INTEGER NOT NULL,
     kind      TEXT NOT NULL,
-    detail    TEXT NOT NULL
+    detail    TEXT NOT NULL,
+    UNIQUE (robot_id, boot_id, seq)
 );
 CREATE INDEX events_robot_time ON events (robot_id, t_ms);
 

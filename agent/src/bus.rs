@@ -88,6 +88,9 @@ pub struct ConfigRequest {
 /// How long a configuration query waits for the control loop.
 pub const CONFIG_ANSWER_TIMEOUT: Duration = Duration::from_secs(5);
 
+/// Probes and events kept for late or returning subscribers.
+pub const EVENT_CACHE: usize = 1000;
+
 /// Telemetry samples kept for late or returning subscribers.
 pub fn cache_samples(period: Duration) -> usize {
     // Ten minutes at the configured period, and never fewer than 600.
@@ -98,8 +101,8 @@ pub fn cache_samples(period: Duration) -> usize {
 pub struct RobotLink {
     robot: String,
     telemetry: AdvancedPublisher<'static>,
-    probe: Publisher<'static>,
-    event: Publisher<'static>,
+    probe: AdvancedPublisher<'static>,
+    event: AdvancedPublisher<'static>,
     info: Publisher<'static>,
     info_msg: Arc<Mutex<Info>>,
     reported: Arc<Mutex<ConfigWire>>,
@@ -132,15 +135,24 @@ impl RobotLink {
             .publisher_detection()
             .await
             .map_err(zerr("declaring the telemetry publisher"))?;
-        let plain = |kind: &str| {
+        // Probes and events are rarer and must not be lost either: cached and recoverable too.
+        let recoverable = |kind: &str| {
             session
                 .declare_publisher(wire::key(&robot, kind))
                 .encoding(json())
                 .congestion_control(CongestionControl::Block)
+                .cache(CacheConfig::default().max_samples(EVENT_CACHE))
+                .sample_miss_detection(MissDetectionConfig::default().heartbeat(Duration::from_secs(1)))
+                .publisher_detection()
         };
-        let probe = plain("probe").await.map_err(zerr("declaring the probe publisher"))?;
-        let event = plain("event").await.map_err(zerr("declaring the event publisher"))?;
-        let info_pub = plain("info").await.map_err(zerr("declaring the info publisher"))?;
+        let probe = recoverable("probe").await.map_err(zerr("declaring the probe publisher"))?;
+        let event = recoverable("event").await.map_err(zerr("declaring the event publisher"))?;
+        let info_pub = session
+            .declare_publisher(wire::key(&robot, "info"))
+            .encoding(json())
+            .congestion_control(CongestionControl::Block)
+            .await
+            .map_err(zerr("declaring the info publisher"))?;
         let alive = session
             .liveliness()
             .declare_token(wire::key(&robot, "alive"))

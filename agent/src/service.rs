@@ -163,6 +163,8 @@ struct Online<P: Plant> {
     link: RobotLink,
     window: TelemetryWindow,
     seq: u64,
+    probe_seq: u64,
+    event_seq: std::sync::atomic::AtomicU64,
     energy_total: f64,
     distance_total: f64,
     phase: Phase,
@@ -193,6 +195,8 @@ pub async fn run<P: Plant>(
         link,
         window: TelemetryWindow::default(),
         seq: 0,
+        probe_seq: 0,
+        event_seq: std::sync::atomic::AtomicU64::new(0),
         energy_total: 0.0,
         distance_total: 0.0,
         phase: Phase::Starting,
@@ -219,10 +223,12 @@ pub async fn run<P: Plant>(
 
 impl<P: Plant> Online<P> {
     fn event(&self, kind: &str, detail: String) -> EventMsg {
+        let seq = self.event_seq.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         EventMsg {
             schema: SCHEMA_VERSION,
             robot: self.spec.robot.clone(),
             boot: self.spec.boot.clone(),
+            seq,
             t_ms: now_ms(),
             kind: kind.to_owned(),
             detail,
@@ -281,6 +287,7 @@ impl<P: Plant> Online<P> {
                 schema: SCHEMA_VERSION,
                 robot: self.spec.robot.clone(),
                 boot: self.spec.boot.clone(),
+                seq: self.probe_seq,
                 t_ms: now_ms(),
                 app: self.spec.app.clone(),
                 freq_khz: g.freq(p.cell).0,
@@ -291,6 +298,17 @@ impl<P: Plant> Online<P> {
                 feasible: p.feasible,
                 accepted: p.accepted,
             };
+            tracing::info!(
+                robot = %msg.robot,
+                freq_khz = msg.freq_khz,
+                speed_mps = msg.speed_mps,
+                j_per_m = msg.j_per_m,
+                throughput = msg.throughput,
+                feasible = msg.feasible,
+                accepted = msg.accepted,
+                "probe"
+            );
+            self.probe_seq += 1;
             if let Err(err) = self.link.publish_probe(&msg).await {
                 tracing::warn!(%err, "probe not published");
             }

@@ -165,6 +165,8 @@ pub struct ProbeMsg {
     pub schema: u32,
     pub robot: String,
     pub boot: String,
+    /// Starts at 0 for each boot: with (robot, boot) the deduplication key.
+    pub seq: u64,
     pub t_ms: i64,
     pub app: String,
     pub freq_khz: u32,
@@ -196,6 +198,8 @@ pub struct EventMsg {
     pub schema: u32,
     pub robot: String,
     pub boot: String,
+    /// Starts at 0 for each boot: with (robot, boot) the deduplication key.
+    pub seq: u64,
     pub t_ms: i64,
     /// `retune_started`, `converged`, `safety_fallback`, `config_applied`, `config_rejected`,
     /// `sensor_error`, `skipped_infeasible`, `actuation_error`.

@@ -226,11 +226,12 @@ impl Writer<'_> {
     /// Inserts one probe.
     pub async fn insert_probe(&mut self, robot_id: i64, boot_id: i64, p: &ProbeMsg) -> Result<(), DbError> {
         sqlx::query(
-            "INSERT INTO probes (robot_id, boot_id, t_ms, app, freq_khz, speed_mps, entropy_bits, j_per_m, \
-             throughput, feasible, accepted) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            "INSERT OR IGNORE INTO probes (robot_id, boot_id, seq, t_ms, app, freq_khz, speed_mps, entropy_bits, \
+             j_per_m, throughput, feasible, accepted) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
         )
         .bind(robot_id)
         .bind(boot_id)
+        .bind(p.seq as i64)
         .bind(p.t_ms)
         .bind(&p.app)
         .bind(i64::from(p.freq_khz))
@@ -247,14 +248,17 @@ impl Writer<'_> {
 
     /// Inserts one event.
     pub async fn insert_event(&mut self, robot_id: i64, boot_id: i64, e: &EventMsg) -> Result<(), DbError> {
-        sqlx::query("INSERT INTO events (robot_id, boot_id, t_ms, kind, detail) VALUES (?, ?, ?, ?, ?)")
-            .bind(robot_id)
-            .bind(boot_id)
-            .bind(e.t_ms)
-            .bind(&e.kind)
-            .bind(&e.detail)
-            .execute(&mut *self.conn)
-            .await?;
+        sqlx::query(
+            "INSERT OR IGNORE INTO events (robot_id, boot_id, seq, t_ms, kind, detail) VALUES (?, ?, ?, ?, ?, ?)",
+        )
+        .bind(robot_id)
+        .bind(boot_id)
+        .bind(e.seq as i64)
+        .bind(e.t_ms)
+        .bind(&e.kind)
+        .bind(&e.detail)
+        .execute(&mut *self.conn)
+        .await?;
         Ok(())
     }
 

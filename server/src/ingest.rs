@@ -147,8 +147,10 @@ impl Stats {
         }
     }
 
-    /// A consistent-enough copy for reporting.
+    /// A copy for reporting. Counters are read one after the other while the ingest runs, so two of
+    /// them may differ by what arrived in between; the latency quantiles are computed last.
     pub fn snapshot(&self) -> StatsSnapshot {
+        let robots = lock(&self.robots).clone();
         StatsSnapshot {
             received: self.received.load(Ordering::Relaxed),
             stored: self.stored.load(Ordering::Relaxed),
@@ -159,7 +161,7 @@ impl Stats {
             write_errors: self.write_errors.load(Ordering::Relaxed),
             latency_ms_p50: self.latency.quantile(0.50),
             latency_ms_p99: self.latency.quantile(0.99),
-            robots: lock(&self.robots).clone(),
+            robots,
         }
     }
 
@@ -291,18 +293,31 @@ impl Ingest {
             .map_err(zerr("subscribing to telemetry"))?;
         subscribers.push(Box::new(telemetry));
 
-        for kind in ["probe", "event", "info"] {
+        for kind in ["probe", "event"] {
             let (t, s) = (tx.clone(), stats.clone());
             let sub = session
                 .declare_subscriber(format!("fleet/*/{kind}"))
+                .history(HistoryConfig::default().detect_late_publishers())
+                .recovery(RecoveryConfig::default().heartbeat())
+                .subscriber_detection()
                 .callback(move |sample| match decode(&sample, kind) {
                     Ok(item) => send(&t, &s, item),
                     Err((robot, e)) => s.refuse(sample.key_expr().as_str(), &robot, &e),
                 })
                 .await
-                .map_err(zerr("subscribing to probes, events and info"))?;
+                .map_err(zerr("subscribing to probes and events"))?;
             subscribers.push(Box::new(sub));
         }
+        let (t, s) = (tx.clone(), stats.clone());
+        let info = session
+            .declare_subscriber("fleet/*/info")
+            .callback(move |sample| match decode(&sample, "info") {
+                Ok(item) => send(&t, &s, item),
+                Err((robot, e)) => s.refuse(sample.key_expr().as_str(), &robot, &e),
+            })
+            .await
+            .map_err(zerr("subscribing to info"))?;
+        subscribers.push(Box::new(info));
 
         let (t, s) = (tx.clone(), stats.clone());
         let alive = session

@@ -51,3 +51,113 @@ pub fn check_runs(report: &BenchReport, controller: &str, what: &str, ok: impl F
         .collect();
     assert!(bad.is_empty(), "{controller}: {what} fails on\n{}\n\n{}", bad.join("\n"), bench::table(report));
 }
+
+pub mod fleet {
+    //! A fleet on loopback: an in-process server and simulated robots, each with its own Zenoh
+    //! session on 127.0.0.1, multicast scouting off, every wait under a timeout.
+
+    use agent::bus::ZenohOptions;
+    use agent::simrobot::{self, SimSetup};
+    use server::db::Db;
+    use server::ingest::IngestOptions;
+    use server::serve::{self, Running, ServeOptions};
+    use std::future::Future;
+    use std::path::Path;
+    use std::time::{Duration, Instant};
+    use tokio::sync::watch;
+
+    /// A free TCP port on 127.0.0.1.
+    pub fn free_port() -> u16 {
+        std::net::TcpListener::bind("127.0.0.1:0").expect("bind").local_addr().expect("addr").port()
+    }
+
+    /// A fresh endpoint `tcp/127.0.0.1:<free port>`.
+    pub fn endpoint() -> String {
+        format!("tcp/127.0.0.1:{}", free_port())
+    }
+
+    /// The database URL of a file in `dir`.
+    pub fn db_url(dir: &Path) -> String {
+        format!("sqlite://{}?mode=rwc", dir.join("fleet.db").display())
+    }
+
+    /// Starts an in-process server on `db_url`, connecting to `connect` and listening on `listen`.
+    pub async fn server(db_url: &str, connect: &[String], listen: &[String]) -> Running {
+        let opts = ServeOptions {
+            db_url: db_url.to_owned(),
+            http: "127.0.0.1:0".parse().expect("addr"),
+            zenoh: ZenohOptions { connect: connect.to_vec(), listen: listen.to_vec(), ..ZenohOptions::default() },
+            ingest: IngestOptions { batch_age: Duration::from_millis(10), ..IngestOptions::default() },
+        };
+        within(Duration::from_secs(20), "the server starts", serve::start(&opts)).await.expect("server starts")
+    }
+
+    /// A simulated robot running in a task until stopped.
+    #[derive(Debug)]
+    pub struct Robot {
+        pub name: String,
+        stop: watch::Sender<bool>,
+        task: tokio::task::JoinHandle<agent::service::Summary>,
+    }
+
+    /// A fast robot for tests: 100 ms telemetry, 5x real time.
+    pub fn fast(name: &str) -> SimSetup {
+        SimSetup { environment: "low".into(), period: Duration::from_millis(100), speedup: 5.0, ..SimSetup::new(name) }
+    }
+
+    /// Starts `setup` on its own session.
+    pub async fn robot(setup: SimSetup, zenoh: ZenohOptions) -> Robot {
+        let name = setup.robot.clone();
+        let (stop, mut rx) = watch::channel(false);
+        let session = within(Duration::from_secs(20), "a robot session opens", zenoh.open()).await.expect("session");
+        let task = tokio::spawn(async move {
+            let shutdown = async move {
+                let _ = rx.wait_for(|s| *s).await;
+            };
+            let summary = simrobot::run(&session, setup, shutdown).await.expect("robot runs");
+            session.close().await.expect("session closes");
+            summary
+        });
+        Robot { name, stop, task }
+    }
+
+    impl Robot {
+        /// Stops the robot cleanly (its liveliness token goes at once) and returns what it sent.
+        pub async fn stop(self) -> agent::service::Summary {
+            let _ = self.stop.send(true);
+            within(Duration::from_secs(20), "the robot stops", self.task).await.expect("robot task")
+        }
+    }
+
+    /// Awaits `f`, failing the test with `what` after `timeout`.
+    pub async fn within<T>(timeout: Duration, what: &str, f: impl Future<Output = T>) -> T {
+        match tokio::time::timeout(timeout, f).await {
+            Ok(v) => v,
+            Err(_) => panic!("timed out after {timeout:?} waiting for: {what}"),
+        }
+    }
+
+    /// Re-checks `cond` every 20 ms until it returns `Some`, failing with `what` and the last
+    /// state seen after `timeout`.
+    pub async fn eventually<T, S: std::fmt::Debug, F, Fut>(timeout: Duration, what: &str, mut cond: F) -> T
+    where
+        F: FnMut() -> Fut,
+        Fut: Future<Output = Result<T, S>>,
+    {
+        let start = Instant::now();
+        loop {
+            match cond().await {
+                Ok(v) => return v,
+                Err(state) if start.elapsed() > timeout => {
+                    panic!("timed out after {timeout:?} waiting for: {what}\nlast state: {state:#?}")
+                }
+                Err(_) => tokio::time::sleep(Duration::from_millis(20)).await,
+            }
+        }
+    }
+
+    /// Rows of `robot`, as (boot, seq) pairs.
+    pub async fn seqs(db: &Db, robot: &str) -> Vec<(String, i64)> {
+        db.telemetry_of(robot).await.expect("query").into_iter().map(|r| (r.boot, r.seq)).collect()
+    }
+}
