@@ -1,7 +1,7 @@
 //! The loop that owns the clock: read sensors, ask the controller, actuate, report.
 //!
 //! [`Agent::step`] is one tick and knows nothing of time; the caller decides whether ticks follow a
-//! simulated clock (benchmarks: a 100 m mission in milliseconds) or the wall clock ([`run_realtime`]).
+//! simulated clock (benchmarks: a 100 m mission in milliseconds) or the wall clock (`service::run`).
 //! The controller cannot tell the difference.
 
 use crate::control::{Cell, ControlEvent, Controller, Decision, Observation, Probe};
@@ -150,29 +150,6 @@ impl<P: Plant> Agent<P> {
         }
         self.deferred_for = Duration::ZERO;
         Ok(())
-    }
-}
-
-/// Runs `agent` against the wall clock, `speedup` times faster than real time, handing every tick
-/// to `on_tick`, until `on_tick` returns `false` or the process is interrupted.
-pub async fn run_realtime<P, F>(agent: &mut Agent<P>, speedup: f64, mut on_tick: F)
-where
-    P: Plant,
-    F: FnMut(&TickReport) -> bool,
-{
-    let period = agent.tick().div_f64(speedup.max(1e-3));
-    let mut interval = tokio::time::interval(period);
-    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    loop {
-        tokio::select! {
-            _ = interval.tick() => {
-                let report = agent.step();
-                if !on_tick(&report) {
-                    return;
-                }
-            }
-            _ = tokio::signal::ctrl_c() => return,
-        }
     }
 }
 

@@ -418,12 +418,13 @@ mod tests {
         assert_eq!(decode::<Telemetry>(&bytes), Ok(t.clone()));
         assert_eq!(t.validate("r1"), Ok(()));
         // (edit, error text)
-        let cases: Vec<(Box<dyn Fn(&mut Telemetry)>, &str)> = vec![
-            (Box::new(|t| t.cpu_w = -1.0), "cpu_w must be >= 0"),
-            (Box::new(|t| t.throughput_mean = 1.5), "throughput_mean must be in [0, 1]"),
-            (Box::new(|t| t.throughput_min = -0.1), "throughput_min must be in [0, 1]"),
-            (Box::new(|t| t.robot = "r2".into()), "does not match"),
-            (Box::new(|t| t.motor_w = f64::INFINITY), "motor_w must be finite"),
+        type Edit = fn(&mut Telemetry);
+        let cases: [(Edit, &str); 5] = [
+            (|t| t.cpu_w = -1.0, "cpu_w must be >= 0"),
+            (|t| t.throughput_mean = 1.5, "throughput_mean must be in [0, 1]"),
+            (|t| t.throughput_min = -0.1, "throughput_min must be in [0, 1]"),
+            (|t| t.robot = "r2".into(), "does not match"),
+            (|t| t.motor_w = f64::INFINITY, "motor_w must be finite"),
         ];
         for (edit, text) in cases {
             let mut bad = telemetry("r1");

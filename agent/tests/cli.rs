@@ -102,7 +102,7 @@ fn run_logs_what_the_controller_decides_and_why() {
     let converged = loop {
         match rx.recv_timeout(Duration::from_secs(30)) {
             Ok(line) => {
-                let done = line.contains("Converged");
+                let done = line.contains("converged");
                 seen.push(line);
                 if done {
                     break true;
@@ -115,5 +115,5 @@ fn run_logs_what_the_controller_decides_and_why() {
     let _ = child.wait();
     let log = seen.join("\n");
     assert!(converged, "no convergence logged within 30 s:\n{log}");
-    assert!(log.contains("RetuneStarted") && log.contains("probe"), "{log}");
+    assert!(log.contains("retune_started") && log.contains("probe"), "{log}");
 }

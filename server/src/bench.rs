@@ -22,6 +22,8 @@ pub struct IngestBench {
     pub seconds: f64,
     /// Zenoh sessions the publishers are spread over.
     pub publisher_sessions: usize,
+    /// Plain publishers instead of the agents' advanced ones (no cache, no miss detection).
+    pub plain: bool,
 }
 
 /// Latency quantiles, publish to committed.
@@ -43,6 +45,8 @@ pub struct IngestReport {
     pub duplicates: u64,
     pub samples_per_s: f64,
     pub latency_ms: LatencyMs,
+    /// Publish to arrival at the server, before the queue and the writer.
+    pub arrival_ms: LatencyMs,
     pub raw_sqlite_rows_per_s: f64,
     pub ratio_to_raw: f64,
     pub backpressure: u64,
@@ -87,6 +91,20 @@ fn sample(robot: &str, seq: u64, period_ms: u32) -> Telemetry {
     }
 }
 
+enum Publisher {
+    Plain(zenoh::pubsub::Publisher<'static>),
+    Advanced(zenoh_ext::AdvancedPublisher<'static>),
+}
+
+impl Publisher {
+    async fn put(&self, bytes: Vec<u8>) -> zenoh::Result<()> {
+        match self {
+            Publisher::Plain(p) => p.put(bytes).await,
+            Publisher::Advanced(p) => p.put(bytes).await,
+        }
+    }
+}
+
 fn free_port() -> Result<u16, BenchError> {
     Ok(std::net::TcpListener::bind("127.0.0.1:0").map_err(err)?.local_addr().map_err(err)?.port())
 }
@@ -105,33 +123,68 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     let sessions = cfg.publisher_sessions.clamp(1, cfg.robots.max(1));
     let period = Duration::from_secs_f64(1.0 / cfg.rate_hz.max(0.001));
     let ticks = (cfg.seconds * cfg.rate_hz).round().max(1.0) as u64;
-    let mut tasks = Vec::new();
+    let period_ms = period.as_millis().max(1) as u32;
+    let mut groups = Vec::new();
     for s in 0..sessions {
         let client =
             ZenohOptions { connect: vec![endpoint.clone()], ..ZenohOptions::default() }.open().await.map_err(err)?;
         let mine: Vec<String> = (0..cfg.robots).filter(|i| i % sessions == s).map(|i| format!("bench-{i}")).collect();
         let mut pubs = Vec::new();
         for robot in &mine {
-            let p = client
-                .declare_publisher(wire::key(robot, "telemetry"))
-                .congestion_control(CongestionControl::Block)
-                .cache(CacheConfig::default().max_samples(10))
-                .sample_miss_detection(MissDetectionConfig::default())
-                .publisher_detection()
-                .await
-                .map_err(err)?;
+            let builder =
+                client.declare_publisher(wire::key(robot, "telemetry")).congestion_control(CongestionControl::Block);
+            let p = if cfg.plain {
+                Publisher::Plain(builder.await.map_err(err)?)
+            } else {
+                Publisher::Advanced(
+                    builder
+                        .cache(CacheConfig::default().max_samples(10))
+                        .sample_miss_detection(MissDetectionConfig::default())
+                        .publisher_detection()
+                        .await
+                        .map_err(err)?,
+                )
+            };
             pubs.push((robot.clone(), p));
         }
+        groups.push((client, pubs));
+    }
+    // Warm-up: every robot publishes its first sample and the server has stored them all, so that
+    // joining (discovery, the history queries to each new robot's cache) is not measured as load.
+    for (_, pubs) in &groups {
+        for (robot, p) in pubs {
+            p.put(wire::encode(&sample(robot, 0, period_ms))).await.map_err(err)?;
+        }
+    }
+    let warm = Instant::now();
+    while stats.stored.load(Ordering::Relaxed) < cfg.robots as u64 {
+        if warm.elapsed() > Duration::from_secs(120) {
+            return Err(BenchError::Setup(format!(
+                "warm-up: {} of {} robots stored after 120 s",
+                stats.stored.load(Ordering::Relaxed),
+                cfg.robots
+            )));
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let warm_up = warm.elapsed();
+    stats.reset_latency();
+    let stored_before = stats.stored.load(Ordering::Relaxed);
+    let mut tasks = Vec::new();
+    for (client, pubs) in groups {
         let published = published.clone();
-        let period_ms = period.as_millis().max(1) as u32;
         tasks.push(tokio::spawn(async move {
-            let mut interval = tokio::time::interval(period);
+            // Robots are not synchronised: each slot of the period publishes its share of them.
+            let slots = (period.as_millis() as usize / 5).clamp(1, pubs.len().max(1));
+            let mut interval = tokio::time::interval(period / slots as u32);
             interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
-            for seq in 0..ticks {
-                interval.tick().await;
-                for (robot, p) in &pubs {
-                    if p.put(wire::encode(&sample(robot, seq, period_ms))).await.is_ok() {
-                        published.fetch_add(1, Ordering::Relaxed);
+            for seq in 1..=ticks {
+                for slot in 0..slots {
+                    interval.tick().await;
+                    for (robot, p) in pubs.iter().skip(slot).step_by(slots) {
+                        if p.put(wire::encode(&sample(robot, seq, period_ms))).await.is_ok() {
+                            published.fetch_add(1, Ordering::Relaxed);
+                        }
                     }
                 }
             }
@@ -139,7 +192,6 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
             client
         }));
     }
-    // Give late-joiner detection a moment to settle so the history query does not count as load.
     let started = Instant::now();
     let mut clients = Vec::new();
     for t in tasks {
@@ -147,35 +199,37 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     }
     let publishing = started.elapsed();
     let total = published.load(Ordering::Relaxed);
+    let stored = || stats.stored.load(Ordering::Relaxed) - stored_before;
     // Wait for the queue to drain (bounded).
     let deadline = Instant::now() + Duration::from_secs(60);
-    while stats.stored.load(Ordering::Relaxed) + stats.duplicates.load(Ordering::Relaxed) < total
-        && Instant::now() < deadline
-    {
-        tokio::time::sleep(Duration::from_millis(20)).await;
+    while stored() < total && Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(5)).await;
     }
     let elapsed = started.elapsed();
     let snap = stats.snapshot();
+    let stored_n = stored();
     for c in clients {
         let _ = c.close().await;
     }
     ingest.shutdown().await;
     let _ = server.close().await;
     db.close().await;
+    tracing::info!(warm_up_s = warm_up.as_secs_f64(), publishing_s = publishing.as_secs_f64(), "bench phases");
 
     let rows = total.max(1) as usize;
     let raw = raw_ceiling(&dir.join("raw.db"), rows.min(2_000_000), cfg.robots.max(1)).map_err(err)?;
-    let samples_per_s = snap.stored as f64 / elapsed.as_secs_f64().max(publishing.as_secs_f64()).max(1e-9);
+    let samples_per_s = stored_n as f64 / elapsed.as_secs_f64().max(1e-9);
     Ok(IngestReport {
         robots: cfg.robots,
         rate_hz: cfg.rate_hz,
         seconds: cfg.seconds,
         published: total,
-        stored: snap.stored,
-        lost: total.saturating_sub(snap.stored),
+        stored: stored_n,
+        lost: total.saturating_sub(stored_n),
         duplicates: snap.duplicates,
         samples_per_s,
         latency_ms: LatencyMs { p50: snap.latency_ms_p50, p99: snap.latency_ms_p99 },
+        arrival_ms: LatencyMs { p50: snap.arrival_ms_p50, p99: snap.arrival_ms_p99 },
         raw_sqlite_rows_per_s: raw,
         ratio_to_raw: samples_per_s / raw,
         backpressure: snap.backpressure,
@@ -184,7 +238,8 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
 }
 
 /// The same schema and rows, inserted straight into SQLite (rusqlite, prepared statement, WAL,
-/// synchronous=NORMAL, 20,000 rows per transaction, robots interleaved as they arrive): the ceiling.
+/// synchronous=NORMAL, 20,000 rows per transaction sorted by key as the ingest sorts them): the
+/// ceiling.
 fn raw_ceiling(path: &Path, rows: usize, robots: usize) -> Result<f64, rusqlite::Error> {
     let _ = std::fs::remove_file(path);
     let mut conn = rusqlite::Connection::open(path)?;
@@ -200,8 +255,11 @@ fn raw_ceiling(path: &Path, rows: usize, robots: usize) -> Result<f64, rusqlite:
             let mut st = tx.prepare(
                 "INSERT OR IGNORE INTO telemetry VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             )?;
-            for i in done..(done + 20_000).min(rows) {
-                let (robot, seq) = ((i % robots) as i64, (i / robots) as i64);
+            // The same order the ingest writes in: each transaction sorted by key.
+            let end = (done + 20_000).min(rows);
+            let mut keys: Vec<(i64, i64)> = (done..end).map(|i| ((i % robots) as i64, (i / robots) as i64)).collect();
+            keys.sort_unstable();
+            for (robot, seq) in keys {
                 st.execute(rusqlite::params![
                     robot,
                     1,

@@ -25,8 +25,9 @@ const TELEMETRY_COLUMNS: &str = "robot_id, boot_id, seq, t_ms, period_ms, freq_k
      base_w, speed_mps, throughput_mean, throughput_min, entropy_bits, event_rate, controller, phase, energy_j, \
      distance_m, energy_total_j, distance_total_m";
 const TELEMETRY_COLUMN_COUNT: usize = 21;
-/// SQLite allows 32,766 bound parameters per statement.
-pub const TELEMETRY_ROWS_PER_STATEMENT: usize = 32_766 / TELEMETRY_COLUMN_COUNT;
+/// Rows per insert statement, largest first; 1024 x 21 stays under SQLite's 32,766 bound parameters.
+const STATEMENT_SIZES: [usize; 6] = [1024, 256, 64, 16, 4, 1];
+const _: () = assert!(STATEMENT_SIZES[0] * TELEMETRY_COLUMN_COUNT <= 32_766);
 
 /// The pool over one SQLite file.
 #[derive(Debug, Clone)]
@@ -192,7 +193,13 @@ impl Writer<'_> {
     /// Returns how many were new.
     pub async fn insert_telemetry(&mut self, rows: &[(i64, i64, &Telemetry)]) -> Result<u64, DbError> {
         let mut inserted = 0;
-        for chunk in rows.chunks(TELEMETRY_ROWS_PER_STATEMENT) {
+        // Statements of a few fixed sizes only, so each is prepared once and then cached: a new
+        // row count would be a new statement for SQLite to parse and plan.
+        let mut rest = rows;
+        while !rest.is_empty() {
+            let size = STATEMENT_SIZES.iter().copied().find(|&s| s <= rest.len()).unwrap_or(1);
+            let (chunk, tail) = rest.split_at(size);
+            rest = tail;
             let mut qb: QueryBuilder<Sqlite> =
                 QueryBuilder::new(format!("INSERT OR IGNORE INTO telemetry ({TELEMETRY_COLUMNS}) "));
             qb.push_values(chunk, |mut b, (robot_id, boot_id, t)| {
@@ -291,13 +298,18 @@ impl Writer<'_> {
         Ok(())
     }
 
-    /// Moves a robot's last-seen time forward.
-    pub async fn touch(&mut self, robot_id: i64, t_ms: i64) -> Result<(), DbError> {
-        sqlx::query("UPDATE robots SET last_seen_ms = MAX(COALESCE(last_seen_ms, 0), ?) WHERE id = ?")
-            .bind(t_ms)
-            .bind(robot_id)
-            .execute(&mut *self.conn)
-            .await?;
+    /// Moves robots' last-seen times forward: `(robot_id, t_ms)` pairs, one statement per 10,000.
+    pub async fn touch(&mut self, seen: &[(i64, i64)]) -> Result<(), DbError> {
+        for chunk in seen.chunks(10_000) {
+            let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new("WITH v(id, t) AS (");
+            qb.push_values(chunk, |mut b, (id, t)| {
+                b.push_bind(*id).push_bind(*t);
+            });
+            qb.push(
+                ") UPDATE robots SET last_seen_ms = MAX(COALESCE(last_seen_ms, 0), v.t) FROM v WHERE robots.id = v.id",
+            );
+            qb.build().execute(&mut *self.conn).await?;
+        }
         Ok(())
     }
 }

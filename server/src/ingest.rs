@@ -21,15 +21,16 @@ pub struct IngestOptions {
     pub queue_capacity: usize,
     /// Largest batch (one transaction).
     pub batch_max: usize,
-    /// A batch is written at the latest this long after its first message arrived.
+    /// After the first message of a batch, wait this long for more before writing what is there.
     pub batch_age: Duration,
 }
 
 impl Default for IngestOptions {
     fn default() -> Self {
-        // Large commits when loaded (SQLite's WAL rewrites every page a commit touches), short
-        // waits when quiet.
-        Self { queue_capacity: 200_000, batch_max: 20_000, batch_age: Duration::from_millis(50) }
+        // Group commit: the writer takes whatever has arrived (after a short pause to coalesce a
+        // burst) and writes it in one transaction; under load, messages pile up while it writes,
+        // so commits grow by themselves (SQLite's WAL rewrites every page a commit touches).
+        Self { queue_capacity: 200_000, batch_max: 50_000, batch_age: Duration::from_millis(5) }
     }
 }
 
@@ -113,6 +114,7 @@ pub struct Stats {
     pub write_errors: AtomicU64,
     robots: Mutex<HashMap<String, RobotCounters>>,
     latency: Latency,
+    arrival: Latency,
     last_log: Mutex<HashMap<String, Instant>>,
 }
 
@@ -128,6 +130,9 @@ pub struct StatsSnapshot {
     pub write_errors: u64,
     pub latency_ms_p50: Option<f64>,
     pub latency_ms_p99: Option<f64>,
+    /// Publish to arrival at the server (before queueing and writing).
+    pub arrival_ms_p50: Option<f64>,
+    pub arrival_ms_p99: Option<f64>,
     pub robots: HashMap<String, RobotCounters>,
 }
 
@@ -143,6 +148,7 @@ impl Stats {
             write_errors: AtomicU64::new(0),
             robots: Mutex::new(HashMap::new()),
             latency: Latency::new(),
+            arrival: Latency::new(),
             last_log: Mutex::new(HashMap::new()),
         }
     }
@@ -161,6 +167,8 @@ impl Stats {
             write_errors: self.write_errors.load(Ordering::Relaxed),
             latency_ms_p50: self.latency.quantile(0.50),
             latency_ms_p99: self.latency.quantile(0.99),
+            arrival_ms_p50: self.arrival.quantile(0.50),
+            arrival_ms_p99: self.arrival.quantile(0.99),
             robots,
         }
     }
@@ -168,6 +176,7 @@ impl Stats {
     /// Forgets the latency histogram (benchmarks measure a steady window).
     pub fn reset_latency(&self) {
         self.latency.reset();
+        self.arrival.reset();
     }
 
     fn robot<R>(&self, robot: &str, f: impl FnOnce(&mut RobotCounters) -> R) -> R {
@@ -285,7 +294,12 @@ impl Ingest {
             .callback(move |sample| {
                 s.received.fetch_add(1, Ordering::Relaxed);
                 match decode(&sample, "telemetry") {
-                    Ok(item) => send(&t, &s, item),
+                    Ok(item) => {
+                        if let Item::Telemetry(tm) = &item {
+                            s.arrival.record(agent::service::now_ms() - tm.t_ms);
+                        }
+                        send(&t, &s, item)
+                    }
                     Err((robot, e)) => s.refuse(sample.key_expr().as_str(), &robot, &e),
                 }
             })
@@ -392,22 +406,24 @@ async fn write_loop(db: Db, rx: flume::Receiver<Item>, stats: Arc<Stats>, opts: 
     let mut batch = Vec::with_capacity(opts.batch_max);
     while let Ok(first) = rx.recv_async().await {
         batch.push(first);
-        let deadline = tokio::time::Instant::now() + opts.batch_age;
-        while batch.len() < opts.batch_max {
-            match rx.try_recv() {
-                Ok(item) => batch.push(item),
-                Err(flume::TryRecvError::Disconnected) => break,
-                Err(flume::TryRecvError::Empty) => match tokio::time::timeout_at(deadline, rx.recv_async()).await {
-                    Ok(Ok(item)) => batch.push(item),
-                    _ => break,
-                },
-            }
+        if rx.is_empty() && !opts.batch_age.is_zero() {
+            tokio::time::sleep(opts.batch_age).await;
         }
+        batch.extend(rx.try_iter().take(opts.batch_max.saturating_sub(1)));
         // A failed batch is retried (the database may be busy); it is never dropped silently.
         let mut attempt = 0;
+        let started = Instant::now();
         loop {
             match write_batch(&db, &mut state, &batch, &stats).await {
-                Ok(()) => break,
+                Ok(()) => {
+                    tracing::debug!(
+                        rows = batch.len(),
+                        ms = started.elapsed().as_millis() as u64,
+                        queued = rx.len(),
+                        "batch written"
+                    );
+                    break;
+                }
                 Err(e) => {
                     stats.write_errors.fetch_add(1, Ordering::Relaxed);
                     attempt += 1;
@@ -482,9 +498,8 @@ async fn write_batch(db: &Db, state: &mut WriterState, batch: &[Item], stats: &S
     }
     rows.sort_unstable_by_key(|(r, b, t)| (*r, *b, t.seq));
     let inserted = w.insert_telemetry(&rows).await?;
-    for (r, t) in &last_seen {
-        w.touch(*r, *t).await?;
-    }
+    let seen: Vec<(i64, i64)> = last_seen.into_iter().collect();
+    w.touch(&seen).await?;
     tx.commit().await?;
     let committed_at = agent::service::now_ms();
     stats.batches.fetch_add(1, Ordering::Relaxed);

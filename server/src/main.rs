@@ -105,6 +105,9 @@ struct IngestArgs {
     /// Zenoh sessions the publishers are spread over.
     #[arg(long, default_value_t = 2)]
     sessions: usize,
+    /// Plain publishers instead of the agents' advanced ones (no cache, no miss detection).
+    #[arg(long)]
+    plain: bool,
     /// Also write the figures as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -117,6 +120,7 @@ fn main() -> Result<()> {
                 .unwrap_or_else(|_| "info,zenoh=warn,zenoh_ext=warn,sqlx=warn".into()),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let cli = Cli::parse();
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
@@ -141,7 +145,8 @@ fn main() -> Result<()> {
                 server::demo::run(opts, server::demo::robots(args.robots)).await.context("running the demo")
             }
             Command::Bench(BenchCommand::Ingest(args)) => {
-                if args.robots == 0 || !(args.rate > 0.0) || !(args.seconds > 0.0) {
+                let positive = |x: f64| x.is_finite() && x > 0.0;
+                if args.robots == 0 || !positive(args.rate) || !positive(args.seconds) {
                     bail!("--robots, --rate and --seconds must be positive");
                 }
                 let dir = tempfile::tempdir().context("creating a temporary directory")?;
@@ -150,6 +155,7 @@ fn main() -> Result<()> {
                     rate_hz: args.rate,
                     seconds: args.seconds,
                     publisher_sessions: args.sessions,
+                    plain: args.plain,
                 };
                 let report = server::bench::run(&cfg, dir.path()).await?;
                 let text = serde_json::to_string_pretty(&report)?;

@@ -1,0 +1,179 @@
+//! Crash safety: SIGKILL the server process mid-ingest, restart it, and find the database sound and
+//! every sample it reported committed still there; then the robots' caches fill what the outage
+//! missed.
+
+use agent::bus::ZenohOptions;
+use agent::wire::{self, SCHEMA_VERSION, Telemetry};
+use server::db::Db;
+use std::io::{Read, Write};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use zenoh::qos::CongestionControl;
+use zenoh_ext::{AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
+
+const T: Duration = Duration::from_secs(60);
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").expect("bind").local_addr().expect("addr").port()
+}
+
+/// A plain HTTP/1.0 GET: (status, body).
+fn http_get(port: u16, path: &str) -> std::io::Result<(u16, String)> {
+    let mut s = std::net::TcpStream::connect(("127.0.0.1", port))?;
+    s.set_read_timeout(Some(Duration::from_secs(5)))?;
+    write!(s, "GET {path} HTTP/1.0\r\nHost: localhost\r\n\r\n")?;
+    let mut text = String::new();
+    s.read_to_string(&mut text)?;
+    let status = text.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
+    let body = text.split_once("\r\n\r\n").map(|(_, b)| b.to_owned()).unwrap_or_default();
+    Ok((status, body))
+}
+
+struct Server {
+    child: Child,
+    http: u16,
+}
+
+fn start_server(db: &str, zenoh: &str) -> Server {
+    let http = free_port();
+    let child = Command::new(env!("CARGO_BIN_EXE_fleet-server"))
+        .args(["serve", "--db", db, "--http", &format!("127.0.0.1:{http}"), "--listen", zenoh])
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("server starts");
+    let start = Instant::now();
+    while !matches!(http_get(http, "/readyz"), Ok((200, _))) {
+        assert!(start.elapsed() < T, "server not ready within {T:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Server { child, http }
+}
+
+fn sample(robot: &str, seq: u64) -> Telemetry {
+    Telemetry {
+        schema: SCHEMA_VERSION,
+        robot: robot.into(),
+        boot: "crash".into(),
+        seq,
+        t_ms: agent::service::now_ms(),
+        period_ms: 20,
+        freq_khz: 960_000,
+        speed_target_mps: 0.3,
+        cpu_w: 1.2,
+        motor_w: 1.9,
+        base_w: 0.5,
+        speed_mps: 0.3,
+        throughput_mean: 1.0,
+        throughput_min: 1.0,
+        entropy_bits: 6.5,
+        event_rate: 50_000.0,
+        controller: "frontier".into(),
+        phase: "converged".into(),
+        energy_j: 0.07,
+        distance_m: 0.006,
+        energy_total_j: 0.07 * (seq + 1) as f64,
+        distance_total_m: 0.006 * (seq + 1) as f64,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigkill_mid_ingest_loses_no_committed_sample_and_the_file_stays_sound() {
+    let dir = tempfile::tempdir().expect("dir");
+    let db_url = format!("sqlite://{}?mode=rwc", dir.path().join("fleet.db").display());
+    let zenoh_ep = format!("tcp/127.0.0.1:{}", free_port());
+    let mut srv = start_server(&db_url, &zenoh_ep);
+
+    // Twenty robots at 50 Hz publish with a cache big enough for the whole test.
+    let robots: Vec<String> = (0..20).map(|i| format!("crash-{i}")).collect();
+    let session =
+        ZenohOptions { connect: vec![zenoh_ep.clone()], ..ZenohOptions::default() }.open().await.expect("session");
+    let mut pubs = Vec::new();
+    for r in &robots {
+        pubs.push(
+            session
+                .declare_publisher(wire::key(r, "telemetry"))
+                .congestion_control(CongestionControl::Block)
+                .cache(CacheConfig::default().max_samples(100_000))
+                .sample_miss_detection(MissDetectionConfig::default().heartbeat(Duration::from_millis(200)))
+                .publisher_detection()
+                .await
+                .expect("publisher"),
+        );
+    }
+    let (stop_tx, mut stop_rx) = tokio::sync::watch::channel(false);
+    let names = robots.clone();
+    let publisher = tokio::spawn(async move {
+        let mut seq = 0u64;
+        let mut tick = tokio::time::interval(Duration::from_millis(20));
+        while !*stop_rx.borrow_and_update() {
+            tick.tick().await;
+            for (r, p) in names.iter().zip(&pubs) {
+                p.put(wire::encode(&sample(r, seq))).await.expect("put");
+            }
+            seq += 1;
+        }
+        (seq, pubs)
+    });
+
+    // Wait until a good amount is committed, read what the server says it committed, kill it.
+    let http = srv.http;
+    let committed = tokio::task::spawn_blocking(move || {
+        let start = Instant::now();
+        loop {
+            assert!(start.elapsed() < T, "not enough committed within {T:?}");
+            if let Ok((200, body)) = http_get(http, "/api/v1/ingest") {
+                let v: serde_json::Value = serde_json::from_str(&body).expect("json");
+                if v["stored"].as_u64().unwrap_or(0) >= 3000 {
+                    return v;
+                }
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    })
+    .await
+    .expect("poll");
+    srv.child.kill().expect("SIGKILL");
+    srv.child.wait().expect("reaped");
+    let reported: Vec<(String, u64)> =
+        robots.iter().filter_map(|r| committed["robots"][r]["last_seq"].as_u64().map(|s| (r.clone(), s))).collect();
+    assert!(!reported.is_empty(), "{committed}");
+
+    // The file opens, is sound, and holds everything reported committed.
+    let db = Db::open(&db_url).await.expect("opens after SIGKILL");
+    assert_eq!(db.integrity_check().await.expect("check"), "ok");
+    for (robot, last) in &reported {
+        let rows = db.telemetry_of(robot).await.expect("rows");
+        let seqs: Vec<i64> = rows.iter().map(|r| r.seq).take_while(|s| *s <= *last as i64).collect();
+        let expected: Vec<i64> = (0..=*last as i64).collect();
+        assert_eq!(seqs, expected, "{robot}: every sample up to the reported {last} is there");
+    }
+    db.close().await;
+
+    // Restarted, the server recovers from the robots' caches what it never committed.
+    let srv = start_server(&db_url, &zenoh_ep);
+    tokio::time::sleep(Duration::from_millis(500)).await; // robots keep publishing across the restart
+    let _ = stop_tx.send(true);
+    let (sent, pubs) = publisher.await.expect("publisher");
+    let db = Db::open(&db_url).await.expect("db");
+    let start = Instant::now();
+    loop {
+        let n = db.telemetry_count().await.expect("count");
+        if n as u64 == sent * robots.len() as u64 {
+            break;
+        }
+        assert!(start.elapsed() < T, "{n} of {} stored after the restart", sent * robots.len() as u64);
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    for robot in &robots {
+        let seqs: Vec<i64> = db.telemetry_of(robot).await.expect("rows").iter().map(|r| r.seq).collect();
+        assert_eq!(seqs, (0..sent as i64).collect::<Vec<_>>(), "{robot}: no gap, no duplicate");
+    }
+    db.close().await;
+    drop(pubs);
+    let _ = session.close().await;
+    let mut child = srv.child;
+    child.kill().expect("stop");
+    child.wait().expect("reaped");
+}
