@@ -6,7 +6,10 @@
 //! queries on `fleet/<id>/config` (a get returns the reported configuration; a get with a payload
 //! proposes a new one) and `fleet/<id>/info`.
 
-use crate::wire::{self, ConfigProposal, ConfigReply, ConfigWire, EventMsg, Info, ProbeMsg, SCHEMA_VERSION, Telemetry};
+use crate::wire::{
+    self, Command, CommandReply, ConfigProposal, ConfigReply, ConfigWire, EventMsg, Info, ProbeMsg, SCHEMA_VERSION,
+    Telemetry,
+};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -85,6 +88,13 @@ pub struct ConfigRequest {
     pub reply: oneshot::Sender<ConfigReply>,
 }
 
+/// A command handed to the control loop.
+#[derive(Debug)]
+pub struct CommandRequest {
+    pub command: Command,
+    pub reply: oneshot::Sender<CommandReply>,
+}
+
 /// How long a configuration query waits for the control loop.
 pub const CONFIG_ANSWER_TIMEOUT: Duration = Duration::from_secs(5);
 
@@ -123,6 +133,7 @@ impl RobotLink {
         info: Info,
         period: Duration,
         configs: mpsc::Sender<ConfigRequest>,
+        commands: mpsc::Sender<CommandRequest>,
     ) -> Result<RobotLink, BusError> {
         let robot = info.robot.clone();
         let json = || Encoding::APPLICATION_JSON;
@@ -185,6 +196,34 @@ impl RobotLink {
                 }
             }
         });
+        let command_q = session
+            .declare_queryable(wire::key(&robot, "command"))
+            .await
+            .map_err(zerr("declaring the command queryable"))?;
+        let command_task = tokio::spawn(async move {
+            while let Ok(query) = command_q.recv_async().await {
+                let rejected = |reason: String| CommandReply::Rejected { schema: SCHEMA_VERSION, reason };
+                let answer = match query.payload().map(|p| wire::decode::<Command>(&p.to_bytes())) {
+                    None => rejected("a command needs a payload".into()),
+                    Some(Err(e)) => rejected(e.to_string()),
+                    Some(Ok(command)) => {
+                        let (tx, rx) = oneshot::channel();
+                        if commands.send(CommandRequest { command, reply: tx }).await.is_err() {
+                            rejected("the control loop is gone".into())
+                        } else {
+                            match tokio::time::timeout(CONFIG_ANSWER_TIMEOUT, rx).await {
+                                Ok(Ok(reply)) => reply,
+                                _ => rejected("the control loop did not answer in time".into()),
+                            }
+                        }
+                    }
+                };
+                let key = query.key_expr().clone();
+                if let Err(e) = query.reply(key, wire::encode(&answer)).encoding(Encoding::APPLICATION_JSON).await {
+                    tracing::warn!(%e, "cannot answer a command");
+                }
+            }
+        });
         let info_q =
             session.declare_queryable(wire::key(&robot, "info")).await.map_err(zerr("declaring the info queryable"))?;
         let info_for_q = info_msg.clone();
@@ -206,7 +245,7 @@ impl RobotLink {
             info_msg,
             reported,
             _alive: alive,
-            tasks: vec![config_task, info_task],
+            tasks: vec![config_task, command_task, info_task],
         };
         link.publish_info().await?;
         Ok(link)

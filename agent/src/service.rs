@@ -2,12 +2,12 @@
 //! [`crate::bus`]. It aggregates ticks into telemetry periods, publishes probes and events as they
 //! happen, and applies configuration proposals between ticks (validated whole, or refused whole).
 
-use crate::bus::{BusError, ConfigRequest, RobotLink};
-use crate::control::{Cell, ControlEvent, ControlParams, Controller, Grid, Phase};
+use crate::bus::{BusError, CommandRequest, ConfigRequest, RobotLink};
+use crate::control::{self, Cell, ControlEvent, ControlParams, Controller, ControllerKind, Grid, Phase};
 use crate::plant::Plant;
 use crate::runtime::{Agent, TickReport};
 use crate::units::Metres;
-use crate::wire::{ConfigReply, ConfigWire, EventMsg, Info, ProbeMsg, SCHEMA_VERSION, Telemetry};
+use crate::wire::{CommandReply, ConfigReply, ConfigWire, EventMsg, Info, ProbeMsg, SCHEMA_VERSION, Telemetry};
 use std::collections::HashMap;
 use std::future::Future;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
@@ -170,6 +170,7 @@ struct Online<P: Plant> {
     phase: Phase,
     sensor_errors: HashMap<&'static str, Duration>,
     clock: Duration,
+    surveying: bool,
 }
 
 /// Runs a robot online until `shutdown` resolves; the liveliness token goes when it returns.
@@ -183,8 +184,9 @@ pub async fn run<P: Plant>(
 ) -> Result<Summary, BusError> {
     let grid = agent.plant().grid().clone();
     let (tx, mut configs) = mpsc::channel::<ConfigRequest>(8);
+    let (ctx, mut commands) = mpsc::channel::<CommandRequest>(8);
     let config = ConfigWire::from_params(&params, &grid);
-    let link = RobotLink::open(session, info_for(&spec, &grid, config), spec.period, tx).await?;
+    let link = RobotLink::open(session, info_for(&spec, &grid, config), spec.period, tx, ctx).await?;
     tracing::info!(robot = %spec.robot, boot = %spec.boot, "robot online");
     let tick = agent.tick().div_f64(spec.speedup.max(1e-3));
     let mut online = Online {
@@ -202,6 +204,7 @@ pub async fn run<P: Plant>(
         phase: Phase::Starting,
         sensor_errors: HashMap::new(),
         clock: Duration::ZERO,
+        surveying: false,
     };
     let mut interval = tokio::time::interval(tick);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -210,6 +213,7 @@ pub async fn run<P: Plant>(
         tokio::select! {
             _ = &mut shutdown => break,
             Some(req) = configs.recv() => online.configure(req).await,
+            Some(req) = commands.recv() => online.command(req).await,
             _ = interval.tick() => online.tick().await,
         }
     }
@@ -262,6 +266,12 @@ impl<P: Plant> Online<P> {
                 ControlEvent::SafetyFallback { trigger } => Some(("safety_fallback", format!("{trigger:?}"))),
                 ControlEvent::SkippedInfeasible { cell } => {
                     Some(("skipped_infeasible", format!("{} predicted to lose events", self.describe(*cell))))
+                }
+                ControlEvent::SurveyProgress { measured, total } => {
+                    // Progress in tenths, and the end.
+                    let tenth = |n: usize| n * 10 / (*total).max(1);
+                    (measured == total || tenth(*measured) != tenth(measured - 1))
+                        .then(|| ("survey_progress", format!("{measured} of {total} cells measured")))
                 }
                 ControlEvent::InvalidReading { field } => {
                     // At most one report per field every ten seconds.
@@ -316,6 +326,45 @@ impl<P: Plant> Online<P> {
         if self.window.elapsed() >= self.spec.period {
             self.publish_telemetry().await;
         }
+        if self.surveying && r.decision.phase == Phase::Converged {
+            self.surveying = false;
+            match (self.factory)(&self.params).map(|c| self.agent.replace_controller(c)) {
+                Ok(Ok(())) => {
+                    self.send_event(self.event("survey_done", "back to the configured controller".into())).await
+                }
+                Ok(Err(e)) => self.send_event(self.event("actuation_error", e.to_string())).await,
+                Err(e) => self.send_event(self.event("actuation_error", e)).await,
+            }
+        }
+    }
+
+    async fn command(&mut self, req: CommandRequest) {
+        let actor = req.command.actor.clone().unwrap_or_else(|| "unknown".into());
+        let reply = match req.command.command.as_str() {
+            "survey" if self.surveying => {
+                CommandReply::Rejected { schema: SCHEMA_VERSION, reason: "a survey is already running".into() }
+            }
+            "survey" => {
+                let grid = self.agent.plant().grid().clone();
+                let survey = ControlParams { controller: ControllerKind::Survey, pinned: None, ..self.params.clone() };
+                match control::build(&survey, &grid).map(|c| self.agent.replace_controller(c)) {
+                    Some(Ok(())) => {
+                        self.surveying = true;
+                        let cells = grid.freqs.len() * grid.speeds.len();
+                        let detail = format!("by {actor}: {cells} cells");
+                        self.send_event(self.event("survey_started", detail.clone())).await;
+                        CommandReply::Accepted { schema: SCHEMA_VERSION, detail }
+                    }
+                    Some(Err(e)) => CommandReply::Rejected { schema: SCHEMA_VERSION, reason: e.to_string() },
+                    None => CommandReply::Rejected { schema: SCHEMA_VERSION, reason: "no survey controller".into() },
+                }
+            }
+            other => CommandReply::Rejected {
+                schema: SCHEMA_VERSION,
+                reason: format!("unknown command {other:?} (known: survey)"),
+            },
+        };
+        let _ = req.reply.send(reply);
     }
 
     async fn publish_telemetry(&mut self) {

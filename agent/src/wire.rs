@@ -236,6 +236,38 @@ pub struct ConfigWire {
     pub pinned: Option<PinnedWire>,
 }
 
+impl ConfigWire {
+    /// Validated parameters from a reported configuration, on the robot's grid.
+    pub fn to_params(&self, grid: &Grid) -> Result<ControlParams, ParamError> {
+        let kind = self.controller.parse()?;
+        ControlParams::defaults(grid, kind).with(
+            &ParamsInput {
+                controller: None,
+                entropy_threshold: Some(self.entropy_threshold),
+                energy_threshold: Some(self.energy_threshold),
+                settle_ms: Some(self.settle_ms),
+                measure_ms: Some(self.measure_ms),
+                grace_ms: Some(self.grace_ms),
+                throughput_min: Some(self.throughput_min),
+                safe_freq_khz: Some(self.safe_freq_khz),
+                safe_speed_mps: Some(self.safe_speed_mps),
+                pinned: Some(self.pinned.map(|p| PinnedInput { freq_khz: p.freq_khz, speed_mps: p.speed_mps })),
+            },
+            grid,
+        )
+    }
+}
+
+impl Info {
+    /// The robot's grid.
+    pub fn grid(&self) -> Grid {
+        Grid {
+            freqs: self.freqs_khz.iter().map(|&f| crate::units::Khz(f)).collect(),
+            speeds: self.speeds_mps.iter().map(|&s| crate::units::MetresPerSecond(s)).collect(),
+        }
+    }
+}
+
 /// A pinned configuration on the wire.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -289,7 +321,7 @@ pub struct ConfigProposal {
     #[serde(default)]
     pub safe_speed_mps: Option<f64>,
     /// Absent: unchanged; `null`: unpin; a value: pin.
-    #[serde(default, with = "double_option")]
+    #[serde(default, with = "double_option", skip_serializing_if = "Option::is_none")]
     pub pinned: Option<Option<PinnedWire>>,
 }
 
@@ -346,6 +378,28 @@ impl ConfigReply {
         ConfigReply::Rejected { schema: SCHEMA_VERSION, field: e.field().to_owned(), reason: e.to_string() }
     }
 }
+
+/// A command to a robot (`fleet/<robot>/command` queryable): `survey` sweeps the whole grid.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Command {
+    pub schema: u32,
+    pub command: String,
+    #[serde(default)]
+    pub actor: Option<String>,
+}
+
+impl Versioned for Command {}
+
+/// The answer to a command.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "outcome", rename_all = "snake_case")]
+pub enum CommandReply {
+    Accepted { schema: u32, detail: String },
+    Rejected { schema: u32, reason: String },
+}
+
+impl Versioned for CommandReply {}
 
 /// A robot's hardware profile and versions (`fleet/<robot>/info`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -57,6 +57,9 @@ pub struct RobotCounters {
     pub last_seq: Option<u64>,
     /// Last refusal, for the operator.
     pub last_error: Option<String>,
+    /// Energy and distance stored since the server started (for `_total` counters).
+    pub energy_j: f64,
+    pub distance_m: f64,
 }
 
 /// Latency histogram, publish to commit, 1 ms buckets up to 60 s.
@@ -115,6 +118,8 @@ pub struct Stats {
     robots: Mutex<HashMap<String, RobotCounters>>,
     latency: Latency,
     arrival: Latency,
+    /// The newest telemetry of each robot (power gauges, current state).
+    pub latest: Mutex<HashMap<String, Telemetry>>,
     last_log: Mutex<HashMap<String, Instant>>,
 }
 
@@ -149,6 +154,7 @@ impl Stats {
             robots: Mutex::new(HashMap::new()),
             latency: Latency::new(),
             arrival: Latency::new(),
+            latest: Mutex::new(HashMap::new()),
             last_log: Mutex::new(HashMap::new()),
         }
     }
@@ -386,23 +392,78 @@ impl Ingest {
 }
 
 /// Per boot: highest sequence seen and the holes below it.
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone)]
 struct Sequence {
     max: Option<u64>,
     missing: BTreeSet<u64>,
+}
+
+impl Sequence {
+    /// Records `seq`: (whether it is new, holes opened, holes closed).
+    fn observe(&mut self, seq: u64) -> (bool, u64, u64) {
+        match self.max {
+            None => {
+                self.max = Some(seq);
+                (true, 0, 0)
+            }
+            Some(max) if seq > max => {
+                let holes = seq - max - 1;
+                if self.missing.len() + (holes as usize) <= MAX_TRACKED_HOLES {
+                    self.missing.extend(max + 1..seq);
+                }
+                self.max = Some(seq);
+                (true, holes, 0)
+            }
+            Some(_) if self.missing.remove(&seq) => (true, 0, 1),
+            Some(_) => (false, 0, 0),
+        }
+    }
+}
+
+/// One (minute, robot, app) of the rollup table, as the batch adds to it.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct Rollup {
+    pub samples: i64,
+    pub energy_j: f64,
+    pub distance_m: f64,
+    pub throughput_sum: f64,
+    pub below_ms: i64,
+    pub duration_ms: i64,
+    pub entropy_sum: f64,
+}
+
+impl Rollup {
+    fn add(&mut self, t: &Telemetry) {
+        self.samples += 1;
+        self.energy_j += t.energy_j;
+        self.distance_m += t.distance_m;
+        self.throughput_sum += t.throughput_mean;
+        self.duration_ms += i64::from(t.period_ms);
+        // A period counts as below the minimum when some of it lost events.
+        if t.throughput_min < 1.0 {
+            self.below_ms += i64::from(t.period_ms);
+        }
+        self.entropy_sum += t.entropy_bits;
+    }
 }
 
 /// Most holes remembered per boot; past that a gap is counted but not tracked for recovery.
 const MAX_TRACKED_HOLES: usize = 100_000;
 
 struct WriterState {
+    apps: HashMap<i64, String>,
     robots: HashMap<String, i64>,
     boots: HashMap<(i64, String), i64>,
     sequences: HashMap<i64, Sequence>,
 }
 
 async fn write_loop(db: Db, rx: flume::Receiver<Item>, stats: Arc<Stats>, opts: IngestOptions) {
-    let mut state = WriterState { robots: HashMap::new(), boots: HashMap::new(), sequences: HashMap::new() };
+    let mut state = WriterState {
+        apps: db.robot_apps().await.unwrap_or_default(),
+        robots: HashMap::new(),
+        boots: HashMap::new(),
+        sequences: HashMap::new(),
+    };
     let mut batch = Vec::with_capacity(opts.batch_max);
     while let Ok(first) = rx.recv_async().await {
         batch.push(first);
@@ -489,6 +550,7 @@ async fn write_batch(db: &Db, state: &mut WriterState, batch: &[Item], stats: &S
                 let r = robot_id(&mut w, state, &i.robot).await?;
                 boot_id(&mut w, state, r, &i.boot, i.t_ms).await?;
                 w.set_info(r, json, &i.app, &i.profile).await?;
+                state.apps.insert(r, i.app.clone());
             }
             Item::Presence { robot, online, t_ms } => {
                 let r = robot_id(&mut w, state, robot).await?;
@@ -497,52 +559,71 @@ async fn write_batch(db: &Db, state: &mut WriterState, batch: &[Item], stats: &S
         }
     }
     rows.sort_unstable_by_key(|(r, b, t)| (*r, *b, t.seq));
+    // Sequence bookkeeping on copies: the writer's state changes only once the commit succeeded,
+    // so a retried batch is judged the same way.
+    let mut seqs: HashMap<i64, Sequence> = HashMap::new();
+    let mut fresh = Vec::with_capacity(rows.len());
+    let mut holes: HashMap<&str, (u64, u64)> = HashMap::new();
+    for (_, b, t) in &rows {
+        let seq = seqs.entry(*b).or_insert_with(|| state.sequences.get(b).cloned().unwrap_or_default());
+        let (is_new, opened, closed) = seq.observe(t.seq);
+        fresh.push(is_new);
+        let h = holes.entry(&t.robot).or_default();
+        h.0 += opened;
+        h.1 += closed;
+    }
     let inserted = w.insert_telemetry(&rows).await?;
+    let mut rollups: HashMap<(i64, i64, String), Rollup> = HashMap::new();
+    for ((r, _, t), is_new) in rows.iter().zip(&fresh) {
+        if !*is_new {
+            continue;
+        }
+        let app = state.apps.get(r).cloned().unwrap_or_else(|| "unknown".into());
+        rollups.entry((t.t_ms.div_euclid(60_000), *r, app)).or_default().add(t);
+    }
+    let rollups: Vec<_> = rollups.into_iter().collect();
+    w.upsert_rollups(&rollups).await?;
     let seen: Vec<(i64, i64)> = last_seen.into_iter().collect();
     w.touch(&seen).await?;
     tx.commit().await?;
+    state.sequences.extend(seqs);
     let committed_at = agent::service::now_ms();
     stats.batches.fetch_add(1, Ordering::Relaxed);
     stats.stored.fetch_add(inserted, Ordering::Relaxed);
     stats.duplicates.fetch_add(rows.len() as u64 - inserted, Ordering::Relaxed);
-    // Gaps and per-robot counters, now that the rows are safe.
-    let mut per_robot: HashMap<&str, (u64, i64, u64, &str)> = HashMap::new();
-    for (_, b, t) in &rows {
+    let mut per_robot: HashMap<&str, (u64, i64, u64, &str, f64, f64)> = HashMap::new();
+    for ((_, b, t), is_new) in rows.iter().zip(&fresh) {
         stats.latency.record(committed_at - t.t_ms);
-        let seq = state.sequences.entry(*b).or_default();
-        let (mut opened, mut closed) = (0u64, 0u64);
-        match seq.max {
-            None => seq.max = Some(t.seq),
-            Some(max) if t.seq > max => {
-                let holes = t.seq - max - 1;
-                opened += holes;
-                if seq.missing.len() + (holes as usize) <= MAX_TRACKED_HOLES {
-                    seq.missing.extend(max + 1..t.seq);
-                }
-                seq.max = Some(t.seq);
-            }
-            Some(_) => {
-                if seq.missing.remove(&t.seq) {
-                    closed += 1;
-                }
-            }
+        let e = per_robot.entry(&t.robot).or_insert((0, *b, 0, &t.boot, 0.0, 0.0));
+        e.0 += 1;
+        if (*b, t.seq) >= (e.1, e.2) {
+            (e.1, e.2, e.3) = (*b, t.seq, &t.boot);
         }
-        let entry = per_robot.entry(&t.robot).or_insert((0, *b, 0, &t.boot));
-        entry.0 += 1;
-        if (*b, t.seq) >= (entry.1, entry.2) {
-            *entry = (entry.0, *b, t.seq, &t.boot);
+        if *is_new {
+            e.4 += t.energy_j;
+            e.5 += t.distance_m;
         }
-        stats.robot(&t.robot, |c| {
-            c.gaps_detected += opened;
-            c.gaps_open = (c.gaps_open + opened).saturating_sub(closed);
-        });
     }
-    for (robot, (n, _, seq, boot)) in per_robot {
+    for (robot, (n, _, seq, boot, energy, distance)) in per_robot {
+        let (opened, closed) = holes.get(robot).copied().unwrap_or_default();
         stats.robot(robot, |c| {
             c.stored += n;
             c.last_boot = Some(boot.to_owned());
             c.last_seq = Some(seq);
+            c.gaps_detected += opened;
+            c.gaps_open = (c.gaps_open + opened).saturating_sub(closed);
+            c.energy_j += energy;
+            c.distance_m += distance;
         });
+    }
+    let mut latest = lock(&stats.latest);
+    for (_, _, t) in &rows {
+        match latest.get(&t.robot) {
+            Some(old) if old.t_ms > t.t_ms => {}
+            _ => {
+                latest.insert(t.robot.clone(), (*t).clone());
+            }
+        }
     }
     Ok(())
 }

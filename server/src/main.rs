@@ -26,6 +26,24 @@ enum Command {
     /// Benchmarks.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Bearer tokens.
+    #[command(subcommand)]
+    Token(TokenCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum TokenCommand {
+    /// Make a token, print it once, store only its hash.
+    Add {
+        /// Who the token is for.
+        name: String,
+        /// `viewer` (reads) or `operator` (reads and configuration changes).
+        #[arg(long)]
+        role: String,
+        /// The tokens file.
+        #[arg(long, env = "FLEET_TOKENS", default_value = "fleet-tokens.jsonl")]
+        tokens: PathBuf,
+    },
 }
 
 #[derive(Debug, clap::Args)]
@@ -51,11 +69,23 @@ struct ServeArgs {
     /// Messages the ingest queue holds before applying back-pressure.
     #[arg(long, default_value_t = IngestOptions::default().queue_capacity)]
     queue_capacity: usize,
+    /// The tokens file (`fleet-server token add` writes it).
+    #[arg(long, env = "FLEET_TOKENS", default_value = "fleet-tokens.jsonl")]
+    tokens: PathBuf,
+    /// Allow reads without a token (writes still need an operator token).
+    #[arg(long, env = "FLEET_PUBLIC_READ")]
+    public_read: bool,
 }
 
 impl ServeArgs {
-    fn options(&self) -> ServeOptions {
-        ServeOptions {
+    fn options(&self) -> Result<ServeOptions> {
+        let tokens = server::auth::Tokens::load(&self.tokens)?;
+        if tokens.is_empty() && !self.public_read {
+            tracing::warn!(file = %self.tokens.display(), "no tokens: every request will be refused; add one with `fleet-server token add NAME --role operator`");
+        }
+        Ok(ServeOptions {
+            tokens: std::sync::Arc::new(tokens),
+            public_read: self.public_read,
             db_url: self.db.clone(),
             http: self.http,
             zenoh: ZenohOptions {
@@ -65,7 +95,7 @@ impl ServeArgs {
                 multicast_scouting: self.multicast_scouting,
             },
             ingest: IngestOptions { queue_capacity: self.queue_capacity, ..IngestOptions::default() },
-        }
+        })
     }
 }
 
@@ -127,7 +157,7 @@ fn main() -> Result<()> {
     rt.block_on(async move {
         match cli.command {
             Command::Serve(args) => {
-                let running = serve::start(&args.options()).await.context("starting the server")?;
+                let running = serve::start(&args.options()?).await.context("starting the server")?;
                 serve::signal().await;
                 running.stop().await;
                 Ok(())
@@ -136,13 +166,26 @@ fn main() -> Result<()> {
                 if args.robots > 100 {
                     bail!("--robots must be at most 100 for the demo, got {}", args.robots);
                 }
+                let mut tokens = server::auth::Tokens::in_memory();
+                let token = tokens.add("demo-operator", server::auth::Role::Operator)?;
+                println!("operator token (this run only): {token}");
                 let opts = ServeOptions {
+                    tokens: std::sync::Arc::new(tokens),
+                    public_read: true,
                     db_url: args.db,
                     http: args.http,
                     zenoh: ZenohOptions { listen: vec![args.listen], ..ZenohOptions::default() },
                     ingest: IngestOptions::default(),
                 };
                 server::demo::run(opts, server::demo::robots(args.robots)).await.context("running the demo")
+            }
+            Command::Token(TokenCommand::Add { name, role, tokens }) => {
+                let role: server::auth::Role = role.parse()?;
+                let mut store = server::auth::Tokens::load(&tokens)?;
+                let token = store.add(&name, role)?;
+                println!("{token}");
+                eprintln!("token {name:?} ({role:?}) added to {}; it is shown only now", tokens.display());
+                Ok(())
             }
             Command::Bench(BenchCommand::Ingest(args)) => {
                 let positive = |x: f64| x.is_finite() && x > 0.0;

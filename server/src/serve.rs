@@ -13,6 +13,10 @@ use zenoh::Session;
 #[derive(Debug, Clone)]
 pub struct ServeOptions {
     pub db_url: String,
+    /// Bearer tokens.
+    pub tokens: std::sync::Arc<crate::auth::Tokens>,
+    /// Reads without a token.
+    pub public_read: bool,
     pub http: SocketAddr,
     pub zenoh: ZenohOptions,
     pub ingest: IngestOptions,
@@ -40,6 +44,7 @@ pub struct Running {
     ingest: Ingest,
     http_stop: oneshot::Sender<()>,
     http_task: tokio::task::JoinHandle<()>,
+    reconciler: tokio::task::JoinHandle<()>,
 }
 
 /// Starts everything; returns once the ingest is subscribed and the HTTP port is bound.
@@ -51,7 +56,14 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
         .await
         .map_err(|source| ServeError::Http { addr: opts.http, source })?;
     let http_addr = listener.local_addr().map_err(|source| ServeError::Http { addr: opts.http, source })?;
-    let app = http::app(AppState { db: db.clone(), stats: ingest.stats() });
+    let app = http::app(AppState {
+        db: db.clone(),
+        stats: ingest.stats(),
+        session: session.clone(),
+        tokens: opts.tokens.clone(),
+        public_read: opts.public_read,
+    });
+    let reconciler = tokio::spawn(crate::push::reconcile(db.clone(), session.clone()));
     let (http_stop, stopped) = oneshot::channel::<()>();
     let http_task = tokio::spawn(async move {
         let serve = axum::serve(listener, app).with_graceful_shutdown(async {
@@ -62,7 +74,7 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
         }
     });
     tracing::info!(%http_addr, db = %opts.db_url, "fleet-server serving");
-    Ok(Running { db, session, http_addr, ingest, http_stop, http_task })
+    Ok(Running { db, session, http_addr, ingest, http_stop, http_task, reconciler })
 }
 
 impl Running {
@@ -75,6 +87,7 @@ impl Running {
     pub async fn stop(self) {
         let _ = self.http_stop.send(());
         let _ = self.http_task.await;
+        self.reconciler.abort();
         self.ingest.shutdown().await;
         if let Err(e) = self.session.close().await {
             tracing::warn!(error = %e, "closing the zenoh session");

@@ -81,9 +81,23 @@ pub mod fleet {
         format!("sqlite://{}?mode=rwc", dir.join("fleet.db").display())
     }
 
-    /// Starts an in-process server on `db_url`, connecting to `connect` and listening on `listen`.
+    /// Starts an in-process server on `db_url`, connecting to `connect` and listening on `listen`,
+    /// readable without a token.
     pub async fn server(db_url: &str, connect: &[String], listen: &[String]) -> Running {
+        server_with(db_url, connect, listen, server::auth::Tokens::in_memory(), true).await
+    }
+
+    /// Starts an in-process server with these tokens.
+    pub async fn server_with(
+        db_url: &str,
+        connect: &[String],
+        listen: &[String],
+        tokens: server::auth::Tokens,
+        public_read: bool,
+    ) -> Running {
         let opts = ServeOptions {
+            tokens: std::sync::Arc::new(tokens),
+            public_read,
             db_url: db_url.to_owned(),
             http: "127.0.0.1:0".parse().expect("addr"),
             zenoh: ZenohOptions { connect: connect.to_vec(), listen: listen.to_vec(), ..ZenohOptions::default() },
@@ -159,5 +173,90 @@ pub mod fleet {
     /// Rows of `robot`, as (boot, seq) pairs.
     pub async fn seqs(db: &Db, robot: &str) -> Vec<(String, i64)> {
         db.telemetry_of(robot).await.expect("query").into_iter().map(|r| (r.boot, r.seq)).collect()
+    }
+}
+
+pub mod http {
+    //! A minimal HTTP/1.1 client for the end-to-end tests (one request per connection).
+
+    use std::io::{Read, Write};
+    use std::net::SocketAddr;
+    use std::time::Duration;
+
+    /// A response.
+    #[derive(Debug, Clone)]
+    pub struct Response {
+        pub status: u16,
+        pub headers: Vec<(String, String)>,
+        pub body: String,
+    }
+
+    impl Response {
+        /// The body as JSON (panics with the body when it is not).
+        pub fn json(&self) -> serde_json::Value {
+            serde_json::from_str(&self.body).unwrap_or_else(|e| panic!("not JSON ({e}): {}", self.body))
+        }
+
+        /// A header's value.
+        pub fn header(&self, name: &str) -> Option<&str> {
+            self.headers.iter().find(|(k, _)| k.eq_ignore_ascii_case(name)).map(|(_, v)| v.as_str())
+        }
+    }
+
+    /// Sends one request; `token` goes in `Authorization: Bearer`, `body` as JSON.
+    pub async fn request(
+        addr: SocketAddr,
+        method: &str,
+        path: &str,
+        token: Option<&str>,
+        body: Option<&str>,
+    ) -> Response {
+        let (method, path, token, body) =
+            (method.to_owned(), path.to_owned(), token.map(str::to_owned), body.map(str::to_owned));
+        tokio::task::spawn_blocking(move || {
+            let mut s = std::net::TcpStream::connect(addr).expect("connect");
+            s.set_read_timeout(Some(Duration::from_secs(30))).expect("timeout");
+            let mut req = format!("{method} {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n");
+            if let Some(t) = &token {
+                req.push_str(&format!("Authorization: Bearer {t}\r\n"));
+            }
+            let body = body.unwrap_or_default();
+            if !body.is_empty() || method == "PUT" || method == "POST" {
+                req.push_str(&format!("Content-Type: application/json\r\nContent-Length: {}\r\n", body.len()));
+            }
+            req.push_str("\r\n");
+            s.write_all(req.as_bytes()).expect("write");
+            s.write_all(body.as_bytes()).expect("write body");
+            let mut raw = Vec::new();
+            s.read_to_end(&mut raw).expect("read");
+            let text = String::from_utf8_lossy(&raw).into_owned();
+            let (head, rest) = text.split_once("\r\n\r\n").unwrap_or((&text, ""));
+            let mut lines = head.lines();
+            let status =
+                lines.next().and_then(|l| l.split_whitespace().nth(1)).and_then(|c| c.parse().ok()).unwrap_or(0);
+            let headers: Vec<(String, String)> = lines
+                .filter_map(|l| l.split_once(':'))
+                .map(|(k, v)| (k.trim().to_owned(), v.trim().to_owned()))
+                .collect();
+            let chunked =
+                headers.iter().any(|(k, v)| k.eq_ignore_ascii_case("transfer-encoding") && v.contains("chunked"));
+            let body = if chunked { dechunk(rest) } else { rest.to_owned() };
+            Response { status, headers, body }
+        })
+        .await
+        .expect("request task")
+    }
+
+    fn dechunk(mut s: &str) -> String {
+        let mut out = String::new();
+        while let Some((size, rest)) = s.split_once("\r\n") {
+            let Ok(n) = usize::from_str_radix(size.trim(), 16) else { break };
+            if n == 0 || rest.len() < n {
+                break;
+            }
+            out.push_str(&rest[..n]);
+            s = rest[n..].trim_start_matches("\r\n");
+        }
+        out
     }
 }

@@ -12,6 +12,7 @@ mod measure;
 mod paper;
 mod params;
 mod signal;
+mod survey;
 
 pub use baselines::{Fixed, Ondemand};
 pub use capacity::CapacityModel;
@@ -21,6 +22,7 @@ pub use measure::{Measurement, Meter};
 pub use paper::Paper;
 pub use params::{ControlParams, ControllerKind, ParamError, ParamsInput, PinnedInput};
 pub use signal::{EntropyWatch, Reading};
+pub use survey::Survey;
 
 use crate::units::{Bits, EventsPerSecond, JoulesPerMetre, Khz, Metres, MetresPerSecond, Watts};
 use std::time::Duration;
@@ -198,6 +200,8 @@ pub enum ControlEvent {
     InvalidReading { field: &'static str },
     /// A probe was skipped because the model predicts it loses events.
     SkippedInfeasible { cell: Cell },
+    /// A survey measured its `measured`-th cell of `total`.
+    SurveyProgress { measured: usize, total: usize },
 }
 
 /// One configuration measured during a search: the raw material of the energy surface.
@@ -261,6 +265,9 @@ pub fn build(params: &ControlParams, grid: &Grid) -> Option<Box<dyn Controller>>
         }
         ControllerKind::Ondemand => Box::new(Ondemand::new(grid.clone())),
         ControllerKind::Oracle => return None,
+        ControllerKind::Survey => {
+            Box::new(Survey::new(grid, params.settle, params.measure, params.throughput_min, params.safe))
+        }
     };
     Some(c)
 }

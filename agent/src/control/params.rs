@@ -26,6 +26,8 @@ pub enum ControllerKind {
     Ondemand,
     /// Exhaustive search of the noiseless model (simulation only).
     Oracle,
+    /// Measure every cell once (an operator's request to fill the energy surface).
+    Survey,
 }
 
 impl ControllerKind {
@@ -50,6 +52,7 @@ impl ControllerKind {
             ControllerKind::AsStar => "as-star",
             ControllerKind::Ondemand => "ondemand",
             ControllerKind::Oracle => "oracle",
+            ControllerKind::Survey => "survey",
         }
     }
 }
@@ -63,6 +66,7 @@ impl fmt::Display for ControllerKind {
 impl FromStr for ControllerKind {
     type Err = ParamError;
     fn from_str(s: &str) -> Result<Self, ParamError> {
+        // A survey is a command, not a controller to run: it is not accepted as one.
         Self::ALL.into_iter().find(|k| k.as_str() == s).ok_or_else(|| ParamError::UnknownController {
             name: s.to_owned(),
             allowed: Self::ALL.iter().map(|k| k.as_str()).collect::<Vec<_>>().join(", "),

@@ -1,5 +1,7 @@
 //! The only code that holds SQL: the SQLite store of the fleet (sqlx, WAL, migrations at start).
 
+pub mod queries;
+
 use agent::wire::{EventMsg, ProbeMsg, Telemetry};
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{QueryBuilder, Sqlite, SqliteConnection, SqlitePool};
@@ -307,6 +309,50 @@ impl Writer<'_> {
             });
             qb.push(
                 ") UPDATE robots SET last_seen_ms = MAX(COALESCE(last_seen_ms, 0), v.t) FROM v WHERE robots.id = v.id",
+            );
+            qb.build().execute(&mut *self.conn).await?;
+        }
+        Ok(())
+    }
+}
+
+impl Db {
+    /// Each robot's app, from its last info.
+    pub async fn robot_apps(&self) -> Result<std::collections::HashMap<i64, String>, DbError> {
+        let rows: Vec<(i64, Option<String>)> =
+            sqlx::query_as("SELECT id, app FROM robots").fetch_all(&self.pool).await?;
+        Ok(rows.into_iter().filter_map(|(id, app)| app.map(|a| (id, a))).collect())
+    }
+}
+
+impl Writer<'_> {
+    /// Adds a batch's sums to the per-minute rollups: `((minute, robot_id, app), sums)`.
+    pub async fn upsert_rollups(
+        &mut self,
+        rollups: &[((i64, i64, String), crate::ingest::Rollup)],
+    ) -> Result<(), DbError> {
+        for chunk in rollups.chunks(3000) {
+            let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new(
+                "INSERT INTO rollup_minute (minute, robot_id, app, samples, energy_j, distance_m, throughput_sum, \
+                 below_ms, duration_ms, entropy_sum) ",
+            );
+            qb.push_values(chunk, |mut b, ((minute, robot, app), r)| {
+                b.push_bind(*minute)
+                    .push_bind(*robot)
+                    .push_bind(app.clone())
+                    .push_bind(r.samples)
+                    .push_bind(r.energy_j)
+                    .push_bind(r.distance_m)
+                    .push_bind(r.throughput_sum)
+                    .push_bind(r.below_ms)
+                    .push_bind(r.duration_ms)
+                    .push_bind(r.entropy_sum);
+            });
+            qb.push(
+                " ON CONFLICT (minute, robot_id, app) DO UPDATE SET samples = samples + excluded.samples, \
+                 energy_j = energy_j + excluded.energy_j, distance_m = distance_m + excluded.distance_m, \
+                 throughput_sum = throughput_sum + excluded.throughput_sum, below_ms = below_ms + excluded.below_ms, \
+                 duration_ms = duration_ms + excluded.duration_ms, entropy_sum = entropy_sum + excluded.entropy_sum",
             );
             qb.build().execute(&mut *self.conn).await?;
         }

@@ -1,0 +1,419 @@
+//! Reads and writes of the REST API: robot state, series, the surface, configuration and audit,
+//! reports over the rollups.
+
+use super::{Db, DbError};
+use sqlx::FromRow;
+
+/// A robot with its id.
+#[derive(Debug, Clone, PartialEq, FromRow)]
+pub struct Robot {
+    pub id: i64,
+    pub name: String,
+    pub online: bool,
+    pub last_seen_ms: Option<i64>,
+    pub app: Option<String>,
+    pub profile: Option<String>,
+    pub info_json: Option<String>,
+}
+
+/// The newest sample of a robot.
+#[derive(Debug, Clone, PartialEq, FromRow)]
+pub struct Latest {
+    pub t_ms: i64,
+    pub freq_khz: i64,
+    pub speed_target_mps: f64,
+    pub speed_mps: f64,
+    pub cpu_w: f64,
+    pub motor_w: f64,
+    pub base_w: f64,
+    pub throughput_mean: f64,
+    pub entropy_bits: f64,
+    pub controller: String,
+    pub phase: String,
+    pub energy_total_j: f64,
+    pub distance_total_m: f64,
+}
+
+/// One point of a downsampled series.
+#[derive(Debug, Clone, PartialEq, FromRow)]
+pub struct SeriesPoint {
+    pub t_ms: i64,
+    pub samples: i64,
+    pub cpu_w: f64,
+    pub motor_w: f64,
+    pub speed_mps: f64,
+    pub throughput: f64,
+    pub throughput_min: f64,
+    pub entropy_bits: f64,
+    pub freq_khz: f64,
+    pub energy_j: f64,
+    pub distance_m: f64,
+}
+
+/// A stored probe.
+#[derive(Debug, Clone, PartialEq, FromRow)]
+pub struct ProbeRow {
+    pub t_ms: i64,
+    pub app: String,
+    pub freq_khz: i64,
+    pub speed_mps: f64,
+    pub entropy_bits: f64,
+    pub j_per_m: f64,
+    pub throughput: f64,
+    pub feasible: bool,
+    pub accepted: bool,
+}
+
+/// A stored event.
+#[derive(Debug, Clone, PartialEq, FromRow)]
+pub struct EventRow {
+    pub t_ms: i64,
+    pub kind: String,
+    pub detail: String,
+}
+
+/// One cell of the measured surface.
+#[derive(Debug, Clone, PartialEq, FromRow)]
+pub struct CellRow {
+    pub freq_khz: i64,
+    pub speed_mps: f64,
+    pub j_per_m: f64,
+    pub throughput: f64,
+    pub samples: i64,
+}
+
+/// A configuration audit row.
+#[derive(Debug, Clone, PartialEq, FromRow)]
+pub struct AuditRow {
+    pub robot: Option<String>,
+    pub t_ms: i64,
+    pub actor: String,
+    pub old: Option<String>,
+    pub new: String,
+    pub outcome: String,
+    pub detail: String,
+}
+
+/// Stored desired configuration.
+#[derive(Debug, Clone, PartialEq, FromRow)]
+pub struct Desired {
+    pub proposal: String,
+    pub actor: String,
+    pub t_ms: i64,
+    pub pending: bool,
+}
+
+/// One group of an energy report.
+#[derive(Debug, Clone, PartialEq, FromRow)]
+pub struct ReportRow {
+    pub key: String,
+    pub energy_j: f64,
+    pub distance_m: f64,
+    pub samples: i64,
+    pub throughput_sum: f64,
+    pub below_ms: i64,
+    pub duration_ms: i64,
+}
+
+/// How a report groups.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GroupBy {
+    Robot,
+    App,
+    Environment,
+    Day,
+}
+
+/// Entropy bounds between the paper's environments (midpoints of 5.73, 6.54, 7.39 bits).
+pub const ENV_BOUNDS: (f64, f64) = (6.135, 6.965);
+
+impl Db {
+    /// A robot by its wire id.
+    pub async fn robot(&self, name: &str) -> Result<Option<Robot>, DbError> {
+        Ok(sqlx::query_as("SELECT id, name, online, last_seen_ms, app, profile, info_json FROM robots WHERE name = ?")
+            .bind(name)
+            .fetch_optional(&self.pool)
+            .await?)
+    }
+
+    /// Every robot.
+    pub async fn robots_full(&self) -> Result<Vec<Robot>, DbError> {
+        Ok(sqlx::query_as("SELECT id, name, online, last_seen_ms, app, profile, info_json FROM robots ORDER BY name")
+            .fetch_all(&self.pool)
+            .await?)
+    }
+
+    /// The newest sample of a robot.
+    pub async fn latest(&self, robot_id: i64) -> Result<Option<Latest>, DbError> {
+        Ok(sqlx::query_as(
+            "SELECT t_ms, freq_khz, speed_target_mps, speed_mps, cpu_w, motor_w, base_w, throughput_mean, \
+             entropy_bits, controller, phase, energy_total_j, distance_total_m FROM telemetry \
+             WHERE robot_id = ? ORDER BY t_ms DESC LIMIT 1",
+        )
+        .bind(robot_id)
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    /// Energy and distance of a robot since `from_ms`.
+    pub async fn energy_since(&self, robot_id: i64, from_ms: i64) -> Result<(f64, f64), DbError> {
+        let (e, d): (Option<f64>, Option<f64>) =
+            sqlx::query_as("SELECT SUM(energy_j), SUM(distance_m) FROM telemetry WHERE robot_id = ? AND t_ms >= ?")
+                .bind(robot_id)
+                .bind(from_ms)
+                .fetch_one(&self.pool)
+                .await?;
+        Ok((e.unwrap_or(0.0), d.unwrap_or(0.0)))
+    }
+
+    /// A robot's telemetry in `[from, to)`, averaged over buckets of `step_ms`.
+    pub async fn series(&self, robot_id: i64, from: i64, to: i64, step_ms: i64) -> Result<Vec<SeriesPoint>, DbError> {
+        Ok(sqlx::query_as(
+            "SELECT ? + ((t_ms - ?) / ?) * ? AS t_ms, COUNT(*) AS samples, AVG(cpu_w) AS cpu_w, \
+             AVG(motor_w) AS motor_w, AVG(speed_mps) AS speed_mps, AVG(throughput_mean) AS throughput, \
+             MIN(throughput_min) AS throughput_min, AVG(entropy_bits) AS entropy_bits, \
+             AVG(freq_khz) AS freq_khz, SUM(energy_j) AS energy_j, SUM(distance_m) AS distance_m \
+             FROM telemetry WHERE robot_id = ? AND t_ms >= ? AND t_ms < ? GROUP BY (t_ms - ?) / ? ORDER BY 1",
+        )
+        .bind(from)
+        .bind(from)
+        .bind(step_ms)
+        .bind(step_ms)
+        .bind(robot_id)
+        .bind(from)
+        .bind(to)
+        .bind(from)
+        .bind(step_ms)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// A robot's probes in `[from, to)`, newest last, at most `limit`.
+    pub async fn probes(&self, robot_id: i64, from: i64, to: i64, limit: i64) -> Result<Vec<ProbeRow>, DbError> {
+        Ok(sqlx::query_as(
+            "SELECT t_ms, app, freq_khz, speed_mps, entropy_bits, j_per_m, throughput, feasible, accepted \
+             FROM probes WHERE robot_id = ? AND t_ms >= ? AND t_ms < ? ORDER BY t_ms LIMIT ?",
+        )
+        .bind(robot_id)
+        .bind(from)
+        .bind(to)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// A robot's events in `[from, to)`, oldest first, at most `limit`.
+    pub async fn events(&self, robot_id: i64, from: i64, to: i64, limit: i64) -> Result<Vec<EventRow>, DbError> {
+        Ok(sqlx::query_as(
+            "SELECT t_ms, kind, detail FROM events WHERE robot_id = ? AND t_ms >= ? AND t_ms < ? ORDER BY t_ms, id LIMIT ?",
+        )
+        .bind(robot_id)
+        .bind(from)
+        .bind(to)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// Mean J/m and throughput per (frequency, speed) of the probes of `app` with entropy in
+    /// `[lo, hi)` since `since_ms`.
+    pub async fn surface(
+        &self,
+        robot_id: i64,
+        app: &str,
+        (lo, hi): (f64, f64),
+        since_ms: i64,
+    ) -> Result<Vec<CellRow>, DbError> {
+        Ok(sqlx::query_as(
+            "SELECT freq_khz, speed_mps, AVG(j_per_m) AS j_per_m, AVG(throughput) AS throughput, COUNT(*) AS samples \
+             FROM probes WHERE robot_id = ? AND app = ? AND entropy_bits >= ? AND entropy_bits < ? AND t_ms >= ? \
+             GROUP BY freq_khz, speed_mps ORDER BY freq_khz, speed_mps",
+        )
+        .bind(robot_id)
+        .bind(app)
+        .bind(lo)
+        .bind(hi)
+        .bind(since_ms)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// Mean entropy of a robot's probes per app, to know which bins have data.
+    pub async fn probe_entropies(&self, robot_id: i64, app: &str) -> Result<Vec<f64>, DbError> {
+        let rows: Vec<(f64,)> = sqlx::query_as(
+            "SELECT entropy_bits FROM probes WHERE robot_id = ? AND app = ? ORDER BY t_ms DESC LIMIT 5000",
+        )
+        .bind(robot_id)
+        .bind(app)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows.into_iter().map(|r| r.0).collect())
+    }
+
+    /// The desired configuration of a robot.
+    pub async fn desired(&self, robot_id: i64) -> Result<Option<Desired>, DbError> {
+        Ok(sqlx::query_as("SELECT proposal, actor, t_ms, pending FROM desired_config WHERE robot_id = ?")
+            .bind(robot_id)
+            .fetch_optional(&self.pool)
+            .await?)
+    }
+
+    /// Stores a robot's desired configuration.
+    pub async fn set_desired(
+        &self,
+        robot_id: i64,
+        proposal: &str,
+        actor: &str,
+        t_ms: i64,
+        pending: bool,
+    ) -> Result<(), DbError> {
+        sqlx::query(
+            "INSERT INTO desired_config (robot_id, proposal, actor, t_ms, pending) VALUES (?, ?, ?, ?, ?) \
+             ON CONFLICT (robot_id) DO UPDATE SET proposal = excluded.proposal, actor = excluded.actor, \
+             t_ms = excluded.t_ms, pending = excluded.pending",
+        )
+        .bind(robot_id)
+        .bind(proposal)
+        .bind(actor)
+        .bind(t_ms)
+        .bind(pending)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    /// Robots with a configuration waiting to be pushed.
+    pub async fn pending_robots(&self) -> Result<Vec<String>, DbError> {
+        let rows: Vec<(String,)> = sqlx::query_as(
+            "SELECT r.name FROM desired_config d JOIN robots r ON r.id = d.robot_id WHERE d.pending = 1 AND r.online = 1",
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows.into_iter().map(|r| r.0).collect())
+    }
+
+    /// Fleet defaults.
+    pub async fn fleet_config(&self) -> Result<Option<Desired>, DbError> {
+        Ok(sqlx::query_as("SELECT proposal, actor, t_ms, 0 AS pending FROM fleet_config WHERE id = 1")
+            .fetch_optional(&self.pool)
+            .await?)
+    }
+
+    /// Stores fleet defaults.
+    pub async fn set_fleet_config(&self, proposal: &str, actor: &str, t_ms: i64) -> Result<(), DbError> {
+        sqlx::query(
+            "INSERT INTO fleet_config (id, proposal, actor, t_ms) VALUES (1, ?, ?, ?) ON CONFLICT (id) DO UPDATE SET \
+             proposal = excluded.proposal, actor = excluded.actor, t_ms = excluded.t_ms",
+        )
+        .bind(proposal)
+        .bind(actor)
+        .bind(t_ms)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    /// Appends to the configuration audit (one argument per column of the row).
+    #[allow(clippy::too_many_arguments)]
+    pub async fn audit(
+        &self,
+        robot_id: Option<i64>,
+        t_ms: i64,
+        actor: &str,
+        old: Option<&str>,
+        new: &str,
+        outcome: &str,
+        detail: &str,
+    ) -> Result<(), DbError> {
+        sqlx::query(
+            "INSERT INTO config_audit (robot_id, t_ms, actor, old, new, outcome, detail) VALUES (?, ?, ?, ?, ?, ?, ?)",
+        )
+        .bind(robot_id)
+        .bind(t_ms)
+        .bind(actor)
+        .bind(old)
+        .bind(new)
+        .bind(outcome)
+        .bind(detail)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    /// The audit in `[from, to)`, for one robot or all, oldest first.
+    pub async fn audit_rows(
+        &self,
+        robot: Option<&str>,
+        from: i64,
+        to: i64,
+        limit: i64,
+    ) -> Result<Vec<AuditRow>, DbError> {
+        Ok(sqlx::query_as(
+            "SELECT r.name AS robot, a.t_ms, a.actor, a.old, a.new, a.outcome, a.detail FROM config_audit a \
+             LEFT JOIN robots r ON r.id = a.robot_id WHERE (? IS NULL OR r.name = ?) AND a.t_ms >= ? AND a.t_ms < ? \
+             ORDER BY a.t_ms, a.id LIMIT ?",
+        )
+        .bind(robot)
+        .bind(robot)
+        .bind(from)
+        .bind(to)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// Sums of the rollups in `[from, to)` (whole minutes), grouped.
+    pub async fn report(&self, from: i64, to: i64, group: GroupBy) -> Result<Vec<ReportRow>, DbError> {
+        let (lo, hi) = ENV_BOUNDS;
+        let sql = match group {
+            GroupBy::Robot => {
+                "SELECT r.name AS key, SUM(u.energy_j) AS energy_j, SUM(u.distance_m) AS distance_m, \
+                 SUM(u.samples) AS samples, SUM(u.throughput_sum) AS throughput_sum, SUM(u.below_ms) AS below_ms, \
+                 SUM(u.duration_ms) AS duration_ms FROM rollup_minute u JOIN robots r ON r.id = u.robot_id \
+                 WHERE u.minute >= ? / 60000 AND u.minute < (? + 59999) / 60000 \
+                 GROUP BY r.name ORDER BY key"
+            }
+            GroupBy::App => {
+                "SELECT u.app AS key, SUM(u.energy_j) AS energy_j, SUM(u.distance_m) AS distance_m, \
+                 SUM(u.samples) AS samples, SUM(u.throughput_sum) AS throughput_sum, SUM(u.below_ms) AS below_ms, \
+                 SUM(u.duration_ms) AS duration_ms FROM rollup_minute u \
+                 WHERE u.minute >= ? / 60000 AND u.minute < (? + 59999) / 60000 \
+                 GROUP BY u.app ORDER BY key"
+            }
+            GroupBy::Environment => {
+                "SELECT CASE WHEN u.entropy_sum / u.samples < ? THEN 'low' \
+                 WHEN u.entropy_sum / u.samples < ? THEN 'medium' ELSE 'high' END AS key, \
+                 SUM(u.energy_j) AS energy_j, SUM(u.distance_m) AS distance_m, \
+                 SUM(u.samples) AS samples, SUM(u.throughput_sum) AS throughput_sum, SUM(u.below_ms) AS below_ms, \
+                 SUM(u.duration_ms) AS duration_ms FROM rollup_minute u \
+                 WHERE u.minute >= ? / 60000 AND u.minute < (? + 59999) / 60000 GROUP BY 1 ORDER BY key"
+            }
+            GroupBy::Day => {
+                "SELECT strftime('%Y-%m-%d', u.minute * 60, 'unixepoch') AS key, SUM(u.energy_j) AS energy_j, \
+                 SUM(u.distance_m) AS distance_m, SUM(u.samples) AS samples, SUM(u.throughput_sum) AS throughput_sum, \
+                 SUM(u.below_ms) AS below_ms, SUM(u.duration_ms) AS duration_ms FROM rollup_minute u \
+                 WHERE u.minute >= ? / 60000 AND u.minute < (? + 59999) / 60000 \
+                 GROUP BY 1 ORDER BY key"
+            }
+        };
+        let q = sqlx::query_as(sql);
+        let q = match group {
+            GroupBy::Environment => q.bind(lo).bind(hi).bind(from).bind(to),
+            _ => q.bind(from).bind(to),
+        };
+        Ok(q.fetch_all(&self.pool).await?)
+    }
+
+    /// Mean J/m of the probes of a robot at one configuration (the HS baseline: max frequency,
+    /// max speed), if any was measured.
+    pub async fn probe_j_per_m_at(&self, robot_id: i64, freq_khz: u32, speed_mps: f64) -> Result<Option<f64>, DbError> {
+        Ok(sqlx::query_scalar(
+            "SELECT AVG(j_per_m) FROM probes WHERE robot_id = ? AND freq_khz = ? AND ABS(speed_mps - ?) < 1e-6",
+        )
+        .bind(robot_id)
+        .bind(i64::from(freq_khz))
+        .bind(speed_mps)
+        .fetch_one(&self.pool)
+        .await?)
+    }
+}

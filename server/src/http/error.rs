@@ -1,0 +1,102 @@
+//! The one error type of the HTTP layer: a status and a JSON body `{"error", "detail"}`. 5xx
+//! details are logged, never sent.
+
+use axum::Json;
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+
+/// An error answered to a request.
+#[derive(Debug)]
+pub enum ApiError {
+    /// 400: the request is not understood.
+    BadRequest(String),
+    /// 401: no token or an unknown one.
+    Unauthorized,
+    /// 403: the token's role may not do this.
+    Forbidden(&'static str),
+    /// 404: no such thing.
+    NotFound(String),
+    /// 409: the robot refused.
+    Conflict { field: String, reason: String },
+    /// 413: body too large.
+    TooLarge,
+    /// 415: not JSON.
+    Unsupported(String),
+    /// 422: invalid values, one entry per field.
+    Invalid(Vec<FieldError>),
+    /// 504: the robot did not answer.
+    Timeout(String),
+    /// 500: logged here, hidden from the client.
+    Internal(String),
+}
+
+/// One field's problem.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
+pub struct FieldError {
+    pub field: String,
+    pub message: String,
+}
+
+/// The error body.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct ErrorBody {
+    /// Short machine-readable kind.
+    pub error: String,
+    /// What was wrong, for a human.
+    pub detail: String,
+    /// Field-level errors of a 422.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub fields: Vec<FieldError>,
+}
+
+impl ApiError {
+    /// A 422 for one field.
+    pub fn invalid(field: impl Into<String>, message: impl Into<String>) -> ApiError {
+        ApiError::Invalid(vec![FieldError { field: field.into(), message: message.into() }])
+    }
+}
+
+impl From<crate::db::DbError> for ApiError {
+    fn from(e: crate::db::DbError) -> Self {
+        ApiError::Internal(e.to_string())
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let (status, error, detail, fields) = match self {
+            ApiError::BadRequest(d) => (StatusCode::BAD_REQUEST, "bad_request", d, vec![]),
+            ApiError::Unauthorized => {
+                (StatusCode::UNAUTHORIZED, "unauthorized", "a valid bearer token is required".into(), vec![])
+            }
+            ApiError::Forbidden(what) => {
+                (StatusCode::FORBIDDEN, "forbidden", format!("this needs the {what} role"), vec![])
+            }
+            ApiError::NotFound(d) => (StatusCode::NOT_FOUND, "not_found", d, vec![]),
+            ApiError::Conflict { field, reason } => (
+                StatusCode::CONFLICT,
+                "rejected_by_robot",
+                format!("{field}: {reason}"),
+                vec![FieldError { field, message: reason }],
+            ),
+            ApiError::TooLarge => (StatusCode::PAYLOAD_TOO_LARGE, "too_large", "the body is too large".into(), vec![]),
+            ApiError::Unsupported(d) => (StatusCode::UNSUPPORTED_MEDIA_TYPE, "unsupported_media_type", d, vec![]),
+            ApiError::Invalid(fields) => {
+                let detail =
+                    fields.iter().map(|f| format!("{}: {}", f.field, f.message)).collect::<Vec<_>>().join("; ");
+                (StatusCode::UNPROCESSABLE_ENTITY, "invalid", detail, fields)
+            }
+            ApiError::Timeout(d) => (StatusCode::GATEWAY_TIMEOUT, "robot_timeout", d, vec![]),
+            ApiError::Internal(d) => {
+                tracing::error!(detail = %d, "internal error");
+                (StatusCode::INTERNAL_SERVER_ERROR, "internal", "see the server log".into(), vec![])
+            }
+        };
+        let unauthorized = status == StatusCode::UNAUTHORIZED;
+        let mut response = (status, Json(ErrorBody { error: error.into(), detail, fields })).into_response();
+        if unauthorized {
+            response.headers_mut().insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+        }
+        response
+    }
+}

@@ -1,0 +1,97 @@
+//! The only axum code: the REST API under `/api/v1`, its OpenAPI document and Swagger UI, metrics,
+//! health, and the dashboard pages.
+//!
+//! `app()` builds the router so that tests call it directly. Every API route is declared with
+//! utoipa, so it appears in `/api/v1/openapi.json` by construction.
+
+mod config;
+pub mod error;
+pub mod extract;
+mod ops;
+mod page;
+mod reports;
+mod robots;
+
+use crate::auth::Tokens;
+use crate::db::Db;
+use crate::ingest::Stats;
+use axum::Router;
+use axum::extract::DefaultBodyLimit;
+use std::sync::Arc;
+use std::time::Duration;
+use tower_http::timeout::TimeoutLayer;
+use utoipa::OpenApi;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+use utoipa_swagger_ui::SwaggerUi;
+
+/// What every handler can reach.
+#[derive(Debug, Clone)]
+pub struct AppState {
+    pub db: Db,
+    pub stats: Arc<Stats>,
+    pub session: zenoh::Session,
+    pub tokens: Arc<Tokens>,
+    /// Reads without a token.
+    pub public_read: bool,
+}
+
+/// Largest request body.
+pub const BODY_LIMIT: usize = 64 * 1024;
+/// Longest a request may take.
+pub const REQUEST_TIMEOUT: Duration = Duration::from_secs(15);
+
+#[derive(OpenApi)]
+#[openapi(
+    info(title = "fleet-energy", description = "Fleet state, energy surfaces, remote configuration, mission-planner estimates and energy reports of robots that tune CPU frequency and motor speed together."),
+    modifiers(&BearerAuth),
+    security(("bearer" = [])),
+    tags((name = "fleet"), (name = "configuration"), (name = "planning"), (name = "reports"), (name = "operations"))
+)]
+struct ApiDoc;
+
+struct BearerAuth;
+
+impl utoipa::Modify for BearerAuth {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+        let components = openapi.components.get_or_insert_with(Default::default);
+        components.add_security_scheme(
+            "bearer",
+            SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).bearer_format("token").build()),
+        );
+    }
+}
+
+/// The API routes and their OpenAPI document.
+pub fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
+    let v1 = OpenApiRouter::new()
+        .routes(routes!(robots::list))
+        .routes(routes!(robots::one))
+        .routes(routes!(robots::telemetry))
+        .routes(routes!(robots::probes))
+        .routes(routes!(robots::events))
+        .routes(routes!(robots::surface))
+        .routes(routes!(robots::survey))
+        .routes(routes!(robots::estimate))
+        .routes(routes!(robots::fleet_estimate))
+        .routes(routes!(config::get_robot, config::put_robot))
+        .routes(routes!(config::get_fleet, config::put_fleet))
+        .routes(routes!(config::audit))
+        .routes(routes!(reports::energy))
+        .routes(routes!(ops::ingest));
+    let ops =
+        OpenApiRouter::new().routes(routes!(ops::health)).routes(routes!(ops::ready)).routes(routes!(ops::metrics));
+    OpenApiRouter::with_openapi(ApiDoc::openapi()).nest("/api/v1", v1).merge(ops).split_for_parts()
+}
+
+/// The whole router.
+pub fn app(state: AppState) -> Router {
+    let (api, doc) = api();
+    api.merge(page::routes())
+        .merge(SwaggerUi::new("/api/v1/docs").url("/api/v1/openapi.json", doc))
+        .layer(DefaultBodyLimit::max(BODY_LIMIT))
+        .layer(TimeoutLayer::with_status_code(axum::http::StatusCode::REQUEST_TIMEOUT, REQUEST_TIMEOUT))
+        .layer(tower_http::trace::TraceLayer::new_for_http())
+        .with_state(state)
+}

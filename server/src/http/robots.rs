@@ -1,0 +1,455 @@
+//! Fleet state: robots, their series, probes, events, the energy surface, surveys, estimates.
+
+use super::AppState;
+use super::error::{ApiError, ErrorBody};
+use super::extract::{ApiQuery, Operator, Reader};
+use crate::analysis::{self, BinOptimum, Estimate, SurfaceCell};
+use crate::db::queries::Robot;
+use crate::push;
+use agent::service::now_ms;
+use agent::wire::{CommandReply, ConfigWire, Info};
+use axum::Json;
+use axum::extract::{Path, State};
+use axum::http::StatusCode;
+use serde::{Deserialize, Serialize};
+use utoipa::{IntoParams, ToSchema};
+
+/// The most points a series returns.
+pub const MAX_POINTS: i64 = 5000;
+
+/// A robot as the fleet overview shows it.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct RobotView {
+    pub id: String,
+    pub online: bool,
+    pub last_seen_ms: Option<i64>,
+    pub app: Option<String>,
+    pub profile: Option<String>,
+    pub controller: Option<String>,
+    pub phase: Option<String>,
+    /// Configuration in force: CPU frequency and target speed.
+    pub freq_khz: Option<i64>,
+    pub speed_mps: Option<f64>,
+    pub entropy_bits: Option<f64>,
+    pub throughput: Option<f64>,
+    pub cpu_w: Option<f64>,
+    pub motor_w: Option<f64>,
+    /// Energy over distance of the last minute of telemetry.
+    pub j_per_m_last_minute: Option<f64>,
+    pub energy_total_j: Option<f64>,
+    pub distance_total_m: Option<f64>,
+    /// Reported thresholds and safe values.
+    #[schema(value_type = Object)]
+    pub config: Option<ConfigWire>,
+    pub freqs_khz: Vec<u32>,
+    pub speeds_mps: Vec<f64>,
+}
+
+pub(super) fn info(r: &Robot) -> Option<Info> {
+    r.info_json.as_deref().and_then(|j| serde_json::from_str(j).ok())
+}
+
+pub(super) async fn find(state: &AppState, id: &str) -> Result<Robot, ApiError> {
+    state.db.robot(id).await?.ok_or_else(|| ApiError::NotFound(format!("no robot {id:?}")))
+}
+
+async fn view(state: &AppState, r: Robot) -> Result<RobotView, ApiError> {
+    let latest = state.db.latest(r.id).await?;
+    let (e, d) = state.db.energy_since(r.id, now_ms() - 60_000).await?;
+    let info = info(&r);
+    Ok(RobotView {
+        id: r.name,
+        online: r.online,
+        last_seen_ms: r.last_seen_ms,
+        app: r.app,
+        profile: r.profile,
+        controller: latest.as_ref().map(|l| l.controller.clone()),
+        phase: latest.as_ref().map(|l| l.phase.clone()),
+        freq_khz: latest.as_ref().map(|l| l.freq_khz),
+        speed_mps: latest.as_ref().map(|l| l.speed_target_mps),
+        entropy_bits: latest.as_ref().map(|l| l.entropy_bits),
+        throughput: latest.as_ref().map(|l| l.throughput_mean),
+        cpu_w: latest.as_ref().map(|l| l.cpu_w),
+        motor_w: latest.as_ref().map(|l| l.motor_w),
+        j_per_m_last_minute: (d > 0.0).then(|| e / d),
+        energy_total_j: latest.as_ref().map(|l| l.energy_total_j),
+        distance_total_m: latest.as_ref().map(|l| l.distance_total_m),
+        config: info.as_ref().map(|i| i.config.clone()),
+        freqs_khz: info.as_ref().map(|i| i.freqs_khz.clone()).unwrap_or_default(),
+        speeds_mps: info.as_ref().map(|i| i.speeds_mps.clone()).unwrap_or_default(),
+    })
+}
+
+/// Every robot of the fleet.
+#[utoipa::path(get, path = "/robots", tag = "fleet", responses(
+    (status = 200, body = [RobotView]), (status = 401, body = ErrorBody)))]
+pub async fn list(State(s): State<AppState>, _r: Reader) -> Result<Json<Vec<RobotView>>, ApiError> {
+    let mut out = Vec::new();
+    for r in s.db.robots_full().await? {
+        out.push(view(&s, r).await?);
+    }
+    Ok(Json(out))
+}
+
+/// One robot.
+#[utoipa::path(get, path = "/robots/{id}", tag = "fleet", params(("id" = String, Path)), responses(
+    (status = 200, body = RobotView), (status = 404, body = ErrorBody)))]
+pub async fn one(State(s): State<AppState>, _r: Reader, Path(id): Path<String>) -> Result<Json<RobotView>, ApiError> {
+    let r = find(&s, &id).await?;
+    Ok(Json(view(&s, r).await?))
+}
+
+/// A time range in Unix milliseconds.
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+pub struct Range {
+    /// Start (inclusive), Unix ms; default an hour before `to`.
+    pub from: Option<i64>,
+    /// End (exclusive), Unix ms; default now.
+    pub to: Option<i64>,
+    /// Bucket width in ms (telemetry only); default so that at most 500 points come back.
+    pub step: Option<i64>,
+}
+
+fn range(q: &Range) -> Result<(i64, i64), ApiError> {
+    let to = q.to.unwrap_or_else(|| now_ms() + 1);
+    let from = q.from.unwrap_or(to - 3_600_000);
+    if from >= to {
+        return Err(ApiError::invalid("from", format!("must be before to ({from} >= {to})")));
+    }
+    Ok((from, to))
+}
+
+/// A downsampled telemetry point.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Point {
+    pub t_ms: i64,
+    pub samples: i64,
+    pub cpu_w: f64,
+    pub motor_w: f64,
+    pub speed_mps: f64,
+    pub throughput: f64,
+    pub throughput_min: f64,
+    pub entropy_bits: f64,
+    pub freq_khz: f64,
+    pub energy_j: f64,
+    pub distance_m: f64,
+}
+
+/// Telemetry over a range, averaged by the server into at most 5000 buckets.
+#[utoipa::path(get, path = "/robots/{id}/telemetry", tag = "fleet", params(("id" = String, Path), Range), responses(
+    (status = 200, body = [Point]), (status = 422, body = ErrorBody), (status = 404, body = ErrorBody)))]
+pub async fn telemetry(
+    State(s): State<AppState>,
+    _r: Reader,
+    Path(id): Path<String>,
+    ApiQuery(q): ApiQuery<Range>,
+) -> Result<Json<Vec<Point>>, ApiError> {
+    let (from, to) = range(&q)?;
+    let step = q.step.unwrap_or(((to - from) / 500).max(1));
+    if step <= 0 {
+        return Err(ApiError::invalid("step", "must be a positive number of milliseconds"));
+    }
+    if (to - from) / step > MAX_POINTS {
+        return Err(ApiError::invalid(
+            "step",
+            format!("gives more than {MAX_POINTS} points; use at least {} ms", (to - from) / MAX_POINTS + 1),
+        ));
+    }
+    let r = find(&s, &id).await?;
+    let rows = s.db.series(r.id, from, to, step).await?;
+    Ok(Json(
+        rows.into_iter()
+            .map(|p| Point {
+                t_ms: p.t_ms,
+                samples: p.samples,
+                cpu_w: p.cpu_w,
+                motor_w: p.motor_w,
+                speed_mps: p.speed_mps,
+                throughput: p.throughput,
+                throughput_min: p.throughput_min,
+                entropy_bits: p.entropy_bits,
+                freq_khz: p.freq_khz,
+                energy_j: p.energy_j,
+                distance_m: p.distance_m,
+            })
+            .collect(),
+    ))
+}
+
+/// A measured configuration.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct ProbeView {
+    pub t_ms: i64,
+    pub app: String,
+    pub freq_khz: i64,
+    pub speed_mps: f64,
+    pub entropy_bits: f64,
+    pub j_per_m: f64,
+    pub throughput: f64,
+    pub feasible: bool,
+    pub accepted: bool,
+}
+
+/// Probes over a range (at most 10,000).
+#[utoipa::path(get, path = "/robots/{id}/probes", tag = "fleet", params(("id" = String, Path), Range), responses(
+    (status = 200, body = [ProbeView]), (status = 404, body = ErrorBody)))]
+pub async fn probes(
+    State(s): State<AppState>,
+    _r: Reader,
+    Path(id): Path<String>,
+    ApiQuery(q): ApiQuery<Range>,
+) -> Result<Json<Vec<ProbeView>>, ApiError> {
+    let (from, to) = range(&q)?;
+    let r = find(&s, &id).await?;
+    let rows = s.db.probes(r.id, from, to, 10_000).await?;
+    Ok(Json(
+        rows.into_iter()
+            .map(|p| ProbeView {
+                t_ms: p.t_ms,
+                app: p.app,
+                freq_khz: p.freq_khz,
+                speed_mps: p.speed_mps,
+                entropy_bits: p.entropy_bits,
+                j_per_m: p.j_per_m,
+                throughput: p.throughput,
+                feasible: p.feasible,
+                accepted: p.accepted,
+            })
+            .collect(),
+    ))
+}
+
+/// A controller or agent event.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct EventView {
+    pub t_ms: i64,
+    pub kind: String,
+    pub detail: String,
+}
+
+/// Events over a range (at most 10,000).
+#[utoipa::path(get, path = "/robots/{id}/events", tag = "fleet", params(("id" = String, Path), Range), responses(
+    (status = 200, body = [EventView]), (status = 404, body = ErrorBody)))]
+pub async fn events(
+    State(s): State<AppState>,
+    _r: Reader,
+    Path(id): Path<String>,
+    ApiQuery(q): ApiQuery<Range>,
+) -> Result<Json<Vec<EventView>>, ApiError> {
+    let (from, to) = range(&q)?;
+    let r = find(&s, &id).await?;
+    let rows = s.db.events(r.id, from, to, 10_000).await?;
+    Ok(Json(rows.into_iter().map(|e| EventView { t_ms: e.t_ms, kind: e.kind, detail: e.detail }).collect()))
+}
+
+/// Which part of the surface.
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+pub struct SurfaceQuery {
+    /// Entropy in bits; its 0.5-bit bin is served. Default: the robot's current entropy.
+    pub entropy: Option<f64>,
+    /// App; default the robot's.
+    pub app: Option<String>,
+    /// Only probes since this Unix ms.
+    pub since: Option<i64>,
+}
+
+/// The measured energy surface of one entropy bin.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Surface {
+    pub robot: String,
+    pub app: String,
+    pub entropy_from: f64,
+    pub entropy_to: f64,
+    pub throughput_min: f64,
+    pub freqs_khz: Vec<u32>,
+    pub speeds_mps: Vec<f64>,
+    pub cells: Vec<SurfaceCell>,
+    pub optimum: Option<SurfaceCell>,
+    /// Entropy bins with probes, for a selector.
+    pub bins: Vec<f64>,
+}
+
+async fn surface_of(s: &AppState, r: &Robot, q: &SurfaceQuery) -> Result<Surface, ApiError> {
+    let info =
+        info(r).ok_or_else(|| ApiError::NotFound(format!("robot {:?} has not reported its grid yet", r.name)))?;
+    if let Some(e) = q.entropy
+        && !(e.is_finite() && (0.0..=64.0).contains(&e))
+    {
+        return Err(ApiError::invalid("entropy", format!("must be a number of bits in [0, 64], got {e}")));
+    }
+    let entropy = match q.entropy {
+        Some(e) => e,
+        None => s.db.latest(r.id).await?.map(|l| l.entropy_bits).unwrap_or(0.0),
+    };
+    let app = q.app.clone().unwrap_or(info.app.clone());
+    let bin = analysis::entropy_bin(entropy);
+    let rows = s.db.surface(r.id, &app, bin, q.since.unwrap_or(0)).await?;
+    let tmin = info.config.throughput_min;
+    let cells = analysis::surface(&info.freqs_khz, &info.speeds_mps, &rows, tmin);
+    let mut bins: Vec<f64> =
+        s.db.probe_entropies(r.id, &app).await?.into_iter().map(|e| analysis::entropy_bin(e).0).collect();
+    bins.sort_by(f64::total_cmp);
+    bins.dedup();
+    Ok(Surface {
+        robot: r.name.clone(),
+        app,
+        entropy_from: bin.0,
+        entropy_to: bin.1,
+        throughput_min: tmin,
+        freqs_khz: info.freqs_khz.clone(),
+        speeds_mps: info.speeds_mps.clone(),
+        optimum: cells.iter().find(|c| c.optimum).cloned(),
+        cells,
+        bins,
+    })
+}
+
+/// The energy surface: every grid cell with mean J/m, throughput and sample count, the frontier and
+/// the optimum.
+#[utoipa::path(get, path = "/robots/{id}/surface", tag = "fleet", params(("id" = String, Path), SurfaceQuery), responses(
+    (status = 200, body = Surface), (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
+pub async fn surface(
+    State(s): State<AppState>,
+    _r: Reader,
+    Path(id): Path<String>,
+    ApiQuery(q): ApiQuery<SurfaceQuery>,
+) -> Result<Json<Surface>, ApiError> {
+    let r = find(&s, &id).await?;
+    Ok(Json(surface_of(&s, &r, &q).await?))
+}
+
+/// A survey accepted by the robot.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct SurveyStarted {
+    pub robot: String,
+    pub detail: String,
+}
+
+/// Asks the robot to sweep its whole grid (progress arrives as `survey_progress` events).
+#[utoipa::path(post, path = "/robots/{id}/survey", tag = "configuration", params(("id" = String, Path)), responses(
+    (status = 202, body = SurveyStarted), (status = 409, body = ErrorBody), (status = 403, body = ErrorBody),
+    (status = 504, body = ErrorBody)))]
+pub async fn survey(
+    State(s): State<AppState>,
+    Operator(op): Operator,
+    Path(id): Path<String>,
+) -> Result<(StatusCode, Json<SurveyStarted>), ApiError> {
+    let r = find(&s, &id).await?;
+    if !r.online {
+        return Err(ApiError::Conflict { field: "robot".into(), reason: "the robot is offline".into() });
+    }
+    match push::survey(&s.session, &r.name, &op.name).await {
+        Ok(CommandReply::Accepted { detail, .. }) => {
+            Ok((StatusCode::ACCEPTED, Json(SurveyStarted { robot: r.name, detail })))
+        }
+        Ok(CommandReply::Rejected { reason, .. }) => Err(ApiError::Conflict { field: "survey".into(), reason }),
+        Err(e) => Err(ApiError::Timeout(e.to_string())),
+    }
+}
+
+/// A mission leg.
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+pub struct LegQuery {
+    /// Expected entropy of the leg (bits).
+    pub entropy: f64,
+    /// Length of the leg (m).
+    pub distance_m: f64,
+    /// App the robot will run; default its current one.
+    pub app: Option<String>,
+}
+
+fn check_leg(q: &LegQuery) -> Result<(), ApiError> {
+    let mut fields = Vec::new();
+    if !(q.entropy.is_finite() && (0.0..=64.0).contains(&q.entropy)) {
+        fields.push(super::error::FieldError {
+            field: "entropy".into(),
+            message: format!("must be in [0, 64] bits, got {}", q.entropy),
+        });
+    }
+    if !(q.distance_m.is_finite() && q.distance_m > 0.0) {
+        fields.push(super::error::FieldError {
+            field: "distance_m".into(),
+            message: format!("must be a positive distance, got {}", q.distance_m),
+        });
+    }
+    if fields.is_empty() { Ok(()) } else { Err(ApiError::Invalid(fields)) }
+}
+
+/// A robot's estimate for a leg.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct RobotEstimate {
+    pub robot: String,
+    pub app: String,
+    pub online: bool,
+    pub estimate: Option<Estimate>,
+}
+
+async fn estimate_for(s: &AppState, r: &Robot, q: &LegQuery) -> Result<RobotEstimate, ApiError> {
+    let info = info(r);
+    let app = q.app.clone().or(info.as_ref().map(|i| i.app.clone())).unwrap_or_default();
+    let tmin = info.as_ref().map_or(1.0, |i| i.config.throughput_min);
+    let mut optima: Vec<BinOptimum> = Vec::new();
+    let mut bins: Vec<f64> =
+        s.db.probe_entropies(r.id, &app).await?.into_iter().map(|e| analysis::entropy_bin(e).0).collect();
+    bins.sort_by(f64::total_cmp);
+    bins.dedup();
+    for lo in bins {
+        let rows = s.db.surface(r.id, &app, (lo, lo + analysis::ENTROPY_BIN), 0).await?;
+        if let Some(best) = rows
+            .iter()
+            .filter(|c| c.throughput >= tmin - 1e-9 && c.speed_mps > 0.0)
+            .min_by(|a, b| a.j_per_m.total_cmp(&b.j_per_m))
+        {
+            optima.push((lo + analysis::ENTROPY_BIN / 2.0, best.freq_khz as u32, best.speed_mps, best.j_per_m));
+        }
+    }
+    let recent = {
+        let (e, d) = s.db.energy_since(r.id, now_ms() - 600_000).await?;
+        let speed = s.db.latest(r.id).await?.map(|l| l.speed_mps).unwrap_or(0.0);
+        (d > 0.0).then(|| (e / d, speed))
+    };
+    Ok(RobotEstimate {
+        robot: r.name.clone(),
+        app,
+        online: r.online,
+        estimate: analysis::estimate(q.entropy, q.distance_m, &optima, recent),
+    })
+}
+
+/// The mission planner's estimate for one robot: best known configuration, J/m, energy and time
+/// for the leg, and where the estimate comes from.
+#[utoipa::path(get, path = "/robots/{id}/estimate", tag = "planning", params(("id" = String, Path), LegQuery), responses(
+    (status = 200, body = RobotEstimate), (status = 422, body = ErrorBody), (status = 404, body = ErrorBody)))]
+pub async fn estimate(
+    State(s): State<AppState>,
+    _r: Reader,
+    Path(id): Path<String>,
+    ApiQuery(q): ApiQuery<LegQuery>,
+) -> Result<Json<RobotEstimate>, ApiError> {
+    check_leg(&q)?;
+    let r = find(&s, &id).await?;
+    Ok(Json(estimate_for(&s, &r, &q).await?))
+}
+
+/// Robots ranked for a leg, cheapest first (robots without an estimate last).
+#[utoipa::path(get, path = "/fleet/estimate", tag = "planning", params(LegQuery), responses(
+    (status = 200, body = [RobotEstimate]), (status = 422, body = ErrorBody)))]
+pub async fn fleet_estimate(
+    State(s): State<AppState>,
+    _r: Reader,
+    ApiQuery(q): ApiQuery<LegQuery>,
+) -> Result<Json<Vec<RobotEstimate>>, ApiError> {
+    check_leg(&q)?;
+    let mut out = Vec::new();
+    for r in s.db.robots_full().await? {
+        out.push(estimate_for(&s, &r, &q).await?);
+    }
+    out.sort_by(|a, b| {
+        let e = |x: &RobotEstimate| x.estimate.as_ref().map_or(f64::INFINITY, |e| e.energy_j);
+        e(a).total_cmp(&e(b))
+    });
+    Ok(Json(out))
+}
