@@ -34,10 +34,19 @@ struct Server {
     http: u16,
 }
 
+impl Drop for Server {
+    // A failing test must not leave a server behind.
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
 fn start_server(db: &str, zenoh: &str) -> Server {
     let http = free_port();
     let child = Command::new(env!("CARGO_BIN_EXE_fleet-server"))
-        .args(["serve", "--db", db, "--http", &format!("127.0.0.1:{http}"), "--listen", zenoh])
+        .args(["serve", "--public-read", "--db", db, "--http", &format!("127.0.0.1:{http}"), "--listen", zenoh])
+        .env("FLEET_TOKENS", "/nonexistent/fleet-tokens.jsonl")
         .env("RUST_LOG", "warn")
         .stdout(Stdio::null())
         .stderr(Stdio::inherit())
@@ -173,7 +182,5 @@ async fn sigkill_mid_ingest_loses_no_committed_sample_and_the_file_stays_sound()
     db.close().await;
     drop(pubs);
     let _ = session.close().await;
-    let mut child = srv.child;
-    child.kill().expect("stop");
-    child.wait().expect("reaped");
+    drop(srv);
 }

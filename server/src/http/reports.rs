@@ -60,7 +60,10 @@ pub async fn energy(
         "environment" => GroupBy::Environment,
         "day" => GroupBy::Day,
         other => {
-            return Err(ApiError::invalid("group_by", format!("must be robot, app, environment or day, got {other:?}")));
+            return Err(ApiError::invalid(
+                "group_by",
+                format!("must be robot, app, environment or day, got {other:?}"),
+            ));
         }
     };
     let csv = match q.format.as_deref().unwrap_or("json") {
