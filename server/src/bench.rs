@@ -290,3 +290,177 @@ fn raw_ceiling(path: &Path, rows: usize, robots: usize) -> Result<f64, rusqlite:
     }
     Ok(rows as f64 / start.elapsed().as_secs_f64())
 }
+
+/// `bench api`: what to generate and measure.
+#[derive(Debug, Clone)]
+pub struct ApiBench {
+    pub rows: usize,
+    pub robots: usize,
+    pub requests: usize,
+}
+
+/// Latency of one route.
+#[derive(Debug, Clone, Serialize)]
+pub struct RouteLatency {
+    pub route: String,
+    pub requests: usize,
+    pub p50_ms: f64,
+    pub p99_ms: f64,
+    pub max_ms: f64,
+}
+
+/// The API bench's figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct ApiReport {
+    pub telemetry_rows: usize,
+    pub robots: usize,
+    pub generate_s: f64,
+    pub routes: Vec<RouteLatency>,
+}
+
+/// Generates `rows` telemetry rows (1 Hz per robot, ending now) with their rollups in a fresh
+/// database in `dir`, serves it, and times real HTTP requests.
+pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
+    let path = dir.join("api.db");
+    let url = format!("sqlite://{}?mode=rwc", path.display());
+    // The schema comes from the migrations, applied by the server's own code.
+    Db::open(&url).await.map_err(err)?.close().await;
+    let started = Instant::now();
+    let per_robot = cfg.rows.div_ceil(cfg.robots.max(1)) as i64;
+    let end_ms = now_ms() - now_ms() % 1000;
+    let start_ms = end_ms - per_robot * 1000;
+    {
+        let mut conn = rusqlite::Connection::open(&path).map_err(err)?;
+        conn.pragma_update(None, "journal_mode", "WAL").map_err(err)?;
+        conn.pragma_update(None, "synchronous", "NORMAL").map_err(err)?;
+        let info = |name: &str| {
+            let grid = agent::plant::sim::Profile::tx2().grid;
+            let params = agent::control::ControlParams::defaults(&grid, agent::control::ControllerKind::Frontier);
+            serde_json::json!({
+                "schema": SCHEMA_VERSION, "robot": name, "boot": "bench", "t_ms": end_ms, "agent_version": "bench",
+                "plant": "sim", "profile": "tx2", "app": "corners",
+                "freqs_khz": grid.freqs.iter().map(|f| f.0).collect::<Vec<_>>(),
+                "speeds_mps": grid.speeds.iter().map(|s| s.0).collect::<Vec<_>>(),
+                "telemetry_period_ms": 1000,
+                "config": serde_json::to_value(agent::wire::ConfigWire::from_params(&params, &grid)).unwrap_or_default(),
+            })
+            .to_string()
+        };
+        let tx = conn.transaction().map_err(err)?;
+        for r in 0..cfg.robots {
+            let name = format!("bench-{r}");
+            tx.execute(
+                "INSERT INTO robots (id, name, online, last_seen_ms, info_json, app, profile) VALUES (?, ?, 1, ?, ?, 'corners', 'tx2')",
+                rusqlite::params![r as i64 + 1, name, end_ms, info(&name)],
+            )
+            .map_err(err)?;
+            tx.execute(
+                "INSERT INTO boots (id, robot_id, boot, first_ms) VALUES (?, ?, 'bench', ?)",
+                rusqlite::params![r as i64 + 1, r as i64 + 1, start_ms],
+            )
+            .map_err(err)?;
+        }
+        tx.commit().map_err(err)?;
+        // Time-major, as a fleet produces it: every robot's sample of second s, then s + 1.
+        let mut done = 0usize;
+        let mut s = 0i64;
+        while s < per_robot {
+            let tx = conn.transaction().map_err(err)?;
+            {
+                let mut st = tx
+                    .prepare("INSERT INTO telemetry VALUES (?, ?, ?, ?, 1000, 1267200, 0.5, ?, 2.5, 0.5, 0.49, 1.0, 1.0, ?, 84000.0, 'frontier', 'converged', ?, 0.49, ?, ?)")
+                    .map_err(err)?;
+                for _ in 0..(20_000 / cfg.robots.max(1)).max(1) {
+                    if s >= per_robot {
+                        break;
+                    }
+                    for r in 0..cfg.robots as i64 {
+                        let e = 4.0 + (s % 17) as f64 * 0.1;
+                        st.execute(rusqlite::params![
+                            r + 1,
+                            r + 1,
+                            s,
+                            start_ms + s * 1000,
+                            1.5 + (s % 7) as f64 * 0.1,
+                            5.5 + (s % 400) as f64 * 0.005,
+                            e,
+                            e * s as f64,
+                            0.49 * s as f64
+                        ])
+                        .map_err(err)?;
+                        done += 1;
+                    }
+                    s += 1;
+                }
+            }
+            tx.commit().map_err(err)?;
+        }
+        conn.execute_batch(
+            "INSERT INTO rollup_minute SELECT t_ms / 60000, robot_id, 'corners', COUNT(*), SUM(energy_j), SUM(distance_m), \
+             SUM(throughput_mean), SUM(CASE WHEN throughput_min < 1 THEN period_ms ELSE 0 END), SUM(period_ms), \
+             SUM(entropy_bits) FROM telemetry GROUP BY 1, 2; \
+             INSERT INTO rollup_hour SELECT minute / 60, robot_id, app, SUM(samples), SUM(energy_j), SUM(distance_m), \
+             SUM(throughput_sum), SUM(below_ms), SUM(duration_ms), SUM(entropy_sum) FROM rollup_minute GROUP BY 1, 2, 3",
+        )
+        .map_err(err)?;
+        let _ = done;
+    }
+    let generate_s = started.elapsed().as_secs_f64();
+
+    let zenoh = ZenohOptions { listen: vec![format!("tcp/127.0.0.1:{}", free_port()?)], ..ZenohOptions::default() };
+    let opts = crate::serve::ServeOptions {
+        db_url: url,
+        http: "127.0.0.1:0".parse().map_err(err)?,
+        zenoh,
+        ingest: IngestOptions::default(),
+        tokens: Arc::new(crate::auth::Tokens::in_memory()),
+        public_read: true,
+    };
+    let running = crate::serve::start(&opts).await.map_err(err)?;
+    let addr = running.http_addr;
+    let hour_from = end_ms - 3_600_000;
+    let day_from = end_ms - 86_400_000;
+    type PathOf = Box<dyn Fn(usize) -> String + Send>;
+    let routes: Vec<(String, PathOf)> = vec![
+        (
+            "GET /api/v1/robots/{id}/telemetry (one hour)".into(),
+            Box::new(move |i| format!("/api/v1/robots/bench-{}/telemetry?from={hour_from}&to={end_ms}", i % 7)),
+        ),
+        (
+            "GET /api/v1/reports/energy (one day, by robot)".into(),
+            Box::new(move |_| format!("/api/v1/reports/energy?from={day_from}&to={end_ms}&group_by=robot")),
+        ),
+        (
+            "GET /api/v1/reports/energy (one day, by environment)".into(),
+            Box::new(move |_| format!("/api/v1/reports/energy?from={day_from}&to={end_ms}&group_by=environment")),
+        ),
+    ];
+    let mut out = Vec::new();
+    for (name, path) in routes {
+        let mut ms = Vec::with_capacity(cfg.requests);
+        for i in 0..cfg.requests {
+            let p = path(i);
+            let t = Instant::now();
+            let status = tokio::task::spawn_blocking(move || http_status(addr, &p)).await.map_err(err)?.map_err(err)?;
+            if status != 200 {
+                return Err(BenchError::Setup(format!("{name}: status {status}")));
+            }
+            ms.push(t.elapsed().as_secs_f64() * 1000.0);
+        }
+        ms.sort_by(f64::total_cmp);
+        let q = |x: f64| ms[((ms.len() - 1) as f64 * x).round() as usize];
+        out.push(RouteLatency { route: name, requests: ms.len(), p50_ms: q(0.5), p99_ms: q(0.99), max_ms: q(1.0) });
+    }
+    running.stop().await;
+    Ok(ApiReport { telemetry_rows: per_robot as usize * cfg.robots, robots: cfg.robots, generate_s, routes: out })
+}
+
+fn http_status(addr: std::net::SocketAddr, path: &str) -> std::io::Result<u16> {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(addr)?;
+    write!(s, "GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n")?;
+    let mut body = Vec::new();
+    s.read_to_end(&mut body)?;
+    let text = String::from_utf8_lossy(&body);
+    Ok(text.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or(0))
+}

@@ -433,6 +433,17 @@ pub struct Rollup {
 }
 
 impl Rollup {
+    /// Adds another rollup's sums.
+    pub fn merge(&mut self, o: &Rollup) {
+        self.samples += o.samples;
+        self.energy_j += o.energy_j;
+        self.distance_m += o.distance_m;
+        self.throughput_sum += o.throughput_sum;
+        self.below_ms += o.below_ms;
+        self.duration_ms += o.duration_ms;
+        self.entropy_sum += o.entropy_sum;
+    }
+
     fn add(&mut self, t: &Telemetry) {
         self.samples += 1;
         self.energy_j += t.energy_j;

@@ -119,6 +119,27 @@ struct DemoArgs {
 enum BenchCommand {
     /// N simulated publishers over loopback Zenoh into a fresh database.
     Ingest(IngestArgs),
+    /// API latency on a generated database (default ten million telemetry rows).
+    Api(ApiArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct ApiArgs {
+    /// Telemetry rows to generate.
+    #[arg(long, default_value_t = 10_000_000)]
+    rows: usize,
+    /// Robots they belong to (1 Hz each).
+    #[arg(long, default_value_t = 100)]
+    robots: usize,
+    /// Requests per route.
+    #[arg(long, default_value_t = 200)]
+    requests: usize,
+    /// Directory for the generated database (default: a temporary one).
+    #[arg(long)]
+    dir: Option<PathBuf>,
+    /// Also write the figures as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -185,6 +206,21 @@ fn main() -> Result<()> {
                 let token = store.add(&name, role)?;
                 println!("{token}");
                 eprintln!("token {name:?} ({role:?}) added to {}; it is shown only now", tokens.display());
+                Ok(())
+            }
+            Command::Bench(BenchCommand::Api(args)) => {
+                if args.rows == 0 || args.robots == 0 || args.requests == 0 {
+                    bail!("--rows, --robots and --requests must be positive");
+                }
+                let tmp = tempfile::tempdir().context("creating a temporary directory")?;
+                let dir = args.dir.clone().unwrap_or_else(|| tmp.path().to_owned());
+                let cfg = server::bench::ApiBench { rows: args.rows, robots: args.robots, requests: args.requests };
+                let report = server::bench::api(&cfg, &dir).await?;
+                let text = serde_json::to_string_pretty(&report)?;
+                println!("{text}");
+                if let Some(path) = args.json {
+                    std::fs::write(&path, &text).with_context(|| format!("writing {}", path.display()))?;
+                }
                 Ok(())
             }
             Command::Bench(BenchCommand::Ingest(args)) => {

@@ -326,35 +326,45 @@ impl Db {
 }
 
 impl Writer<'_> {
-    /// Adds a batch's sums to the per-minute rollups: `((minute, robot_id, app), sums)`.
+    /// Adds a batch's sums to the per-minute rollups, `((minute, robot_id, app), sums)`, and to
+    /// the hourly ones.
     pub async fn upsert_rollups(
         &mut self,
         rollups: &[((i64, i64, String), crate::ingest::Rollup)],
     ) -> Result<(), DbError> {
-        for chunk in rollups.chunks(3000) {
-            let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new(
-                "INSERT INTO rollup_minute (minute, robot_id, app, samples, energy_j, distance_m, throughput_sum, \
-                 below_ms, duration_ms, entropy_sum) ",
-            );
-            qb.push_values(chunk, |mut b, ((minute, robot, app), r)| {
-                b.push_bind(*minute)
-                    .push_bind(*robot)
-                    .push_bind(app.clone())
-                    .push_bind(r.samples)
-                    .push_bind(r.energy_j)
-                    .push_bind(r.distance_m)
-                    .push_bind(r.throughput_sum)
-                    .push_bind(r.below_ms)
-                    .push_bind(r.duration_ms)
-                    .push_bind(r.entropy_sum);
-            });
-            qb.push(
-                " ON CONFLICT (minute, robot_id, app) DO UPDATE SET samples = samples + excluded.samples, \
-                 energy_j = energy_j + excluded.energy_j, distance_m = distance_m + excluded.distance_m, \
-                 throughput_sum = throughput_sum + excluded.throughput_sum, below_ms = below_ms + excluded.below_ms, \
-                 duration_ms = duration_ms + excluded.duration_ms, entropy_sum = entropy_sum + excluded.entropy_sum",
-            );
-            qb.build().execute(&mut *self.conn).await?;
+        let mut hours: std::collections::HashMap<(i64, i64, String), crate::ingest::Rollup> =
+            std::collections::HashMap::new();
+        for ((minute, robot, app), r) in rollups {
+            hours.entry((minute.div_euclid(60), *robot, app.clone())).or_default().merge(r);
+        }
+        let hours: Vec<_> = hours.into_iter().collect();
+        for (table, rows) in [("rollup_minute (minute", rollups), ("rollup_hour (hour", hours.as_slice())] {
+            let key = if table.starts_with("rollup_minute") { "minute" } else { "hour" };
+            for chunk in rows.chunks(3000) {
+                let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new(format!(
+                    "INSERT INTO {table}, robot_id, app, samples, energy_j, distance_m, throughput_sum, below_ms, \
+                     duration_ms, entropy_sum) "
+                ));
+                qb.push_values(chunk, |mut b, ((k, robot, app), r)| {
+                    b.push_bind(*k)
+                        .push_bind(*robot)
+                        .push_bind(app.clone())
+                        .push_bind(r.samples)
+                        .push_bind(r.energy_j)
+                        .push_bind(r.distance_m)
+                        .push_bind(r.throughput_sum)
+                        .push_bind(r.below_ms)
+                        .push_bind(r.duration_ms)
+                        .push_bind(r.entropy_sum);
+                });
+                qb.push(format!(
+                    " ON CONFLICT ({key}, robot_id, app) DO UPDATE SET samples = samples + excluded.samples, \
+                     energy_j = energy_j + excluded.energy_j, distance_m = distance_m + excluded.distance_m, \
+                     throughput_sum = throughput_sum + excluded.throughput_sum, below_ms = below_ms + excluded.below_ms, \
+                     duration_ms = duration_ms + excluded.duration_ms, entropy_sum = entropy_sum + excluded.entropy_sum"
+                ));
+                qb.build().execute(&mut *self.conn).await?;
+            }
         }
         Ok(())
     }

@@ -362,45 +362,36 @@ impl Db {
         .await?)
     }
 
-    /// Sums of the rollups in `[from, to)` (whole minutes), grouped.
+    /// Sums of the rollups in `[from, to)` (rounded out to whole minutes), grouped. Whole hours
+    /// come from the hourly rollups, the partial hours at either end from the minute rollups.
     pub async fn report(&self, from: i64, to: i64, group: GroupBy) -> Result<Vec<ReportRow>, DbError> {
         let (lo, hi) = ENV_BOUNDS;
+        let m0 = from.div_euclid(60_000);
+        let m1 = (to + 59_999).div_euclid(60_000);
+        let (h0, h1) = ((m0 + 59).div_euclid(60), m1.div_euclid(60));
+        // Minute ranges [a, b) and [c, d); hours [h0, h1) when there is a whole hour inside.
+        let (hours, a, b, c, d) = if h0 < h1 { ((h0, h1), m0, h0 * 60, h1 * 60, m1) } else { ((0, 0), m0, m1, 0, 0) };
+        const UNION: &str = "WITH u AS (SELECT hour * 60 AS minute, robot_id, app, samples, energy_j, distance_m, \
+             throughput_sum, below_ms, duration_ms, entropy_sum FROM rollup_hour WHERE hour >= ? AND hour < ? \
+             UNION ALL SELECT minute, robot_id, app, samples, energy_j, distance_m, throughput_sum, below_ms, \
+             duration_ms, entropy_sum FROM rollup_minute WHERE (minute >= ? AND minute < ?) OR (minute >= ? AND minute < ?)) ";
+        const SUMS: &str = "SUM(u.energy_j) AS energy_j, SUM(u.distance_m) AS distance_m, SUM(u.samples) AS samples, \
+             SUM(u.throughput_sum) AS throughput_sum, SUM(u.below_ms) AS below_ms, SUM(u.duration_ms) AS duration_ms";
         let sql = match group {
-            GroupBy::Robot => {
-                "SELECT r.name AS key, SUM(u.energy_j) AS energy_j, SUM(u.distance_m) AS distance_m, \
-                 SUM(u.samples) AS samples, SUM(u.throughput_sum) AS throughput_sum, SUM(u.below_ms) AS below_ms, \
-                 SUM(u.duration_ms) AS duration_ms FROM rollup_minute u JOIN robots r ON r.id = u.robot_id \
-                 WHERE u.minute >= ? / 60000 AND u.minute < (? + 59999) / 60000 \
-                 GROUP BY r.name ORDER BY key"
-            }
-            GroupBy::App => {
-                "SELECT u.app AS key, SUM(u.energy_j) AS energy_j, SUM(u.distance_m) AS distance_m, \
-                 SUM(u.samples) AS samples, SUM(u.throughput_sum) AS throughput_sum, SUM(u.below_ms) AS below_ms, \
-                 SUM(u.duration_ms) AS duration_ms FROM rollup_minute u \
-                 WHERE u.minute >= ? / 60000 AND u.minute < (? + 59999) / 60000 \
-                 GROUP BY u.app ORDER BY key"
-            }
-            GroupBy::Environment => {
-                "SELECT CASE WHEN u.entropy_sum / u.samples < ? THEN 'low' \
-                 WHEN u.entropy_sum / u.samples < ? THEN 'medium' ELSE 'high' END AS key, \
-                 SUM(u.energy_j) AS energy_j, SUM(u.distance_m) AS distance_m, \
-                 SUM(u.samples) AS samples, SUM(u.throughput_sum) AS throughput_sum, SUM(u.below_ms) AS below_ms, \
-                 SUM(u.duration_ms) AS duration_ms FROM rollup_minute u \
-                 WHERE u.minute >= ? / 60000 AND u.minute < (? + 59999) / 60000 GROUP BY 1 ORDER BY key"
-            }
-            GroupBy::Day => {
-                "SELECT strftime('%Y-%m-%d', u.minute * 60, 'unixepoch') AS key, SUM(u.energy_j) AS energy_j, \
-                 SUM(u.distance_m) AS distance_m, SUM(u.samples) AS samples, SUM(u.throughput_sum) AS throughput_sum, \
-                 SUM(u.below_ms) AS below_ms, SUM(u.duration_ms) AS duration_ms FROM rollup_minute u \
-                 WHERE u.minute >= ? / 60000 AND u.minute < (? + 59999) / 60000 \
-                 GROUP BY 1 ORDER BY key"
-            }
+            GroupBy::Robot => format!(
+                "{UNION}SELECT r.name AS key, {SUMS} FROM u JOIN robots r ON r.id = u.robot_id GROUP BY r.name ORDER BY key"
+            ),
+            GroupBy::App => format!("{UNION}SELECT u.app AS key, {SUMS} FROM u GROUP BY u.app ORDER BY key"),
+            GroupBy::Environment => format!(
+                "{UNION}SELECT CASE WHEN u.entropy_sum / u.samples < ? THEN 'low' WHEN u.entropy_sum / u.samples < ? \
+                 THEN 'medium' ELSE 'high' END AS key, {SUMS} FROM u GROUP BY 1 ORDER BY key"
+            ),
+            GroupBy::Day => format!(
+                "{UNION}SELECT strftime('%Y-%m-%d', u.minute * 60, 'unixepoch') AS key, {SUMS} FROM u GROUP BY 1 ORDER BY key"
+            ),
         };
-        let q = sqlx::query_as(sql);
-        let q = match group {
-            GroupBy::Environment => q.bind(lo).bind(hi).bind(from).bind(to),
-            _ => q.bind(from).bind(to),
-        };
+        let q = sqlx::query_as(sqlx::AssertSqlSafe(sql)).bind(hours.0).bind(hours.1).bind(a).bind(b).bind(c).bind(d);
+        let q = if group == GroupBy::Environment { q.bind(lo).bind(hi) } else { q };
         Ok(q.fetch_all(&self.pool).await?)
     }
 
