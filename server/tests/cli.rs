@@ -1,0 +1,33 @@
+//! The `fleet-server` command line: tokens are printed once and stored hashed; bad input is named.
+
+use std::process::Command;
+
+fn server_cmd() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_fleet-server"))
+}
+
+#[test]
+fn token_add_prints_a_token_once_and_stores_only_its_hash() {
+    let dir = tempfile::tempdir().expect("dir");
+    let file = dir.path().join("tokens.jsonl");
+    let out = server_cmd().args(["token", "add", "alice", "--role", "operator", "--tokens"]).arg(&file).output().expect("runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let token = String::from_utf8_lossy(&out.stdout).trim().to_owned();
+    assert!(token.starts_with("fe_") && token.len() > 40, "{token}");
+    let stored = std::fs::read_to_string(&file).expect("file");
+    assert!(!stored.contains(&token), "the token itself is not stored");
+    let tokens = server::auth::Tokens::load(&file).expect("loads");
+    assert_eq!(tokens.verify(&token).map(|p| p.name), Some("alice".to_owned()));
+    // (arguments, error text)
+    let table: [(&[&str], &str); 3] = [
+        (&["token", "add", "alice", "--role", "viewer"], "exists already"),
+        (&["token", "add", "bob", "--role", "admin"], "role must be viewer or operator"),
+        (&["token", "add", "b o b", "--role", "viewer"], "token name must be"),
+    ];
+    for (args, text) in table {
+        let out = server_cmd().args(args).arg("--tokens").arg(&file).output().expect("runs");
+        assert!(!out.status.success(), "{args:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(text), "{args:?}: {stderr}");
+    }
+}
