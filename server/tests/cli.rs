@@ -10,7 +10,11 @@ fn server_cmd() -> Command {
 fn token_add_prints_a_token_once_and_stores_only_its_hash() {
     let dir = tempfile::tempdir().expect("dir");
     let file = dir.path().join("tokens.jsonl");
-    let out = server_cmd().args(["token", "add", "alice", "--role", "operator", "--tokens"]).arg(&file).output().expect("runs");
+    let out = server_cmd()
+        .args(["token", "add", "alice", "--role", "operator", "--tokens"])
+        .arg(&file)
+        .output()
+        .expect("runs");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let token = String::from_utf8_lossy(&out.stdout).trim().to_owned();
     assert!(token.starts_with("fe_") && token.len() > 40, "{token}");

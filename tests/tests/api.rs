@@ -152,6 +152,13 @@ async fn every_route_answers_and_every_bad_request_is_refused_with_the_reason() 
     );
     let syntax = request(addr, "PUT", "/api/v1/robots/r-api/config", Some(&keys.operator), Some("{not json")).await;
     assert_error(&syntax, 400, None);
+    for not_finite in
+        [r#"{"entropy_threshold": NaN}"#, r#"{"entropy_threshold": 1e999}"#, r#"{"energy_threshold": Infinity}"#]
+    {
+        let r = request(addr, "PUT", "/api/v1/robots/r-api/config", Some(&keys.operator), Some(not_finite)).await;
+        let field = if not_finite.contains("energy") { "energy_threshold" } else { "entropy_threshold" };
+        assert_error(&r, 422, Some(field));
+    }
     let oracle =
         request(addr, "PUT", "/api/v1/robots/r-api/config", Some(&keys.operator), Some(r#"{"controller": "oracle"}"#))
             .await;

@@ -94,7 +94,19 @@ impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for ApiJson<T> {
                     .to_owned();
                 Err(ApiError::invalid(serde_field(&message), message))
             }
-            Err(JsonRejection::JsonSyntaxError(e)) => Err(ApiError::BadRequest(e.body_text())),
+            Err(JsonRejection::JsonSyntaxError(e)) => {
+                // A value JSON cannot hold (NaN, Infinity, 1e999) fails as syntax, but the parser
+                // knows which field it was in: that is an invalid value, named.
+                let message = e.body_text();
+                let message =
+                    message.strip_prefix("Failed to parse the request body as JSON: ").unwrap_or(&message).to_owned();
+                match message.split_once(": ") {
+                    Some((path, _)) if !path.is_empty() && !path.contains(' ') => {
+                        Err(ApiError::invalid(path, format!("{message} (numbers must be finite JSON numbers)")))
+                    }
+                    _ => Err(ApiError::BadRequest(message)),
+                }
+            }
             Err(JsonRejection::MissingJsonContentType(_)) => {
                 Err(ApiError::Unsupported("send the body as Content-Type: application/json".into()))
             }
