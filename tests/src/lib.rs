@@ -211,6 +211,19 @@ pub mod http {
         token: Option<&str>,
         body: Option<&str>,
     ) -> Response {
+        raw(addr, method, path, token, body, &[]).await
+    }
+
+    /// Sends one request with extra headers (a `Content-Type` among them replaces JSON).
+    pub async fn raw(
+        addr: SocketAddr,
+        method: &str,
+        path: &str,
+        token: Option<&str>,
+        body: Option<&str>,
+        extra: &[(&str, &str)],
+    ) -> Response {
+        let extra: Vec<(String, String)> = extra.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
         let (method, path, token, body) =
             (method.to_owned(), path.to_owned(), token.map(str::to_owned), body.map(str::to_owned));
         tokio::task::spawn_blocking(move || {
@@ -221,8 +234,14 @@ pub mod http {
                 req.push_str(&format!("Authorization: Bearer {t}\r\n"));
             }
             let body = body.unwrap_or_default();
+            for (k, v) in &extra {
+                req.push_str(&format!("{k}: {v}\r\n"));
+            }
             if !body.is_empty() || method == "PUT" || method == "POST" {
-                req.push_str(&format!("Content-Type: application/json\r\nContent-Length: {}\r\n", body.len()));
+                if !extra.iter().any(|(k, _)| k.eq_ignore_ascii_case("content-type")) {
+                    req.push_str("Content-Type: application/json\r\n");
+                }
+                req.push_str(&format!("Content-Length: {}\r\n", body.len()));
             }
             req.push_str("\r\n");
             s.write_all(req.as_bytes()).expect("write");

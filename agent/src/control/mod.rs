@@ -20,6 +20,7 @@ pub use frontier::Frontier;
 pub use guard::Guard;
 pub use measure::{Measurement, Meter};
 pub use paper::Paper;
+pub use params::limits;
 pub use params::{ControlParams, ControllerKind, ParamError, ParamsInput, PinnedInput};
 pub use signal::{EntropyWatch, Reading};
 pub use survey::Survey;

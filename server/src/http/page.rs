@@ -1,39 +1,578 @@
-//! The dashboard's pages (a fleet page for now; the dashboard proper grows here).
+//! The dashboard: server-rendered askama pages (templates in `web/templates`), the login cookie,
+//! and the static assets compiled into the binary (nothing is fetched at run time).
 
 use super::AppState;
 use super::error::ApiError;
-use super::extract::Reader;
+use super::extract::COOKIE;
+use super::robots::info;
+use crate::analysis;
+use crate::auth::{Principal, Role};
+use crate::db::queries::GroupBy;
+use agent::service::now_ms;
+use askama::Template;
+use askama_web::WebTemplate;
 use axum::Router;
-use axum::extract::State;
-use axum::response::Html;
+use axum::extract::{Form, FromRequestParts, Path, Query, State};
+use axum::http::request::Parts;
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Redirect, Response};
 use axum::routing::get;
 
-/// Page routes.
+/// Page routes and assets.
 pub fn routes() -> Router<AppState> {
-    Router::new().route("/", get(fleet_page))
+    Router::new()
+        .route("/", get(fleet))
+        .route("/login", get(login_form).post(login))
+        .route("/logout", get(logout))
+        .route("/robots/{id}", get(robot))
+        .route("/robots/{id}/surface", get(surface))
+        .route("/robots/{id}/config", get(config))
+        .route("/reports", get(reports))
+        .route("/static/{*path}", get(asset))
 }
 
-fn escape(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
-}
+const ASSETS: [(&str, &str, &[u8]); 4] = [
+    ("app.js", "text/javascript; charset=utf-8", include_bytes!("../../../web/static/app.js")),
+    ("app.css", "text/css; charset=utf-8", include_bytes!("../../../web/static/app.css")),
+    (
+        "vendor/uplot/uPlot.iife.min.js",
+        "text/javascript; charset=utf-8",
+        include_bytes!("../../../web/static/vendor/uplot/uPlot.iife.min.js"),
+    ),
+    (
+        "vendor/uplot/uPlot.min.css",
+        "text/css; charset=utf-8",
+        include_bytes!("../../../web/static/vendor/uplot/uPlot.min.css"),
+    ),
+];
 
-async fn fleet_page(State(s): State<AppState>, _r: Reader) -> Result<Html<String>, ApiError> {
-    let rows = s.db.robots().await?;
-    let stats = s.stats.snapshot();
-    let mut body = String::from(
-        "<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\"><meta http-equiv=\"refresh\" content=\"2\">\
-         <title>fleet-energy</title></head><body><h1>fleet-energy</h1><p><a href=\"/api/v1/docs/\">API</a></p>\
-         <table><tr><th>robot</th><th>online</th><th>app</th><th>stored samples</th></tr>",
-    );
-    for r in rows {
-        let stored = stats.robots.get(&r.name).map_or(0, |c| c.stored);
-        body.push_str(&format!(
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{stored}</td></tr>",
-            escape(&r.name),
-            if r.online { "online" } else { "offline" },
-            escape(r.app.as_deref().unwrap_or("")),
-        ));
+async fn asset(Path(path): Path<String>) -> Response {
+    match ASSETS.iter().find(|(p, ..)| *p == path) {
+        Some((_, mime, body)) => {
+            ([(header::CONTENT_TYPE, *mime), (header::CACHE_CONTROL, "public, max-age=300")], *body).into_response()
+        }
+        None => (StatusCode::NOT_FOUND, "no such asset").into_response(),
     }
-    body.push_str("</table></body></html>");
-    Ok(Html(body))
+}
+
+/// A signed-in page visitor (or anyone with `--public-read`); otherwise a redirect to the login.
+struct Visitor(Option<Principal>);
+
+impl Visitor {
+    fn operator(&self) -> bool {
+        self.0.as_ref().is_some_and(|p| p.role == Role::Operator)
+    }
+    fn name(&self) -> String {
+        self.0.as_ref().map(|p| p.name.clone()).unwrap_or_default()
+    }
+}
+
+impl FromRequestParts<AppState> for Visitor {
+    type Rejection = Response;
+    async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, Response> {
+        match super::extract::Reader::from_request_parts(parts, state).await {
+            Ok(super::extract::Reader(p)) => Ok(Visitor(p)),
+            Err(_) => Err(Redirect::to("/login").into_response()),
+        }
+    }
+}
+
+#[derive(Template, WebTemplate)]
+#[template(path = "login.html")]
+struct LoginPage {
+    signed_in: bool,
+    user: String,
+    error: Option<String>,
+}
+
+async fn login_form() -> LoginPage {
+    LoginPage { signed_in: false, user: String::new(), error: None }
+}
+
+#[derive(serde::Deserialize)]
+struct LoginForm {
+    token: String,
+}
+
+async fn login(State(s): State<AppState>, Form(f): Form<LoginForm>) -> Response {
+    let token = f.token.trim();
+    if s.tokens.verify(token).is_none() {
+        let page = LoginPage { signed_in: false, user: String::new(), error: Some("That token is not valid.".into()) };
+        return (StatusCode::UNAUTHORIZED, page).into_response();
+    }
+    let cookie = format!("{COOKIE}={token}; HttpOnly; SameSite=Strict; Path=/; Max-Age=604800");
+    ([(header::SET_COOKIE, cookie)], Redirect::to("/")).into_response()
+}
+
+async fn logout() -> Response {
+    let cookie = format!("{COOKIE}=; HttpOnly; SameSite=Strict; Path=/; Max-Age=0");
+    ([(header::SET_COOKIE, cookie)], Redirect::to("/login")).into_response()
+}
+
+struct FleetRow {
+    id: String,
+    online: bool,
+    phase: String,
+    app: String,
+    entropy: String,
+    freq: String,
+    speed: String,
+    j_per_m: String,
+    throughput: String,
+    energy_today: String,
+}
+
+#[derive(Template, WebTemplate)]
+#[template(path = "fleet.html")]
+struct FleetPage {
+    signed_in: bool,
+    user: String,
+    robots: Vec<FleetRow>,
+    online: usize,
+    total_energy_kj: f64,
+    total_distance_m: f64,
+    total_j_per_m: Option<f64>,
+}
+
+fn or_dash(v: Option<String>) -> String {
+    v.unwrap_or_else(|| "–".into())
+}
+
+async fn fleet(State(s): State<AppState>, v: Visitor) -> Result<FleetPage, ApiError> {
+    let midnight = now_ms() - now_ms().rem_euclid(86_400_000);
+    let (mut energy, mut distance) = (0.0, 0.0);
+    let mut rows = Vec::new();
+    for r in s.db.robots_full().await? {
+        let latest = s.db.latest(r.id).await?;
+        let (e1, d1) = s.db.energy_since(r.id, now_ms() - 60_000).await?;
+        let (e, d) = s.db.energy_since(r.id, midnight).await?;
+        energy += e;
+        distance += d;
+        rows.push(FleetRow {
+            id: r.name.clone(),
+            online: r.online,
+            phase: latest.as_ref().map(|l| l.phase.clone()).unwrap_or_default(),
+            app: r.app.clone().unwrap_or_default(),
+            entropy: or_dash(latest.as_ref().map(|l| format!("{:.2} bit", l.entropy_bits))),
+            freq: or_dash(latest.as_ref().map(|l| format!("{} MHz", l.freq_khz / 1000))),
+            speed: or_dash(latest.as_ref().map(|l| format!("{:.2} m/s", l.speed_target_mps))),
+            j_per_m: or_dash((d1 > 0.0).then(|| format!("{:.2}", e1 / d1))),
+            throughput: or_dash(latest.as_ref().map(|l| format!("{:.3}", l.throughput_mean))),
+            energy_today: format!("{:.1} kJ", e / 1000.0),
+        });
+    }
+    Ok(FleetPage {
+        signed_in: v.0.is_some(),
+        user: v.name(),
+        online: rows.iter().filter(|r| r.online).count(),
+        robots: rows,
+        total_energy_kj: energy / 1000.0,
+        total_distance_m: distance,
+        total_j_per_m: (distance > 0.0).then(|| energy / distance),
+    })
+}
+
+#[derive(Template, WebTemplate)]
+#[template(path = "robot.html")]
+struct RobotPage {
+    signed_in: bool,
+    user: String,
+    id: String,
+    online: bool,
+    controller: String,
+    phase: String,
+    current: String,
+    app: String,
+}
+
+async fn robot(State(s): State<AppState>, v: Visitor, Path(id): Path<String>) -> Result<RobotPage, ApiError> {
+    let r = super::robots::find(&s, &id).await?;
+    let latest = s.db.latest(r.id).await?;
+    Ok(RobotPage {
+        signed_in: v.0.is_some(),
+        user: v.name(),
+        id: r.name.clone(),
+        online: r.online,
+        controller: or_dash(latest.as_ref().map(|l| l.controller.clone())),
+        phase: or_dash(latest.as_ref().map(|l| l.phase.clone())),
+        current: or_dash(latest.as_ref().map(|l| format!("{} MHz, {} m/s", l.freq_khz / 1000, l.speed_target_mps))),
+        app: r.app.clone().unwrap_or_default(),
+    })
+}
+
+struct Bin {
+    value: String,
+    label: String,
+    selected: bool,
+}
+
+struct GridCell {
+    class: String,
+    style: String,
+    title: String,
+    text: String,
+}
+
+struct GridRow {
+    speed: String,
+    cells: Vec<GridCell>,
+}
+
+#[derive(Template, WebTemplate)]
+#[template(path = "surface.html")]
+struct SurfacePage {
+    signed_in: bool,
+    user: String,
+    operator: bool,
+    id: String,
+    app: String,
+    entropy_from: String,
+    entropy_to: String,
+    bins: Vec<Bin>,
+    freqs_mhz: Vec<u32>,
+    rows: Vec<GridRow>,
+    frontier_json: String,
+}
+
+#[derive(serde::Deserialize)]
+struct SurfaceParams {
+    entropy: Option<f64>,
+}
+
+async fn surface(
+    State(s): State<AppState>,
+    v: Visitor,
+    Path(id): Path<String>,
+    Query(q): Query<SurfaceParams>,
+) -> Result<SurfacePage, ApiError> {
+    let r = super::robots::find(&s, &id).await?;
+    let inf = info(&r).ok_or_else(|| ApiError::NotFound(format!("robot {id:?} has not reported its grid yet")))?;
+    let latest = s.db.latest(r.id).await?;
+    let entropy = q.entropy.filter(|e| e.is_finite()).or(latest.as_ref().map(|l| l.entropy_bits)).unwrap_or(0.0);
+    let bin = analysis::entropy_bin(entropy);
+    let rows = s.db.surface(r.id, &inf.app, bin, 0).await?;
+    let tmin = inf.config.throughput_min;
+    let cells = analysis::surface(&inf.freqs_khz, &inf.speeds_mps, &rows, tmin);
+    let mut bins: Vec<f64> =
+        s.db.probe_entropies(r.id, &inf.app).await?.into_iter().map(|e| analysis::entropy_bin(e).0).collect();
+    bins.push(bin.0);
+    bins.sort_by(f64::total_cmp);
+    bins.dedup();
+    let current = latest.as_ref().map(|l| (l.freq_khz as u32, l.speed_target_mps));
+    let mut grid_rows = Vec::new();
+    for &speed in inf.speeds_mps.iter().rev() {
+        let row = cells
+            .iter()
+            .filter(|c| (c.speed_mps - speed).abs() < 1e-9)
+            .map(|c| {
+                let is_current = current.is_some_and(|(f, v)| f == c.freq_khz && (v - speed).abs() < 1e-9);
+                let (style, text) = match (c.throughput, c.j_per_m) {
+                    (Some(t), Some(j)) if t >= tmin - 1e-9 => {
+                        ("background:#5b2c6f;color:#fff".to_owned(), format!("{j:.1}"))
+                    }
+                    (Some(t), _) => {
+                        // Lighter the more events are lost.
+                        let light = 55 + (40.0 * (1.0 - t)).round() as i32;
+                        (format!("background:hsl(6,70%,{light}%)"), format!("{:.0}%", t * 100.0))
+                    }
+                    _ => (String::new(), String::new()),
+                };
+                let marks = format!("{}{}", if c.optimum { "★" } else { "" }, if is_current { "●" } else { "" });
+                GridCell {
+                    class: format!(
+                        "{}{}{}",
+                        if c.frontier { "frontier " } else { "" },
+                        if c.optimum { "optimum " } else { "" },
+                        if c.samples > 0 { "measured" } else { "" }
+                    ),
+                    style,
+                    title: format!("{} MHz, {speed} m/s, {} samples", c.freq_khz / 1000, c.samples),
+                    text: format!("{text}{marks}"),
+                }
+            })
+            .collect();
+        grid_rows.push(GridRow { speed: format!("{speed:.2}"), cells: row });
+    }
+    let mut frontier: Vec<(f64, f64)> =
+        cells.iter().filter(|c| c.frontier).filter_map(|c| c.j_per_m.map(|j| (c.speed_mps, j))).collect();
+    frontier.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let frontier_json = serde_json::to_string(&[
+        frontier.iter().map(|p| p.0).collect::<Vec<_>>(),
+        frontier.iter().map(|p| p.1).collect(),
+    ])
+    .unwrap_or_default();
+    Ok(SurfacePage {
+        signed_in: v.0.is_some(),
+        user: v.name(),
+        operator: v.operator(),
+        id: r.name.clone(),
+        app: inf.app.clone(),
+        entropy_from: format!("{:.1}", bin.0),
+        entropy_to: format!("{:.1}", bin.1),
+        bins: bins
+            .into_iter()
+            .map(|b| Bin {
+                value: format!("{:.2}", b + analysis::ENTROPY_BIN / 2.0),
+                label: format!("{:.1}–{:.1} bits", b, b + analysis::ENTROPY_BIN),
+                selected: (b - bin.0).abs() < 1e-9,
+            })
+            .collect(),
+        freqs_mhz: inf.freqs_khz.iter().map(|f| f / 1000).collect(),
+        rows: grid_rows,
+        frontier_json,
+    })
+}
+
+struct FieldView {
+    name: &'static str,
+    label: &'static str,
+    value: String,
+    range: String,
+    choices: Vec<String>,
+}
+
+struct AuditView {
+    t_ms: i64,
+    actor: String,
+    outcome: String,
+    detail: String,
+}
+
+#[derive(Template, WebTemplate)]
+#[template(path = "config.html")]
+struct ConfigPage {
+    signed_in: bool,
+    user: String,
+    operator: bool,
+    id: String,
+    state: String,
+    fields: Vec<FieldView>,
+    audit: Vec<AuditView>,
+}
+
+async fn config(State(s): State<AppState>, v: Visitor, Path(id): Path<String>) -> Result<ConfigPage, ApiError> {
+    use agent::control::limits;
+    let r = super::robots::find(&s, &id).await?;
+    let inf = info(&r).ok_or_else(|| ApiError::NotFound(format!("robot {id:?} has not reported its grid yet")))?;
+    let c = &inf.config;
+    let desired = s.db.desired(r.id).await?;
+    let state = match desired {
+        Some(d) if d.pending => "pending",
+        Some(_) => "applied",
+        None => "reported",
+    };
+    let range_f = |(lo, hi): (f64, f64), unit: &str| format!("{lo} to {hi} {unit}");
+    let range_u = |(lo, hi): (u64, u64)| format!("{lo} to {hi} ms");
+    let fields = vec![
+        FieldView {
+            name: "controller",
+            label: "Controller",
+            value: c.controller.clone(),
+            range: "frontier is ours; paper is the paper's".into(),
+            choices: ["frontier", "paper", "ondemand", "hs", "as", "as-star"].iter().map(|s| s.to_string()).collect(),
+        },
+        FieldView {
+            name: "entropy_threshold",
+            label: "Entropy threshold",
+            value: c.entropy_threshold.to_string(),
+            range: range_f(limits::ENTROPY_THRESHOLD, "bits"),
+            choices: vec![],
+        },
+        FieldView {
+            name: "energy_threshold",
+            label: "Energy threshold",
+            value: c.energy_threshold.to_string(),
+            range: range_f(limits::ENERGY_THRESHOLD, "J/m"),
+            choices: vec![],
+        },
+        FieldView {
+            name: "settle_ms",
+            label: "Settle delay",
+            value: c.settle_ms.to_string(),
+            range: range_u(limits::SETTLE_MS),
+            choices: vec![],
+        },
+        FieldView {
+            name: "measure_ms",
+            label: "Measurement window",
+            value: c.measure_ms.to_string(),
+            range: range_u(limits::MEASURE_MS),
+            choices: vec![],
+        },
+        FieldView {
+            name: "grace_ms",
+            label: "Grace period",
+            value: c.grace_ms.to_string(),
+            range: range_u(limits::GRACE_MS),
+            choices: vec![],
+        },
+        FieldView {
+            name: "throughput_min",
+            label: "Minimum throughput",
+            value: c.throughput_min.to_string(),
+            range: "above 0, at most 1".into(),
+            choices: vec![],
+        },
+        FieldView {
+            name: "safe_freq_khz",
+            label: "Safe frequency (kHz)",
+            value: c.safe_freq_khz.to_string(),
+            range: "from the robot's table".into(),
+            choices: inf.freqs_khz.iter().map(|f| f.to_string()).collect(),
+        },
+        FieldView {
+            name: "safe_speed_mps",
+            label: "Safe speed (m/s)",
+            value: c.safe_speed_mps.to_string(),
+            range: "one of the robot's motor levels".into(),
+            choices: inf.speeds_mps.iter().map(|v| v.to_string()).collect(),
+        },
+    ];
+    let audit =
+        s.db.audit_rows(Some(&r.name), 0, i64::MAX, 10_000)
+            .await?
+            .into_iter()
+            .rev()
+            .take(50)
+            .map(|a| AuditView { t_ms: a.t_ms, actor: a.actor, outcome: a.outcome, detail: a.detail })
+            .collect();
+    Ok(ConfigPage {
+        signed_in: v.0.is_some(),
+        user: v.name(),
+        operator: v.operator(),
+        id: r.name.clone(),
+        state: state.into(),
+        fields,
+        audit,
+    })
+}
+
+struct ReportRowView {
+    key: String,
+    energy_kj: String,
+    distance: String,
+    j_per_m: String,
+    hs_j_per_m: String,
+    has_baseline: bool,
+    ours_pct: u32,
+    hs_pct: u32,
+    throughput: String,
+    savings: String,
+}
+
+struct ReportTable {
+    by: &'static str,
+    groups: Vec<ReportRowView>,
+}
+
+#[derive(Template, WebTemplate)]
+#[template(path = "reports.html")]
+struct ReportsPage {
+    signed_in: bool,
+    user: String,
+    from: String,
+    to: String,
+    from_ms: i64,
+    to_ms: i64,
+    tables: Vec<ReportTable>,
+}
+
+#[derive(serde::Deserialize)]
+struct ReportParams {
+    from: Option<String>,
+    to: Option<String>,
+}
+
+fn day_ms(date: &str) -> Option<i64> {
+    let mut it = date.split('-').map(|p| p.parse::<i64>().ok());
+    let (y, m, d) = (it.next()??, it.next()??, it.next()??);
+    // Days from the civil date (Howard Hinnant's algorithm).
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let doy = (153 * (m + if m > 2 { -3 } else { 9 }) + 2) / 5 + d - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    Some((era * 146_097 + doe - 719_468) * 86_400_000)
+}
+
+fn date_of(ms: i64) -> String {
+    let days = ms.div_euclid(86_400_000);
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + if m <= 2 { 1 } else { 0 };
+    format!("{y:04}-{m:02}-{d:02}")
+}
+
+async fn reports(
+    State(s): State<AppState>,
+    v: Visitor,
+    Query(q): Query<ReportParams>,
+) -> Result<ReportsPage, ApiError> {
+    let today = now_ms() - now_ms().rem_euclid(86_400_000);
+    let from_ms = q.from.as_deref().and_then(day_ms).unwrap_or(today - 6 * 86_400_000);
+    let to_ms = q.to.as_deref().and_then(day_ms).unwrap_or(today) + 86_400_000;
+    let (robot_baselines, fleet_baseline) = super::reports::hs_baselines(&s).await?;
+    let mut tables = Vec::new();
+    for (by, group) in [("robot", GroupBy::Robot), ("environment", GroupBy::Environment)] {
+        let rows = s.db.report(from_ms, to_ms, group).await?;
+        let baseline = |key: &str| if by == "robot" { robot_baselines.get(key).copied() } else { fleet_baseline };
+        let groups: Vec<_> = rows.iter().map(|row| analysis::report_group(row, baseline(&row.key))).collect();
+        let max = groups
+            .iter()
+            .flat_map(|g| [g.j_per_m, g.baseline_hs_energy_j.map(|b| b / g.distance_m.max(1e-9))])
+            .flatten()
+            .fold(0.0, f64::max);
+        let pct = |x: Option<f64>| x.map_or(0, |x| if max > 0.0 { (100.0 * x / max).round() as u32 } else { 0 });
+        tables.push(ReportTable {
+            by,
+            groups: groups
+                .iter()
+                .map(|g| {
+                    let hs = g.baseline_hs_energy_j.map(|b| b / g.distance_m.max(1e-9));
+                    ReportRowView {
+                        key: g.key.clone(),
+                        energy_kj: format!("{:.2}", g.energy_j / 1000.0),
+                        distance: format!("{:.1}", g.distance_m),
+                        j_per_m: or_dash(g.j_per_m.map(|j| format!("{j:.2} J/m"))),
+                        hs_j_per_m: or_dash(hs.map(|j| format!("{j:.2}"))),
+                        has_baseline: hs.is_some(),
+                        ours_pct: pct(g.j_per_m).max(8),
+                        hs_pct: pct(hs).max(8),
+                        throughput: or_dash(g.mean_throughput.map(|t| format!("{t:.3}"))),
+                        savings: or_dash(g.savings_pct.map(|p| format!("{p:.1} %"))),
+                    }
+                })
+                .collect(),
+        });
+    }
+    Ok(ReportsPage {
+        signed_in: v.0.is_some(),
+        user: v.name(),
+        from: date_of(from_ms),
+        to: date_of(to_ms - 86_400_000),
+        from_ms,
+        to_ms,
+        tables,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dates_round_trip() {
+        for ms in [0, 86_400_000 * 365, 1_797_176_307_551 - 1_797_176_307_551 % 86_400_000] {
+            assert_eq!(day_ms(&date_of(ms)), Some(ms), "{}", date_of(ms));
+        }
+        assert_eq!(date_of(0), "1970-01-01");
+        assert_eq!(day_ms("2026-12-13"), Some(1_797_120_000_000));
+        assert_eq!(day_ms("soon"), None);
+    }
 }

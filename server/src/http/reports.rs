@@ -38,6 +38,23 @@ pub struct Report {
     pub total: ReportGroup,
 }
 
+/// Each robot's measured HS J/m (max frequency, max speed), and their mean.
+pub(super) async fn hs_baselines(
+    s: &AppState,
+) -> Result<(std::collections::HashMap<String, f64>, Option<f64>), ApiError> {
+    let mut baselines = std::collections::HashMap::new();
+    for r in s.db.robots_full().await? {
+        if let Some(i) = info(&r)
+            && let (Some(&f), Some(&v)) = (i.freqs_khz.last(), i.speeds_mps.last())
+            && let Some(j) = s.db.probe_j_per_m_at(r.id, f, v).await?
+        {
+            baselines.insert(r.name.clone(), j);
+        }
+    }
+    let fleet = (!baselines.is_empty()).then(|| baselines.values().sum::<f64>() / baselines.len() as f64);
+    Ok((baselines, fleet))
+}
+
 /// Energy J, distance m, J/m, mean throughput, time below throughput, the HS baseline for the same
 /// distance and the savings. The baseline is the robot's measured J/m at maximum speed and
 /// frequency (a survey measures it); groups other than `robot` use the mean over robots that have it.
@@ -71,17 +88,7 @@ pub async fn energy(
         "csv" => true,
         other => return Err(ApiError::invalid("format", format!("must be json or csv, got {other:?}"))),
     };
-    // HS baselines per robot.
-    let mut baselines = std::collections::HashMap::new();
-    for r in s.db.robots_full().await? {
-        if let Some(i) = info(&r)
-            && let (Some(&f), Some(&v)) = (i.freqs_khz.last(), i.speeds_mps.last())
-            && let Some(j) = s.db.probe_j_per_m_at(r.id, f, v).await?
-        {
-            baselines.insert(r.name.clone(), j);
-        }
-    }
-    let fleet_baseline = (!baselines.is_empty()).then(|| baselines.values().sum::<f64>() / baselines.len() as f64);
+    let (baselines, fleet_baseline) = hs_baselines(&s).await?;
     let rows = s.db.report(from, to, group).await?;
     let groups: Vec<ReportGroup> = rows
         .iter()
