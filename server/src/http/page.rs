@@ -522,7 +522,23 @@ async fn reports(
     for (by, group) in [("robot", GroupBy::Robot), ("environment", GroupBy::Environment)] {
         let rows = s.db.report(from_ms, to_ms, group).await?;
         let baseline = |key: &str| if by == "robot" { robot_baselines.get(key).copied() } else { fleet_baseline };
-        let groups: Vec<_> = rows.iter().map(|row| analysis::report_group(row, baseline(&row.key))).collect();
+        let mut groups: Vec<_> = rows.iter().map(|row| analysis::report_group(row, baseline(&row.key))).collect();
+        if !groups.is_empty() {
+            let total_row = crate::db::queries::ReportRow {
+                key: "total".into(),
+                energy_j: rows.iter().map(|r| r.energy_j).sum(),
+                distance_m: rows.iter().map(|r| r.distance_m).sum(),
+                samples: rows.iter().map(|r| r.samples).sum(),
+                throughput_sum: rows.iter().map(|r| r.throughput_sum).sum(),
+                below_ms: rows.iter().map(|r| r.below_ms).sum(),
+                duration_ms: rows.iter().map(|r| r.duration_ms).sum(),
+            };
+            let mut total = analysis::report_group(&total_row, None);
+            total.baseline_hs_energy_j = groups.iter().map(|g| g.baseline_hs_energy_j).sum();
+            total.savings_pct =
+                total.baseline_hs_energy_j.filter(|b| *b > 0.0).map(|b| 100.0 * (1.0 - total.energy_j / b));
+            groups.push(total);
+        }
         let max = groups
             .iter()
             .flat_map(|g| [g.j_per_m, g.baseline_hs_energy_j.map(|b| b / g.distance_m.max(1e-9))])
