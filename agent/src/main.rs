@@ -26,6 +26,18 @@ enum Command {
     Bench(BenchArgs),
     /// Run one robot's control loop in real time (or faster).
     Run(RunArgs),
+    /// Show what this machine offers: cpufreq policies and power rails. Run it first on a new robot.
+    ProbeHw(ProbeHwArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct ProbeHwArgs {
+    /// Root of the sysfs tree (a fake tree for tests; `/` on a robot).
+    #[arg(long, default_value = "/")]
+    sysfs_root: PathBuf,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -135,6 +147,7 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Bench(args) => bench_command(args),
         Command::Run(args) => run_command(args),
+        Command::ProbeHw(args) => probe_hw(args),
     }
 }
 
@@ -177,6 +190,56 @@ fn bench_command(args: BenchArgs) -> Result<()> {
     if let Some(path) = args.json {
         let text = serde_json::to_string_pretty(&report)?;
         std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
+
+fn probe_hw(args: ProbeHwArgs) -> Result<()> {
+    use agent::plant::linux::{cpufreq, power};
+    let policies = match cpufreq::discover(&args.sysfs_root) {
+        Ok(p) => p,
+        Err(e) => {
+            tracing::warn!(error = %e, "no cpufreq policies");
+            Vec::new()
+        }
+    };
+    let mut rails = power::discover(&args.sysfs_root);
+    // RAPL needs two readings: prime, wait, read.
+    for r in &mut rails {
+        let _ = r.read(Duration::ZERO);
+    }
+    let wait = Duration::from_millis(200);
+    std::thread::sleep(wait);
+    let readings: Vec<(String, String, Option<f64>)> = rails
+        .iter_mut()
+        .map(|r| (r.source.kind().to_owned(), r.label.clone(), r.read(wait).ok().flatten().map(|w| w.0)))
+        .collect();
+    if args.json {
+        let v = serde_json::json!({
+            "cpu_policies": policies.iter().map(|p| serde_json::json!({
+                "policy": p.id, "cpus": p.cpus, "frequencies_khz": p.frequencies.iter().map(|f| f.0).collect::<Vec<_>>(),
+                "governor": p.governor, "userspace": p.userspace(),
+            })).collect::<Vec<_>>(),
+            "power_rails": readings.iter().map(|(s, l, w)| serde_json::json!({"source": s, "label": l, "power_w": w})).collect::<Vec<_>>(),
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    println!("cpufreq policies under {}:", args.sysfs_root.display());
+    for p in &policies {
+        let (lo, hi) = (p.frequencies.first().map_or(0, |f| f.0), p.frequencies.last().map_or(0, |f| f.0));
+        println!(
+            "  policy{} cpus {:?}: {} frequencies {lo}..{hi} kHz, governor {}, userspace {}",
+            p.id,
+            p.cpus,
+            p.frequencies.len(),
+            p.governor,
+            if p.userspace() { "yes" } else { "no (min/max pinning)" }
+        );
+    }
+    println!("power rails:");
+    for (s, l, w) in &readings {
+        println!("  {l:<20} {s:<14} {}", w.map_or("unreadable".to_owned(), |w| format!("{w:.3} W")));
     }
     Ok(())
 }

@@ -117,3 +117,36 @@ fn run_logs_what_the_controller_decides_and_why() {
     assert!(converged, "no convergence logged within 30 s:\n{log}");
     assert!(log.contains("retune_started") && log.contains("probe"), "{log}");
 }
+
+#[test]
+fn probe_hw_reports_policies_and_rails_of_a_fake_tree() {
+    let t = tempfile::tempdir().expect("dir");
+    let root = t.path();
+    let put = |rel: &str, v: &str| {
+        let p = root.join(rel);
+        std::fs::create_dir_all(p.parent().expect("parent")).expect("dir");
+        std::fs::write(p, format!("{v}\n")).expect("write");
+    };
+    let pol = "sys/devices/system/cpu/cpufreq/policy0";
+    for (f, v) in [
+        ("scaling_available_frequencies", "345600 1267200 2035200"),
+        ("related_cpus", "0-3"),
+        ("affected_cpus", "0 1 2 3"),
+        ("scaling_available_governors", "schedutil userspace"),
+        ("scaling_governor", "schedutil"),
+    ] {
+        put(&format!("{pol}/{f}"), v);
+    }
+    put("sys/bus/i2c/drivers/ina3221x/0-0040/iio:device0/rail_name_1", "VDD_SYS_CPU");
+    put("sys/bus/i2c/drivers/ina3221x/0-0040/iio:device0/in_power1_input", "1250");
+    let out = agent_cmd().args(["probe-hw", "--json", "--sysfs-root"]).arg(root).output().expect("runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(v["cpu_policies"][0]["policy"], 0);
+    assert_eq!(v["cpu_policies"][0]["cpus"], serde_json::json!([0, 1, 2, 3]));
+    assert_eq!(v["cpu_policies"][0]["frequencies_khz"], serde_json::json!([345600, 1267200, 2035200]));
+    assert_eq!(v["cpu_policies"][0]["userspace"], true);
+    assert_eq!(v["power_rails"][0]["label"], "VDD_SYS_CPU");
+    assert_eq!(v["power_rails"][0]["source"], "iio-ina3221");
+    assert_eq!(v["power_rails"][0]["power_w"], 1.25);
+}

@@ -2,6 +2,7 @@
 //!
 //! `sim` is always built; the Linux backends (cpufreq, power rails) arrive beside it.
 
+pub mod linux;
 pub mod sim;
 
 use crate::control::{Cell, Grid, Observation};
