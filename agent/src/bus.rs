@@ -312,6 +312,82 @@ async fn ask(configs: &mpsc::Sender<ConfigRequest>, proposal: ConfigProposal) ->
     }
 }
 
+/// A robot's motor and vision signals on Zenoh, for robots whose motor driver and vision app are
+/// separate processes (or ROS 2 nodes bridged to Zenoh).
+pub struct Peripherals {
+    _motor_sub: zenoh::pubsub::Subscriber<()>,
+    _vision_sub: zenoh::pubsub::Subscriber<()>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl std::fmt::Debug for Peripherals {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Peripherals").finish()
+    }
+}
+
+impl Drop for Peripherals {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
+impl Peripherals {
+    /// Subscribes to `robot/<id>/motor/state` and `robot/<id>/vision/state` into `signals`, and
+    /// publishes every speed command of `commands` on `robot/<id>/motor/cmd` (again every second,
+    /// so a restarted driver gets it).
+    pub async fn open(
+        session: &Session,
+        robot: &str,
+        signals: Arc<Mutex<crate::plant::linux::plant::Signals>>,
+        mut commands: tokio::sync::watch::Receiver<f64>,
+    ) -> Result<Peripherals, BusError> {
+        use crate::wire::{MotorCommand, MotorState, VisionState, peripheral_key};
+        let s = signals.clone();
+        let motor_sub = session
+            .declare_subscriber(peripheral_key(robot, "motor/state"))
+            .callback(move |sample| match wire::decode::<MotorState>(&sample.payload().to_bytes()) {
+                Ok(m) if m.speed_mps.is_finite() && m.power_w.is_finite() => {
+                    lock(&s).motor = Some((std::time::Instant::now(), m.speed_mps, m.power_w));
+                }
+                other => tracing::warn!(?other, "motor state refused"),
+            })
+            .await
+            .map_err(zerr("subscribing to the motor state"))?;
+        let s = signals;
+        let vision_sub = session
+            .declare_subscriber(peripheral_key(robot, "vision/state"))
+            .callback(move |sample| match wire::decode::<VisionState>(&sample.payload().to_bytes()) {
+                Ok(v) if v.throughput.is_finite() && v.entropy_bits.is_finite() && v.event_rate.is_finite() => {
+                    lock(&s).vision = Some((std::time::Instant::now(), v.throughput, v.entropy_bits, v.event_rate));
+                }
+                other => tracing::warn!(?other, "vision state refused"),
+            })
+            .await
+            .map_err(zerr("subscribing to the vision state"))?;
+        let cmd = session
+            .declare_publisher(peripheral_key(robot, "motor/cmd"))
+            .encoding(Encoding::APPLICATION_JSON)
+            .await
+            .map_err(zerr("declaring the motor command publisher"))?;
+        let task = tokio::spawn(async move {
+            let mut every = tokio::time::interval(Duration::from_secs(1));
+            loop {
+                tokio::select! {
+                    changed = commands.changed() => if changed.is_err() { return },
+                    _ = every.tick() => {}
+                }
+                let speed = *commands.borrow_and_update();
+                let msg = MotorCommand { schema: SCHEMA_VERSION, speed_mps: speed };
+                if let Err(e) = cmd.put(wire::encode(&msg)).await {
+                    tracing::warn!(%e, "motor command not published");
+                }
+            }
+        });
+        Ok(Peripherals { _motor_sub: motor_sub, _vision_sub: vision_sub, task })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -28,6 +28,32 @@ enum Command {
     Run(RunArgs),
     /// Show what this machine offers: cpufreq policies and power rails. Run it first on a new robot.
     ProbeHw(ProbeHwArgs),
+    /// A motor and vision simulator on the robot/<id>/... keys, for the Linux plant without a robot.
+    SimPeripherals(SimPeripheralsArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct SimPeripheralsArgs {
+    /// Robot id whose peripherals to simulate.
+    #[arg(long)]
+    robot_id: String,
+    /// Root of the (fake) sysfs tree: its cpufreq policy gives the CPU frequency.
+    #[arg(long, default_value = "/")]
+    sysfs_root: PathBuf,
+    /// The cpufreq policy the agent drives.
+    #[arg(long, default_value_t = 0)]
+    cpu_policy: u32,
+    /// Vision app (tx2 profile).
+    #[arg(long, default_value = "reconstruction")]
+    app: String,
+    /// Scene entropy (bits).
+    #[arg(long, default_value_t = 5.73)]
+    entropy_bits: f64,
+    /// Camera events per metre of path.
+    #[arg(long, default_value_t = 64_000.0)]
+    events_per_metre: f64,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
 }
 
 #[derive(Debug, clap::Args)]
@@ -72,6 +98,8 @@ struct BenchArgs {
 enum PlantKind {
     /// The simulated robot.
     Sim,
+    /// Real hardware: cpufreq and a power rail on sysfs, motors and vision over Zenoh.
+    Linux,
 }
 
 #[derive(Debug, clap::Args)]
@@ -103,6 +131,21 @@ struct RunArgs {
     /// Relative standard deviation of the simulated readings.
     #[arg(long)]
     noise: Option<f64>,
+    /// Linux plant: root of the sysfs tree.
+    #[arg(long, default_value = "/")]
+    sysfs_root: PathBuf,
+    /// Linux plant: the cpufreq policy of the cores the vision app runs on.
+    #[arg(long, default_value_t = 0)]
+    cpu_policy: u32,
+    /// Linux plant: label of the CPU power rail (for example VDD_SYS_CPU or VDD_CPU_CV).
+    #[arg(long, default_value = "VDD_SYS_CPU")]
+    cpu_rail: String,
+    /// Linux plant: steady-state speed of each motor level (m/s), ascending.
+    #[arg(long, value_delimiter = ',', default_value = "0.1,0.15,0.2,0.25,0.3,0.4,0.5,0.6,0.75,0.9,1.1,1.3,1.5")]
+    speeds: Vec<f64>,
+    /// Linux plant: a motor or vision signal older than this is a sensor fault (ms).
+    #[arg(long, default_value_t = 1000)]
+    stale_ms: u64,
     /// Telemetry period in milliseconds (100 to 60000).
     #[arg(long, default_value_t = 1000, env = "FLEET_TELEMETRY_PERIOD_MS")]
     telemetry_period_ms: u64,
@@ -148,6 +191,7 @@ fn main() -> Result<()> {
         Command::Bench(args) => bench_command(args),
         Command::Run(args) => run_command(args),
         Command::ProbeHw(args) => probe_hw(args),
+        Command::SimPeripherals(args) => sim_peripherals(args),
     }
 }
 
@@ -192,6 +236,93 @@ fn bench_command(args: BenchArgs) -> Result<()> {
         std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
+}
+
+async fn signal() {
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending().await } } => {}
+    }
+}
+
+fn sim_peripherals(args: SimPeripheralsArgs) -> Result<()> {
+    if !wire::valid_robot_id(&args.robot_id) {
+        bail!("--robot-id must match [a-z0-9-]{{1,64}}, got {:?}", args.robot_id);
+    }
+    let cfg = agent::peripherals::SimPeripherals {
+        robot: args.robot_id,
+        policy_dir: agent::plant::linux::cpufreq::cpufreq_dir(&args.sysfs_root)
+            .join(format!("policy{}", args.cpu_policy)),
+        app: args.app,
+        entropy_bits: args.entropy_bits,
+        events_per_metre: args.events_per_metre,
+    };
+    let zenoh = args.zenoh.options();
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    rt.block_on(async move {
+        let session = zenoh.open().await.context("joining the zenoh network")?;
+        agent::peripherals::run(&session, cfg, signal()).await?;
+        session.close().await.map_err(|e| anyhow::anyhow!("closing the zenoh session: {e}"))?;
+        Ok(())
+    })
+}
+
+fn run_linux(args: RunArgs) -> Result<()> {
+    use agent::plant::linux::{cpufreq, plant::LinuxPlant, plant::Signals, power};
+    use agent::units::MetresPerSecond;
+    if args.speeds.is_empty()
+        || args.speeds.windows(2).any(|w| w[0] >= w[1])
+        || args.speeds.iter().any(|s| !(s.is_finite() && *s > 0.0))
+    {
+        bail!("--speeds must be positive and strictly increasing, got {:?}", args.speeds);
+    }
+    let policy = cpufreq::discover(&args.sysfs_root)?
+        .into_iter()
+        .find(|p| p.id == args.cpu_policy)
+        .with_context(|| format!("no cpufreq policy{} under {}", args.cpu_policy, args.sysfs_root.display()))?;
+    let rail = power::by_label(&power::discover(&args.sysfs_root), &args.cpu_rail)?;
+    let kind: ControllerKind = args.controller.parse()?;
+    if kind == ControllerKind::Oracle {
+        bail!("--controller oracle reads the simulator's model; it cannot run on real hardware");
+    }
+    let knob = cpufreq::Knob::open(policy).context("taking over the cpufreq policy")?;
+    let signals = std::sync::Arc::new(std::sync::Mutex::new(Signals::default()));
+    let (motor_tx, motor_rx) = tokio::sync::watch::channel(0.0);
+    let speeds: Vec<MetresPerSecond> = args.speeds.iter().map(|&s| MetresPerSecond(s)).collect();
+    let plant = LinuxPlant::new(knob, rail, speeds, signals.clone(), motor_tx, Duration::from_millis(args.stale_ms));
+    let grid = agent::plant::Plant::grid(&plant).clone();
+    let params = agent::control::ControlParams::defaults(&grid, kind);
+    let factory_grid = grid.clone();
+    let factory: agent::service::ControllerFactory = Box::new(move |p| {
+        agent::control::build(p, &factory_grid)
+            .ok_or_else(|| format!("controller {} cannot run on real hardware", p.controller))
+    });
+    let controller = factory(&params).map_err(anyhow::Error::msg)?;
+    let agent = agent::runtime::Agent::new(plant, controller, Duration::from_millis(100))?;
+    let spec = agent::service::RobotSpec {
+        robot: args.robot_id.clone(),
+        boot: agent::service::RobotSpec::new_boot(),
+        period: Duration::from_millis(args.telemetry_period_ms),
+        speedup: 1.0,
+        plant: "linux".into(),
+        profile: format!("linux policy{}", args.cpu_policy),
+        app: args.app.clone(),
+    };
+    let zenoh = args.zenoh.options();
+    let robot = args.robot_id.clone();
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    rt.block_on(async move {
+        let session = zenoh.open().await.context("joining the zenoh network")?;
+        let _peripherals = agent::bus::Peripherals::open(&session, &robot, signals, motor_rx).await?;
+        // The agent (and with it the cpufreq knob) is dropped when this returns: the original
+        // governor and limits are restored on SIGINT and SIGTERM too.
+        let summary =
+            agent::service::run(&session, agent, params, factory, spec, signal()).await.context("running the robot")?;
+        tracing::info!(robot = %robot, telemetry = summary.telemetry_sent, "agent stopped; cpufreq restored");
+        session.close().await.map_err(|e| anyhow::anyhow!("closing the zenoh session: {e}"))?;
+        Ok(())
+    })
 }
 
 fn probe_hw(args: ProbeHwArgs) -> Result<()> {
@@ -254,7 +385,9 @@ fn run_command(args: RunArgs) -> Result<()> {
     if !(100..=60_000).contains(&args.telemetry_period_ms) {
         bail!("--telemetry-period-ms must be in [100, 60000], got {}", args.telemetry_period_ms);
     }
-    let PlantKind::Sim = args.plant;
+    if let PlantKind::Linux = args.plant {
+        return run_linux(args);
+    }
     let setup = SimSetup {
         robot: args.robot_id.clone(),
         profile: args.profile,

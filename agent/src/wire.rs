@@ -522,3 +522,38 @@ mod tests {
         assert!(serde_json::from_str::<ConfigProposal>(r#"{"schema":1,"speed":3}"#).is_err());
     }
 }
+
+/// A speed command to the motor driver (`robot/<id>/motor/cmd`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MotorCommand {
+    pub schema: u32,
+    pub speed_mps: f64,
+}
+
+impl Versioned for MotorCommand {}
+
+/// What the motor driver reports (`robot/<id>/motor/state`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MotorState {
+    pub schema: u32,
+    pub speed_mps: f64,
+    pub power_w: f64,
+}
+
+impl Versioned for MotorState {}
+
+/// What the vision app reports (`robot/<id>/vision/state`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VisionState {
+    pub schema: u32,
+    pub throughput: f64,
+    pub entropy_bits: f64,
+    pub event_rate: f64,
+}
+
+impl Versioned for VisionState {}
+
+/// Key of a robot's peripheral signal: `robot/<id>/<path>`.
+pub fn peripheral_key(robot: &str, path: &str) -> String {
+    format!("robot/{robot}/{path}")
+}

@@ -422,6 +422,15 @@ impl Controller for Frontier {
                     probe = Some(Probe { cell, measurement: m, feasible, accepted: feasible && target == cell });
                 }
             }
+            State::Measuring { .. } if self.guard.check_blind(&r, obs.dt, self.params.grace).is_some() => {
+                let trigger = Trigger::SensorFault { field: "sensors" };
+                events.push(ControlEvent::SafetyFallback { trigger });
+                self.search = None;
+                self.applied = self.params.safe;
+                self.phase = Phase::Fallback;
+                self.state = State::Starting(self.meter());
+                target = self.applied;
+            }
             State::Measuring { cell, meter } => {
                 let cell = *cell;
                 target = cell;

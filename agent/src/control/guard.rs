@@ -18,6 +18,30 @@ impl Guard {
         *self = Self::default();
     }
 
+    /// Feeds one tick while searching: only silent sensors count (a probe may lose events on
+    /// purpose), and their silence outlasting `grace` is the trigger.
+    pub fn check_blind(&mut self, r: &Reading, dt: Duration, grace: Duration) -> Option<Trigger> {
+        let missing = [
+            ("throughput", r.throughput.is_none()),
+            ("cpu_power", r.cpu_power.is_none()),
+            ("motor_power", r.motor_power.is_none()),
+            ("speed", r.speed.is_none()),
+        ]
+        .into_iter()
+        .find(|(_, m)| *m);
+        match missing {
+            Some((field, _)) => {
+                self.blind_for += dt;
+                if self.blind_for > grace {
+                    self.reset();
+                    return Some(Trigger::SensorFault { field });
+                }
+            }
+            None => self.blind_for = Duration::ZERO,
+        }
+        None
+    }
+
     /// Feeds one tick; returns the trigger once a condition outlasts `grace`.
     pub fn check(&mut self, r: &Reading, dt: Duration, throughput_min: f64, grace: Duration) -> Option<Trigger> {
         let missing = [

@@ -95,6 +95,15 @@ impl Controller for Paper {
         let shift = self.watch.update(r.entropy, obs.dt, self.params.entropy_threshold);
         let mut probe = None;
         let mut target = self.current;
+        if !matches!(self.state, State::Holding) && self.guard.check_blind(&r, obs.dt, self.params.grace).is_some() {
+            let trigger = Trigger::SensorFault { field: "sensors" };
+            events.push(ControlEvent::SafetyFallback { trigger });
+            self.current = self.params.safe;
+            self.phase = Phase::Fallback;
+            self.state = State::Holding;
+            self.watch = EntropyWatch::new(self.params.measure, self.params.settle, Bits(0.0));
+            return Decision { target: self.current, phase: self.phase, probe: None, events };
+        }
         match &mut self.state {
             State::Holding => {
                 if let Some(trigger) = self.guard.check(&r, obs.dt, self.params.throughput_min, self.params.grace) {

@@ -3,6 +3,7 @@
 //! so tests run on fake trees in temporary directories.
 
 pub mod cpufreq;
+pub mod plant;
 pub mod power;
 
 use std::path::{Path, PathBuf};

@@ -1,0 +1,138 @@
+//! The Linux plant: the cpufreq knob and a CPU power rail on sysfs, the motors and the vision app
+//! as signals on Zenoh (`robot/<id>/motor/{cmd,state}`, `robot/<id>/vision/state`). A signal older
+//! than the staleness limit reads as "not measured": the controller's guard then falls back to the
+//! safe values and says why, and the agent keeps running.
+
+use super::cpufreq::Knob;
+use super::power::Rail;
+use crate::control::{Cell, Grid, Observation};
+use crate::plant::{FrequencyKnob, MotorDrive, Plant, PlantError, Sensors};
+use crate::units::{Bits, EventsPerSecond, Metres, MetresPerSecond, Watts};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// The latest peripheral readings, written by the Zenoh subscribers.
+#[derive(Debug, Default)]
+pub struct Signals {
+    pub motor: Option<(Instant, f64, f64)>,
+    pub vision: Option<(Instant, f64, f64, f64)>,
+}
+
+/// Where speed commands go (the Zenoh publisher's side of a channel).
+pub type MotorSink = tokio::sync::watch::Sender<f64>;
+
+/// A real robot.
+#[derive(Debug)]
+pub struct LinuxPlant {
+    grid: Grid,
+    knob: Knob,
+    cpu_rail: Rail,
+    signals: Arc<Mutex<Signals>>,
+    motor: MotorSink,
+    stale_after: Duration,
+    cell: Cell,
+    odometer: f64,
+    last_error: Option<String>,
+}
+
+impl LinuxPlant {
+    /// A plant over `knob` and `cpu_rail`, with motor levels `speeds`.
+    pub fn new(
+        knob: Knob,
+        cpu_rail: Rail,
+        speeds: Vec<MetresPerSecond>,
+        signals: Arc<Mutex<Signals>>,
+        motor: MotorSink,
+        stale_after: Duration,
+    ) -> Self {
+        let grid = Grid { freqs: knob.frequencies().to_vec(), speeds };
+        let cell = Cell::new(grid.max_freq(), 0);
+        Self { grid, knob, cpu_rail, signals, motor, stale_after, cell, odometer: 0.0, last_error: None }
+    }
+
+    /// The last sensor error, if any (for the log).
+    pub fn last_error(&self) -> Option<&str> {
+        self.last_error.as_deref()
+    }
+
+    /// Puts the original governor and limits back.
+    pub fn restore(&mut self) -> Result<(), super::SysfsError> {
+        self.knob.restore()
+    }
+}
+
+impl FrequencyKnob for LinuxPlant {
+    fn set_frequency(&mut self, freq: usize) -> Result<(), PlantError> {
+        let f = *self.grid.freqs.get(freq).ok_or_else(|| PlantError::Refused {
+            knob: "cpu frequency",
+            value: format!("index {freq}"),
+            reason: "outside the policy's table".into(),
+        })?;
+        match self.knob.set(f) {
+            Ok(None) => {}
+            Ok(Some(actual)) => {
+                tracing::warn!(asked = f.0, actual = actual.0, "scaling_cur_freq differs from the request")
+            }
+            Err(e) => {
+                return Err(PlantError::Refused { knob: "cpu frequency", value: f.to_string(), reason: e.to_string() });
+            }
+        }
+        self.cell.freq = freq;
+        Ok(())
+    }
+}
+
+impl MotorDrive for LinuxPlant {
+    fn set_level(&mut self, level: usize) -> Result<(), PlantError> {
+        let v = self.grid.speeds.get(level).ok_or_else(|| PlantError::Refused {
+            knob: "motor level",
+            value: format!("index {level}"),
+            reason: "outside the motor's levels".into(),
+        })?;
+        let _ = self.motor.send(v.0);
+        self.cell.level = level;
+        Ok(())
+    }
+}
+
+impl Sensors for LinuxPlant {
+    fn observe(&mut self, dt: Duration) -> Observation {
+        let now = Instant::now();
+        let cpu = match self.cpu_rail.read(dt) {
+            Ok(w) => w,
+            Err(e) => {
+                self.last_error = Some(e.to_string());
+                None
+            }
+        };
+        let s = self.signals.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let fresh = |t: Instant| now.duration_since(t) <= self.stale_after;
+        let motor = s.motor.filter(|m| fresh(m.0));
+        let vision = s.vision.filter(|v| fresh(v.0));
+        drop(s);
+        if let Some((_, v, _)) = motor {
+            self.odometer += v.max(0.0) * dt.as_secs_f64();
+        }
+        Observation {
+            dt,
+            cell: self.cell,
+            cpu_power: cpu,
+            motor_power: motor.map(|m| Watts(m.2)),
+            base_power: None,
+            speed: motor.map(|m| MetresPerSecond(m.1)),
+            throughput: vision.map(|v| v.1),
+            entropy: vision.map(|v| Bits(v.2)),
+            event_rate: vision.map(|v| EventsPerSecond(v.3)),
+            utilisation: None,
+            odometer: Metres(self.odometer),
+        }
+    }
+}
+
+impl Plant for LinuxPlant {
+    fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    fn advance(&mut self, _dt: Duration) {}
+}
