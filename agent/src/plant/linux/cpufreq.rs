@@ -249,6 +249,20 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn a_read_only_knob_is_an_error_naming_the_path_and_the_policy_is_still_restored() {
+        let t = tempfile::tempdir().expect("dir");
+        let d = fake_policy(t.path(), 0, Some(&[345_600, 2_035_200]), "userspace", "schedutil");
+        // A directory in place of the attribute refuses writes even to root, like a read-only knob.
+        std::fs::remove_file(d.join("scaling_setspeed")).expect("rm");
+        std::fs::create_dir(d.join("scaling_setspeed")).expect("dir");
+        let mut k = Knob::open(discover(t.path()).expect("found").remove(0)).expect("open");
+        let err = k.set(Khz(345_600)).expect_err("read-only").to_string();
+        assert!(err.contains("policy0/scaling_setspeed") && err.contains("345600"), "{err}");
+        drop(k);
+        assert_eq!(read(&d.join("scaling_governor")).expect("gov"), "schedutil");
+    }
+
+    #[test]
     fn a_missing_file_is_an_error_naming_the_path() {
         let t = tempfile::tempdir().expect("dir");
         let d = fake_policy(t.path(), 0, None, "userspace", "schedutil");

@@ -136,3 +136,44 @@ impl Plant for LinuxPlant {
 
     fn advance(&mut self, _dt: Duration) {}
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::linux::{cpufreq, power};
+
+    #[test]
+    fn missing_rails_and_stale_signals_read_as_not_measured() {
+        let t = tempfile::tempdir().expect("dir");
+        cpufreq::tests::fake_policy(t.path(), 0, Some(&[345_600, 2_035_200]), "userspace", "schedutil");
+        let dev = t.path().join("sys/bus/i2c/drivers/ina3221x/0-0040/iio:device0");
+        std::fs::create_dir_all(&dev).expect("dir");
+        std::fs::write(dev.join("rail_name_1"), "VDD_SYS_CPU\n").expect("write");
+        std::fs::write(dev.join("in_power1_input"), "2000\n").expect("write");
+        let knob = cpufreq::Knob::open(cpufreq::discover(t.path()).expect("found").remove(0)).expect("knob");
+        let rail = power::by_label(&power::discover(t.path()), "VDD_SYS_CPU").expect("rail");
+        let signals = Arc::new(Mutex::new(Signals::default()));
+        let (tx, rx) = tokio::sync::watch::channel(0.0);
+        let mut p = LinuxPlant::new(
+            knob,
+            rail,
+            vec![MetresPerSecond(0.2), MetresPerSecond(0.4)],
+            signals.clone(),
+            tx,
+            Duration::from_millis(200),
+        );
+        signals.lock().expect("lock").motor = Some((Instant::now(), 0.2, 3.0));
+        signals.lock().expect("lock").vision = Some((Instant::now() - Duration::from_secs(5), 1.0, 6.0, 1e4));
+        let o = p.observe(Duration::from_millis(100));
+        assert_eq!(o.cpu_power, Some(Watts(2.0)));
+        assert_eq!(o.speed, Some(MetresPerSecond(0.2)));
+        assert_eq!(o.throughput, None, "a stale vision signal is not measured");
+        std::fs::remove_file(dev.join("in_power1_input")).expect("rm");
+        let o = p.observe(Duration::from_millis(100));
+        assert_eq!(o.cpu_power, None);
+        assert!(p.last_error().is_some_and(|e| e.contains("in_power1_input")), "{:?}", p.last_error());
+        p.set_level(1).expect("level");
+        assert_eq!(*rx.borrow(), 0.4, "the speed command goes out");
+        assert!(p.set_level(5).is_err());
+    }
+}
