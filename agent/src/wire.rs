@@ -345,9 +345,11 @@ impl ConfigProposal {
     }
 }
 
-mod double_option {
+/// Serde for `Option<Option<T>>` fields where absent, `null` and a value mean three things.
+pub mod double_option {
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
+    /// Writes `None` and `Some(None)` as `null` (skip `None` with `skip_serializing_if`).
     pub fn serialize<S: Serializer, T: Serialize>(v: &Option<Option<T>>, s: S) -> Result<S::Ok, S::Error> {
         match v {
             None => s.serialize_none(),
@@ -355,6 +357,7 @@ mod double_option {
         }
     }
 
+    /// A present field (value or `null`) is `Some`; with `#[serde(default)]` an absent one is `None`.
     pub fn deserialize<'de, D: Deserializer<'de>, T: Deserialize<'de>>(d: D) -> Result<Option<Option<T>>, D::Error> {
         Option::<T>::deserialize(d).map(Some)
     }

@@ -44,23 +44,8 @@ impl Guard {
 
     /// Feeds one tick; returns the trigger once a condition outlasts `grace`.
     pub fn check(&mut self, r: &Reading, dt: Duration, throughput_min: f64, grace: Duration) -> Option<Trigger> {
-        let missing = [
-            ("throughput", r.throughput.is_none()),
-            ("cpu_power", r.cpu_power.is_none()),
-            ("motor_power", r.motor_power.is_none()),
-            ("speed", r.speed.is_none()),
-        ]
-        .into_iter()
-        .find(|(_, m)| *m);
-        match missing {
-            Some((field, _)) => {
-                self.blind_for += dt;
-                if self.blind_for > grace {
-                    self.reset();
-                    return Some(Trigger::SensorFault { field });
-                }
-            }
-            None => self.blind_for = Duration::ZERO,
+        if let Some(t) = self.check_blind(r, dt, grace) {
+            return Some(t);
         }
         match r.throughput {
             Some(t) if t < throughput_min => {

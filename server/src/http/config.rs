@@ -27,22 +27,9 @@ pub struct ConfigChange {
     pub safe_freq_khz: Option<u32>,
     pub safe_speed_mps: Option<f64>,
     /// `{"freq_khz", "speed_mps"}` to pin, `null` to unpin, absent to leave as is.
-    #[serde(default, with = "double_option", skip_serializing_if = "Option::is_none")]
+    #[serde(default, with = "agent::wire::double_option", skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
     pub pinned: Option<Option<PinnedWire>>,
-}
-
-mod double_option {
-    use serde::{Deserialize, Deserializer, Serialize, Serializer};
-    pub fn serialize<S: Serializer, T: Serialize>(v: &Option<Option<T>>, s: S) -> Result<S::Ok, S::Error> {
-        match v {
-            None => s.serialize_none(),
-            Some(inner) => inner.serialize(s),
-        }
-    }
-    pub fn deserialize<'de, D: Deserializer<'de>, T: Deserialize<'de>>(d: D) -> Result<Option<Option<T>>, D::Error> {
-        Option::<T>::deserialize(d).map(Some)
-    }
 }
 
 impl ConfigChange {
