@@ -50,6 +50,35 @@ pub struct ZenohOptions {
     pub multicast_scouting: bool,
 }
 
+/// The command-line flags that make [`ZenohOptions`], shared by `fleet-agent` and `fleet-server`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ZenohArgs {
+    /// Zenoh endpoint to connect to, e.g. `tcp/192.168.1.10:7447` (repeatable).
+    #[arg(long, env = "FLEET_ZENOH_CONNECT", value_delimiter = ',')]
+    pub connect: Vec<String>,
+    /// Zenoh endpoint to listen on, e.g. `tcp/0.0.0.0:7448` (repeatable).
+    #[arg(long, env = "FLEET_ZENOH_LISTEN", value_delimiter = ',')]
+    pub listen: Vec<String>,
+    /// Zenoh json5 configuration file, passed through (routers, TLS, user/password auth).
+    #[arg(long, env = "FLEET_ZENOH_CONFIG")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Discover peers by UDP multicast.
+    #[arg(long)]
+    pub multicast_scouting: bool,
+}
+
+impl ZenohArgs {
+    /// The options these flags describe.
+    pub fn options(&self) -> ZenohOptions {
+        ZenohOptions {
+            connect: self.connect.clone(),
+            listen: self.listen.clone(),
+            config_file: self.zenoh_config.clone(),
+            multicast_scouting: self.multicast_scouting,
+        }
+    }
+}
+
 impl ZenohOptions {
     /// The Zenoh configuration: the file (if any), then the endpoints and scouting given here.
     pub fn to_config(&self) -> Result<Config, BusError> {

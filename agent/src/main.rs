@@ -1,7 +1,7 @@
 //! `fleet-agent`: one robot's agent, and the controller benchmark.
 
 use agent::bench::{self, BenchOptions};
-use agent::bus::ZenohOptions;
+use agent::bus::ZenohArgs;
 use agent::control::ControllerKind;
 use agent::plant::sim::{self, Profile};
 use agent::simrobot::{self, SimSetup};
@@ -151,34 +151,6 @@ struct RunArgs {
     telemetry_period_ms: u64,
     #[command(flatten)]
     zenoh: ZenohArgs,
-}
-
-/// How to join the Zenoh network.
-#[derive(Debug, clap::Args)]
-struct ZenohArgs {
-    /// Zenoh endpoint to connect to, e.g. `tcp/192.168.1.10:7447` (repeatable).
-    #[arg(long, env = "FLEET_ZENOH_CONNECT", value_delimiter = ',')]
-    connect: Vec<String>,
-    /// Zenoh endpoint to listen on, e.g. `tcp/0.0.0.0:7448` (repeatable).
-    #[arg(long, env = "FLEET_ZENOH_LISTEN", value_delimiter = ',')]
-    listen: Vec<String>,
-    /// Zenoh json5 configuration file, passed through (routers, TLS, user/password auth).
-    #[arg(long, env = "FLEET_ZENOH_CONFIG")]
-    zenoh_config: Option<PathBuf>,
-    /// Discover peers by UDP multicast.
-    #[arg(long)]
-    multicast_scouting: bool,
-}
-
-impl ZenohArgs {
-    fn options(&self) -> ZenohOptions {
-        ZenohOptions {
-            connect: self.connect.clone(),
-            listen: self.listen.clone(),
-            config_file: self.zenoh_config.clone(),
-            multicast_scouting: self.multicast_scouting,
-        }
-    }
 }
 
 fn main() -> Result<()> {

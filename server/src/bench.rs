@@ -362,7 +362,6 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
         }
         tx.commit().map_err(err)?;
         // Time-major, as a fleet produces it: every robot's sample of second s, then s + 1.
-        let mut done = 0usize;
         let mut s = 0i64;
         while s < per_robot {
             let tx = conn.transaction().map_err(err)?;
@@ -388,7 +387,6 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
                             0.49 * s as f64
                         ])
                         .map_err(err)?;
-                        done += 1;
                     }
                     s += 1;
                 }
@@ -403,7 +401,6 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
              SUM(throughput_sum), SUM(below_ms), SUM(duration_ms), SUM(entropy_sum) FROM rollup_minute GROUP BY 1, 2, 3",
         )
         .map_err(err)?;
-        let _ = done;
     }
     let generate_s = started.elapsed().as_secs_f64();
 

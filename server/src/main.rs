@@ -54,18 +54,8 @@ struct ServeArgs {
     /// HTTP address to bind.
     #[arg(long, env = "FLEET_HTTP", default_value = "127.0.0.1:8080")]
     http: SocketAddr,
-    /// Zenoh endpoint to connect to (repeatable).
-    #[arg(long, env = "FLEET_ZENOH_CONNECT", value_delimiter = ',')]
-    connect: Vec<String>,
-    /// Zenoh endpoint to listen on (repeatable).
-    #[arg(long, env = "FLEET_ZENOH_LISTEN", value_delimiter = ',')]
-    listen: Vec<String>,
-    /// Zenoh json5 configuration file, passed through (routers, TLS, user/password auth).
-    #[arg(long, env = "FLEET_ZENOH_CONFIG")]
-    zenoh_config: Option<PathBuf>,
-    /// Discover peers by UDP multicast.
-    #[arg(long)]
-    multicast_scouting: bool,
+    #[command(flatten)]
+    zenoh: agent::bus::ZenohArgs,
     /// Messages the ingest queue holds before applying back-pressure.
     #[arg(long, default_value_t = IngestOptions::default().queue_capacity)]
     queue_capacity: usize,
@@ -88,12 +78,7 @@ impl ServeArgs {
             public_read: self.public_read,
             db_url: self.db.clone(),
             http: self.http,
-            zenoh: ZenohOptions {
-                connect: self.connect.clone(),
-                listen: self.listen.clone(),
-                config_file: self.zenoh_config.clone(),
-                multicast_scouting: self.multicast_scouting,
-            },
+            zenoh: self.zenoh.options(),
             ingest: IngestOptions { queue_capacity: self.queue_capacity, ..IngestOptions::default() },
         })
     }

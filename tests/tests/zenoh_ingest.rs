@@ -3,7 +3,7 @@
 
 use agent::bus::ZenohOptions;
 use agent::wire::{self, ConfigProposal, ConfigReply, SCHEMA_VERSION, Telemetry};
-use fleet_tests::fleet::{self, db_url, endpoint, eventually, fast, robot, seqs, server, within};
+use fleet_tests::fleet::{db_url, endpoint, eventually, fast, robot, seqs, server, within};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -86,7 +86,7 @@ async fn a_robot_goes_online_then_offline_when_its_agent_stops() {
     let online = |want: bool| {
         let db = srv.db.clone();
         async move {
-            let robots = db.robots().await.expect("robots");
+            let robots = db.robots_full().await.expect("robots");
             match robots.iter().find(|r| r.name == "r-presence") {
                 Some(r) if r.online == want => Ok(r.clone()),
                 other => Err(other.cloned()),
@@ -352,5 +352,4 @@ async fn configuration_round_trip_applied_or_rejected_with_nothing_changed() {
     r.stop().await;
     let _ = op.close().await;
     srv.stop().await;
-    let _ = fleet::free_port();
 }

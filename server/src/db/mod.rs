@@ -58,17 +58,6 @@ pub struct TelemetryRow {
     pub energy_total_j: f64,
 }
 
-/// A robot as stored.
-#[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
-pub struct RobotRow {
-    pub name: String,
-    pub online: bool,
-    pub last_seen_ms: Option<i64>,
-    pub app: Option<String>,
-    pub profile: Option<String>,
-    pub info_json: Option<String>,
-}
-
 impl Db {
     /// Opens (creating if the URL allows) and migrates the database; WAL, NORMAL sync, busy timeout.
     pub async fn open(url: &str) -> Result<Db, DbError> {
@@ -107,13 +96,6 @@ impl Db {
     pub async fn mark_all_offline(&self) -> Result<(), DbError> {
         sqlx::query("UPDATE robots SET online = 0").execute(&self.pool).await?;
         Ok(())
-    }
-
-    /// All robots by name.
-    pub async fn robots(&self) -> Result<Vec<RobotRow>, DbError> {
-        Ok(sqlx::query_as("SELECT name, online, last_seen_ms, app, profile, info_json FROM robots ORDER BY name")
-            .fetch_all(&self.pool)
-            .await?)
     }
 
     /// One robot's telemetry in sequence order (all boots, oldest boot first).
