@@ -51,6 +51,9 @@ pub struct Running {
 pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
     let db = Db::open(&opts.db_url).await?;
     let session = opts.zenoh.open().await?;
+    if !opts.zenoh.connect.is_empty() {
+        wait_for_a_peer(&session).await;
+    }
     let ingest = Ingest::start(&session, db.clone(), opts.ingest.clone()).await?;
     let listener = tokio::net::TcpListener::bind(opts.http)
         .await
@@ -94,6 +97,28 @@ impl Running {
         }
         self.db.close().await;
         tracing::info!("fleet-server stopped");
+    }
+}
+
+/// How long the server waits for the endpoints it connects to before subscribing.
+const PEER_WAIT: std::time::Duration = std::time::Duration::from_secs(5);
+
+/// Waits (bounded) until the session is connected to a peer or router: the subscribers' history
+/// query at declaration asks whoever is connected then, so declaring before the connection is up
+/// would miss what the robots cached while the server was down. Robots that connect later are
+/// found by late-publisher detection anyway.
+async fn wait_for_a_peer(session: &Session) {
+    let deadline = tokio::time::Instant::now() + PEER_WAIT;
+    loop {
+        let peers = session.info().peers_zid().await.count() + session.info().routers_zid().await.count();
+        if peers > 0 {
+            return;
+        }
+        if tokio::time::Instant::now() >= deadline {
+            tracing::warn!(wait = ?PEER_WAIT, "no zenoh peer reached yet; subscribing anyway");
+            return;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
     }
 }
 
