@@ -193,11 +193,6 @@ impl RobotLink {
             .congestion_control(CongestionControl::Block)
             .await
             .map_err(zerr("declaring the info publisher"))?;
-        let alive = session
-            .liveliness()
-            .declare_token(wire::key(&robot, "alive"))
-            .await
-            .map_err(zerr("declaring the liveliness token"))?;
         let reported = Arc::new(Mutex::new(info.config.clone()));
         let info_msg = Arc::new(Mutex::new(info));
 
@@ -265,6 +260,12 @@ impl RobotLink {
                 }
             }
         });
+        // The token last: a server that sees the robot appear can ask it for its info at once.
+        let alive = session
+            .liveliness()
+            .declare_token(wire::key(&robot, "alive"))
+            .await
+            .map_err(zerr("declaring the liveliness token"))?;
         let link = RobotLink {
             robot,
             telemetry,

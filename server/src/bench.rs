@@ -2,11 +2,13 @@
 //! database, beside a raw SQLite ceiling measured in the same run.
 
 use crate::db::Db;
+use crate::db::rollup::{Inserted, Rollup, RollupKey, hours_of};
 use crate::ingest::{Ingest, IngestOptions};
 use agent::bus::ZenohOptions;
 use agent::service::now_ms;
 use agent::wire::{self, SCHEMA_VERSION, Telemetry};
 use serde::Serialize;
+use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -361,7 +363,9 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
             .map_err(err)?;
         }
         tx.commit().map_err(err)?;
-        // Time-major, as a fleet produces it: every robot's sample of second s, then s + 1.
+        // Time-major, as a fleet produces it: every robot's sample of second s, then s + 1. The
+        // rollups are summed with the ingest's own formula (`Rollup::add`) from the rows written.
+        let mut minutes: HashMap<RollupKey, Rollup> = HashMap::new();
         let mut s = 0i64;
         while s < per_robot {
             let tx = conn.transaction().map_err(err)?;
@@ -375,32 +379,62 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
                     }
                     for r in 0..cfg.robots as i64 {
                         let e = 4.0 + (s % 17) as f64 * 0.1;
+                        let row = Inserted {
+                            robot_id: r + 1,
+                            boot_id: r + 1,
+                            seq: s,
+                            t_ms: start_ms + s * 1000,
+                            period_ms: 1000,
+                            energy_j: e,
+                            distance_m: 0.49,
+                            throughput_mean: 1.0,
+                            throughput_min: 1.0,
+                            entropy_bits: 5.5 + (s % 400) as f64 * 0.005,
+                        };
                         st.execute(rusqlite::params![
-                            r + 1,
-                            r + 1,
-                            s,
-                            start_ms + s * 1000,
+                            row.robot_id,
+                            row.boot_id,
+                            row.seq,
+                            row.t_ms,
                             1.5 + (s % 7) as f64 * 0.1,
-                            5.5 + (s % 400) as f64 * 0.005,
-                            e,
+                            row.entropy_bits,
+                            row.energy_j,
                             e * s as f64,
                             0.49 * s as f64
                         ])
                         .map_err(err)?;
+                        minutes
+                            .entry((row.t_ms.div_euclid(60_000), row.robot_id, "corners".into()))
+                            .or_default()
+                            .add(&row);
                     }
                     s += 1;
                 }
             }
             tx.commit().map_err(err)?;
         }
-        conn.execute_batch(
-            "INSERT INTO rollup_minute SELECT t_ms / 60000, robot_id, 'corners', COUNT(*), SUM(energy_j), SUM(distance_m), \
-             SUM(throughput_mean), SUM(CASE WHEN throughput_min < 1 THEN period_ms ELSE 0 END), SUM(period_ms), \
-             SUM(entropy_bits) FROM telemetry GROUP BY 1, 2; \
-             INSERT INTO rollup_hour SELECT minute / 60, robot_id, app, SUM(samples), SUM(energy_j), SUM(distance_m), \
-             SUM(throughput_sum), SUM(below_ms), SUM(duration_ms), SUM(entropy_sum) FROM rollup_minute GROUP BY 1, 2, 3",
-        )
-        .map_err(err)?;
+        let hours = hours_of(&minutes);
+        let tx = conn.transaction().map_err(err)?;
+        for (table, rows) in [("rollup_minute", &minutes), ("rollup_hour", &hours)] {
+            let mut st =
+                tx.prepare(&format!("INSERT INTO {table} VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)")).map_err(err)?;
+            for ((k, robot, app), r) in rows {
+                st.execute(rusqlite::params![
+                    k,
+                    robot,
+                    app,
+                    r.samples,
+                    r.energy_j,
+                    r.distance_m,
+                    r.throughput_sum,
+                    r.below_ms,
+                    r.duration_ms,
+                    r.entropy_sum
+                ])
+                .map_err(err)?;
+            }
+        }
+        tx.commit().map_err(err)?;
     }
     let generate_s = started.elapsed().as_secs_f64();
 

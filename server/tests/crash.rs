@@ -1,6 +1,6 @@
 //! Crash safety: SIGKILL the server process mid-ingest, restart it, and find the database sound and
 //! every sample it reported committed still there; then the robots' caches fill what the outage
-//! missed.
+//! missed, and the rollups the reports read still equal the rows.
 
 use agent::bus::ZenohOptions;
 use agent::wire::{self, SCHEMA_VERSION, Telemetry};
@@ -178,6 +178,17 @@ async fn sigkill_mid_ingest_loses_no_committed_sample_and_the_file_stays_sound()
     for robot in &robots {
         let seqs: Vec<i64> = db.telemetry_of(robot).await.expect("rows").iter().map(|r| r.seq).collect();
         assert_eq!(seqs, (0..sent as i64).collect::<Vec<_>>(), "{robot}: no gap, no duplicate");
+    }
+    // The rollups the reports read sum exactly the rows, across the kill and the recovery.
+    let now = agent::service::now_ms();
+    let report =
+        db.report(now - 3_600_000, now + 3_600_000, server::db::queries::GroupBy::Robot).await.expect("report");
+    for robot in &robots {
+        let (n, energy, distance) = db.row_sums(robot).await.expect("sums");
+        let g = report.iter().find(|g| &g.key == robot).unwrap_or_else(|| panic!("{robot} not in {report:?}"));
+        assert_eq!(g.samples, n, "{robot}: report samples vs rows");
+        assert!((g.energy_j - energy).abs() < 1e-6, "{robot}: report {} J vs rows {energy} J", g.energy_j);
+        assert!((g.distance_m - distance).abs() < 1e-6, "{robot}: report {} m vs rows {distance} m", g.distance_m);
     }
     db.close().await;
     drop(pubs);

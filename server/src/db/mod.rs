@@ -1,8 +1,9 @@
 //! The only code that holds SQL: the SQLite store of the fleet (sqlx, WAL, migrations at start).
 
 pub mod queries;
+pub mod rollup;
 
-use agent::wire::{EventMsg, ProbeMsg, Telemetry};
+use agent::wire::{EventMsg, ProbeMsg};
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{QueryBuilder, Sqlite, SqliteConnection, SqlitePool};
 use std::str::FromStr;
@@ -21,15 +22,6 @@ pub enum DbError {
 
 /// The default database URL.
 pub const DEFAULT_URL: &str = "sqlite://fleet.db?mode=rwc";
-
-/// Columns of one telemetry row, in insert order.
-const TELEMETRY_COLUMNS: &str = "robot_id, boot_id, seq, t_ms, period_ms, freq_khz, speed_target_mps, cpu_w, motor_w, \
-     base_w, speed_mps, throughput_mean, throughput_min, entropy_bits, event_rate, controller, phase, energy_j, \
-     distance_m, energy_total_j, distance_total_m";
-const TELEMETRY_COLUMN_COUNT: usize = 21;
-/// Rows per insert statement, largest first; 1024 x 21 stays under SQLite's 32,766 bound parameters.
-const STATEMENT_SIZES: [usize; 6] = [1024, 256, 64, 16, 4, 1];
-const _: () = assert!(STATEMENT_SIZES[0] * TELEMETRY_COLUMN_COUNT <= 32_766);
 
 /// The pool over one SQLite file.
 #[derive(Debug, Clone)]
@@ -127,6 +119,19 @@ impl Db {
         .await?)
     }
 
+    /// Samples, energy and distance summed over one robot's stored telemetry rows (what a report
+    /// over all time must equal).
+    pub async fn row_sums(&self, robot: &str) -> Result<(i64, f64, f64), DbError> {
+        let (n, e, d): (i64, Option<f64>, Option<f64>) = sqlx::query_as(
+            "SELECT COUNT(*), SUM(t.energy_j), SUM(t.distance_m) FROM telemetry t JOIN robots r ON r.id = t.robot_id \
+             WHERE r.name = ?",
+        )
+        .bind(robot)
+        .fetch_one(&self.pool)
+        .await?;
+        Ok((n, e.unwrap_or(0.0), d.unwrap_or(0.0)))
+    }
+
     /// Number of probes of one robot.
     pub async fn probe_count_of(&self, robot: &str) -> Result<i64, DbError> {
         Ok(sqlx::query_scalar("SELECT COUNT(*) FROM probes p JOIN robots r ON r.id = p.robot_id WHERE r.name = ?")
@@ -171,47 +176,6 @@ impl Writer<'_> {
             .fetch_one(&mut *self.conn)
             .await?;
         Ok((id, max))
-    }
-
-    /// Inserts telemetry rows `(robot_id, boot_id, sample)`, ignoring ones already stored.
-    /// Returns how many were new.
-    pub async fn insert_telemetry(&mut self, rows: &[(i64, i64, &Telemetry)]) -> Result<u64, DbError> {
-        let mut inserted = 0;
-        // Statements of a few fixed sizes only, so each is prepared once and then cached: a new
-        // row count would be a new statement for SQLite to parse and plan.
-        let mut rest = rows;
-        while !rest.is_empty() {
-            let size = STATEMENT_SIZES.iter().copied().find(|&s| s <= rest.len()).unwrap_or(1);
-            let (chunk, tail) = rest.split_at(size);
-            rest = tail;
-            let mut qb: QueryBuilder<Sqlite> =
-                QueryBuilder::new(format!("INSERT OR IGNORE INTO telemetry ({TELEMETRY_COLUMNS}) "));
-            qb.push_values(chunk, |mut b, (robot_id, boot_id, t)| {
-                b.push_bind(*robot_id)
-                    .push_bind(*boot_id)
-                    .push_bind(t.seq as i64)
-                    .push_bind(t.t_ms)
-                    .push_bind(i64::from(t.period_ms))
-                    .push_bind(i64::from(t.freq_khz))
-                    .push_bind(t.speed_target_mps)
-                    .push_bind(t.cpu_w)
-                    .push_bind(t.motor_w)
-                    .push_bind(t.base_w)
-                    .push_bind(t.speed_mps)
-                    .push_bind(t.throughput_mean)
-                    .push_bind(t.throughput_min)
-                    .push_bind(t.entropy_bits)
-                    .push_bind(t.event_rate)
-                    .push_bind(t.controller.clone())
-                    .push_bind(t.phase.clone())
-                    .push_bind(t.energy_j)
-                    .push_bind(t.distance_m)
-                    .push_bind(t.energy_total_j)
-                    .push_bind(t.distance_total_m);
-            });
-            inserted += qb.build().execute(&mut *self.conn).await?.rows_affected();
-        }
-        Ok(inserted)
     }
 
     /// Inserts one probe.
@@ -304,50 +268,5 @@ impl Db {
         let rows: Vec<(i64, Option<String>)> =
             sqlx::query_as("SELECT id, app FROM robots").fetch_all(&self.pool).await?;
         Ok(rows.into_iter().filter_map(|(id, app)| app.map(|a| (id, a))).collect())
-    }
-}
-
-impl Writer<'_> {
-    /// Adds a batch's sums to the per-minute rollups, `((minute, robot_id, app), sums)`, and to
-    /// the hourly ones.
-    pub async fn upsert_rollups(
-        &mut self,
-        rollups: &[((i64, i64, String), crate::ingest::Rollup)],
-    ) -> Result<(), DbError> {
-        let mut hours: std::collections::HashMap<(i64, i64, String), crate::ingest::Rollup> =
-            std::collections::HashMap::new();
-        for ((minute, robot, app), r) in rollups {
-            hours.entry((minute.div_euclid(60), *robot, app.clone())).or_default().merge(r);
-        }
-        let hours: Vec<_> = hours.into_iter().collect();
-        for (table, rows) in [("rollup_minute (minute", rollups), ("rollup_hour (hour", hours.as_slice())] {
-            let key = if table.starts_with("rollup_minute") { "minute" } else { "hour" };
-            for chunk in rows.chunks(3000) {
-                let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new(format!(
-                    "INSERT INTO {table}, robot_id, app, samples, energy_j, distance_m, throughput_sum, below_ms, \
-                     duration_ms, entropy_sum) "
-                ));
-                qb.push_values(chunk, |mut b, ((k, robot, app), r)| {
-                    b.push_bind(*k)
-                        .push_bind(*robot)
-                        .push_bind(app.clone())
-                        .push_bind(r.samples)
-                        .push_bind(r.energy_j)
-                        .push_bind(r.distance_m)
-                        .push_bind(r.throughput_sum)
-                        .push_bind(r.below_ms)
-                        .push_bind(r.duration_ms)
-                        .push_bind(r.entropy_sum);
-                });
-                qb.push(format!(
-                    " ON CONFLICT ({key}, robot_id, app) DO UPDATE SET samples = samples + excluded.samples, \
-                     energy_j = energy_j + excluded.energy_j, distance_m = distance_m + excluded.distance_m, \
-                     throughput_sum = throughput_sum + excluded.throughput_sum, below_ms = below_ms + excluded.below_ms, \
-                     duration_ms = duration_ms + excluded.duration_ms, entropy_sum = entropy_sum + excluded.entropy_sum"
-                ));
-                qb.build().execute(&mut *self.conn).await?;
-            }
-        }
-        Ok(())
     }
 }

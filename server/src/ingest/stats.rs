@@ -1,0 +1,222 @@
+//! What the ingest has done, for `/api/v1/ingest`, `/metrics` and the benchmarks: counters,
+//! per-robot counters, latency histograms and each robot's newest sample.
+
+use super::Item;
+use agent::wire::{Telemetry, WireError};
+use std::collections::HashMap;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+/// Counters of one robot.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct RobotCounters {
+    pub stored: u64,
+    pub rejected: u64,
+    /// Sequence numbers skipped and not (yet) recovered.
+    pub gaps_open: u64,
+    /// Sequence numbers found missing since the server started.
+    pub gaps_detected: u64,
+    /// Last committed telemetry: boot and sequence number.
+    pub last_boot: Option<String>,
+    pub last_seq: Option<u64>,
+    /// Last refusal, for the operator.
+    pub last_error: Option<String>,
+    /// Energy and distance stored since the server started (for `_total` counters).
+    pub energy_j: f64,
+    pub distance_m: f64,
+}
+
+/// Latency histogram, publish to commit, 1 ms buckets up to 60 s.
+#[derive(Debug)]
+pub(super) struct Latency {
+    buckets: Vec<AtomicU64>,
+}
+
+impl Latency {
+    const MAX_MS: usize = 60_000;
+
+    fn new() -> Self {
+        Self { buckets: (0..=Self::MAX_MS).map(|_| AtomicU64::new(0)).collect() }
+    }
+
+    pub(super) fn record(&self, ms: i64) {
+        let i = (ms.max(0) as usize).min(Self::MAX_MS);
+        self.buckets[i].fetch_add(1, Ordering::Relaxed);
+    }
+
+    fn quantile(&self, q: f64) -> Option<f64> {
+        let counts: Vec<u64> = self.buckets.iter().map(|b| b.load(Ordering::Relaxed)).collect();
+        let total: u64 = counts.iter().sum();
+        if total == 0 {
+            return None;
+        }
+        let rank = (q * total as f64).ceil().max(1.0) as u64;
+        let mut seen = 0;
+        for (ms, c) in counts.iter().enumerate() {
+            seen += c;
+            if seen >= rank {
+                return Some(ms as f64);
+            }
+        }
+        None
+    }
+
+    fn reset(&self) {
+        for b in &self.buckets {
+            b.store(0, Ordering::Relaxed);
+        }
+    }
+}
+
+/// What the ingest has done, shared with the API.
+#[derive(Debug)]
+pub struct Stats {
+    pub received: AtomicU64,
+    pub stored: AtomicU64,
+    pub duplicates: AtomicU64,
+    pub rejected: AtomicU64,
+    /// Times the queue was full and a Zenoh thread had to wait.
+    pub backpressure: AtomicU64,
+    pub batches: AtomicU64,
+    pub write_errors: AtomicU64,
+    robots: Mutex<HashMap<String, RobotCounters>>,
+    pub(super) latency: Latency,
+    pub(super) arrival: Latency,
+    /// The newest telemetry of each robot (power gauges, current state).
+    pub latest: Mutex<HashMap<String, Telemetry>>,
+    last_log: Mutex<HashMap<String, Instant>>,
+}
+
+/// A snapshot of [`Stats`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct StatsSnapshot {
+    pub received: u64,
+    pub stored: u64,
+    pub duplicates: u64,
+    pub rejected: u64,
+    pub backpressure: u64,
+    pub batches: u64,
+    pub write_errors: u64,
+    pub latency_ms_p50: Option<f64>,
+    pub latency_ms_p99: Option<f64>,
+    /// Publish to arrival at the server (before queueing and writing).
+    pub arrival_ms_p50: Option<f64>,
+    pub arrival_ms_p99: Option<f64>,
+    pub robots: HashMap<String, RobotCounters>,
+}
+
+impl Stats {
+    pub(super) fn new() -> Self {
+        Self {
+            received: AtomicU64::new(0),
+            stored: AtomicU64::new(0),
+            duplicates: AtomicU64::new(0),
+            rejected: AtomicU64::new(0),
+            backpressure: AtomicU64::new(0),
+            batches: AtomicU64::new(0),
+            write_errors: AtomicU64::new(0),
+            robots: Mutex::new(HashMap::new()),
+            latency: Latency::new(),
+            arrival: Latency::new(),
+            latest: Mutex::new(HashMap::new()),
+            last_log: Mutex::new(HashMap::new()),
+        }
+    }
+
+    /// A copy for reporting. Counters are read one after the other while the ingest runs, so two of
+    /// them may differ by what arrived in between; the latency quantiles are computed last.
+    pub fn snapshot(&self) -> StatsSnapshot {
+        let robots = lock(&self.robots).clone();
+        StatsSnapshot {
+            received: self.received.load(Ordering::Relaxed),
+            stored: self.stored.load(Ordering::Relaxed),
+            duplicates: self.duplicates.load(Ordering::Relaxed),
+            rejected: self.rejected.load(Ordering::Relaxed),
+            backpressure: self.backpressure.load(Ordering::Relaxed),
+            batches: self.batches.load(Ordering::Relaxed),
+            write_errors: self.write_errors.load(Ordering::Relaxed),
+            latency_ms_p50: self.latency.quantile(0.50),
+            latency_ms_p99: self.latency.quantile(0.99),
+            arrival_ms_p50: self.arrival.quantile(0.50),
+            arrival_ms_p99: self.arrival.quantile(0.99),
+            robots,
+        }
+    }
+
+    /// Forgets the latency histogram (benchmarks measure a steady window).
+    pub fn reset_latency(&self) {
+        self.latency.reset();
+        self.arrival.reset();
+    }
+
+    fn robot<R>(&self, robot: &str, f: impl FnOnce(&mut RobotCounters) -> R) -> R {
+        f(lock(&self.robots).entry(robot.to_owned()).or_default())
+    }
+
+    pub(super) fn refuse(&self, key: &str, robot: &str, e: &WireError) {
+        self.rejected.fetch_add(1, Ordering::Relaxed);
+        // Refusals are counted under the key's robot id, cut to a sane length.
+        let who: String = robot.chars().take(64).collect();
+        self.robot(&who, |c| {
+            c.rejected += 1;
+            c.last_error = Some(e.to_string());
+        });
+        let now = Instant::now();
+        let mut last = lock(&self.last_log);
+        if last.get(&who).is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(10)) {
+            last.insert(who.clone(), now);
+            tracing::warn!(key, robot = %who, error = %e, "refused a message (logged at most every 10 s per robot)");
+        }
+    }
+}
+
+/// What one batch changed for one robot.
+#[derive(Debug, Default)]
+pub(super) struct Delta {
+    pub stored: u64,
+    pub energy_j: f64,
+    pub distance_m: f64,
+    pub gaps_opened: u64,
+    /// Gaps open in the robot's newest boot after the batch, when it is tracked.
+    pub gaps_open: Option<u64>,
+    /// Newest (boot id, seq, boot) stored.
+    pub last: Option<(i64, i64, String)>,
+}
+
+impl Stats {
+    pub(super) fn apply(&self, robot: &str, d: Delta) {
+        self.robot(robot, |c| {
+            c.stored += d.stored;
+            c.energy_j += d.energy_j;
+            c.distance_m += d.distance_m;
+            c.gaps_detected += d.gaps_opened;
+            if let Some(open) = d.gaps_open {
+                c.gaps_open = open;
+            }
+            if let Some((_, seq, boot)) = d.last {
+                c.last_boot = Some(boot);
+                c.last_seq = Some(seq as u64);
+            }
+        });
+    }
+
+    /// Keeps each robot's newest telemetry (by its time) for the gauges.
+    pub(super) fn note_latest(&self, batch: &[Item]) {
+        let mut latest = lock(&self.latest);
+        for item in batch {
+            if let Item::Telemetry(t) = item {
+                match latest.get(&t.robot) {
+                    Some(old) if old.t_ms > t.t_ms => {}
+                    _ => {
+                        latest.insert(t.robot.clone(), t.clone());
+                    }
+                }
+            }
+        }
+    }
+}
+
+pub(super) fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}

@@ -1,0 +1,152 @@
+//! The report equals the rows: random interleavings of duplicates, reordering, gaps, far jumps and
+//! writer restarts, written by the real writer into a real SQLite file; for every robot the
+//! report's samples, energy and distance equal the sums over its stored rows, under every grouping,
+//! and no sample is stored twice.
+
+use agent::wire::{SCHEMA_VERSION, Telemetry};
+use proptest::prelude::*;
+use server::db::Db;
+use server::db::queries::GroupBy;
+use server::ingest::{BatchWriter, Item};
+use std::collections::BTreeSet;
+
+/// Start of the test's clock: a fixed Unix time, so minutes and hours fall where the case says.
+const T0: i64 = 1_780_000_000_000;
+const ROBOTS: [&str; 3] = ["truth-0", "truth-1", "truth-2"];
+
+#[derive(Debug, Clone)]
+enum Op {
+    /// A sample: robot, boot, sequence number, time offset (ms), energy (J), distance (m).
+    Sample { robot: usize, boot: usize, seq: u64, dt_ms: i64, energy_j: f64, distance_m: f64 },
+    /// Write what is queued as one batch.
+    Commit,
+    /// Write what is queued, then drop the writer and the pool and open them again.
+    Restart,
+}
+
+fn op() -> impl Strategy<Value = Op> {
+    let seq = prop_oneof![8 => 0u64..40, 1 => 1_000_000u64..1_000_040];
+    prop_oneof![
+        12 => (0..ROBOTS.len(), 0usize..2, seq, 0i64..(3 * 3_600_000), 0.0f64..10.0, 0.0f64..2.0).prop_map(
+            |(robot, boot, seq, dt_ms, energy_j, distance_m)| Op::Sample { robot, boot, seq, dt_ms, energy_j, distance_m }
+        ),
+        2 => Just(Op::Commit),
+        1 => Just(Op::Restart),
+    ]
+}
+
+fn sample(robot: usize, boot: usize, seq: u64, dt_ms: i64, energy_j: f64, distance_m: f64) -> Telemetry {
+    Telemetry {
+        schema: SCHEMA_VERSION,
+        robot: ROBOTS[robot].into(),
+        boot: format!("boot-{boot}"),
+        seq,
+        t_ms: T0 + dt_ms,
+        period_ms: 1000,
+        freq_khz: 960_000,
+        speed_target_mps: 0.3,
+        cpu_w: 1.2,
+        motor_w: 1.9,
+        base_w: 0.5,
+        speed_mps: 0.3,
+        throughput_mean: 1.0,
+        throughput_min: if seq % 3 == 0 { 0.9 } else { 1.0 },
+        entropy_bits: 5.0 + (seq % 5) as f64 * 0.6,
+        event_rate: 50_000.0,
+        controller: "frontier".into(),
+        phase: "converged".into(),
+        energy_j,
+        distance_m,
+        energy_total_j: 0.0,
+        distance_total_m: 0.0,
+    }
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0)
+}
+
+async fn check(ops: Vec<Op>) -> Result<(), TestCaseError> {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let url = format!("sqlite://{}?mode=rwc", dir.path().join("truth.db").display());
+    let mut db = Db::open(&url).await.expect("db");
+    let mut writer = BatchWriter::new(db.clone()).await.expect("writer");
+    let mut batch = Vec::new();
+    let mut keys = BTreeSet::new();
+    for op in ops.into_iter().chain([Op::Commit]) {
+        match op {
+            Op::Sample { robot, boot, seq, dt_ms, energy_j, distance_m } => {
+                keys.insert((robot, boot, seq));
+                batch.push(Item::Telemetry(sample(robot, boot, seq, dt_ms, energy_j, distance_m)));
+            }
+            Op::Commit | Op::Restart => {
+                let before = db.telemetry_count().await.expect("count");
+                let committed = writer.write(&batch).await.expect("batch written");
+                let after = db.telemetry_count().await.expect("count");
+                prop_assert_eq!(committed.telemetry.len() as i64, after - before, "returned rows = new rows");
+                prop_assert_eq!(committed.telemetry.len() as u64 + committed.duplicates, batch.len() as u64);
+                batch.clear();
+                if matches!(op, Op::Restart) {
+                    drop(writer);
+                    db.close().await;
+                    db = Db::open(&url).await.expect("db reopens");
+                    writer = BatchWriter::new(db.clone()).await.expect("writer");
+                }
+            }
+        }
+    }
+    prop_assert_eq!(db.telemetry_count().await.expect("count"), keys.len() as i64, "each sample stored once");
+    let (from, to) = (T0 - 86_400_000, T0 + 86_400_000);
+    let by_robot = db.report(from, to, GroupBy::Robot).await.expect("report");
+    let (mut all_n, mut all_e, mut all_d) = (0i64, 0.0, 0.0);
+    for robot in ROBOTS {
+        let (n, e, d) = db.row_sums(robot).await.expect("sums");
+        (all_n, all_e, all_d) = (all_n + n, all_e + e, all_d + d);
+        let got = by_robot.iter().find(|g| g.key == robot);
+        let (gn, ge, gd) = got.map(|g| (g.samples, g.energy_j, g.distance_m)).unwrap_or_default();
+        prop_assert_eq!(gn, n, "{}: report samples vs rows; report {:?}", robot, by_robot);
+        prop_assert!(close(ge, e), "{}: report energy {} vs rows {}", robot, ge, e);
+        prop_assert!(close(gd, d), "{}: report distance {} vs rows {}", robot, gd, d);
+    }
+    for group in [GroupBy::App, GroupBy::Environment, GroupBy::Day] {
+        let rows = db.report(from, to, group).await.expect("report");
+        let n: i64 = rows.iter().map(|g| g.samples).sum();
+        let e: f64 = rows.iter().map(|g| g.energy_j).sum();
+        prop_assert_eq!(n, all_n, "{:?}: samples", group);
+        prop_assert!(close(e, all_e), "{:?}: energy {} vs rows {}", group, e, all_e);
+    }
+    let _ = all_d;
+    db.close().await;
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+
+    #[test]
+    fn reports_equal_the_stored_rows(ops in proptest::collection::vec(op(), 1..120)) {
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
+        rt.block_on(check(ops))?;
+    }
+}
+
+/// The cases the issue reproduced, as fixed examples.
+#[test]
+fn reproduced_cases() {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
+    let s = |seq, dt| Op::Sample { robot: 0, boot: 0, seq, dt_ms: dt, energy_j: 1.5, distance_m: 0.1 };
+    // Out of order in separate batches.
+    let mut ops = Vec::new();
+    for (i, seq) in [10, 5, 3, 11, 2].into_iter().enumerate() {
+        ops.push(s(seq, i as i64 * 1000));
+        ops.push(Op::Commit);
+    }
+    rt.block_on(check(ops)).expect("reordered");
+    // A gap open at a restart, filled after it.
+    let mut ops: Vec<Op> = (0..5).map(|i| s(i, i as i64 * 1000)).collect();
+    ops.extend([s(8, 8000), Op::Restart, s(5, 5000), s(6, 6000), s(7, 7000), Op::Commit, s(8, 8000)]);
+    rt.block_on(check(ops)).expect("gap across a restart");
+    // A far jump, then the numbers below it.
+    let ops = vec![s(0, 0), s(1_000_001, 1000), Op::Commit, s(1, 2000), s(2, 3000), Op::Commit, s(1_000_001, 4000)];
+    rt.block_on(check(ops)).expect("far jump");
+}
