@@ -12,5 +12,5 @@ pub mod plant;
 pub mod runtime;
 pub mod service;
 pub mod simrobot;
-pub mod units;
-pub mod wire;
+
+pub use proto::{units, wire};

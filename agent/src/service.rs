@@ -10,7 +10,7 @@ use crate::units::Metres;
 use crate::wire::{CommandReply, ConfigReply, ConfigWire, EventMsg, Info, ProbeMsg, SCHEMA_VERSION, Telemetry};
 use std::collections::HashMap;
 use std::future::Future;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 use tokio::sync::mpsc;
 use zenoh::Session;
 
@@ -38,10 +38,7 @@ impl RobotSpec {
     }
 }
 
-/// Unix time in milliseconds.
-pub fn now_ms() -> i64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_millis() as i64).unwrap_or(0)
-}
+pub use proto::clock::now_ms;
 
 /// Accumulates ticks into one telemetry period.
 #[derive(Debug, Clone, Default)]

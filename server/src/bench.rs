@@ -4,9 +4,9 @@
 use crate::db::Db;
 use crate::db::rollup::{Inserted, Rollup, RollupKey, hours_of};
 use crate::ingest::{Ingest, IngestOptions};
-use agent::bus::ZenohOptions;
-use agent::service::now_ms;
-use agent::wire::{self, SCHEMA_VERSION, Telemetry};
+use proto::clock::now_ms;
+use proto::wire::{self, SCHEMA_VERSION, Telemetry};
+use proto::zenoh_options::ZenohOptions;
 use serde::Serialize;
 use std::collections::HashMap;
 use std::path::Path;
@@ -337,14 +337,14 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
         conn.pragma_update(None, "synchronous", "NORMAL").map_err(err)?;
         let info = |name: &str| {
             let grid = agent::plant::sim::Profile::tx2().grid;
-            let params = agent::control::ControlParams::defaults(&grid, agent::control::ControllerKind::Frontier);
+            let params = proto::params::ControlParams::defaults(&grid, proto::params::ControllerKind::Frontier);
             serde_json::json!({
                 "schema": SCHEMA_VERSION, "robot": name, "boot": "bench", "t_ms": end_ms, "agent_version": "bench",
                 "plant": "sim", "profile": "tx2", "app": "corners",
                 "freqs_khz": grid.freqs.iter().map(|f| f.0).collect::<Vec<_>>(),
                 "speeds_mps": grid.speeds.iter().map(|s| s.0).collect::<Vec<_>>(),
                 "telemetry_period_ms": 1000,
-                "config": serde_json::to_value(agent::wire::ConfigWire::from_params(&params, &grid)).unwrap_or_default(),
+                "config": serde_json::to_value(proto::wire::ConfigWire::from_params(&params, &grid)).unwrap_or_default(),
             })
             .to_string()
         };

@@ -1,8 +1,8 @@
 //! `fleet-server`: serves the fleet; `demo` runs a whole simulated fleet in one command.
 
-use agent::bus::ZenohOptions;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
+use proto::zenoh_options::ZenohOptions;
 use server::bench::IngestBench;
 use server::ingest::IngestOptions;
 use server::serve::{self, ServeOptions};
@@ -55,7 +55,7 @@ struct ServeArgs {
     #[arg(long, env = "FLEET_HTTP", default_value = "127.0.0.1:8080")]
     http: SocketAddr,
     #[command(flatten)]
-    zenoh: agent::bus::ZenohArgs,
+    zenoh: proto::zenoh_options::ZenohArgs,
     /// Messages the ingest queue holds before applying back-pressure.
     #[arg(long, default_value_t = IngestOptions::default().queue_capacity)]
     queue_capacity: usize,

@@ -3,8 +3,8 @@
 //! offline, or just joined and gets the fleet defaults) when it comes back.
 
 use crate::db::Db;
-use agent::service::now_ms;
-use agent::wire::{self, Command, CommandReply, ConfigProposal, ConfigReply, SCHEMA_VERSION};
+use proto::clock::now_ms;
+use proto::wire::{self, Command, CommandReply, ConfigProposal, ConfigReply, SCHEMA_VERSION};
 use std::time::Duration;
 use zenoh::Session;
 

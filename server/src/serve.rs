@@ -4,7 +4,7 @@
 use crate::db::{Db, DbError};
 use crate::http::{self, AppState};
 use crate::ingest::{Ingest, IngestError, IngestOptions};
-use agent::bus::{BusError, ZenohOptions};
+use proto::zenoh_options::{BusError, ZenohOptions};
 use std::net::SocketAddr;
 use tokio::sync::oneshot;
 use zenoh::Session;

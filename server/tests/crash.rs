@@ -2,8 +2,8 @@
 //! every sample it reported committed still there; then the robots' caches fill what the outage
 //! missed, and the rollups the reports read still equal the rows.
 
-use agent::bus::ZenohOptions;
-use agent::wire::{self, SCHEMA_VERSION, Telemetry};
+use proto::wire::{self, SCHEMA_VERSION, Telemetry};
+use proto::zenoh_options::ZenohOptions;
 use server::db::Db;
 use std::io::{Read, Write};
 use std::process::{Child, Command, Stdio};
@@ -66,7 +66,7 @@ fn sample(robot: &str, seq: u64) -> Telemetry {
         robot: robot.into(),
         boot: "crash".into(),
         seq,
-        t_ms: agent::service::now_ms(),
+        t_ms: proto::clock::now_ms(),
         period_ms: 20,
         freq_khz: 960_000,
         speed_target_mps: 0.3,
@@ -180,7 +180,7 @@ async fn sigkill_mid_ingest_loses_no_committed_sample_and_the_file_stays_sound()
         assert_eq!(seqs, (0..sent as i64).collect::<Vec<_>>(), "{robot}: no gap, no duplicate");
     }
     // The rollups the reports read sum exactly the rows, across the kill and the recovery.
-    let now = agent::service::now_ms();
+    let now = proto::clock::now_ms();
     let report =
         db.report(now - 3_600_000, now + 3_600_000, server::db::queries::GroupBy::Robot).await.expect("report");
     for robot in &robots {

@@ -3,8 +3,8 @@
 //! report's samples, energy and distance equal the sums over its stored rows, under every grouping,
 //! and no sample is stored twice.
 
-use agent::wire::{SCHEMA_VERSION, Telemetry};
 use proptest::prelude::*;
+use proto::wire::{SCHEMA_VERSION, Telemetry};
 use server::db::Db;
 use server::db::queries::GroupBy;
 use server::ingest::{BatchWriter, Item};

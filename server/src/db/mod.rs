@@ -3,7 +3,7 @@
 pub mod queries;
 pub mod rollup;
 
-use agent::wire::{EventMsg, ProbeMsg};
+use proto::wire::{EventMsg, ProbeMsg};
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{QueryBuilder, Sqlite, SqliteConnection, SqlitePool};
 use std::str::FromStr;

@@ -6,7 +6,7 @@
 //! The rollup formula lives here once: [`Rollup::add`].
 
 use super::{DbError, Writer};
-use agent::wire::Telemetry;
+use proto::wire::Telemetry;
 use sqlx::{QueryBuilder, Sqlite};
 use std::collections::HashMap;
 

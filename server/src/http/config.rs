@@ -5,11 +5,11 @@ use super::error::{ApiError, ErrorBody, FieldError};
 use super::extract::{ApiJson, ApiQuery, Operator, Reader};
 use super::robots::{find, info};
 use crate::push::{self, PushError};
-use agent::service::now_ms;
-use agent::wire::{ConfigProposal, ConfigReply, ConfigWire, PinnedWire, SCHEMA_VERSION};
 use axum::Json;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
+use proto::clock::now_ms;
+use proto::wire::{ConfigProposal, ConfigReply, ConfigWire, PinnedWire, SCHEMA_VERSION};
 use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 
@@ -27,7 +27,7 @@ pub struct ConfigChange {
     pub safe_freq_khz: Option<u32>,
     pub safe_speed_mps: Option<f64>,
     /// `{"freq_khz", "speed_mps"}` to pin, `null` to unpin, absent to leave as is.
-    #[serde(default, with = "agent::wire::double_option", skip_serializing_if = "Option::is_none")]
+    #[serde(default, with = "proto::wire::double_option", skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
     pub pinned: Option<Option<PinnedWire>>,
 }
@@ -92,18 +92,18 @@ pub async fn get_robot(
 }
 
 /// Validates a change against the robot's grid and reported configuration (every bad field named).
-fn validate(change: &ConfigChange, reported: &ConfigWire, grid: &agent::control::Grid) -> Result<(), ApiError> {
+fn validate(change: &ConfigChange, reported: &ConfigWire, grid: &proto::grid::Grid) -> Result<(), ApiError> {
     let base = reported.to_params(grid).map_err(|e| ApiError::Internal(format!("reported configuration: {e}")))?;
     let proposal = change.proposal("check");
     let input = proposal.to_input();
     // Field by field, so that every invalid field is reported at once.
     let mut fields = Vec::new();
-    let single = |f: &dyn Fn(&mut agent::control::ParamsInput)| {
-        let mut one = agent::control::ParamsInput::default();
+    let single = |f: &dyn Fn(&mut proto::params::ParamsInput)| {
+        let mut one = proto::params::ParamsInput::default();
         f(&mut one);
         base.with(&one, grid).err()
     };
-    let checks: [Option<agent::control::ParamError>; 10] = [
+    let checks: [Option<proto::params::ParamError>; 10] = [
         single(&|i| i.controller = input.controller.clone()),
         single(&|i| i.entropy_threshold = input.entropy_threshold),
         single(&|i| i.energy_threshold = input.energy_threshold),
@@ -261,9 +261,9 @@ pub async fn put_fleet(
     // the grid-free fields are validated here, against a throwaway one-cell grid.
     let grid_free = ConfigChange { safe_freq_khz: None, safe_speed_mps: None, pinned: None, ..change.clone() };
     let grid =
-        agent::control::Grid { freqs: vec![agent::units::Khz(1)], speeds: vec![agent::units::MetresPerSecond(1.0)] };
+        proto::grid::Grid { freqs: vec![proto::units::Khz(1)], speeds: vec![proto::units::MetresPerSecond(1.0)] };
     let base = ConfigWire::from_params(
-        &agent::control::ControlParams::defaults(&grid, agent::control::ControllerKind::Frontier),
+        &proto::params::ControlParams::defaults(&grid, proto::params::ControllerKind::Frontier),
         &grid,
     );
     let new = serde_json::to_string(&change.proposal(&op.name)).unwrap_or_default();

@@ -8,7 +8,6 @@ use super::robots::info;
 use crate::analysis;
 use crate::auth::{Principal, Role};
 use crate::db::queries::GroupBy;
-use agent::service::now_ms;
 use askama::Template;
 use askama_web::WebTemplate;
 use axum::Router;
@@ -17,6 +16,7 @@ use axum::http::request::Parts;
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Redirect, Response};
 use axum::routing::get;
+use proto::clock::now_ms;
 
 /// Page routes and assets.
 pub fn routes() -> Router<AppState> {
@@ -351,7 +351,7 @@ struct ConfigPage {
 }
 
 async fn config(State(s): State<AppState>, v: Visitor, Path(id): Path<String>) -> Result<ConfigPage, ApiError> {
-    use agent::control::limits;
+    use proto::params::limits;
     let r = super::robots::find(&s, &id).await?;
     let inf = info(&r).ok_or_else(|| ApiError::NotFound(format!("robot {id:?} has not reported its grid yet")))?;
     let c = &inf.config;

@@ -6,11 +6,11 @@ use super::extract::{ApiQuery, Reader};
 use super::robots::info;
 use crate::analysis::{self, ReportGroup};
 use crate::db::queries::GroupBy;
-use agent::service::now_ms;
 use axum::Json;
 use axum::extract::State;
 use axum::http::header;
 use axum::response::{IntoResponse, Response};
+use proto::clock::now_ms;
 use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 

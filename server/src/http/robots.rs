@@ -6,11 +6,11 @@ use super::extract::{ApiQuery, Operator, Reader};
 use crate::analysis::{self, BinOptimum, Estimate, SurfaceCell};
 use crate::db::queries::Robot;
 use crate::push;
-use agent::service::now_ms;
-use agent::wire::{CommandReply, ConfigWire, Info};
 use axum::Json;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
+use proto::clock::now_ms;
+use proto::wire::{CommandReply, ConfigWire, Info};
 use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 

@@ -12,7 +12,7 @@ pub use stats::{RobotCounters, Stats, StatsSnapshot};
 pub use writer::{BatchWriter, Committed};
 
 use crate::db::{Db, DbError};
-use agent::wire::{self, EventMsg, Info, ProbeMsg, Telemetry, WireError};
+use proto::wire::{self, EventMsg, Info, ProbeMsg, Telemetry, WireError};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
@@ -175,7 +175,7 @@ impl Ingest {
                 match decode(&sample, "telemetry") {
                     Ok(item) => {
                         if let Item::Telemetry(tm) = &item {
-                            s.arrival.record(agent::service::now_ms() - tm.t_ms);
+                            s.arrival.record(proto::clock::now_ms() - tm.t_ms);
                         }
                         send(&t, &s, item)
                     }
@@ -224,7 +224,7 @@ impl Ingest {
                     return;
                 }
                 let online = sample.kind() == SampleKind::Put;
-                send(&t, &s, Item::Presence { robot: robot.to_owned(), online, t_ms: agent::service::now_ms() });
+                send(&t, &s, Item::Presence { robot: robot.to_owned(), online, t_ms: proto::clock::now_ms() });
                 // A robot that (re)appears may have published its info before our subscriber
                 // matched it: ask for it rather than hope to have caught it.
                 if online {

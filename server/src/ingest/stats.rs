@@ -2,7 +2,7 @@
 //! per-robot counters, latency histograms and each robot's newest sample.
 
 use super::Item;
-use agent::wire::{Telemetry, WireError};
+use proto::wire::{Telemetry, WireError};
 use std::collections::HashMap;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};

@@ -131,7 +131,7 @@ impl BatchWriter {
 
     /// Updates the counters after a commit: stored, duplicates, gaps, latency, the newest sample.
     pub fn count(&mut self, batch: &[Item], committed: &Committed, stats: &Stats) {
-        let committed_at = agent::service::now_ms();
+        let committed_at = proto::clock::now_ms();
         stats.batches.fetch_add(1, Ordering::Relaxed);
         stats.stored.fetch_add(committed.telemetry.len() as u64, Ordering::Relaxed);
         stats.duplicates.fetch_add(committed.duplicates, Ordering::Relaxed);

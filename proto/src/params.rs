@@ -3,7 +3,7 @@
 //! Every change goes through [`ControlParams::with`], which validates the whole result against the
 //! robot's grid before anything is replaced, so a rejected proposal changes nothing.
 
-use super::{Cell, Grid};
+use crate::grid::{Cell, Grid};
 use crate::units::{Bits, JoulesPerMetre, Khz, MetresPerSecond};
 use std::fmt;
 use std::str::FromStr;
@@ -277,7 +277,14 @@ fn speed_in_grid(field: &'static str, v: f64, grid: &Grid) -> Result<usize, Para
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::control::testkit::grid_4x4;
+    use crate::units::{Khz, MetresPerSecond};
+
+    fn grid_4x4() -> Grid {
+        Grid {
+            freqs: vec![Khz(1000), Khz(2000), Khz(3000), Khz(4000)],
+            speeds: (1..=4).map(|i| MetresPerSecond(f64::from(i) / 10.0)).collect(),
+        }
+    }
 
     fn input() -> ParamsInput {
         ParamsInput::default()

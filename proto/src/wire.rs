@@ -4,7 +4,8 @@
 //! defines wire types (domain types do not derive `Serialize`), and its validation is the one both
 //! ends use, so a message the agent publishes is by construction one the server accepts.
 
-use crate::control::{ControlParams, Grid, ParamError, ParamsInput, PinnedInput};
+use crate::grid::Grid;
+use crate::params::{ControlParams, ParamError, ParamsInput, PinnedInput};
 use serde::{Deserialize, Serialize};
 
 /// The schema version of every message defined here.
