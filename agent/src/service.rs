@@ -7,7 +7,9 @@ use crate::control::{self, Cell, ControlEvent, ControlParams, Controller, Contro
 use crate::plant::Plant;
 use crate::runtime::{Agent, TickReport};
 use crate::units::Metres;
-use crate::wire::{CommandReply, ConfigReply, ConfigWire, EventMsg, Info, ProbeMsg, SCHEMA_VERSION, Telemetry};
+use crate::wire::{
+    CommandKind, CommandReply, ConfigReply, ConfigWire, EventKind, EventMsg, Info, ProbeMsg, SCHEMA_VERSION, Telemetry,
+};
 use std::collections::HashMap;
 use std::future::Future;
 use std::time::Duration;
@@ -223,7 +225,7 @@ pub async fn run<P: Plant>(
 }
 
 impl<P: Plant> Online<P> {
-    fn event(&self, kind: &str, detail: String) -> EventMsg {
+    fn event(&self, kind: EventKind, detail: String) -> EventMsg {
         let seq = self.event_seq.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         EventMsg {
             schema: SCHEMA_VERSION,
@@ -231,13 +233,13 @@ impl<P: Plant> Online<P> {
             boot: self.spec.boot.clone(),
             seq,
             t_ms: now_ms(),
-            kind: kind.to_owned(),
+            kind,
             detail,
         }
     }
 
     async fn send_event(&self, e: EventMsg) {
-        tracing::info!(robot = %e.robot, kind = %e.kind, detail = %e.detail, "event");
+        tracing::info!(robot = %e.robot, kind = e.kind.as_str(), detail = %e.detail, "event");
         if let Err(err) = self.link.publish_event(&e).await {
             tracing::warn!(%err, "event not published");
         }
@@ -255,27 +257,27 @@ impl<P: Plant> Online<P> {
         self.window.add(&r);
         for e in r.events() {
             let msg = match e {
-                ControlEvent::RetuneStarted { trigger } => Some(("retune_started", format!("{trigger:?}"))),
+                ControlEvent::RetuneStarted { trigger } => Some((EventKind::RetuneStarted, format!("{trigger:?}"))),
                 ControlEvent::Converged { cell, j_per_m, probes } => Some((
-                    "converged",
+                    EventKind::Converged,
                     format!("{} at {:.3} J/m after {probes} probes", self.describe(*cell), j_per_m.0),
                 )),
-                ControlEvent::SafetyFallback { trigger } => Some(("safety_fallback", format!("{trigger:?}"))),
+                ControlEvent::SafetyFallback { trigger } => Some((EventKind::SafetyFallback, format!("{trigger:?}"))),
                 ControlEvent::SkippedInfeasible { cell } => {
-                    Some(("skipped_infeasible", format!("{} predicted to lose events", self.describe(*cell))))
+                    Some((EventKind::SkippedInfeasible, format!("{} predicted to lose events", self.describe(*cell))))
                 }
                 ControlEvent::SurveyProgress { measured, total } => {
                     // Progress in tenths, and the end.
                     let tenth = |n: usize| n * 10 / (*total).max(1);
                     (measured == total || tenth(*measured) != tenth(measured - 1))
-                        .then(|| ("survey_progress", format!("{measured} of {total} cells measured")))
+                        .then(|| (EventKind::SurveyProgress, format!("{measured} of {total} cells measured")))
                 }
                 ControlEvent::InvalidReading { field } => {
                     // At most one report per field every ten seconds.
                     let last = self.sensor_errors.get(field).copied();
                     if last.is_none_or(|t| self.clock.saturating_sub(t) >= Duration::from_secs(10)) {
                         self.sensor_errors.insert(field, self.clock);
-                        Some(("sensor_error", format!("{field} gave no valid reading")))
+                        Some((EventKind::SensorError, format!("{field} gave no valid reading")))
                     } else {
                         None
                     }
@@ -286,7 +288,7 @@ impl<P: Plant> Online<P> {
             }
         }
         if let Some(err) = &r.actuation_error {
-            self.send_event(self.event("actuation_error", err.clone())).await;
+            self.send_event(self.event(EventKind::ActuationError, err.clone())).await;
         }
         if let Some(p) = r.probe() {
             let g = self.agent.plant().grid();
@@ -327,21 +329,21 @@ impl<P: Plant> Online<P> {
             self.surveying = false;
             match (self.factory)(&self.params).map(|c| self.agent.replace_controller(c)) {
                 Ok(Ok(())) => {
-                    self.send_event(self.event("survey_done", "back to the configured controller".into())).await
+                    self.send_event(self.event(EventKind::SurveyDone, "back to the configured controller".into())).await
                 }
-                Ok(Err(e)) => self.send_event(self.event("actuation_error", e.to_string())).await,
-                Err(e) => self.send_event(self.event("actuation_error", e)).await,
+                Ok(Err(e)) => self.send_event(self.event(EventKind::ActuationError, e.to_string())).await,
+                Err(e) => self.send_event(self.event(EventKind::ActuationError, e)).await,
             }
         }
     }
 
     async fn command(&mut self, req: CommandRequest) {
         let actor = req.command.actor.clone().unwrap_or_else(|| "unknown".into());
-        let reply = match req.command.command.as_str() {
-            "survey" if self.surveying => {
+        let reply = match req.command.command {
+            CommandKind::Survey if self.surveying => {
                 CommandReply::Rejected { schema: SCHEMA_VERSION, reason: "a survey is already running".into() }
             }
-            "survey" => {
+            CommandKind::Survey => {
                 let grid = self.agent.plant().grid().clone();
                 let survey = ControlParams { controller: ControllerKind::Survey, pinned: None, ..self.params.clone() };
                 match control::build(&survey, &grid).map(|c| self.agent.replace_controller(c)) {
@@ -349,17 +351,13 @@ impl<P: Plant> Online<P> {
                         self.surveying = true;
                         let cells = grid.freqs.len() * grid.speeds.len();
                         let detail = format!("by {actor}: {cells} cells");
-                        self.send_event(self.event("survey_started", detail.clone())).await;
+                        self.send_event(self.event(EventKind::SurveyStarted, detail.clone())).await;
                         CommandReply::Accepted { schema: SCHEMA_VERSION, detail }
                     }
                     Some(Err(e)) => CommandReply::Rejected { schema: SCHEMA_VERSION, reason: e.to_string() },
                     None => CommandReply::Rejected { schema: SCHEMA_VERSION, reason: "no survey controller".into() },
                 }
             }
-            other => CommandReply::Rejected {
-                schema: SCHEMA_VERSION,
-                reason: format!("unknown command {other:?} (known: survey)"),
-            },
         };
         let _ = req.reply.send(reply);
     }
@@ -388,7 +386,7 @@ impl<P: Plant> Online<P> {
             entropy_bits: c.entropy,
             event_rate: c.rate,
             controller: self.params.controller.as_str().to_owned(),
-            phase: self.phase.as_str().to_owned(),
+            phase: self.phase,
             energy_j: c.energy,
             distance_m: c.distance,
             energy_total_j: self.energy_total,
@@ -433,10 +431,10 @@ impl<P: Plant> Online<P> {
         };
         let (kind, detail) = match &reply {
             ConfigReply::Applied { config, .. } => {
-                ("config_applied", format!("by {actor}: {}", serde_json::to_string(config).unwrap_or_default()))
+                (EventKind::ConfigApplied, format!("by {actor}: {}", serde_json::to_string(config).unwrap_or_default()))
             }
             ConfigReply::Rejected { field, reason, .. } => {
-                ("config_rejected", format!("by {actor}: {field}: {reason}"))
+                (EventKind::ConfigRejected, format!("by {actor}: {field}: {reason}"))
             }
         };
         self.send_event(self.event(kind, detail)).await;

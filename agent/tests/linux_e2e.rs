@@ -150,7 +150,7 @@ async fn the_linux_plant_runs_end_to_end_on_a_fake_tree() {
             .lock()
             .expect("lock")
             .iter()
-            .find(|e| e.kind == "safety_fallback" && e.detail.contains("SensorFault"))
+            .find(|e| e.kind == agent::wire::EventKind::SafetyFallback && e.detail.contains("SensorFault"))
             .cloned()
     })
     .await;

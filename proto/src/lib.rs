@@ -9,5 +9,6 @@ pub mod clock;
 pub mod grid;
 pub mod params;
 pub mod units;
+pub mod vocab;
 pub mod wire;
 pub mod zenoh_options;

@@ -191,48 +191,69 @@ impl ControlParams {
 
     /// These parameters with `input` applied, or the first invalid field. `self` is never changed.
     pub fn with(&self, input: &ParamsInput, grid: &Grid) -> Result<ControlParams, ParamError> {
+        self.with_all(input, grid).map_err(|mut errors| errors.swap_remove(0))
+    }
+
+    /// These parameters with `input` applied, or every invalid field (never an empty list).
+    /// `self` is never changed.
+    pub fn with_all(&self, input: &ParamsInput, grid: &Grid) -> Result<ControlParams, Vec<ParamError>> {
         let mut next = self.clone();
+        let mut errors = Vec::new();
+        let mut check = |r: Result<(), ParamError>| {
+            if let Err(e) = r {
+                errors.push(e);
+            }
+        };
         if let Some(name) = &input.controller {
-            next.controller = name.parse()?;
+            check(name.parse().map(|k| next.controller = k));
         }
         if let Some(v) = input.entropy_threshold {
-            next.entropy_threshold = Bits(check_f64("entropy_threshold", v, limits::ENTROPY_THRESHOLD, "bits", false)?);
+            check(
+                check_f64("entropy_threshold", v, limits::ENTROPY_THRESHOLD, "bits", false)
+                    .map(|v| next.entropy_threshold = Bits(v)),
+            );
         }
         if let Some(v) = input.energy_threshold {
-            next.energy_threshold =
-                JoulesPerMetre(check_f64("energy_threshold", v, limits::ENERGY_THRESHOLD, "J/m", true)?);
+            check(
+                check_f64("energy_threshold", v, limits::ENERGY_THRESHOLD, "J/m", true)
+                    .map(|v| next.energy_threshold = JoulesPerMetre(v)),
+            );
         }
         if let Some(v) = input.settle_ms {
-            next.settle = Duration::from_millis(check_u64("settle_ms", v, limits::SETTLE_MS)?);
+            check(check_u64("settle_ms", v, limits::SETTLE_MS).map(|v| next.settle = Duration::from_millis(v)));
         }
         if let Some(v) = input.measure_ms {
-            next.measure = Duration::from_millis(check_u64("measure_ms", v, limits::MEASURE_MS)?);
+            check(check_u64("measure_ms", v, limits::MEASURE_MS).map(|v| next.measure = Duration::from_millis(v)));
         }
         if let Some(v) = input.grace_ms {
-            next.grace = Duration::from_millis(check_u64("grace_ms", v, limits::GRACE_MS)?);
+            check(check_u64("grace_ms", v, limits::GRACE_MS).map(|v| next.grace = Duration::from_millis(v)));
         }
         if let Some(v) = input.throughput_min {
-            next.throughput_min = check_f64("throughput_min", v, limits::THROUGHPUT_MIN, "", false)?;
-            if next.throughput_min <= 0.0 {
-                return Err(out_of_range("throughput_min", v, "a number in (0, 1]"));
-            }
+            check(check_f64("throughput_min", v, limits::THROUGHPUT_MIN, "", false).map(|v| next.throughput_min = v));
         }
         if let Some(f) = input.safe_freq_khz {
-            next.safe.freq = freq_in_grid("safe_freq_khz", f, grid)?;
+            check(freq_in_grid("safe_freq_khz", f, grid).map(|i| next.safe.freq = i));
         }
         if let Some(v) = input.safe_speed_mps {
-            next.safe.level = speed_in_grid("safe_speed_mps", v, grid)?;
+            check(speed_in_grid("safe_speed_mps", v, grid).map(|i| next.safe.level = i));
         }
         if let Some(pin) = input.pinned {
-            next.pinned = match pin {
-                None => None,
-                Some(p) => Some(Cell::new(
-                    freq_in_grid("pinned.freq_khz", p.freq_khz, grid)?,
-                    speed_in_grid("pinned.speed_mps", p.speed_mps, grid)?,
-                )),
-            };
+            match pin {
+                None => next.pinned = None,
+                Some(p) => {
+                    let f = freq_in_grid("pinned.freq_khz", p.freq_khz, grid);
+                    let l = speed_in_grid("pinned.speed_mps", p.speed_mps, grid);
+                    match (f, l) {
+                        (Ok(f), Ok(l)) => next.pinned = Some(Cell::new(f, l)),
+                        (f, l) => {
+                            check(f.map(|_| ()));
+                            check(l.map(|_| ()));
+                        }
+                    }
+                }
+            }
         }
-        Ok(next)
+        if errors.is_empty() { Ok(next) } else { Err(errors) }
     }
 }
 

@@ -6,6 +6,7 @@
 
 use crate::grid::Grid;
 use crate::params::{ControlParams, ParamError, ParamsInput, PinnedInput};
+pub use crate::vocab::{CommandKind, EventKind, Phase};
 use serde::{Deserialize, Serialize};
 
 /// The schema version of every message defined here.
@@ -118,7 +119,7 @@ pub struct Telemetry {
     pub entropy_bits: f64,
     pub event_rate: f64,
     pub controller: String,
-    pub phase: String,
+    pub phase: Phase,
     /// Energy and distance of this period.
     pub energy_j: f64,
     pub distance_m: f64,
@@ -202,9 +203,7 @@ pub struct EventMsg {
     /// Starts at 0 for each boot: with (robot, boot) the deduplication key.
     pub seq: u64,
     pub t_ms: i64,
-    /// `retune_started`, `converged`, `safety_fallback`, `config_applied`, `config_rejected`,
-    /// `sensor_error`, `skipped_infeasible`, `actuation_error`.
-    pub kind: String,
+    pub kind: EventKind,
     /// Human-readable detail.
     pub detail: String,
 }
@@ -214,11 +213,7 @@ impl Versioned for EventMsg {}
 impl EventMsg {
     /// Checks the robot id and the kind.
     pub fn validate(&self, key_robot: &str) -> Result<(), WireError> {
-        same_robot(&self.robot, key_robot)?;
-        if self.kind.is_empty() || self.kind.len() > 64 {
-            return Err(WireError::Invalid { field: "kind", problem: "must be 1 to 64 characters".into() });
-        }
-        Ok(())
+        same_robot(&self.robot, key_robot)
     }
 }
 
@@ -388,7 +383,7 @@ impl ConfigReply {
 #[serde(deny_unknown_fields)]
 pub struct Command {
     pub schema: u32,
-    pub command: String,
+    pub command: CommandKind,
     #[serde(default)]
     pub actor: Option<String>,
 }
@@ -461,7 +456,7 @@ mod tests {
             entropy_bits: 6.5,
             event_rate: 1e5,
             controller: "frontier".into(),
-            phase: "converged".into(),
+            phase: Phase::Converged,
             energy_j: 3.5,
             distance_m: 0.5,
             energy_total_j: 3.5,

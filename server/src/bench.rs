@@ -1,6 +1,7 @@
 //! `fleet-server bench ingest`: N simulated publishers over loopback Zenoh into a server with a fresh
 //! database, beside a raw SQLite ceiling measured in the same run.
 
+use crate::bus::Bus;
 use crate::db::Db;
 use crate::db::rollup::{Inserted, Rollup, RollupKey, hours_of};
 use crate::ingest::{Ingest, IngestOptions};
@@ -85,7 +86,7 @@ fn sample(robot: &str, seq: u64, period_ms: u32) -> Telemetry {
         entropy_bits: 6.54,
         event_rate: 84_000.0,
         controller: "frontier".into(),
-        phase: "converged".into(),
+        phase: proto::wire::Phase::Converged,
         energy_j: 0.47,
         distance_m: 0.049,
         energy_total_j: seq as f64 * 0.47,
@@ -116,9 +117,10 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     let url = format!("sqlite://{}?mode=rwc", dir.join("bench.db").display());
     let db = Db::open(&url).await.map_err(err)?;
     let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
-    let server =
-        ZenohOptions { listen: vec![endpoint.clone()], ..ZenohOptions::default() }.open().await.map_err(err)?;
-    let ingest = Ingest::start(&server, db.clone(), IngestOptions::default()).await.map_err(err)?;
+    let mut server =
+        Bus::open(&ZenohOptions { listen: vec![endpoint.clone()], ..ZenohOptions::default() }).await.map_err(err)?;
+    let (ingest, sink) = Ingest::start(db.clone(), IngestOptions::default()).await.map_err(err)?;
+    server.subscribe(sink).await.map_err(err)?;
     let stats = ingest.stats();
 
     let published = Arc::new(AtomicU64::new(0));
@@ -213,8 +215,8 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     for c in clients {
         let _ = c.close().await;
     }
+    server.close().await;
     ingest.shutdown().await;
-    let _ = server.close().await;
     db.close().await;
     tracing::info!(warm_up_s = warm_up.as_secs_f64(), publishing_s = publishing.as_secs_f64(), "bench phases");
 

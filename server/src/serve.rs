@@ -1,13 +1,15 @@
 //! `fleet-server serve`: the database, the ingest and the HTTP server together, with a graceful stop
 //! that flushes the ingest queue before the database closes.
 
+use crate::bus::Bus;
 use crate::db::{Db, DbError};
 use crate::http::{self, AppState};
 use crate::ingest::{Ingest, IngestError, IngestOptions};
+use crate::service::{Fleet, SystemClock};
 use proto::zenoh_options::{BusError, ZenohOptions};
 use std::net::SocketAddr;
+use std::sync::Arc;
 use tokio::sync::oneshot;
-use zenoh::Session;
 
 /// How to run the server.
 #[derive(Debug, Clone)]
@@ -39,8 +41,10 @@ pub enum ServeError {
 #[derive(Debug)]
 pub struct Running {
     pub db: Db,
-    pub session: Session,
     pub http_addr: SocketAddr,
+    /// The service layer (what HTTP calls), for tests and the demo.
+    pub fleet: Fleet,
+    bus: Bus,
     ingest: Ingest,
     http_stop: oneshot::Sender<()>,
     http_task: tokio::task::JoinHandle<()>,
@@ -50,23 +54,22 @@ pub struct Running {
 /// Starts everything; returns once the ingest is subscribed and the HTTP port is bound.
 pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
     let db = Db::open(&opts.db_url).await?;
-    let session = opts.zenoh.open().await?;
-    if !opts.zenoh.connect.is_empty() {
-        wait_for_a_peer(&session).await;
-    }
-    let ingest = Ingest::start(&session, db.clone(), opts.ingest.clone()).await?;
+    let mut bus = Bus::open(&opts.zenoh).await?;
+    let (ingest, sink) = Ingest::start(db.clone(), opts.ingest.clone()).await?;
+    bus.subscribe(sink).await?;
     let listener = tokio::net::TcpListener::bind(opts.http)
         .await
         .map_err(|source| ServeError::Http { addr: opts.http, source })?;
     let http_addr = listener.local_addr().map_err(|source| ServeError::Http { addr: opts.http, source })?;
+    let fleet = Fleet::new(db.clone(), Arc::new(bus.link()), Arc::new(SystemClock));
     let app = http::app(AppState {
         db: db.clone(),
         stats: ingest.stats(),
-        session: session.clone(),
+        fleet: fleet.clone(),
         tokens: opts.tokens.clone(),
         public_read: opts.public_read,
     });
-    let reconciler = tokio::spawn(crate::push::reconcile(db.clone(), session.clone()));
+    let reconciler = tokio::spawn(fleet.clone().reconcile());
     let (http_stop, stopped) = oneshot::channel::<()>();
     let http_task = tokio::spawn(async move {
         let serve = axum::serve(listener, app).with_graceful_shutdown(async {
@@ -77,7 +80,7 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
         }
     });
     tracing::info!(%http_addr, db = %opts.db_url, "fleet-server serving");
-    Ok(Running { db, session, http_addr, ingest, http_stop, http_task, reconciler })
+    Ok(Running { db, http_addr, fleet, bus, ingest, http_stop, http_task, reconciler })
 }
 
 impl Running {
@@ -91,34 +94,11 @@ impl Running {
         let _ = self.http_stop.send(());
         let _ = self.http_task.await;
         self.reconciler.abort();
+        // Unsubscribing drops the bus's sinks, so the ingest's queue closes once it is written.
+        self.bus.close().await;
         self.ingest.shutdown().await;
-        if let Err(e) = self.session.close().await {
-            tracing::warn!(error = %e, "closing the zenoh session");
-        }
         self.db.close().await;
         tracing::info!("fleet-server stopped");
-    }
-}
-
-/// How long the server waits for the endpoints it connects to before subscribing.
-const PEER_WAIT: std::time::Duration = std::time::Duration::from_secs(5);
-
-/// Waits (bounded) until the session is connected to a peer or router: the subscribers' history
-/// query at declaration asks whoever is connected then, so declaring before the connection is up
-/// would miss what the robots cached while the server was down. Robots that connect later are
-/// found by late-publisher detection anyway.
-async fn wait_for_a_peer(session: &Session) {
-    let deadline = tokio::time::Instant::now() + PEER_WAIT;
-    loop {
-        let peers = session.info().peers_zid().await.count() + session.info().routers_zid().await.count();
-        if peers > 0 {
-            return;
-        }
-        if tokio::time::Instant::now() >= deadline {
-            tracing::warn!(wait = ?PEER_WAIT, "no zenoh peer reached yet; subscribing anyway");
-            return;
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
     }
 }
 

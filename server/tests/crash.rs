@@ -79,7 +79,7 @@ fn sample(robot: &str, seq: u64) -> Telemetry {
         entropy_bits: 6.5,
         event_rate: 50_000.0,
         controller: "frontier".into(),
-        phase: "converged".into(),
+        phase: proto::wire::Phase::Converged,
         energy_j: 0.07,
         distance_m: 0.006,
         energy_total_j: 0.07 * (seq + 1) as f64,

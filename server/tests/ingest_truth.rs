@@ -54,7 +54,7 @@ fn sample(robot: usize, boot: usize, seq: u64, dt_ms: i64, energy_j: f64, distan
         entropy_bits: 5.0 + (seq % 5) as f64 * 0.6,
         event_rate: 50_000.0,
         controller: "frontier".into(),
-        phase: "converged".into(),
+        phase: proto::wire::Phase::Converged,
         energy_j,
         distance_m,
         energy_total_j: 0.0,

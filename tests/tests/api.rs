@@ -429,7 +429,7 @@ async fn report_figures_match_a_hand_computed_fixture_and_robot_refusals_are_409
             entropy_bits: 5.7,
             event_rate: 1000.0,
             controller: "frontier".into(),
-            phase: "converged".into(),
+            phase: agent::wire::Phase::Converged,
             energy_j: energies[seq],
             distance_m: distances[seq],
             energy_total_j: e_total,

@@ -59,7 +59,7 @@ async fn telemetry_rows_arrive_with_the_published_values() {
         assert_eq!(row.throughput_mean, t.throughput_mean);
         assert_eq!(row.entropy_bits, t.entropy_bits);
         assert_eq!(row.controller, t.controller);
-        assert_eq!(row.phase, t.phase);
+        assert_eq!(row.phase, t.phase.as_str());
         assert_eq!(row.energy_j, t.energy_j);
         assert_eq!(row.distance_m, t.distance_m);
         assert_eq!(row.energy_total_j, t.energy_total_j);
@@ -207,7 +207,7 @@ async fn malformed_payloads_are_counted_and_refused_while_good_data_flows() {
             entropy_bits: 6.0,
             event_rate: 1.0,
             controller: "frontier".into(),
-            phase: "converged".into(),
+            phase: agent::wire::Phase::Converged,
             energy_j: 1.0,
             distance_m: 0.1,
             energy_total_j: 1.0,

@@ -22,6 +22,7 @@ pub use paper::Paper;
 pub use proto::grid::{Cell, Grid};
 pub use proto::params::limits;
 pub use proto::params::{ControlParams, ControllerKind, ParamError, ParamsInput, PinnedInput};
+pub use proto::vocab::Phase;
 pub use signal::{EntropyWatch, Reading};
 pub use survey::Survey;
 
@@ -53,34 +54,6 @@ pub struct Observation {
     pub utilisation: Option<f64>,
     /// Distance driven since the mission started (wheel odometry).
     pub odometer: Metres,
-}
-
-/// Where a controller is in its work.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Phase {
-    /// Applying the safe values and waiting for the first valid readings.
-    Starting,
-    /// Trying configurations.
-    Searching,
-    /// Holding the best configuration found.
-    Converged,
-    /// Back on the safe values after a safety condition.
-    Fallback,
-    /// Holding a configuration by design (baselines) or by operator pin.
-    Fixed,
-}
-
-impl Phase {
-    /// Stable lower-case name, used in logs and on the wire.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Phase::Starting => "starting",
-            Phase::Searching => "searching",
-            Phase::Converged => "converged",
-            Phase::Fallback => "fallback",
-            Phase::Fixed => "fixed",
-        }
-    }
 }
 
 /// Why a retune or a fallback happened.

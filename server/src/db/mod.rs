@@ -1,5 +1,6 @@
 //! The only code that holds SQL: the SQLite store of the fleet (sqlx, WAL, migrations at start).
 
+pub mod config;
 pub mod queries;
 pub mod rollup;
 
@@ -210,7 +211,7 @@ impl Writer<'_> {
         .bind(boot_id)
         .bind(e.seq as i64)
         .bind(e.t_ms)
-        .bind(&e.kind)
+        .bind(e.kind.as_str())
         .bind(&e.detail)
         .execute(&mut *self.conn)
         .await?;

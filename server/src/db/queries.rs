@@ -90,7 +90,7 @@ pub struct AuditRow {
     pub actor: String,
     pub old: Option<String>,
     pub new: String,
-    pub outcome: String,
+    pub outcome: super::config::AuditOutcome,
     pub detail: String,
 }
 
@@ -250,38 +250,6 @@ impl Db {
         Ok(rows.into_iter().map(|r| r.0).collect())
     }
 
-    /// The desired configuration of a robot.
-    pub async fn desired(&self, robot_id: i64) -> Result<Option<Desired>, DbError> {
-        Ok(sqlx::query_as("SELECT proposal, actor, t_ms, pending FROM desired_config WHERE robot_id = ?")
-            .bind(robot_id)
-            .fetch_optional(&self.pool)
-            .await?)
-    }
-
-    /// Stores a robot's desired configuration.
-    pub async fn set_desired(
-        &self,
-        robot_id: i64,
-        proposal: &str,
-        actor: &str,
-        t_ms: i64,
-        pending: bool,
-    ) -> Result<(), DbError> {
-        sqlx::query(
-            "INSERT INTO desired_config (robot_id, proposal, actor, t_ms, pending) VALUES (?, ?, ?, ?, ?) \
-             ON CONFLICT (robot_id) DO UPDATE SET proposal = excluded.proposal, actor = excluded.actor, \
-             t_ms = excluded.t_ms, pending = excluded.pending",
-        )
-        .bind(robot_id)
-        .bind(proposal)
-        .bind(actor)
-        .bind(t_ms)
-        .bind(pending)
-        .execute(&self.pool)
-        .await?;
-        Ok(())
-    }
-
     /// Robots with a configuration waiting to be pushed.
     pub async fn pending_robots(&self) -> Result<Vec<String>, DbError> {
         let rows: Vec<(String,)> = sqlx::query_as(
@@ -308,33 +276,6 @@ impl Db {
         .bind(proposal)
         .bind(actor)
         .bind(t_ms)
-        .execute(&self.pool)
-        .await?;
-        Ok(())
-    }
-
-    /// Appends to the configuration audit (one argument per column of the row).
-    #[allow(clippy::too_many_arguments)]
-    pub async fn audit(
-        &self,
-        robot_id: Option<i64>,
-        t_ms: i64,
-        actor: &str,
-        old: Option<&str>,
-        new: &str,
-        outcome: &str,
-        detail: &str,
-    ) -> Result<(), DbError> {
-        sqlx::query(
-            "INSERT INTO config_audit (robot_id, t_ms, actor, old, new, outcome, detail) VALUES (?, ?, ?, ?, ?, ?, ?)",
-        )
-        .bind(robot_id)
-        .bind(t_ms)
-        .bind(actor)
-        .bind(old)
-        .bind(new)
-        .bind(outcome)
-        .bind(detail)
         .execute(&self.pool)
         .await?;
         Ok(())

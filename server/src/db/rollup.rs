@@ -128,7 +128,7 @@ impl Writer<'_> {
                     .push_bind(t.entropy_bits)
                     .push_bind(t.event_rate)
                     .push_bind(t.controller.clone())
-                    .push_bind(t.phase.clone())
+                    .push_bind(t.phase.as_str())
                     .push_bind(t.energy_j)
                     .push_bind(t.distance_m)
                     .push_bind(t.energy_total_j)

@@ -1,15 +1,15 @@
 //! Remote configuration: desired, reported and pending per robot, fleet defaults, the audit.
 
 use super::AppState;
-use super::error::{ApiError, ErrorBody, FieldError};
+use super::error::{ApiError, ErrorBody};
 use super::extract::{ApiJson, ApiQuery, Operator, Reader};
-use super::robots::{find, info};
-use crate::push::{self, PushError};
+use crate::db::config::AuditOutcome;
+use crate::service::config::ChangeOutcome;
 use axum::Json;
 use axum::extract::{Path, State};
-use axum::http::StatusCode;
-use proto::clock::now_ms;
-use proto::wire::{ConfigProposal, ConfigReply, ConfigWire, PinnedWire, SCHEMA_VERSION};
+use axum::http::{HeaderMap, HeaderName, StatusCode, header};
+use axum::response::IntoResponse;
+use proto::wire::{ConfigProposal, ConfigWire, PinnedWire, SCHEMA_VERSION};
 use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 
@@ -33,7 +33,7 @@ pub struct ConfigChange {
 }
 
 impl ConfigChange {
-    fn proposal(&self, actor: &str) -> ConfigProposal {
+    pub(super) fn proposal(&self, actor: &str) -> ConfigProposal {
         ConfigProposal {
             schema: SCHEMA_VERSION,
             actor: Some(actor.to_owned()),
@@ -65,66 +65,49 @@ pub struct ConfigState {
     pub pending: bool,
     pub desired_by: Option<String>,
     pub desired_at_ms: Option<i64>,
+    /// +1 per accepted change; also the `ETag` header, to send back as `If-Match`.
+    pub version: i64,
 }
 
-async fn state_of(s: &AppState, id: &str) -> Result<ConfigState, ApiError> {
-    let r = find(s, id).await?;
-    let d = s.db.desired(r.id).await?;
-    Ok(ConfigState {
-        robot: r.name.clone(),
-        reported: info(&r).map(|i| i.config),
-        desired: d.as_ref().and_then(|d| serde_json::from_str(&d.proposal).ok()),
-        pending: d.as_ref().is_some_and(|d| d.pending),
-        desired_by: d.as_ref().map(|d| d.actor.clone()),
-        desired_at_ms: d.as_ref().map(|d| d.t_ms),
-    })
+fn etag(version: i64) -> [(HeaderName, String); 1] {
+    [(header::ETAG, format!("\"{version}\""))]
 }
 
-/// Desired, reported and pending configuration of a robot.
+/// The version an `If-Match` header names: `"3"` (or `W/"3"`); `*` matches any.
+fn if_match(headers: &HeaderMap) -> Result<Option<i64>, ApiError> {
+    let Some(v) = headers.get(header::IF_MATCH) else { return Ok(None) };
+    let text = v.to_str().map_err(|_| ApiError::BadRequest("If-Match is not text".into()))?.trim();
+    if text == "*" {
+        return Ok(None);
+    }
+    text.trim_start_matches("W/")
+        .trim_matches('"')
+        .parse()
+        .map(Some)
+        .map_err(|_| ApiError::BadRequest(format!("If-Match must be a version from an ETag, like \"3\", got {text}")))
+}
+
+/// Desired, reported and pending configuration of a robot, with its version as `ETag`.
 #[utoipa::path(get, path = "/robots/{id}/config", tag = "configuration", params(("id" = String, Path)), responses(
-    (status = 200, body = ConfigState), (status = 404, body = ErrorBody)))]
+    (status = 200, body = ConfigState, headers(("ETag" = String, description = "the configuration's version"))),
+    (status = 404, body = ErrorBody)))]
 pub async fn get_robot(
     State(s): State<AppState>,
     _r: Reader,
     Path(id): Path<String>,
-) -> Result<Json<ConfigState>, ApiError> {
-    Ok(Json(state_of(&s, &id).await?))
-}
-
-/// Validates a change against the robot's grid and reported configuration (every bad field named).
-fn validate(change: &ConfigChange, reported: &ConfigWire, grid: &proto::grid::Grid) -> Result<(), ApiError> {
-    let base = reported.to_params(grid).map_err(|e| ApiError::Internal(format!("reported configuration: {e}")))?;
-    let proposal = change.proposal("check");
-    let input = proposal.to_input();
-    // Field by field, so that every invalid field is reported at once.
-    let mut fields = Vec::new();
-    let single = |f: &dyn Fn(&mut proto::params::ParamsInput)| {
-        let mut one = proto::params::ParamsInput::default();
-        f(&mut one);
-        base.with(&one, grid).err()
+) -> Result<impl IntoResponse, ApiError> {
+    let v = s.fleet.config_of(&id).await?;
+    let version = v.version;
+    let state = ConfigState {
+        robot: v.robot,
+        reported: v.reported,
+        desired: v.desired,
+        pending: v.pending,
+        desired_by: v.desired_by,
+        desired_at_ms: v.desired_at_ms,
+        version,
     };
-    let checks: [Option<proto::params::ParamError>; 10] = [
-        single(&|i| i.controller = input.controller.clone()),
-        single(&|i| i.entropy_threshold = input.entropy_threshold),
-        single(&|i| i.energy_threshold = input.energy_threshold),
-        single(&|i| i.settle_ms = input.settle_ms),
-        single(&|i| i.measure_ms = input.measure_ms),
-        single(&|i| i.grace_ms = input.grace_ms),
-        single(&|i| i.throughput_min = input.throughput_min),
-        single(&|i| i.safe_freq_khz = input.safe_freq_khz),
-        single(&|i| i.safe_speed_mps = input.safe_speed_mps),
-        single(&|i| i.pinned = input.pinned),
-    ];
-    for e in checks.into_iter().flatten() {
-        fields.push(FieldError { field: e.field().to_owned(), message: e.to_string() });
-    }
-    if change.controller.as_deref() == Some("oracle") && !fields.iter().any(|f| f.field == "controller") {
-        fields.push(FieldError {
-            field: "controller".into(),
-            message: "oracle reads the simulator's model and cannot be chosen remotely".into(),
-        });
-    }
-    if fields.is_empty() { Ok(()) } else { Err(ApiError::Invalid(fields)) }
+    Ok((etag(version), Json(state)))
 }
 
 /// The outcome of a change.
@@ -135,96 +118,51 @@ pub struct ConfigOutcome {
     #[schema(value_type = Option<Object>)]
     pub config: Option<ConfigWire>,
     pub detail: String,
+    /// The configuration's version after the change (also the `ETag` header).
+    pub version: i64,
 }
 
-/// Changes a robot's thresholds, safe values, controller or pin. 200 with the applied values once
-/// the robot confirms; 202 when it is offline (pushed when it returns); 422 when invalid (nothing
-/// stored, nothing pushed); 409 when the robot refuses; 504 when it does not answer.
-#[utoipa::path(put, path = "/robots/{id}/config", tag = "configuration", params(("id" = String, Path)),
+/// Changes a robot's thresholds, safe values, controller or pin, one change at a time per robot.
+/// With `If-Match` (a version from `ETag`) a change is refused (412) if another landed since.
+/// 200 with the applied values once the robot confirms; 202 when it is offline (pushed when it
+/// returns); 422 when invalid, every bad field named (nothing stored, nothing pushed); 409 when
+/// the robot refuses; 504 when it does not answer (kept and retried).
+#[utoipa::path(put, path = "/robots/{id}/config", tag = "configuration", params(("id" = String, Path),
+    ("If-Match" = Option<String>, Header, description = "the version read from ETag")),
     request_body = ConfigChange, responses(
     (status = 200, body = ConfigOutcome), (status = 202, body = ConfigOutcome), (status = 422, body = ErrorBody),
-    (status = 409, body = ErrorBody), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
-    (status = 504, body = ErrorBody)))]
+    (status = 400, body = ErrorBody), (status = 404, body = ErrorBody), (status = 412, body = ErrorBody),
+    (status = 415, body = ErrorBody), (status = 409, body = ErrorBody), (status = 401, body = ErrorBody),
+    (status = 403, body = ErrorBody), (status = 504, body = ErrorBody)))]
 pub async fn put_robot(
     State(s): State<AppState>,
     Operator(op): Operator,
     Path(id): Path<String>,
+    headers: HeaderMap,
     ApiJson(change): ApiJson<ConfigChange>,
-) -> Result<(StatusCode, Json<ConfigOutcome>), ApiError> {
-    let r = find(&s, &id).await?;
-    let info = info(&r).ok_or_else(|| ApiError::Conflict {
-        field: "robot".into(),
-        reason: "the robot has not reported its grid yet".into(),
-    })?;
-    let grid = info.grid();
-    // Stored as the wire proposal, so the reconciler can push it as it is.
-    let new = serde_json::to_string(&change.proposal(&op.name)).unwrap_or_default();
-    let old = serde_json::to_string(&info.config).ok();
-    if let Err(e) = validate(&change, &info.config, &grid) {
-        let detail = match &e {
-            ApiError::Invalid(f) => f.iter().map(|f| f.message.clone()).collect::<Vec<_>>().join("; "),
-            _ => String::new(),
-        };
-        s.db.audit(Some(r.id), now_ms(), &op.name, old.as_deref(), &new, "invalid", &detail).await?;
-        return Err(e);
-    }
-    if !r.online {
-        s.db.set_desired(r.id, &new, &op.name, now_ms(), true).await?;
-        s.db.audit(
-            Some(r.id),
-            now_ms(),
-            &op.name,
-            old.as_deref(),
-            &new,
-            "pending",
-            "robot offline: pushed when it returns",
-        )
-        .await?;
-        return Ok((
+) -> Result<impl IntoResponse, ApiError> {
+    let expected = if_match(&headers)?;
+    match s.fleet.change_config(&id, &op.name, &change.proposal(&op.name), expected).await? {
+        ChangeOutcome::Applied { config, version } => Ok((
+            StatusCode::OK,
+            etag(version),
+            Json(ConfigOutcome {
+                outcome: "applied".into(),
+                config: Some(config),
+                detail: "confirmed by the robot".into(),
+                version,
+            }),
+        )),
+        ChangeOutcome::Pending { version } => Ok((
             StatusCode::ACCEPTED,
+            etag(version),
             Json(ConfigOutcome {
                 outcome: "pending".into(),
                 config: None,
                 detail: "the robot is offline; the change is kept and pushed when it returns".into(),
+                version,
             }),
-        ));
-    }
-    match push::push(&s.session, &r.name, &change.proposal(&op.name)).await {
-        Ok(ConfigReply::Applied { config, .. }) => {
-            s.db.set_desired(r.id, &new, &op.name, now_ms(), false).await?;
-            let applied = serde_json::to_string(&config).unwrap_or_default();
-            s.db.audit(Some(r.id), now_ms(), &op.name, old.as_deref(), &applied, "applied", "confirmed by the robot")
-                .await?;
-            Ok((
-                StatusCode::OK,
-                Json(ConfigOutcome {
-                    outcome: "applied".into(),
-                    config: Some(config),
-                    detail: "confirmed by the robot".into(),
-                }),
-            ))
-        }
-        Ok(ConfigReply::Rejected { field, reason, .. }) => {
-            s.db.audit(Some(r.id), now_ms(), &op.name, old.as_deref(), &new, "rejected", &format!("{field}: {reason}"))
-                .await?;
-            Err(ApiError::Conflict { field, reason })
-        }
-        Err(PushError::Timeout(t)) => {
-            // Kept as desired: the reconciler retries.
-            s.db.set_desired(r.id, &new, &op.name, now_ms(), true).await?;
-            s.db.audit(
-                Some(r.id),
-                now_ms(),
-                &op.name,
-                old.as_deref(),
-                &new,
-                "pending",
-                "the robot did not answer; retried",
-            )
-            .await?;
-            Err(ApiError::Timeout(format!("the robot did not answer within {t:?}; the change is kept and retried")))
-        }
-        Err(e) => Err(ApiError::Internal(e.to_string())),
+        )),
     }
 }
 
@@ -251,28 +189,14 @@ pub async fn get_fleet(State(s): State<AppState>, _r: Reader) -> Result<Json<Fle
 /// Sets the defaults for robots that join. Checked against ranges that hold for any robot; values
 /// tied to a grid (safe frequency and speed, pin) are checked by each robot when it joins.
 #[utoipa::path(put, path = "/fleet/config", tag = "configuration", request_body = ConfigChange, responses(
-    (status = 200, body = FleetConfig), (status = 422, body = ErrorBody), (status = 403, body = ErrorBody)))]
+    (status = 200, body = FleetConfig), (status = 422, body = ErrorBody), (status = 400, body = ErrorBody),
+    (status = 415, body = ErrorBody), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody)))]
 pub async fn put_fleet(
     State(s): State<AppState>,
     Operator(op): Operator,
     ApiJson(change): ApiJson<ConfigChange>,
 ) -> Result<Json<FleetConfig>, ApiError> {
-    // A wide grid that accepts any frequency or speed a robot could have is not possible; so only
-    // the grid-free fields are validated here, against a throwaway one-cell grid.
-    let grid_free = ConfigChange { safe_freq_khz: None, safe_speed_mps: None, pinned: None, ..change.clone() };
-    let grid =
-        proto::grid::Grid { freqs: vec![proto::units::Khz(1)], speeds: vec![proto::units::MetresPerSecond(1.0)] };
-    let base = ConfigWire::from_params(
-        &proto::params::ControlParams::defaults(&grid, proto::params::ControllerKind::Frontier),
-        &grid,
-    );
-    let new = serde_json::to_string(&change.proposal(&op.name)).unwrap_or_default();
-    if let Err(e) = validate(&grid_free, &base, &grid) {
-        s.db.audit(None, now_ms(), &op.name, None, &new, "invalid", "fleet defaults").await?;
-        return Err(e);
-    }
-    s.db.set_fleet_config(&new, &op.name, now_ms()).await?;
-    s.db.audit(None, now_ms(), &op.name, None, &new, "fleet_default", "defaults for robots that join").await?;
+    s.fleet.set_defaults(&op.name, &change.proposal(&op.name)).await?;
     get_fleet(State(s), Reader(None)).await
 }
 
@@ -293,7 +217,9 @@ pub struct AuditEntry {
     pub actor: String,
     pub old: Option<String>,
     pub new: String,
-    pub outcome: String,
+    /// applied, rejected, invalid, pending, push_failed, fleet_default
+    #[schema(value_type = String)]
+    pub outcome: AuditOutcome,
     pub detail: String,
 }
 

@@ -18,6 +18,8 @@ pub enum ApiError {
     NotFound(String),
     /// 409: the robot refused.
     Conflict { field: String, reason: String },
+    /// 412: `If-Match` names a version that is no longer current.
+    PreconditionFailed(String),
     /// 413: body too large.
     TooLarge,
     /// 415: not JSON.
@@ -62,6 +64,37 @@ impl From<crate::db::DbError> for ApiError {
     }
 }
 
+impl From<crate::service::config::ConfigError> for ApiError {
+    fn from(e: crate::service::config::ConfigError) -> Self {
+        use crate::service::config::ConfigError as E;
+        match e {
+            E::UnknownRobot(_) => ApiError::NotFound(e.to_string()),
+            E::NoGrid => ApiError::Conflict { field: "robot".into(), reason: e.to_string() },
+            E::Invalid(fields) => ApiError::Invalid(
+                fields.into_iter().map(|f| FieldError { field: f.field, message: f.message }).collect(),
+            ),
+            E::Stale { .. } => ApiError::PreconditionFailed(e.to_string()),
+            E::Rejected { field, reason } => ApiError::Conflict { field, reason },
+            E::NoAnswer(_) => ApiError::Timeout(e.to_string()),
+            E::Reported(d) => ApiError::Internal(format!("reported configuration: {d}")),
+            E::Db(d) => d.into(),
+        }
+    }
+}
+
+impl From<crate::service::SurveyError> for ApiError {
+    fn from(e: crate::service::SurveyError) -> Self {
+        use crate::service::SurveyError as E;
+        match e {
+            E::UnknownRobot(_) => ApiError::NotFound(e.to_string()),
+            E::Offline => ApiError::Conflict { field: "robot".into(), reason: e.to_string() },
+            E::Rejected(reason) => ApiError::Conflict { field: "survey".into(), reason },
+            E::NoAnswer(_) => ApiError::Timeout(e.to_string()),
+            E::Db(d) => d.into(),
+        }
+    }
+}
+
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let (status, error, detail, fields) = match self {
@@ -79,6 +112,7 @@ impl IntoResponse for ApiError {
                 format!("{field}: {reason}"),
                 vec![FieldError { field, message: reason }],
             ),
+            ApiError::PreconditionFailed(d) => (StatusCode::PRECONDITION_FAILED, "stale_version", d, vec![]),
             ApiError::TooLarge => (StatusCode::PAYLOAD_TOO_LARGE, "too_large", "the body is too large".into(), vec![]),
             ApiError::Unsupported(d) => (StatusCode::UNSUPPORTED_MEDIA_TYPE, "unsupported_media_type", d, vec![]),
             ApiError::Invalid(fields) => {

@@ -30,7 +30,8 @@ use utoipa_swagger_ui::SwaggerUi;
 pub struct AppState {
     pub db: Db,
     pub stats: Arc<Stats>,
-    pub session: zenoh::Session,
+    /// The service layer: configuration, surveys (robots reached through its link).
+    pub fleet: crate::service::Fleet,
     pub tokens: Arc<Tokens>,
     /// Reads without a token.
     pub public_read: bool,

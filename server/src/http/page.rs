@@ -355,11 +355,11 @@ async fn config(State(s): State<AppState>, v: Visitor, Path(id): Path<String>) -
     let r = super::robots::find(&s, &id).await?;
     let inf = info(&r).ok_or_else(|| ApiError::NotFound(format!("robot {id:?} has not reported its grid yet")))?;
     let c = &inf.config;
-    let desired = s.db.desired(r.id).await?;
-    let state = match desired {
-        Some(d) if d.pending => "pending",
-        Some(_) => "applied",
-        None => "reported",
+    let view = s.fleet.config_of(&r.name).await?;
+    let state = match (view.pending, view.desired.is_some()) {
+        (true, _) => "pending",
+        (false, true) => "applied",
+        (false, false) => "reported",
     };
     let range_f = |(lo, hi): (f64, f64), unit: &str| format!("{lo} to {hi} {unit}");
     let range_u = |(lo, hi): (u64, u64)| format!("{lo} to {hi} ms");
@@ -428,14 +428,15 @@ async fn config(State(s): State<AppState>, v: Visitor, Path(id): Path<String>) -
             choices: inf.speeds_mps.iter().map(|v| v.to_string()).collect(),
         },
     ];
-    let audit =
-        s.db.audit_rows(Some(&r.name), 0, i64::MAX, 10_000)
-            .await?
-            .into_iter()
-            .rev()
-            .take(50)
-            .map(|a| AuditView { t_ms: a.t_ms, actor: a.actor, outcome: a.outcome, detail: a.detail })
-            .collect();
+    let audit = s
+        .db
+        .audit_rows(Some(&r.name), 0, i64::MAX, 10_000)
+        .await?
+        .into_iter()
+        .rev()
+        .take(50)
+        .map(|a| AuditView { t_ms: a.t_ms, actor: a.actor, outcome: a.outcome.as_str().to_owned(), detail: a.detail })
+        .collect();
     Ok(ConfigPage {
         signed_in: v.0.is_some(),
         user: v.name(),

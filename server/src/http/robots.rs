@@ -5,12 +5,11 @@ use super::error::{ApiError, ErrorBody};
 use super::extract::{ApiQuery, Operator, Reader};
 use crate::analysis::{self, BinOptimum, Estimate, SurfaceCell};
 use crate::db::queries::Robot;
-use crate::push;
 use axum::Json;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
 use proto::clock::now_ms;
-use proto::wire::{CommandReply, ConfigWire, Info};
+use proto::wire::{ConfigWire, Info};
 use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 
@@ -336,17 +335,8 @@ pub async fn survey(
     Operator(op): Operator,
     Path(id): Path<String>,
 ) -> Result<(StatusCode, Json<SurveyStarted>), ApiError> {
-    let r = find(&s, &id).await?;
-    if !r.online {
-        return Err(ApiError::Conflict { field: "robot".into(), reason: "the robot is offline".into() });
-    }
-    match push::survey(&s.session, &r.name, &op.name).await {
-        Ok(CommandReply::Accepted { detail, .. }) => {
-            Ok((StatusCode::ACCEPTED, Json(SurveyStarted { robot: r.name, detail })))
-        }
-        Ok(CommandReply::Rejected { reason, .. }) => Err(ApiError::Conflict { field: "survey".into(), reason }),
-        Err(e) => Err(ApiError::Timeout(e.to_string())),
-    }
+    let detail = s.fleet.survey(&id, &op.name).await?;
+    Ok((StatusCode::ACCEPTED, Json(SurveyStarted { robot: id, detail })))
 }
 
 /// A mission leg.

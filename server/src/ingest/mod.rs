@@ -1,8 +1,9 @@
-//! Zenoh ingest into SQLite: subscribe to the fleet, refuse what is malformed, queue the rest
-//! (bounded, with counted back-pressure), write it in batched transactions, track sequence gaps.
+//! Ingest into SQLite, transport-free: decode and validate what the bus hands over, refuse what is
+//! malformed (counted), queue the rest (bounded, with counted back-pressure), and write it in
+//! batched transactions from one writer task.
 //!
-//! Zenoh callbacks decode and validate on Zenoh's threads; one writer task owns the database
-//! writes, so robot and boot ids are assigned without races and batches stay large under load.
+//! The bus (`crate::bus`) calls [`Sink`] from Zenoh's threads; nothing here knows Zenoh, so the
+//! writer is tested on a real SQLite file without a network.
 
 mod gaps;
 mod stats;
@@ -16,9 +17,6 @@ use proto::wire::{self, EventMsg, Info, ProbeMsg, Telemetry, WireError};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
-use zenoh::Session;
-use zenoh::sample::{Sample, SampleKind};
-use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig, RecoveryConfig};
 
 /// Tuning of the queue and the batches.
 #[derive(Debug, Clone)]
@@ -43,10 +41,29 @@ impl Default for IngestOptions {
 /// An ingest failure.
 #[derive(Debug, thiserror::Error)]
 pub enum IngestError {
-    #[error("zenoh: {what}: {reason}")]
-    Zenoh { what: &'static str, reason: String },
     #[error(transparent)]
     Db(#[from] DbError),
+}
+
+/// The kinds of message a robot publishes, by the last segment of their key.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Kind {
+    Telemetry,
+    Probe,
+    Event,
+    Info,
+}
+
+impl Kind {
+    /// The key segment: `fleet/<robot>/<segment>`.
+    pub fn segment(self) -> &'static str {
+        match self {
+            Kind::Telemetry => "telemetry",
+            Kind::Probe => "probe",
+            Kind::Event => "event",
+            Kind::Info => "info",
+        }
+    }
 }
 
 /// One decoded message on its way to the writer.
@@ -59,185 +76,119 @@ pub enum Item {
     Presence { robot: String, online: bool, t_ms: i64 },
 }
 
-/// Decodes and validates a sample on `fleet/<robot>/<kind>`.
-fn decode(sample: &Sample, kind: &str) -> Result<Item, (String, WireError)> {
-    let key = sample.key_expr().as_str();
-    let robot = wire::robot_of_key(key, kind).unwrap_or("?").to_owned();
-    let bytes = sample.payload().to_bytes();
+/// Decodes and validates a message that arrived on `key`.
+fn decode(key: &str, kind: Kind, bytes: &[u8]) -> Result<Item, (String, WireError)> {
+    let robot = wire::robot_of_key(key, kind.segment()).unwrap_or("?").to_owned();
     let fail = |e| (robot.clone(), e);
     match kind {
-        "telemetry" => {
-            let t: Telemetry = wire::decode(&bytes).map_err(fail)?;
+        Kind::Telemetry => {
+            let t: Telemetry = wire::decode(bytes).map_err(fail)?;
             t.validate(&robot).map_err(fail)?;
             Ok(Item::Telemetry(t))
         }
-        "probe" => {
-            let p: ProbeMsg = wire::decode(&bytes).map_err(fail)?;
+        Kind::Probe => {
+            let p: ProbeMsg = wire::decode(bytes).map_err(fail)?;
             p.validate(&robot).map_err(fail)?;
             Ok(Item::Probe(p))
         }
-        "event" => {
-            let e: EventMsg = wire::decode(&bytes).map_err(fail)?;
+        Kind::Event => {
+            let e: EventMsg = wire::decode(bytes).map_err(fail)?;
             e.validate(&robot).map_err(fail)?;
             Ok(Item::Event(e))
         }
-        _ => {
-            let i: Info = wire::decode(&bytes).map_err(fail)?;
+        Kind::Info => {
+            let i: Info = wire::decode(bytes).map_err(fail)?;
             i.validate(&robot).map_err(fail)?;
-            let json = String::from_utf8_lossy(&bytes).into_owned();
+            let json = String::from_utf8_lossy(bytes).into_owned();
             Ok(Item::Info(i, json))
         }
     }
 }
 
-/// Asks `key` (one robot's info, or every robot's) and queues the answers like published info.
-async fn ask_info(session: Session, key: String, tx: flume::Sender<Item>, stats: Arc<Stats>) {
-    let replies = match session.get(&key).timeout(INFO_QUERY_TIMEOUT).await {
-        Ok(r) => r,
-        Err(e) => {
-            tracing::warn!(key, error = %e, "cannot ask for robots' info");
-            return;
+/// Where the bus hands what arrives: decoded, validated, counted, queued.
+#[derive(Debug, Clone)]
+pub struct Sink {
+    tx: flume::Sender<Item>,
+    stats: Arc<Stats>,
+}
+
+impl Sink {
+    /// A message on `key`, from a Zenoh thread: refused (counted) or queued; waits while the queue
+    /// is full (counted as back-pressure).
+    pub fn message(&self, key: &str, kind: Kind, bytes: &[u8]) {
+        if kind == Kind::Telemetry {
+            self.stats.received.fetch_add(1, Ordering::Relaxed);
         }
-    };
-    while let Ok(reply) = replies.recv_async().await {
-        if let Ok(sample) = reply.result() {
-            match decode(sample, "info") {
-                Ok(item) => send_async(&tx, &stats, item).await,
-                Err((robot, e)) => stats.refuse(sample.key_expr().as_str(), &robot, &e),
+        match decode(key, kind, bytes) {
+            Ok(item) => {
+                if let Item::Telemetry(t) = &item {
+                    self.stats.arrival.record(proto::clock::now_ms() - t.t_ms);
+                }
+                self.send(item)
+            }
+            Err((robot, e)) => self.stats.refuse(key, &robot, &e),
+        }
+    }
+
+    /// The same from an async task (answers to a query).
+    pub async fn message_async(&self, key: &str, kind: Kind, bytes: &[u8]) {
+        match decode(key, kind, bytes) {
+            Ok(item) => {
+                if self.tx.is_full() {
+                    self.stats.backpressure.fetch_add(1, Ordering::Relaxed);
+                }
+                if self.tx.send_async(item).await.is_err() {
+                    tracing::error!("ingest queue closed: a message arrived during shutdown and was not stored");
+                }
+            }
+            Err((robot, e)) => self.stats.refuse(key, &robot, &e),
+        }
+    }
+
+    /// A robot's liveliness appeared or went.
+    pub fn presence(&self, robot: &str, online: bool) {
+        if wire::valid_robot_id(robot) {
+            self.send(Item::Presence { robot: robot.to_owned(), online, t_ms: proto::clock::now_ms() });
+        }
+    }
+
+    fn send(&self, item: Item) {
+        match self.tx.try_send(item) {
+            Ok(()) => {}
+            Err(flume::TrySendError::Full(item)) => {
+                // Back-pressure: this Zenoh thread waits for the writer, so the network slows the
+                // publishers (their congestion control blocks) instead of anything being dropped.
+                self.stats.backpressure.fetch_add(1, Ordering::Relaxed);
+                if self.tx.send(item).is_err() {
+                    tracing::error!("ingest queue closed while a message waited: it was not stored");
+                }
+            }
+            Err(flume::TrySendError::Disconnected(_)) => {
+                tracing::error!("ingest queue closed: a message arrived during shutdown and was not stored");
             }
         }
     }
 }
 
-/// How long a query for robots' info waits for answers.
-const INFO_QUERY_TIMEOUT: Duration = Duration::from_secs(5);
-
-async fn send_async(tx: &flume::Sender<Item>, stats: &Stats, item: Item) {
-    if tx.is_full() {
-        stats.backpressure.fetch_add(1, Ordering::Relaxed);
-    }
-    if tx.send_async(item).await.is_err() {
-        tracing::error!("ingest queue closed: a message arrived during shutdown and was not stored");
-    }
-}
-
-/// A running ingest.
+/// A running ingest: the queue and its writer.
+#[derive(Debug)]
 pub struct Ingest {
     stats: Arc<Stats>,
     tx: Option<flume::Sender<Item>>,
     writer: Option<tokio::task::JoinHandle<()>>,
-    subscribers: Vec<Box<dyn std::any::Any + Send>>,
-}
-
-impl std::fmt::Debug for Ingest {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Ingest").field("stats", &self.stats.snapshot()).finish()
-    }
-}
-
-fn send(tx: &flume::Sender<Item>, stats: &Stats, item: Item) {
-    match tx.try_send(item) {
-        Ok(()) => {}
-        Err(flume::TrySendError::Full(item)) => {
-            // Back-pressure: this Zenoh thread waits for the writer, so the network slows the
-            // publishers (their congestion control blocks) instead of anything being dropped.
-            stats.backpressure.fetch_add(1, Ordering::Relaxed);
-            if tx.send(item).is_err() {
-                tracing::error!("ingest queue closed while a message waited: it was not stored");
-            }
-        }
-        Err(flume::TrySendError::Disconnected(_)) => {
-            tracing::error!("ingest queue closed: a message arrived during shutdown and was not stored");
-        }
-    }
 }
 
 impl Ingest {
-    /// Subscribes to the fleet on `session` and starts the writer.
-    pub async fn start(session: &Session, db: Db, opts: IngestOptions) -> Result<Ingest, IngestError> {
+    /// Starts the writer on `db`; what arrives goes to the returned [`Sink`].
+    pub async fn start(db: Db, opts: IngestOptions) -> Result<(Ingest, Sink), IngestError> {
         db.mark_all_offline().await?;
         let stats = Arc::new(Stats::new());
         let (tx, rx) = flume::bounded::<Item>(opts.queue_capacity.max(1));
         let batch_writer = BatchWriter::new(db).await?;
         let loop_opts = writer::LoopOptions { batch_max: opts.batch_max, batch_age: opts.batch_age };
         let writer = tokio::spawn(writer::write_loop(batch_writer, rx, stats.clone(), loop_opts));
-        let mut subscribers: Vec<Box<dyn std::any::Any + Send>> = Vec::new();
-        let zerr = |what: &'static str| move |e: zenoh::Error| IngestError::Zenoh { what, reason: e.to_string() };
-
-        let (t, s) = (tx.clone(), stats.clone());
-        let telemetry = session
-            .declare_subscriber("fleet/*/telemetry")
-            .history(HistoryConfig::default().detect_late_publishers())
-            .recovery(RecoveryConfig::default().heartbeat())
-            .subscriber_detection()
-            .callback(move |sample| {
-                s.received.fetch_add(1, Ordering::Relaxed);
-                match decode(&sample, "telemetry") {
-                    Ok(item) => {
-                        if let Item::Telemetry(tm) = &item {
-                            s.arrival.record(proto::clock::now_ms() - tm.t_ms);
-                        }
-                        send(&t, &s, item)
-                    }
-                    Err((robot, e)) => s.refuse(sample.key_expr().as_str(), &robot, &e),
-                }
-            })
-            .await
-            .map_err(zerr("subscribing to telemetry"))?;
-        subscribers.push(Box::new(telemetry));
-
-        for kind in ["probe", "event"] {
-            let (t, s) = (tx.clone(), stats.clone());
-            let sub = session
-                .declare_subscriber(format!("fleet/*/{kind}"))
-                .history(HistoryConfig::default().detect_late_publishers())
-                .recovery(RecoveryConfig::default().heartbeat())
-                .subscriber_detection()
-                .callback(move |sample| match decode(&sample, kind) {
-                    Ok(item) => send(&t, &s, item),
-                    Err((robot, e)) => s.refuse(sample.key_expr().as_str(), &robot, &e),
-                })
-                .await
-                .map_err(zerr("subscribing to probes and events"))?;
-            subscribers.push(Box::new(sub));
-        }
-        let (t, s) = (tx.clone(), stats.clone());
-        let info = session
-            .declare_subscriber("fleet/*/info")
-            .callback(move |sample| match decode(&sample, "info") {
-                Ok(item) => send(&t, &s, item),
-                Err((robot, e)) => s.refuse(sample.key_expr().as_str(), &robot, &e),
-            })
-            .await
-            .map_err(zerr("subscribing to info"))?;
-        subscribers.push(Box::new(info));
-
-        let (t, s) = (tx.clone(), stats.clone());
-        let (asker, runtime) = (session.clone(), tokio::runtime::Handle::current());
-        let alive = session
-            .liveliness()
-            .declare_subscriber("fleet/*/alive")
-            .history(true)
-            .callback(move |sample| {
-                let Some(robot) = wire::robot_of_key(sample.key_expr().as_str(), "alive") else { return };
-                if !wire::valid_robot_id(robot) {
-                    return;
-                }
-                let online = sample.kind() == SampleKind::Put;
-                send(&t, &s, Item::Presence { robot: robot.to_owned(), online, t_ms: proto::clock::now_ms() });
-                // A robot that (re)appears may have published its info before our subscriber
-                // matched it: ask for it rather than hope to have caught it.
-                if online {
-                    runtime.spawn(ask_info(asker.clone(), wire::key(robot, "info"), t.clone(), s.clone()));
-                }
-            })
-            .await
-            .map_err(zerr("subscribing to liveliness"))?;
-        subscribers.push(Box::new(alive));
-
-        // Robots already running published their info before we listened: ask them all.
-        tokio::spawn(ask_info(session.clone(), "fleet/*/info".into(), tx.clone(), stats.clone()));
-        Ok(Ingest { stats, tx: Some(tx), writer: Some(writer), subscribers })
+        let sink = Sink { tx: tx.clone(), stats: stats.clone() };
+        Ok((Ingest { stats, tx: Some(tx), writer: Some(writer) }, sink))
     }
 
     /// The counters.
@@ -245,9 +196,8 @@ impl Ingest {
         self.stats.clone()
     }
 
-    /// Stops subscribing, writes everything queued, and returns.
+    /// Writes everything queued and returns, once every [`Sink`] is gone (the bus unsubscribed).
     pub async fn shutdown(mut self) {
-        self.subscribers.clear();
         self.tx.take();
         if let Some(w) = self.writer.take() {
             let _ = w.await;

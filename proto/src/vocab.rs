@@ -1,0 +1,120 @@
+//! The protocol's closed vocabularies: controller phases, event kinds and commands, as enums on
+//! both ends (serde names them on the wire). A name this build does not know is refused when the
+//! message is decoded, never mapped to something else.
+
+use serde::{Deserialize, Serialize};
+
+/// Where a controller is in its work.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// Applying the safe values and waiting for the first valid readings.
+    Starting,
+    /// Trying configurations.
+    Searching,
+    /// Holding the best configuration found.
+    Converged,
+    /// Back on the safe values after a safety condition.
+    Fallback,
+    /// Holding a configuration by design (baselines) or by operator pin.
+    Fixed,
+}
+
+impl Phase {
+    /// Stable lower-case name, used in logs and on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Phase::Starting => "starting",
+            Phase::Searching => "searching",
+            Phase::Converged => "converged",
+            Phase::Fallback => "fallback",
+            Phase::Fixed => "fixed",
+        }
+    }
+}
+
+/// What an agent event reports (`fleet/<robot>/event`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EventKind {
+    /// A search started (the trigger in the detail).
+    RetuneStarted,
+    /// A search ended on a configuration.
+    Converged,
+    /// Back on the safe values after a safety condition.
+    SafetyFallback,
+    /// A cell was not tried because it is predicted to lose events.
+    SkippedInfeasible,
+    /// A sensor gave no valid reading.
+    SensorError,
+    /// The plant refused a frequency or a speed.
+    ActuationError,
+    /// A configuration change was applied.
+    ConfigApplied,
+    /// A configuration change was refused.
+    ConfigRejected,
+    /// An operator's survey started.
+    SurveyStarted,
+    /// A survey measured more cells.
+    SurveyProgress,
+    /// A survey ended; the configured controller is back.
+    SurveyDone,
+}
+
+impl EventKind {
+    /// Every kind.
+    pub const ALL: [EventKind; 11] = [
+        EventKind::RetuneStarted,
+        EventKind::Converged,
+        EventKind::SafetyFallback,
+        EventKind::SkippedInfeasible,
+        EventKind::SensorError,
+        EventKind::ActuationError,
+        EventKind::ConfigApplied,
+        EventKind::ConfigRejected,
+        EventKind::SurveyStarted,
+        EventKind::SurveyProgress,
+        EventKind::SurveyDone,
+    ];
+
+    /// The name on the wire and in the database.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            EventKind::RetuneStarted => "retune_started",
+            EventKind::Converged => "converged",
+            EventKind::SafetyFallback => "safety_fallback",
+            EventKind::SkippedInfeasible => "skipped_infeasible",
+            EventKind::SensorError => "sensor_error",
+            EventKind::ActuationError => "actuation_error",
+            EventKind::ConfigApplied => "config_applied",
+            EventKind::ConfigRejected => "config_rejected",
+            EventKind::SurveyStarted => "survey_started",
+            EventKind::SurveyProgress => "survey_progress",
+            EventKind::SurveyDone => "survey_done",
+        }
+    }
+}
+
+/// A command to a robot (`fleet/<robot>/command`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CommandKind {
+    /// Measure every cell of the grid once, then return to the configured controller.
+    Survey,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_on_the_wire_are_the_as_str_names() {
+        for k in EventKind::ALL {
+            assert_eq!(serde_json::to_string(&k).expect("json"), format!("\"{}\"", k.as_str()));
+        }
+        for p in [Phase::Starting, Phase::Searching, Phase::Converged, Phase::Fallback, Phase::Fixed] {
+            assert_eq!(serde_json::to_string(&p).expect("json"), format!("\"{}\"", p.as_str()));
+        }
+        assert!(serde_json::from_str::<EventKind>("\"retuned\"").is_err(), "an unknown kind is refused");
+    }
+}

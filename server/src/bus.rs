@@ -1,0 +1,185 @@
+//! All of the server's Zenoh: the session, the fleet subscriptions that feed the ingest, the
+//! queries that ask robots for their info, and [`ZenohLink`], the [`FleetLink`] that pushes
+//! configuration and surveys. Nothing else in the server names `zenoh`.
+
+use crate::ingest::{Kind, Sink};
+use crate::service::{FleetLink, LinkError};
+use futures::future::BoxFuture;
+use proto::wire::{self, Command, CommandKind, CommandReply, ConfigProposal, ConfigReply, SCHEMA_VERSION};
+use proto::zenoh_options::{BusError, ZenohOptions, zerr};
+use std::time::Duration;
+use zenoh::Session;
+use zenoh::sample::SampleKind;
+use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig, RecoveryConfig};
+
+/// How long a push or a survey command waits for the robot.
+pub const QUERY_TIMEOUT: Duration = Duration::from_secs(5);
+/// How long a query for robots' info waits for answers.
+const INFO_QUERY_TIMEOUT: Duration = Duration::from_secs(5);
+/// How long the server waits for the endpoints it connects to before subscribing.
+const PEER_WAIT: Duration = Duration::from_secs(5);
+
+/// The server's Zenoh session and its subscriptions.
+pub struct Bus {
+    session: Session,
+    subscribers: Vec<Box<dyn std::any::Any + Send>>,
+}
+
+impl std::fmt::Debug for Bus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Bus").field("zid", &self.session.zid()).finish()
+    }
+}
+
+impl Bus {
+    /// Opens the session; when it connects somewhere, waits (bounded) for a peer first.
+    pub async fn open(opts: &ZenohOptions) -> Result<Bus, BusError> {
+        let session = opts.open().await?;
+        if !opts.connect.is_empty() {
+            wait_for_a_peer(&session).await;
+        }
+        Ok(Bus { session, subscribers: Vec::new() })
+    }
+
+    /// The link that reaches robots through this session.
+    pub fn link(&self) -> ZenohLink {
+        ZenohLink { session: self.session.clone() }
+    }
+
+    /// Subscribes to the fleet and hands everything to `sink`: telemetry, probes and events with
+    /// history and recovery, info, liveliness (asking each robot that appears for its info), and
+    /// once at start every running robot's info.
+    pub async fn subscribe(&mut self, sink: Sink) -> Result<(), BusError> {
+        for kind in [Kind::Telemetry, Kind::Probe, Kind::Event] {
+            let s = sink.clone();
+            let sub = self
+                .session
+                .declare_subscriber(format!("fleet/*/{}", kind.segment()))
+                .history(HistoryConfig::default().detect_late_publishers())
+                .recovery(RecoveryConfig::default().heartbeat())
+                .subscriber_detection()
+                .callback(move |sample| {
+                    s.message(sample.key_expr().as_str(), kind, &sample.payload().to_bytes());
+                })
+                .await
+                .map_err(zerr(format!("subscribing to {}", kind.segment())))?;
+            self.subscribers.push(Box::new(sub));
+        }
+        let s = sink.clone();
+        let info = self
+            .session
+            .declare_subscriber("fleet/*/info")
+            .callback(move |sample| s.message(sample.key_expr().as_str(), Kind::Info, &sample.payload().to_bytes()))
+            .await
+            .map_err(zerr("subscribing to info"))?;
+        self.subscribers.push(Box::new(info));
+
+        let s = sink.clone();
+        let (asker, runtime) = (self.session.clone(), tokio::runtime::Handle::current());
+        let alive = self
+            .session
+            .liveliness()
+            .declare_subscriber("fleet/*/alive")
+            .history(true)
+            .callback(move |sample| {
+                let Some(robot) = wire::robot_of_key(sample.key_expr().as_str(), "alive") else { return };
+                let online = sample.kind() == SampleKind::Put;
+                s.presence(robot, online);
+                // A robot that (re)appears may have published its info before our subscriber
+                // matched it: ask for it rather than hope to have caught it.
+                if online && wire::valid_robot_id(robot) {
+                    runtime.spawn(ask_info(asker.clone(), wire::key(robot, "info"), s.clone()));
+                }
+            })
+            .await
+            .map_err(zerr("subscribing to liveliness"))?;
+        self.subscribers.push(Box::new(alive));
+
+        // Robots already running published their info before we listened: ask them all.
+        tokio::spawn(ask_info(self.session.clone(), "fleet/*/info".into(), sink));
+        Ok(())
+    }
+
+    /// Unsubscribes (the ingest's sinks go with the callbacks) and closes the session.
+    pub async fn close(mut self) {
+        self.subscribers.clear();
+        if let Err(e) = self.session.close().await {
+            tracing::warn!(error = %e, "closing the zenoh session");
+        }
+    }
+}
+
+/// Asks `key` (one robot's info, or every robot's) and hands the answers to the ingest.
+async fn ask_info(session: Session, key: String, sink: Sink) {
+    let replies = match session.get(&key).timeout(INFO_QUERY_TIMEOUT).await {
+        Ok(r) => r,
+        Err(e) => {
+            tracing::warn!(key, error = %e, "cannot ask for robots' info");
+            return;
+        }
+    };
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result() {
+            sink.message_async(sample.key_expr().as_str(), Kind::Info, &sample.payload().to_bytes()).await;
+        }
+    }
+}
+
+/// Waits (bounded) until the session is connected to a peer or router: the subscribers' history
+/// query at declaration asks whoever is connected then, so declaring before the connection is up
+/// would miss what the robots cached while the server was down. Robots that connect later are
+/// found by late-publisher detection anyway.
+async fn wait_for_a_peer(session: &Session) {
+    let deadline = tokio::time::Instant::now() + PEER_WAIT;
+    loop {
+        let peers = session.info().peers_zid().await.count() + session.info().routers_zid().await.count();
+        if peers > 0 {
+            return;
+        }
+        if tokio::time::Instant::now() >= deadline {
+            tracing::warn!(wait = ?PEER_WAIT, "no zenoh peer reached yet; subscribing anyway");
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+/// Reaches robots over Zenoh queries: `fleet/<robot>/config` and `fleet/<robot>/command`.
+#[derive(Debug, Clone)]
+pub struct ZenohLink {
+    session: Session,
+}
+
+async fn query<T: for<'de> serde::Deserialize<'de> + wire::Versioned>(
+    session: Session,
+    key: String,
+    body: Vec<u8>,
+) -> Result<T, LinkError> {
+    let replies = session
+        .get(&key)
+        .payload(body)
+        .timeout(QUERY_TIMEOUT)
+        .await
+        .map_err(|e| LinkError::Transport(e.to_string()))?;
+    let reply = tokio::time::timeout(QUERY_TIMEOUT + Duration::from_secs(1), replies.recv_async())
+        .await
+        .map_err(|_| LinkError::Timeout(QUERY_TIMEOUT))?
+        .map_err(|_| LinkError::Timeout(QUERY_TIMEOUT))?;
+    let sample = reply.into_result().map_err(|e| LinkError::Garbled(format!("{e:?}")))?;
+    wire::decode::<T>(&sample.payload().to_bytes()).map_err(|e| LinkError::Garbled(e.to_string()))
+}
+
+impl FleetLink for ZenohLink {
+    fn push_config(
+        &self,
+        robot: &str,
+        proposal: &ConfigProposal,
+    ) -> BoxFuture<'static, Result<ConfigReply, LinkError>> {
+        Box::pin(query(self.session.clone(), wire::key(robot, "config"), wire::encode(proposal)))
+    }
+
+    fn survey(&self, robot: &str, actor: &str) -> BoxFuture<'static, Result<CommandReply, LinkError>> {
+        let c = Command { schema: SCHEMA_VERSION, command: CommandKind::Survey, actor: Some(actor.to_owned()) };
+        Box::pin(query(self.session.clone(), wire::key(robot, "command"), wire::encode(&c)))
+    }
+}

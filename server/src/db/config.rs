@@ -1,0 +1,157 @@
+//! Configuration intent and its audit: a robot's desired configuration with its version, what the
+//! robot last confirmed, and the audit rows, each change written in one transaction.
+
+use super::{Db, DbError};
+use sqlx::FromRow;
+
+/// What an audit row records as the result of a change.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, sqlx::Type, serde::Serialize)]
+#[sqlx(rename_all = "snake_case")]
+#[serde(rename_all = "snake_case")]
+pub enum AuditOutcome {
+    /// The robot confirmed the change.
+    Applied,
+    /// The robot refused it; nothing changed.
+    Rejected,
+    /// The server refused it (validation); nothing stored or pushed.
+    Invalid,
+    /// Kept for a robot that is offline or did not answer; pushed when it returns.
+    Pending,
+    /// A pending change could not be pushed this time (retried).
+    PushFailed,
+    /// New fleet defaults.
+    FleetDefault,
+}
+
+impl AuditOutcome {
+    /// The name stored and shown.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            AuditOutcome::Applied => "applied",
+            AuditOutcome::Rejected => "rejected",
+            AuditOutcome::Invalid => "invalid",
+            AuditOutcome::Pending => "pending",
+            AuditOutcome::PushFailed => "push_failed",
+            AuditOutcome::FleetDefault => "fleet_default",
+        }
+    }
+}
+
+/// A robot's configuration intent as stored.
+#[derive(Debug, Clone, PartialEq, FromRow)]
+pub struct ConfigRow {
+    /// The change asked for last (a wire `ConfigProposal`, JSON).
+    pub proposal: String,
+    pub actor: String,
+    pub t_ms: i64,
+    /// Asked for and not yet confirmed.
+    pub pending: bool,
+    /// +1 per accepted change: the ETag.
+    pub version: i64,
+    /// The whole configuration the robot last confirmed (a wire `ConfigWire`, JSON), and its boot.
+    pub confirmed: Option<String>,
+    pub confirmed_boot: Option<String>,
+}
+
+/// One audit row to append.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AuditRecord<'a> {
+    pub robot_id: Option<i64>,
+    pub t_ms: i64,
+    pub actor: &'a str,
+    pub old: Option<&'a str>,
+    pub new: &'a str,
+    pub outcome: AuditOutcome,
+    pub detail: &'a str,
+}
+
+/// What a change stores besides its audit row.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DesiredRecord<'a> {
+    pub proposal: &'a str,
+    pub actor: &'a str,
+    pub t_ms: i64,
+    pub pending: bool,
+    pub version: i64,
+}
+
+impl Db {
+    /// A robot's configuration intent, if any change was ever asked for.
+    pub async fn config_row(&self, robot_id: i64) -> Result<Option<ConfigRow>, DbError> {
+        Ok(sqlx::query_as(
+            "SELECT proposal, actor, t_ms, pending, version, confirmed, confirmed_boot FROM desired_config \
+             WHERE robot_id = ?",
+        )
+        .bind(robot_id)
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    /// Records a change in one transaction: the desired configuration (when given), what the robot
+    /// confirmed (when it did: configuration JSON and boot), and the audit row.
+    pub async fn record_change(
+        &self,
+        desired: Option<&DesiredRecord<'_>>,
+        confirmed: Option<(&str, &str)>,
+        pending: Option<bool>,
+        audit: &AuditRecord<'_>,
+    ) -> Result<(), DbError> {
+        let mut tx = self.pool.begin().await?;
+        let robot_id = audit.robot_id;
+        if let (Some(d), Some(robot_id)) = (desired, robot_id) {
+            sqlx::query(
+                "INSERT INTO desired_config (robot_id, proposal, actor, t_ms, pending, version) VALUES (?, ?, ?, ?, ?, ?) \
+                 ON CONFLICT (robot_id) DO UPDATE SET proposal = excluded.proposal, actor = excluded.actor, \
+                 t_ms = excluded.t_ms, pending = excluded.pending, version = excluded.version",
+            )
+            .bind(robot_id)
+            .bind(d.proposal)
+            .bind(d.actor)
+            .bind(d.t_ms)
+            .bind(d.pending)
+            .bind(d.version)
+            .execute(&mut *tx)
+            .await?;
+        }
+        if let (Some(p), Some(robot_id)) = (pending, robot_id) {
+            sqlx::query("UPDATE desired_config SET pending = ? WHERE robot_id = ?")
+                .bind(p)
+                .bind(robot_id)
+                .execute(&mut *tx)
+                .await?;
+        }
+        if let (Some((config, boot)), Some(robot_id)) = (confirmed, robot_id) {
+            sqlx::query("UPDATE desired_config SET confirmed = ?, confirmed_boot = ? WHERE robot_id = ?")
+                .bind(config)
+                .bind(boot)
+                .bind(robot_id)
+                .execute(&mut *tx)
+                .await?;
+        }
+        insert_audit(&mut tx, audit).await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Appends one audit row.
+    pub async fn audit(&self, audit: &AuditRecord<'_>) -> Result<(), DbError> {
+        let mut conn = self.pool.acquire().await?;
+        insert_audit(&mut conn, audit).await
+    }
+}
+
+async fn insert_audit(conn: &mut sqlx::SqliteConnection, a: &AuditRecord<'_>) -> Result<(), DbError> {
+    sqlx::query(
+        "INSERT INTO config_audit (robot_id, t_ms, actor, old, new, outcome, detail) VALUES (?, ?, ?, ?, ?, ?, ?)",
+    )
+    .bind(a.robot_id)
+    .bind(a.t_ms)
+    .bind(a.actor)
+    .bind(a.old)
+    .bind(a.new)
+    .bind(a.outcome)
+    .bind(a.detail)
+    .execute(conn)
+    .await?;
+    Ok(())
+}

@@ -1,0 +1,380 @@
+//! Remote configuration as one state machine per robot: validate the whole change, push it, then
+//! store the desired configuration with its new version, what the robot confirmed and the audit row
+//! in one transaction; every step for one robot under that robot's lock, so concurrent changes
+//! apply one at a time and the audit's `old` is always the configuration the change replaced.
+//!
+//! The reconciler shares the same steps: it gives robots that join the fleet defaults, and pushes
+//! what is pending to robots that are online, concurrently, each failure audited.
+
+use super::{Fleet, LinkError};
+use crate::db::DbError;
+use crate::db::config::{AuditOutcome, AuditRecord, ConfigRow, DesiredRecord};
+use crate::db::queries::Robot;
+use futures::StreamExt;
+use proto::grid::Grid;
+use proto::params::{ControlParams, ControllerKind, ParamError, ParamsInput};
+use proto::units::{Khz, MetresPerSecond};
+use proto::wire::{ConfigProposal, ConfigReply, ConfigWire, Info};
+use std::collections::HashMap;
+use std::sync::Mutex;
+use std::time::Duration;
+
+/// One refused field.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FieldProblem {
+    pub field: String,
+    pub message: String,
+}
+
+/// Why a change did not apply.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("no robot {0:?}")]
+    UnknownRobot(String),
+    #[error("the robot has not reported its grid yet")]
+    NoGrid,
+    #[error("invalid configuration")]
+    Invalid(Vec<FieldProblem>),
+    #[error("the configuration is at version {current}, not {expected}: read it again")]
+    Stale { expected: i64, current: i64 },
+    #[error("the robot refused {field}: {reason}")]
+    Rejected { field: String, reason: String },
+    #[error("{0}; the change is kept and retried")]
+    NoAnswer(LinkError),
+    #[error("the robot's reported configuration is unusable: {0}")]
+    Reported(String),
+    #[error(transparent)]
+    Db(#[from] DbError),
+}
+
+/// A change that was accepted.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ChangeOutcome {
+    /// The robot confirmed; the configuration now in force.
+    Applied { config: ConfigWire, version: i64 },
+    /// The robot is offline; kept and pushed when it returns.
+    Pending { version: i64 },
+}
+
+/// A robot's configuration as the API shows it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConfigView {
+    pub robot: String,
+    /// What the robot last reported (its info).
+    pub reported: Option<ConfigWire>,
+    /// What an operator asked for last (a proposal).
+    pub desired: Option<serde_json::Value>,
+    pub pending: bool,
+    pub desired_by: Option<String>,
+    pub desired_at_ms: Option<i64>,
+    /// The ETag: +1 per accepted change.
+    pub version: i64,
+}
+
+/// Longest wait between two pushes of a pending change to a robot that does not answer.
+const MAX_BACKOFF: Duration = Duration::from_secs(60);
+/// Robots pushed to at once by the reconciler.
+const PUSH_CONCURRENCY: usize = 32;
+
+/// When the reconciler may next try each robot (robot id -> (failures, not before ms)).
+#[derive(Debug, Default)]
+pub struct Backoff {
+    next: Mutex<HashMap<i64, (u32, i64)>>,
+}
+
+impl Backoff {
+    fn ready(&self, robot_id: i64, now: i64) -> bool {
+        self.map().get(&robot_id).is_none_or(|(_, t)| *t <= now)
+    }
+
+    fn failed(&self, robot_id: i64, now: i64) -> u32 {
+        let mut map = self.map();
+        let e = map.entry(robot_id).or_insert((0, now));
+        e.0 += 1;
+        let wait = Duration::from_secs(1 << e.0.min(6)).min(MAX_BACKOFF);
+        e.1 = now + wait.as_millis() as i64;
+        e.0
+    }
+
+    fn settled(&self, robot_id: i64) {
+        self.map().remove(&robot_id);
+    }
+
+    fn map(&self) -> std::sync::MutexGuard<'_, HashMap<i64, (u32, i64)>> {
+        self.next.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+}
+
+fn info_of(r: &Robot) -> Option<Info> {
+    r.info_json.as_deref().and_then(|j| serde_json::from_str(j).ok())
+}
+
+/// The configuration in force as the server knows it: what the robot confirmed to a push, unless
+/// it has restarted since (another boot), then what its info reports.
+fn in_force(info: &Info, row: Option<&ConfigRow>) -> ConfigWire {
+    row.filter(|c| c.confirmed_boot.as_deref() == Some(info.boot.as_str()))
+        .and_then(|c| c.confirmed.as_deref())
+        .and_then(|j| serde_json::from_str(j).ok())
+        .unwrap_or_else(|| info.config.clone())
+}
+
+fn json<T: serde::Serialize>(v: &T) -> String {
+    serde_json::to_string(v).unwrap_or_default()
+}
+
+fn problems(errors: Vec<ParamError>) -> Vec<FieldProblem> {
+    errors.into_iter().map(|e| FieldProblem { field: e.field().to_owned(), message: e.to_string() }).collect()
+}
+
+/// Validates a change whole against the robot's grid and the configuration in force: every bad
+/// field at once. Choosing `oracle` remotely is refused: it reads the simulator's model.
+pub fn validate(input: &ParamsInput, base: &ConfigWire, grid: &Grid) -> Result<(), ConfigError> {
+    let params = base.to_params(grid).map_err(|e| ConfigError::Reported(e.to_string()))?;
+    let mut found = match params.with_all(input, grid) {
+        Ok(_) => Vec::new(),
+        Err(errors) => problems(errors),
+    };
+    if input.controller.as_deref() == Some(ControllerKind::Oracle.as_str()) {
+        found.push(FieldProblem {
+            field: "controller".into(),
+            message: "oracle reads the simulator's model and cannot be chosen remotely".into(),
+        });
+    }
+    if found.is_empty() { Ok(()) } else { Err(ConfigError::Invalid(found)) }
+}
+
+/// Validates fleet defaults: only the fields that hold for any robot (the grid-bound ones, safe
+/// frequency and speed and the pin, are checked by each robot as it joins).
+pub fn validate_defaults(input: &ParamsInput) -> Result<(), ConfigError> {
+    let grid = Grid { freqs: vec![Khz(1)], speeds: vec![MetresPerSecond(1.0)] };
+    let grid_free = ParamsInput { safe_freq_khz: None, safe_speed_mps: None, pinned: None, ..input.clone() };
+    let base = ConfigWire::from_params(&ControlParams::defaults(&grid, ControllerKind::Frontier), &grid);
+    validate(&grid_free, &base, &grid)
+}
+
+impl Fleet {
+    async fn robot(&self, name: &str) -> Result<Robot, ConfigError> {
+        self.db.robot(name).await?.ok_or_else(|| ConfigError::UnknownRobot(name.to_owned()))
+    }
+
+    /// A robot's configuration: reported, desired, pending, version.
+    pub async fn config_of(&self, name: &str) -> Result<ConfigView, ConfigError> {
+        let r = self.robot(name).await?;
+        let row = self.db.config_row(r.id).await?;
+        Ok(ConfigView {
+            robot: r.name.clone(),
+            reported: info_of(&r).map(|i| i.config),
+            desired: row.as_ref().and_then(|d| serde_json::from_str(&d.proposal).ok()),
+            pending: row.as_ref().is_some_and(|d| d.pending),
+            desired_by: row.as_ref().map(|d| d.actor.clone()),
+            desired_at_ms: row.as_ref().map(|d| d.t_ms),
+            version: row.as_ref().map_or(0, |d| d.version),
+        })
+    }
+
+    /// Changes a robot's configuration for `actor`; `if_match` is the version the caller read.
+    pub async fn change_config(
+        &self,
+        name: &str,
+        actor: &str,
+        proposal: &ConfigProposal,
+        if_match: Option<i64>,
+    ) -> Result<ChangeOutcome, ConfigError> {
+        let id = self.robot(name).await?.id;
+        let lock = self.locks.of(id);
+        let _serialised = lock.lock().await;
+        // Read again under the lock: the previous change may have moved everything.
+        let r = self.robot(name).await?;
+        let info = info_of(&r).ok_or(ConfigError::NoGrid)?;
+        let row = self.db.config_row(r.id).await?;
+        let version = row.as_ref().map_or(0, |d| d.version);
+        if let Some(expected) = if_match
+            && expected != version
+        {
+            return Err(ConfigError::Stale { expected, current: version });
+        }
+        let current = in_force(&info, row.as_ref());
+        let old = json(&current);
+        let proposal = ConfigProposal { actor: Some(actor.to_owned()), ..proposal.clone() };
+        let new = json(&proposal);
+        let now = self.clock.now_ms();
+        let base = AuditRecord {
+            robot_id: Some(r.id),
+            t_ms: now,
+            actor,
+            old: Some(old.as_str()),
+            new: &new,
+            outcome: AuditOutcome::Invalid,
+            detail: "",
+        };
+        let audit = |outcome, new, detail| AuditRecord { outcome, new, detail, ..base.clone() };
+        if let Err(e) = validate(&proposal.to_input(), &current, &info.grid()) {
+            let detail = match &e {
+                ConfigError::Invalid(f) => f.iter().map(|f| f.message.clone()).collect::<Vec<_>>().join("; "),
+                other => other.to_string(),
+            };
+            self.db.audit(&audit(AuditOutcome::Invalid, &new, &detail)).await?;
+            return Err(e);
+        }
+        let desired = |pending| DesiredRecord { proposal: &new, actor, t_ms: now, pending, version: version + 1 };
+        if !r.online {
+            let detail = "robot offline: pushed when it returns";
+            self.db
+                .record_change(Some(&desired(true)), None, None, &audit(AuditOutcome::Pending, &new, detail))
+                .await?;
+            return Ok(ChangeOutcome::Pending { version: version + 1 });
+        }
+        match self.link.push_config(&r.name, &proposal).await {
+            Ok(ConfigReply::Applied { config, .. }) => {
+                let applied = json(&config);
+                let confirmed = Some((applied.as_str(), info.boot.as_str()));
+                let record = audit(AuditOutcome::Applied, &applied, "confirmed by the robot");
+                self.db.record_change(Some(&desired(false)), confirmed, None, &record).await?;
+                self.backoff.settled(r.id);
+                Ok(ChangeOutcome::Applied { config, version: version + 1 })
+            }
+            Ok(ConfigReply::Rejected { field, reason, .. }) => {
+                let detail = format!("{field}: {reason}");
+                self.db.audit(&audit(AuditOutcome::Rejected, &new, &detail)).await?;
+                Err(ConfigError::Rejected { field, reason })
+            }
+            Err(e) => {
+                // Kept as desired and pending: the reconciler retries.
+                let detail = format!("{e}; retried");
+                self.db
+                    .record_change(Some(&desired(true)), None, None, &audit(AuditOutcome::Pending, &new, &detail))
+                    .await?;
+                Err(ConfigError::NoAnswer(e))
+            }
+        }
+    }
+
+    /// Sets the defaults robots get when they join.
+    pub async fn set_defaults(&self, actor: &str, proposal: &ConfigProposal) -> Result<(), ConfigError> {
+        let proposal = ConfigProposal { actor: Some(actor.to_owned()), ..proposal.clone() };
+        let new = json(&proposal);
+        let now = self.clock.now_ms();
+        let record =
+            |outcome, detail| AuditRecord { robot_id: None, t_ms: now, actor, old: None, new: &new, outcome, detail };
+        if let Err(e) = validate_defaults(&proposal.to_input()) {
+            self.db.audit(&record(AuditOutcome::Invalid, "fleet defaults")).await?;
+            return Err(e);
+        }
+        self.db.set_fleet_config(&new, actor, now).await?;
+        self.db.audit(&record(AuditOutcome::FleetDefault, "defaults for robots that join")).await?;
+        Ok(())
+    }
+
+    /// Pushes one robot's pending change, under its lock; records the outcome (failures included).
+    async fn push_pending(&self, name: String) -> Result<(), DbError> {
+        let Some(r) = self.db.robot(&name).await? else { return Ok(()) };
+        let lock = self.locks.of(r.id);
+        let _serialised = lock.lock().await;
+        let Some(row) = self.db.config_row(r.id).await? else { return Ok(()) };
+        let now = self.clock.now_ms();
+        if !row.pending || !self.backoff.ready(r.id, now) {
+            return Ok(());
+        }
+        let Some(info) = info_of(&r) else { return Ok(()) };
+        let old = json(&in_force(&info, Some(&row)));
+        let base = AuditRecord {
+            robot_id: Some(r.id),
+            t_ms: now,
+            actor: &row.actor,
+            old: Some(old.as_str()),
+            new: &row.proposal,
+            outcome: AuditOutcome::Invalid,
+            detail: "",
+        };
+        let record = |outcome, new, detail| AuditRecord { outcome, new, detail, ..base.clone() };
+        let proposal = match serde_json::from_str::<ConfigProposal>(&row.proposal) {
+            Ok(p) => ConfigProposal { actor: Some(row.actor.clone()), ..p },
+            Err(e) => {
+                let detail = format!("the stored change is unreadable ({e}); dropped");
+                return self
+                    .db
+                    .record_change(None, None, Some(false), &record(AuditOutcome::Invalid, &row.proposal, &detail))
+                    .await;
+            }
+        };
+        match self.link.push_config(&r.name, &proposal).await {
+            Ok(ConfigReply::Applied { config, .. }) => {
+                self.backoff.settled(r.id);
+                let applied = json(&config);
+                let confirmed = Some((applied.as_str(), info.boot.as_str()));
+                let rec = record(AuditOutcome::Applied, &applied, "pushed when the robot returned");
+                self.db.record_change(None, confirmed, Some(false), &rec).await
+            }
+            Ok(ConfigReply::Rejected { field, reason, .. }) => {
+                self.backoff.settled(r.id);
+                let detail = format!("{field}: {reason}");
+                self.db
+                    .record_change(None, None, Some(false), &record(AuditOutcome::Rejected, &row.proposal, &detail))
+                    .await
+            }
+            Err(e) => {
+                let attempt = self.backoff.failed(r.id, self.clock.now_ms());
+                let detail = format!("attempt {attempt}: {e}; retried");
+                tracing::warn!(robot = %r.name, error = %e, attempt, "pending configuration not pushed yet");
+                self.db.audit(&record(AuditOutcome::PushFailed, &row.proposal, &detail)).await
+            }
+        }
+    }
+
+    /// Gives fleet defaults to online robots that never had a configuration asked for.
+    async fn defaults_for_new_robots(&self) -> Result<(), DbError> {
+        let Some(fleet) = self.db.fleet_config().await? else { return Ok(()) };
+        for r in self.db.robots_full().await?.into_iter().filter(|r| r.online) {
+            let lock = self.locks.of(r.id);
+            let _serialised = lock.lock().await;
+            if self.db.config_row(r.id).await?.is_some() {
+                continue;
+            }
+            let now = self.clock.now_ms();
+            let desired =
+                DesiredRecord { proposal: &fleet.proposal, actor: &fleet.actor, t_ms: now, pending: true, version: 1 };
+            let audit = AuditRecord {
+                robot_id: Some(r.id),
+                t_ms: now,
+                actor: &fleet.actor,
+                old: None,
+                new: &fleet.proposal,
+                outcome: AuditOutcome::Pending,
+                detail: "fleet defaults for a new robot",
+            };
+            self.db.record_change(Some(&desired), None, None, &audit).await?;
+        }
+        Ok(())
+    }
+
+    /// One round of the reconciler: defaults for new robots, then every pending push at once
+    /// (bounded concurrency, each with the link's timeout), failures audited and logged.
+    pub async fn reconcile_once(&self) {
+        if let Err(e) = self.defaults_for_new_robots().await {
+            tracing::error!(error = %e, "reconciler: fleet defaults not given");
+        }
+        let pending = match self.db.pending_robots().await {
+            Ok(p) => p,
+            Err(e) => {
+                tracing::error!(error = %e, "reconciler: cannot list pending robots");
+                return;
+            }
+        };
+        futures::stream::iter(pending)
+            .for_each_concurrent(PUSH_CONCURRENCY, |name| async move {
+                if let Err(e) = self.push_pending(name.clone()).await {
+                    tracing::error!(robot = %name, error = %e, "reconciler: outcome not recorded");
+                }
+            })
+            .await;
+    }
+
+    /// Runs the reconciler every second until dropped.
+    pub async fn reconcile(self) {
+        let mut tick = tokio::time::interval(Duration::from_secs(1));
+        loop {
+            tick.tick().await;
+            self.reconcile_once().await;
+        }
+    }
+}

@@ -1,0 +1,107 @@
+//! The server's service layer, transport-free: what HTTP, the pages and the reconciler call. Robots
+//! are reached through a [`FleetLink`] and time through a [`Clock`], both injected, so the layer
+//! (and HTTP above it) is tested without Zenoh.
+
+pub mod config;
+
+use crate::db::Db;
+use futures::future::BoxFuture;
+use proto::wire::{CommandReply, ConfigProposal, ConfigReply};
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// A robot that could not be reached or answered nonsense.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum LinkError {
+    #[error("transport: {0}")]
+    Transport(String),
+    #[error("the robot did not answer within {0:?}")]
+    Timeout(Duration),
+    #[error("the robot answered something unreadable: {0}")]
+    Garbled(String),
+}
+
+/// How the service reaches robots (Zenoh queries in production, see `crate::bus`).
+pub trait FleetLink: Send + Sync + std::fmt::Debug {
+    /// Sends a configuration proposal; the robot's answer.
+    fn push_config(&self, robot: &str, proposal: &ConfigProposal)
+    -> BoxFuture<'static, Result<ConfigReply, LinkError>>;
+    /// Asks the robot to survey its grid.
+    fn survey(&self, robot: &str, actor: &str) -> BoxFuture<'static, Result<CommandReply, LinkError>>;
+}
+
+/// Wall-clock time, injected so tests can hold it.
+pub trait Clock: Send + Sync + std::fmt::Debug {
+    /// Unix time in milliseconds.
+    fn now_ms(&self) -> i64;
+}
+
+/// The system clock.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SystemClock;
+
+impl Clock for SystemClock {
+    fn now_ms(&self) -> i64 {
+        proto::clock::now_ms()
+    }
+}
+
+/// One async lock per robot: configuration changes to one robot happen one at a time.
+#[derive(Debug, Default)]
+struct RobotLocks {
+    locks: Mutex<HashMap<i64, Arc<tokio::sync::Mutex<()>>>>,
+}
+
+impl RobotLocks {
+    /// The lock of robot `id` (robots are rows of the database, so the map is bounded by them).
+    fn of(&self, id: i64) -> Arc<tokio::sync::Mutex<()>> {
+        let mut map = self.locks.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        map.entry(id).or_default().clone()
+    }
+}
+
+/// The fleet as the service layer sees it: the store, the link to the robots, the clock.
+#[derive(Debug, Clone)]
+pub struct Fleet {
+    pub db: Db,
+    pub link: Arc<dyn FleetLink>,
+    pub clock: Arc<dyn Clock>,
+    locks: Arc<RobotLocks>,
+    backoff: Arc<config::Backoff>,
+}
+
+impl Fleet {
+    /// The service over `db`, reaching robots through `link`.
+    pub fn new(db: Db, link: Arc<dyn FleetLink>, clock: Arc<dyn Clock>) -> Self {
+        Self { db, link, clock, locks: Arc::new(RobotLocks::default()), backoff: Arc::default() }
+    }
+
+    /// Asks an online robot to survey its grid.
+    pub async fn survey(&self, name: &str, actor: &str) -> Result<String, SurveyError> {
+        let r = self.db.robot(name).await?.ok_or_else(|| SurveyError::UnknownRobot(name.to_owned()))?;
+        if !r.online {
+            return Err(SurveyError::Offline);
+        }
+        match self.link.survey(&r.name, actor).await {
+            Ok(CommandReply::Accepted { detail, .. }) => Ok(detail),
+            Ok(CommandReply::Rejected { reason, .. }) => Err(SurveyError::Rejected(reason)),
+            Err(e) => Err(SurveyError::NoAnswer(e)),
+        }
+    }
+}
+
+/// Why a survey did not start.
+#[derive(Debug, thiserror::Error)]
+pub enum SurveyError {
+    #[error("no robot {0:?}")]
+    UnknownRobot(String),
+    #[error("the robot is offline")]
+    Offline,
+    #[error("the robot refused: {0}")]
+    Rejected(String),
+    #[error(transparent)]
+    NoAnswer(LinkError),
+    #[error(transparent)]
+    Db(#[from] crate::db::DbError),
+}
