@@ -50,7 +50,7 @@ fn sample(robot: usize, boot: usize, seq: u64, dt_ms: i64, energy_j: f64, distan
         base_w: 0.5,
         speed_mps: 0.3,
         throughput_mean: 1.0,
-        throughput_min: if seq % 3 == 0 { 0.9 } else { 1.0 },
+        throughput_min: if seq.is_multiple_of(3) { 0.9 } else { 1.0 },
         entropy_bits: 5.0 + (seq % 5) as f64 * 0.6,
         event_rate: 50_000.0,
         controller: "frontier".into(),
