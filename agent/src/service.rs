@@ -42,22 +42,49 @@ impl RobotSpec {
 
 pub use proto::clock::now_ms;
 
-/// Accumulates ticks into one telemetry period.
+/// A mean over the ticks that measured a reading; `None` when none did.
+#[derive(Debug, Clone, Copy, Default)]
+struct Mean {
+    sum: f64,
+    n: u32,
+}
+
+impl Mean {
+    fn add(&mut self, v: Option<f64>) {
+        if let Some(v) = v {
+            self.sum += v;
+            self.n += 1;
+        }
+    }
+
+    fn get(self) -> Option<f64> {
+        (self.n > 0).then(|| self.sum / f64::from(self.n))
+    }
+}
+
+/// Accumulates ticks into one telemetry period. A reading no tick measured is `None` on the wire,
+/// never 0: a sensor dropout must not read as zero power, zero entropy or lost events.
 #[derive(Debug, Clone, Default)]
 pub struct TelemetryWindow {
     elapsed: Duration,
-    cpu: f64,
-    motor: f64,
-    base: f64,
-    speed: f64,
-    thr: f64,
-    thr_min: f64,
-    entropy: f64,
-    rate: f64,
+    cpu: Mean,
+    motor: Mean,
+    base: Mean,
+    speed: Mean,
+    thr: Mean,
+    thr_min: Option<f64>,
+    entropy: Mean,
+    rate: Mean,
     n: u32,
     energy: f64,
+    /// Whether some tick lacked CPU or motor power (the period's energy is then unknown).
+    energy_unknown: bool,
     start_odometer: Option<Metres>,
     end_odometer: Metres,
+}
+
+fn valid(v: Option<f64>) -> Option<f64> {
+    v.filter(|v| v.is_finite() && *v >= 0.0)
 }
 
 impl TelemetryWindow {
@@ -66,22 +93,24 @@ impl TelemetryWindow {
         let o = &r.observation;
         let secs = o.dt.as_secs_f64();
         self.elapsed += o.dt;
-        let w = |x: Option<crate::units::Watts>| x.map(|w| w.0).filter(|v| v.is_finite() && *v >= 0.0).unwrap_or(0.0);
+        let w = |x: Option<crate::units::Watts>| valid(x.map(|w| w.0));
         let (cpu, motor, base) = (w(o.cpu_power), w(o.motor_power), w(o.base_power));
-        if self.n == 0 {
-            self.thr_min = 1.0;
-        }
         self.n += 1;
-        self.cpu += cpu;
-        self.motor += motor;
-        self.base += base;
-        self.speed += o.speed.map(|v| v.0).filter(|v| v.is_finite() && *v >= 0.0).unwrap_or(0.0);
-        let thr = o.throughput.filter(|t| (0.0..=1.0).contains(t)).unwrap_or(0.0);
-        self.thr += thr;
-        self.thr_min = self.thr_min.min(thr);
-        self.entropy += o.entropy.map(|b| b.0).filter(|v| v.is_finite() && *v >= 0.0).unwrap_or(0.0);
-        self.rate += o.event_rate.map(|r| r.0).filter(|v| v.is_finite() && *v >= 0.0).unwrap_or(0.0);
-        self.energy += (cpu + motor + base) * secs;
+        self.cpu.add(cpu);
+        self.motor.add(motor);
+        self.base.add(base);
+        self.speed.add(valid(o.speed.map(|v| v.0)));
+        let thr = o.throughput.filter(|t| (0.0..=1.0).contains(t));
+        self.thr.add(thr);
+        if let Some(t) = thr {
+            self.thr_min = Some(self.thr_min.map_or(t, |m| m.min(t)));
+        }
+        self.entropy.add(valid(o.entropy.map(|b| b.0)));
+        self.rate.add(valid(o.event_rate.map(|r| r.0)));
+        match (cpu, motor) {
+            (Some(c), Some(m)) => self.energy += (c + m + base.unwrap_or(0.0)) * secs,
+            _ => self.energy_unknown = true,
+        }
         self.start_odometer.get_or_insert(o.odometer);
         self.end_odometer = o.odometer;
     }
@@ -96,18 +125,17 @@ impl TelemetryWindow {
         if self.n == 0 {
             return None;
         }
-        let n = f64::from(self.n);
         let start = self.start_odometer.unwrap_or(self.end_odometer);
         let closed = Closed {
-            cpu: self.cpu / n,
-            motor: self.motor / n,
-            base: self.base / n,
-            speed: self.speed / n,
-            thr: self.thr / n,
+            cpu: self.cpu.get(),
+            motor: self.motor.get(),
+            base: self.base.get(),
+            speed: self.speed.get(),
+            thr: self.thr.get(),
             thr_min: self.thr_min,
-            entropy: self.entropy / n,
-            rate: self.rate / n,
-            energy: self.energy,
+            entropy: self.entropy.get(),
+            rate: self.rate.get(),
+            energy: (!self.energy_unknown).then_some(self.energy),
             distance: (self.end_odometer.0 - start.0).max(0.0),
         };
         *self = TelemetryWindow { start_odometer: Some(self.end_odometer), ..TelemetryWindow::default() };
@@ -116,15 +144,15 @@ impl TelemetryWindow {
 }
 
 struct Closed {
-    cpu: f64,
-    motor: f64,
-    base: f64,
-    speed: f64,
-    thr: f64,
-    thr_min: f64,
-    entropy: f64,
-    rate: f64,
-    energy: f64,
+    cpu: Option<f64>,
+    motor: Option<f64>,
+    base: Option<f64>,
+    speed: Option<f64>,
+    thr: Option<f64>,
+    thr_min: Option<f64>,
+    entropy: Option<f64>,
+    rate: Option<f64>,
+    energy: Option<f64>,
     distance: f64,
 }
 
@@ -364,7 +392,7 @@ impl<P: Plant> Online<P> {
 
     async fn publish_telemetry(&mut self) {
         let Some(c) = self.window.close() else { return };
-        self.energy_total += c.energy;
+        self.energy_total += c.energy.unwrap_or(0.0);
         self.distance_total += c.distance;
         let g = self.agent.plant().grid();
         let cell = self.agent.applied();
@@ -381,8 +409,8 @@ impl<P: Plant> Online<P> {
             motor_w: c.motor,
             base_w: c.base,
             speed_mps: c.speed,
-            throughput_mean: c.thr.clamp(0.0, 1.0),
-            throughput_min: c.thr_min.clamp(0.0, 1.0),
+            throughput_mean: c.thr.map(|t| t.clamp(0.0, 1.0)),
+            throughput_min: c.thr_min.map(|t| t.clamp(0.0, 1.0)),
             entropy_bits: c.entropy,
             event_rate: c.rate,
             controller: self.params.controller.as_str().to_owned(),
@@ -481,14 +509,38 @@ mod tests {
         w.add(&report(3.0, 0.7, 0.5, 10.06));
         assert_eq!(w.elapsed(), Duration::from_millis(200));
         let c = w.close().expect("two ticks");
-        assert!((c.energy - (2.0 * 0.1 + 6.0 * 0.1)).abs() < 1e-9);
+        assert!((c.energy.expect("measured") - (2.0 * 0.1 + 6.0 * 0.1)).abs() < 1e-9);
         assert!((c.distance - 0.06).abs() < 1e-9);
-        assert!((c.cpu - 2.0).abs() < 1e-9);
-        assert_eq!(c.thr_min, 0.5);
+        assert!((c.cpu.expect("measured") - 2.0).abs() < 1e-9);
+        assert_eq!(c.thr_min, Some(0.5));
         // The next period starts where this one ended.
         w.add(&report(1.0, 0.5, 1.0, 10.11));
         let c = w.close().expect("one tick");
         assert!((c.distance - 0.05).abs() < 1e-9);
         assert!(w.close().is_none());
+    }
+
+    #[test]
+    fn a_reading_no_tick_measured_is_none_not_zero() {
+        let dropped = |mut r: TickReport| {
+            r.observation.throughput = None;
+            r.observation.entropy = None;
+            r.observation.cpu_power = Some(Watts(f64::NAN));
+            r
+        };
+        let mut w = TelemetryWindow::default();
+        w.add(&dropped(report(1.0, 0.5, 1.0, 10.0)));
+        w.add(&dropped(report(1.0, 0.5, 1.0, 10.05)));
+        let c = w.close().expect("two ticks");
+        assert_eq!((c.thr, c.thr_min, c.entropy, c.cpu), (None, None, None, None));
+        assert_eq!(c.energy, None, "no CPU power, no energy: a partial sum would understate it");
+        assert!((c.distance - 0.05).abs() < 1e-9, "distance is still measured");
+        assert_eq!(c.motor, Some(1.0));
+        // One measured tick among dropped ones: the mean of what was measured.
+        w.add(&dropped(report(1.0, 0.5, 1.0, 10.1)));
+        w.add(&report(1.0, 0.5, 0.8, 10.15));
+        let c = w.close().expect("two ticks");
+        assert_eq!((c.thr, c.thr_min), (Some(0.8), Some(0.8)));
+        assert_eq!(c.energy, None, "one tick without CPU power makes the period's energy unknown");
     }
 }

@@ -137,10 +137,16 @@ async fn the_linux_plant_runs_end_to_end_on_a_fake_tree() {
 
     // The rail's 1234 mW is the telemetry's CPU power; the robot drives and sees.
     let sample = until("telemetry with the rail's power", || {
-        telemetry.lock().expect("lock").iter().rev().find(|t| t.cpu_w == 1.234 && t.speed_mps > 0.0).cloned()
+        telemetry
+            .lock()
+            .expect("lock")
+            .iter()
+            .rev()
+            .find(|t| t.cpu_w == Some(1.234) && t.speed_mps > Some(0.0))
+            .cloned()
     })
     .await;
-    assert!(sample.throughput_mean > 0.0 && sample.entropy_bits > 5.0, "{sample:?}");
+    assert!(sample.throughput_mean > Some(0.0) && sample.entropy_bits > Some(5.0), "{sample:?}");
     assert!(seen.contains(&sample.freq_khz) || sample.freq_khz == 2_035_200, "{sample:?}");
 
     // A silent peripheral is a sensor fault: safe values, an event, and the agent keeps running.
@@ -156,6 +162,15 @@ async fn the_linux_plant_runs_end_to_end_on_a_fake_tree() {
     .await;
     let n = telemetry.lock().expect("lock").len();
     until("telemetry goes on", || (telemetry.lock().expect("lock").len() >= n + 3).then_some(())).await;
+    // What the silent peripherals no longer measure arrives as null over Zenoh, never as 0; the
+    // rail still measures the CPU.
+    let silent = telemetry.lock().expect("lock").last().cloned().expect("telemetry");
+    assert_eq!(
+        (silent.throughput_mean, silent.throughput_min, silent.entropy_bits, silent.motor_w, silent.energy_j),
+        (None, None, None, None, None),
+        "{silent:?}"
+    );
+    assert_eq!(silent.cpu_w, Some(1.234), "{silent:?}");
     assert_eq!(read(root, &format!("{pol}/scaling_setspeed")), "2035200", "back on the safe frequency");
 
     // SIGTERM: the original governor and limits are back.

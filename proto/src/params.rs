@@ -5,6 +5,7 @@
 
 use crate::grid::{Cell, Grid};
 use crate::units::{Bits, JoulesPerMetre, Khz, MetresPerSecond};
+use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
 use std::time::Duration;
@@ -99,7 +100,9 @@ impl ParamError {
 }
 
 /// A manual override: hold this configuration instead of searching.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
 pub struct PinnedInput {
     /// Frequency from the robot's table.
     pub freq_khz: u32,
@@ -107,21 +110,110 @@ pub struct PinnedInput {
     pub speed_mps: f64,
 }
 
-/// A proposed change, in raw numbers as they arrive from a command line or the network.
-/// `None` leaves a value as it is; `pinned: Some(None)` removes the pin.
-#[derive(Debug, Clone, Default, PartialEq)]
+/// A proposed change, in raw numbers as they arrive from a command line or the network: the one
+/// definition of the parameters' names and types, used by the wire's proposal, the REST API's
+/// request body and the agent's flags. Absent (`None`) leaves a value as it is; `pinned: null`
+/// (`Some(None)`) removes the pin. Unknown fields are refused.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
 pub struct ParamsInput {
+    /// Which policy runs: frontier, paper, ondemand, hs, as, as-star.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub controller: Option<String>,
+    /// Retune when the filtered entropy moves more than this (bits).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub entropy_threshold: Option<f64>,
+    /// A candidate replaces the best only if it improves J/m by more than this.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub energy_threshold: Option<f64>,
+    /// Wait after applying a configuration before measuring it (ms).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub settle_ms: Option<u64>,
+    /// Length of a measurement window (ms).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub measure_ms: Option<u64>,
+    /// How long throughput may stay low or a sensor silent before falling back (ms).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub grace_ms: Option<u64>,
+    /// Minimum acceptable throughput, in (0, 1].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub throughput_min: Option<f64>,
+    /// Frequency applied at start and on fallback (kHz, from the robot's table).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub safe_freq_khz: Option<u32>,
+    /// Speed applied at start and on fallback (m/s, one of the robot's levels).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub safe_speed_mps: Option<f64>,
+    /// `{"freq_khz", "speed_mps"}` to hold a configuration, `null` to unpin, absent to leave as is.
+    #[serde(default, with = "crate::wire::double_option", skip_serializing_if = "Option::is_none")]
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<PinnedInput>))]
     pub pinned: Option<Option<PinnedInput>>,
 }
+
+/// How a parameter's value is chosen in a form.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FieldKind {
+    /// One of the controllers that may be chosen remotely.
+    Controller,
+    /// A number in a range.
+    Number,
+    /// A whole number in a range.
+    Integer,
+    /// One of the robot's frequencies.
+    Frequency,
+    /// One of the robot's motor speeds.
+    Speed,
+}
+
+/// A parameter as a form shows it: the names of [`ParamsInput`] (and of the reported configuration),
+/// in order, with a label and the allowed values. `pinned` is set on its own (a pair of values).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FieldSpec {
+    pub name: &'static str,
+    pub label: &'static str,
+    pub kind: FieldKind,
+    /// The allowed values in words (grid-bound fields list the robot's values instead).
+    pub range: &'static str,
+}
+
+/// Every settable parameter but the pin, in form order.
+pub const FIELDS: [FieldSpec; 9] = [
+    FieldSpec {
+        name: "controller",
+        label: "Controller",
+        kind: FieldKind::Controller,
+        range: "frontier is ours; paper is the paper's",
+    },
+    FieldSpec {
+        name: "entropy_threshold",
+        label: "Entropy threshold",
+        kind: FieldKind::Number,
+        range: "0.01 to 8 bits",
+    },
+    FieldSpec { name: "energy_threshold", label: "Energy threshold", kind: FieldKind::Number, range: "0 to 100 J/m" },
+    FieldSpec { name: "settle_ms", label: "Settle delay", kind: FieldKind::Integer, range: "100 to 60000 ms" },
+    FieldSpec { name: "measure_ms", label: "Measurement window", kind: FieldKind::Integer, range: "100 to 60000 ms" },
+    FieldSpec { name: "grace_ms", label: "Grace period", kind: FieldKind::Integer, range: "100 to 600000 ms" },
+    FieldSpec {
+        name: "throughput_min",
+        label: "Minimum throughput",
+        kind: FieldKind::Number,
+        range: "above 0, at most 1",
+    },
+    FieldSpec {
+        name: "safe_freq_khz",
+        label: "Safe frequency",
+        kind: FieldKind::Frequency,
+        range: "from the robot's table",
+    },
+    FieldSpec {
+        name: "safe_speed_mps",
+        label: "Safe speed (m/s)",
+        kind: FieldKind::Speed,
+        range: "one of the robot's motor levels",
+    },
+];
 
 /// Validated thresholds and safe initial values.
 #[derive(Debug, Clone, PartialEq)]

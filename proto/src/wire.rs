@@ -9,8 +9,13 @@ use crate::params::{ControlParams, ParamError, ParamsInput, PinnedInput};
 pub use crate::vocab::{CommandKind, EventKind, Phase};
 use serde::{Deserialize, Serialize};
 
-/// The schema version of every message defined here.
-pub const SCHEMA_VERSION: u32 = 1;
+/// The schema version of every message defined here. Version 2 made a reading that was not
+/// measured `null` (telemetry), where version 1 had no way to say so.
+pub const SCHEMA_VERSION: u32 = 2;
+
+/// The oldest schema version still accepted. A version-1 sender's numbers are taken as measured
+/// (it could not say otherwise); every other message kind is the same in both versions.
+pub const OLDEST_SCHEMA_VERSION: u32 = 1;
 
 /// Key of one robot's message kind: `fleet/<robot>/<kind>`.
 pub fn key(robot: &str, kind: &str) -> String {
@@ -36,7 +41,7 @@ pub enum WireError {
     #[error("malformed payload: {0}")]
     Malformed(String),
     /// A schema version this build does not know.
-    #[error("unknown schema version {found} (this build speaks {SCHEMA_VERSION})")]
+    #[error("unknown schema version {found} (this build speaks {OLDEST_SCHEMA_VERSION} to {SCHEMA_VERSION})")]
     Schema { found: u32 },
     /// The robot id inside differs from the one in the key, or is not a valid id.
     #[error("robot id {inside:?} does not match the key's {in_key:?}")]
@@ -53,7 +58,7 @@ pub fn decode<T: for<'de> Deserialize<'de> + Versioned>(bytes: &[u8]) -> Result<
         schema: u32,
     }
     let header: Header = serde_json::from_slice(bytes).map_err(|e| WireError::Malformed(e.to_string()))?;
-    if header.schema != SCHEMA_VERSION {
+    if !(OLDEST_SCHEMA_VERSION..=SCHEMA_VERSION).contains(&header.schema) {
         return Err(WireError::Schema { found: header.schema });
     }
     serde_json::from_slice(bytes).map_err(|e| WireError::Malformed(e.to_string()))
@@ -109,21 +114,25 @@ pub struct Telemetry {
     /// Configuration in force at the end of the period.
     pub freq_khz: u32,
     pub speed_target_mps: f64,
-    pub cpu_w: f64,
-    pub motor_w: f64,
-    /// Board power besides CPU and motors, where measured (0 otherwise).
-    pub base_w: f64,
-    pub speed_mps: f64,
-    pub throughput_mean: f64,
-    pub throughput_min: f64,
-    pub entropy_bits: f64,
-    pub event_rate: f64,
+    /// Means over the period of the ticks that measured them; `null` when no tick did.
+    pub cpu_w: Option<f64>,
+    pub motor_w: Option<f64>,
+    /// Board power besides CPU and motors, where a rail measures it.
+    pub base_w: Option<f64>,
+    pub speed_mps: Option<f64>,
+    pub throughput_mean: Option<f64>,
+    pub throughput_min: Option<f64>,
+    pub entropy_bits: Option<f64>,
+    pub event_rate: Option<f64>,
     pub controller: String,
     pub phase: Phase,
-    /// Energy and distance of this period.
-    pub energy_j: f64,
+    /// Energy of this period: `null` unless CPU and motor power were measured on every tick (a
+    /// partial sum would understate it).
+    pub energy_j: Option<f64>,
+    /// Distance of this period (odometry).
     pub distance_m: f64,
-    /// Running totals since boot, so totals survive a lost sample.
+    /// Running totals since boot (energy: of the periods that measured it), so totals survive a
+    /// lost sample.
     pub energy_total_j: f64,
     pub distance_total_m: f64,
 }
@@ -142,18 +151,23 @@ impl Telemetry {
             ("motor_w", self.motor_w),
             ("base_w", self.base_w),
             ("speed_mps", self.speed_mps),
-            ("speed_target_mps", self.speed_target_mps),
+            ("speed_target_mps", Some(self.speed_target_mps)),
             ("entropy_bits", self.entropy_bits),
             ("event_rate", self.event_rate),
             ("energy_j", self.energy_j),
-            ("distance_m", self.distance_m),
-            ("energy_total_j", self.energy_total_j),
-            ("distance_total_m", self.distance_total_m),
+            ("distance_m", Some(self.distance_m)),
+            ("energy_total_j", Some(self.energy_total_j)),
+            ("distance_total_m", Some(self.distance_total_m)),
         ] {
-            non_negative(field, v)?;
+            if let Some(v) = v {
+                non_negative(field, v)?;
+            }
         }
-        fraction("throughput_mean", self.throughput_mean)?;
-        fraction("throughput_min", self.throughput_min)?;
+        for (field, v) in [("throughput_mean", self.throughput_mean), ("throughput_min", self.throughput_min)] {
+            if let Some(v) = v {
+                fraction(field, v)?;
+            }
+        }
         if self.period_ms == 0 {
             return Err(WireError::Invalid { field: "period_ms", problem: "must be above 0".into() });
         }
@@ -247,7 +261,7 @@ impl ConfigWire {
                 throughput_min: Some(self.throughput_min),
                 safe_freq_khz: Some(self.safe_freq_khz),
                 safe_speed_mps: Some(self.safe_speed_mps),
-                pinned: Some(self.pinned.map(|p| PinnedInput { freq_khz: p.freq_khz, speed_mps: p.speed_mps })),
+                pinned: Some(self.pinned),
             },
             grid,
         )
@@ -264,13 +278,8 @@ impl Info {
     }
 }
 
-/// A pinned configuration on the wire.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PinnedWire {
-    pub freq_khz: u32,
-    pub speed_mps: f64,
-}
+/// A pinned configuration on the wire: the parameters' own type.
+pub type PinnedWire = PinnedInput;
 
 impl ConfigWire {
     /// The wire form of validated parameters.
@@ -290,54 +299,46 @@ impl ConfigWire {
     }
 }
 
-/// A proposed change: every field optional; `pinned: null` removes a pin. Unknown fields are refused.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// A proposed change on the wire: `schema`, who asks, and any subset of the parameters
+/// ([`ParamsInput`], flat beside them); `pinned: null` removes a pin. Unknown fields are refused.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct ConfigProposal {
     pub schema: u32,
     /// Who asks (recorded in the agent's event).
-    #[serde(default)]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub actor: Option<String>,
-    #[serde(default)]
-    pub controller: Option<String>,
-    #[serde(default)]
-    pub entropy_threshold: Option<f64>,
-    #[serde(default)]
-    pub energy_threshold: Option<f64>,
-    #[serde(default)]
-    pub settle_ms: Option<u64>,
-    #[serde(default)]
-    pub measure_ms: Option<u64>,
-    #[serde(default)]
-    pub grace_ms: Option<u64>,
-    #[serde(default)]
-    pub throughput_min: Option<f64>,
-    #[serde(default)]
-    pub safe_freq_khz: Option<u32>,
-    #[serde(default)]
-    pub safe_speed_mps: Option<f64>,
-    /// Absent: unchanged; `null`: unpin; a value: pin.
-    #[serde(default, with = "double_option", skip_serializing_if = "Option::is_none")]
-    pub pinned: Option<Option<PinnedWire>>,
+    #[serde(flatten)]
+    pub change: ParamsInput,
+}
+
+impl<'de> Deserialize<'de> for ConfigProposal {
+    // serde cannot refuse unknown fields beside a flattened struct, so the envelope is taken off
+    // by hand and the rest must be exactly a `ParamsInput` (which refuses what it does not know).
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let mut map = serde_json::Map::<String, serde_json::Value>::deserialize(d)?;
+        let schema = map.remove("schema").ok_or_else(|| D::Error::missing_field("schema"))?;
+        let schema = u32::deserialize(schema).map_err(D::Error::custom)?;
+        let actor = match map.remove("actor") {
+            None | Some(serde_json::Value::Null) => None,
+            Some(a) => Some(String::deserialize(a).map_err(D::Error::custom)?),
+        };
+        let change = ParamsInput::deserialize(serde_json::Value::Object(map)).map_err(D::Error::custom)?;
+        Ok(ConfigProposal { schema, actor, change })
+    }
 }
 
 impl Versioned for ConfigProposal {}
 
 impl ConfigProposal {
+    /// A proposal of `change` by `actor`.
+    pub fn new(actor: &str, change: ParamsInput) -> Self {
+        ConfigProposal { schema: SCHEMA_VERSION, actor: Some(actor.to_owned()), change }
+    }
+
     /// The proposal as controller input.
     pub fn to_input(&self) -> ParamsInput {
-        ParamsInput {
-            controller: self.controller.clone(),
-            entropy_threshold: self.entropy_threshold,
-            energy_threshold: self.energy_threshold,
-            settle_ms: self.settle_ms,
-            measure_ms: self.measure_ms,
-            grace_ms: self.grace_ms,
-            throughput_min: self.throughput_min,
-            safe_freq_khz: self.safe_freq_khz,
-            safe_speed_mps: self.safe_speed_mps,
-            pinned: self.pinned.map(|p| p.map(|p| PinnedInput { freq_khz: p.freq_khz, speed_mps: p.speed_mps })),
-        }
+        self.change.clone()
     }
 }
 
@@ -447,17 +448,17 @@ mod tests {
             period_ms: 1000,
             freq_khz: 345_600,
             speed_target_mps: 0.5,
-            cpu_w: 1.0,
-            motor_w: 2.0,
-            base_w: 0.5,
-            speed_mps: 0.5,
-            throughput_mean: 1.0,
-            throughput_min: 1.0,
-            entropy_bits: 6.5,
-            event_rate: 1e5,
+            cpu_w: Some(1.0),
+            motor_w: Some(2.0),
+            base_w: Some(0.5),
+            speed_mps: Some(0.5),
+            throughput_mean: Some(1.0),
+            throughput_min: Some(1.0),
+            entropy_bits: Some(6.5),
+            event_rate: Some(1e5),
             controller: "frontier".into(),
             phase: Phase::Converged,
-            energy_j: 3.5,
+            energy_j: Some(3.5),
             distance_m: 0.5,
             energy_total_j: 3.5,
             distance_total_m: 0.5,
@@ -473,11 +474,11 @@ mod tests {
         // (edit, error text)
         type Edit = fn(&mut Telemetry);
         let cases: [(Edit, &str); 5] = [
-            (|t| t.cpu_w = -1.0, "cpu_w must be >= 0"),
-            (|t| t.throughput_mean = 1.5, "throughput_mean must be in [0, 1]"),
-            (|t| t.throughput_min = -0.1, "throughput_min must be in [0, 1]"),
+            (|t| t.cpu_w = Some(-1.0), "cpu_w must be >= 0"),
+            (|t| t.throughput_mean = Some(1.5), "throughput_mean must be in [0, 1]"),
+            (|t| t.throughput_min = Some(-0.1), "throughput_min must be in [0, 1]"),
             (|t| t.robot = "r2".into(), "does not match"),
-            (|t| t.motor_w = f64::INFINITY, "motor_w must be finite"),
+            (|t| t.motor_w = Some(f64::INFINITY), "motor_w must be finite"),
         ];
         for (edit, text) in cases {
             let mut bad = telemetry("r1");
@@ -493,10 +494,24 @@ mod tests {
         let mut v = serde_json::to_value(telemetry("r1")).expect("json");
         v["schema"] = 99.into();
         assert_eq!(decode::<Telemetry>(v.to_string().as_bytes()), Err(WireError::Schema { found: 99 }));
-        // NaN is not JSON: a NaN power arrives as null or as text, and is malformed.
+        // NaN is not JSON: a NaN power written as text is malformed (not measured is `null`).
         let text = encode(&telemetry("r1"));
         let nan = String::from_utf8(text).expect("utf-8").replace("\"cpu_w\":1.0", "\"cpu_w\":NaN");
         assert!(matches!(decode::<Telemetry>(nan.as_bytes()), Err(WireError::Malformed(_))));
+    }
+
+    #[test]
+    fn not_measured_is_null_and_schema_1_is_read_as_measured() {
+        let mut t = telemetry("r1");
+        (t.entropy_bits, t.throughput_min, t.energy_j) = (None, None, None);
+        let v = serde_json::to_value(&t).expect("json");
+        assert!(v["entropy_bits"].is_null() && v["throughput_min"].is_null() && v["energy_j"].is_null(), "{v}");
+        assert_eq!(decode::<Telemetry>(&encode(&t)), Ok(t.clone()));
+        assert_eq!(t.validate("r1"), Ok(()));
+        let mut old = serde_json::to_value(telemetry("r1")).expect("json");
+        old["schema"] = 1.into();
+        let read = decode::<Telemetry>(old.to_string().as_bytes()).expect("a version-1 sender is accepted");
+        assert_eq!(read.cpu_w, telemetry("r1").cpu_w);
     }
 
     #[test]
@@ -512,12 +527,12 @@ mod tests {
     #[test]
     fn proposals_distinguish_absent_null_and_pinned() {
         let p: ConfigProposal = serde_json::from_str(r#"{"schema":1}"#).expect("json");
-        assert_eq!(p.pinned, None);
+        assert_eq!(p.change.pinned, None);
         let p: ConfigProposal = serde_json::from_str(r#"{"schema":1,"pinned":null}"#).expect("json");
-        assert_eq!(p.pinned, Some(None));
+        assert_eq!(p.change.pinned, Some(None));
         let p: ConfigProposal =
             serde_json::from_str(r#"{"schema":1,"pinned":{"freq_khz":345600,"speed_mps":0.1}}"#).expect("json");
-        assert_eq!(p.pinned, Some(Some(PinnedWire { freq_khz: 345_600, speed_mps: 0.1 })));
+        assert_eq!(p.change.pinned, Some(Some(PinnedWire { freq_khz: 345_600, speed_mps: 0.1 })));
         assert!(serde_json::from_str::<ConfigProposal>(r#"{"schema":1,"speed":3}"#).is_err());
     }
 }

@@ -133,15 +133,17 @@ pub struct ReportGroup {
 }
 
 /// A report row with its baseline J/m (if one was measured for the group).
+/// J/m, the baseline and the savings are over the distance whose energy was measured; the mean
+/// throughput over the samples that measured it (an unmeasured reading is unknown, never 0).
 pub fn report_group(row: &ReportRow, baseline_j_per_m: Option<f64>) -> ReportGroup {
-    let jpm = (row.distance_m > 0.0).then(|| row.energy_j / row.distance_m);
-    let baseline = baseline_j_per_m.map(|b| b * row.distance_m);
+    let jpm = (row.energy_distance_m > 0.0).then(|| row.energy_j / row.energy_distance_m);
+    let baseline = baseline_j_per_m.map(|b| b * row.energy_distance_m);
     ReportGroup {
         key: row.key.clone(),
         energy_j: row.energy_j,
         distance_m: row.distance_m,
         j_per_m: jpm,
-        mean_throughput: (row.samples > 0).then(|| row.throughput_sum / row.samples as f64),
+        mean_throughput: (row.throughput_samples > 0).then(|| row.throughput_sum / row.throughput_samples as f64),
         time_below_throughput_s: row.below_ms as f64 / 1000.0,
         baseline_hs_energy_j: baseline,
         savings_pct: baseline.filter(|b| *b > 0.0).map(|b| 100.0 * (1.0 - row.energy_j / b)),
@@ -193,12 +195,16 @@ mod tests {
         let row = ReportRow {
             key: "r".into(),
             energy_j: 600.0,
-            distance_m: 50.0,
-            samples: 4,
+            distance_m: 60.0,
+            energy_distance_m: 50.0,
+            samples: 5,
             throughput_sum: 3.8,
+            throughput_samples: 4,
             below_ms: 1000,
-            duration_ms: 4000,
+            throughput_ms: 4000,
+            duration_ms: 5000,
         };
+        // One sample measured neither energy nor throughput: J/m and the mean leave it out.
         let g = report_group(&row, Some(20.0));
         assert_eq!(g.j_per_m, Some(12.0));
         assert_eq!(g.baseline_hs_energy_j, Some(1000.0));

@@ -3,7 +3,7 @@
 
 use crate::bus::Bus;
 use crate::db::Db;
-use crate::db::rollup::{Inserted, Rollup, RollupKey, hours_of};
+use crate::db::rollup::{Inserted, ROLLUP_COLUMNS, Rollup, RollupKey, RollupValue, hours_of};
 use crate::ingest::{Ingest, IngestOptions};
 use proto::clock::now_ms;
 use proto::wire::{self, SCHEMA_VERSION, Telemetry};
@@ -77,17 +77,17 @@ fn sample(robot: &str, seq: u64, period_ms: u32) -> Telemetry {
         period_ms,
         freq_khz: 1_267_200,
         speed_target_mps: 0.5,
-        cpu_w: 1.7,
-        motor_w: 2.5,
-        base_w: 0.5,
-        speed_mps: 0.49,
-        throughput_mean: 1.0,
-        throughput_min: 1.0,
-        entropy_bits: 6.54,
-        event_rate: 84_000.0,
+        cpu_w: Some(1.7),
+        motor_w: Some(2.5),
+        base_w: Some(0.5),
+        speed_mps: Some(0.49),
+        throughput_mean: Some(1.0),
+        throughput_min: Some(1.0),
+        entropy_bits: Some(6.54),
+        event_rate: Some(84_000.0),
         controller: "frontier".into(),
         phase: proto::wire::Phase::Converged,
-        energy_j: 0.47,
+        energy_j: Some(0.47),
         distance_m: 0.049,
         energy_total_j: seq as f64 * 0.47,
         distance_total_m: seq as f64 * 0.049,
@@ -387,11 +387,11 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
                             seq: s,
                             t_ms: start_ms + s * 1000,
                             period_ms: 1000,
-                            energy_j: e,
+                            energy_j: Some(e),
                             distance_m: 0.49,
-                            throughput_mean: 1.0,
-                            throughput_min: 1.0,
-                            entropy_bits: 5.5 + (s % 400) as f64 * 0.005,
+                            throughput_mean: Some(1.0),
+                            throughput_min: Some(1.0),
+                            entropy_bits: Some(5.5 + (s % 400) as f64 * 0.005),
                         };
                         st.execute(rusqlite::params![
                             row.robot_id,
@@ -417,23 +417,18 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
         }
         let hours = hours_of(&minutes);
         let tx = conn.transaction().map_err(err)?;
-        for (table, rows) in [("rollup_minute", &minutes), ("rollup_hour", &hours)] {
-            let mut st =
-                tx.prepare(&format!("INSERT INTO {table} VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)")).map_err(err)?;
+        for (table, key, rows) in [("rollup_minute", "minute", &minutes), ("rollup_hour", "hour", &hours)] {
+            let marks = vec!["?"; ROLLUP_COLUMNS.len() + 3].join(", ");
+            let sql =
+                format!("INSERT INTO {table} ({key}, robot_id, app, {}) VALUES ({marks})", ROLLUP_COLUMNS.join(", "));
+            let mut st = tx.prepare(&sql).map_err(err)?;
             for ((k, robot, app), r) in rows {
-                st.execute(rusqlite::params![
-                    k,
-                    robot,
-                    app,
-                    r.samples,
-                    r.energy_j,
-                    r.distance_m,
-                    r.throughput_sum,
-                    r.below_ms,
-                    r.duration_ms,
-                    r.entropy_sum
-                ])
-                .map_err(err)?;
+                let mut values: Vec<rusqlite::types::Value> = vec![(*k).into(), (*robot).into(), app.clone().into()];
+                values.extend(r.binds().map(|v| match v {
+                    RollupValue::Int(i) => rusqlite::types::Value::from(i),
+                    RollupValue::Real(x) => rusqlite::types::Value::from(x),
+                }));
+                st.execute(rusqlite::params_from_iter(values)).map_err(err)?;
             }
         }
         tx.commit().map_err(err)?;

@@ -17,7 +17,7 @@ const ROBOTS: [&str; 3] = ["truth-0", "truth-1", "truth-2"];
 #[derive(Debug, Clone)]
 enum Op {
     /// A sample: robot, boot, sequence number, time offset (ms), energy (J), distance (m).
-    Sample { robot: usize, boot: usize, seq: u64, dt_ms: i64, energy_j: f64, distance_m: f64 },
+    Sample { robot: usize, boot: usize, seq: u64, dt_ms: i64, energy_j: Option<f64>, distance_m: f64 },
     /// Write what is queued as one batch.
     Commit,
     /// Write what is queued, then drop the writer and the pool and open them again.
@@ -27,7 +27,7 @@ enum Op {
 fn op() -> impl Strategy<Value = Op> {
     let seq = prop_oneof![8 => 0u64..40, 1 => 1_000_000u64..1_000_040];
     prop_oneof![
-        12 => (0..ROBOTS.len(), 0usize..2, seq, 0i64..(3 * 3_600_000), 0.0f64..10.0, 0.0f64..2.0).prop_map(
+        12 => (0..ROBOTS.len(), 0usize..2, seq, 0i64..(3 * 3_600_000), proptest::option::weighted(0.8, 0.0f64..10.0), 0.0f64..2.0).prop_map(
             |(robot, boot, seq, dt_ms, energy_j, distance_m)| Op::Sample { robot, boot, seq, dt_ms, energy_j, distance_m }
         ),
         2 => Just(Op::Commit),
@@ -35,7 +35,7 @@ fn op() -> impl Strategy<Value = Op> {
     ]
 }
 
-fn sample(robot: usize, boot: usize, seq: u64, dt_ms: i64, energy_j: f64, distance_m: f64) -> Telemetry {
+fn sample(robot: usize, boot: usize, seq: u64, dt_ms: i64, energy_j: Option<f64>, distance_m: f64) -> Telemetry {
     Telemetry {
         schema: SCHEMA_VERSION,
         robot: ROBOTS[robot].into(),
@@ -45,14 +45,15 @@ fn sample(robot: usize, boot: usize, seq: u64, dt_ms: i64, energy_j: f64, distan
         period_ms: 1000,
         freq_khz: 960_000,
         speed_target_mps: 0.3,
-        cpu_w: 1.2,
-        motor_w: 1.9,
-        base_w: 0.5,
-        speed_mps: 0.3,
-        throughput_mean: 1.0,
-        throughput_min: if seq.is_multiple_of(3) { 0.9 } else { 1.0 },
-        entropy_bits: 5.0 + (seq % 5) as f64 * 0.6,
-        event_rate: 50_000.0,
+        cpu_w: Some(1.2),
+        motor_w: Some(1.9),
+        base_w: Some(0.5),
+        speed_mps: Some(0.3),
+        throughput_mean: Some(1.0),
+        // A sensor that did not measure is NULL, never 0: some samples lack these readings.
+        throughput_min: (!seq.is_multiple_of(7)).then_some(if seq.is_multiple_of(3) { 0.9 } else { 1.0 }),
+        entropy_bits: (!seq.is_multiple_of(11)).then_some(5.0 + (seq % 5) as f64 * 0.6),
+        event_rate: Some(50_000.0),
         controller: "frontier".into(),
         phase: proto::wire::Phase::Converged,
         energy_j,
@@ -134,7 +135,7 @@ proptest! {
 #[test]
 fn reproduced_cases() {
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
-    let s = |seq, dt| Op::Sample { robot: 0, boot: 0, seq, dt_ms: dt, energy_j: 1.5, distance_m: 0.1 };
+    let s = |seq, dt| Op::Sample { robot: 0, boot: 0, seq, dt_ms: dt, energy_j: Some(1.5), distance_m: 0.1 };
     // Out of order in separate batches.
     let mut ops = Vec::new();
     for (i, seq) in [10, 5, 3, 11, 2].into_iter().enumerate() {
@@ -149,4 +150,44 @@ fn reproduced_cases() {
     // A far jump, then the numbers below it.
     let ops = vec![s(0, 0), s(1_000_001, 1000), Op::Commit, s(1, 2000), s(2, 3000), Op::Commit, s(1_000_001, 4000)];
     rt.block_on(check(ops)).expect("far jump");
+}
+
+/// A sensor dropout arrives as `null`, is stored as NULL, and neither a report nor the environment
+/// bin treats it as 0: no energy, no lost events, no "low" environment.
+#[test]
+fn a_dropout_is_unknown_not_zero() {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
+    rt.block_on(async {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let db = Db::open(&format!("sqlite://{}?mode=rwc", dir.path().join("drop.db").display())).await.expect("db");
+        let mut writer = BatchWriter::new(db.clone()).await.expect("writer");
+        let measured = sample(0, 0, 1, 0, Some(2.0), 0.5);
+        let mut dropped = sample(0, 0, 2, 1000, None, 0.5);
+        (dropped.entropy_bits, dropped.throughput_mean, dropped.throughput_min) = (None, None, None);
+        let mut text = serde_json::to_value(&dropped).expect("json");
+        assert!(text["entropy_bits"].is_null() && text["energy_j"].is_null(), "null on the wire: {text}");
+        text["robot"] = ROBOTS[0].into();
+        let decoded: Telemetry = proto::wire::decode(text.to_string().as_bytes()).expect("decodes");
+        writer.write(&[Item::Telemetry(measured.clone()), Item::Telemetry(decoded)]).await.expect("written");
+        let rows = db.telemetry_of(ROBOTS[0]).await.expect("rows");
+        assert_eq!((rows[1].entropy_bits, rows[1].throughput_min, rows[1].energy_j), (None, None, None), "{rows:?}");
+        let (from, to) = (T0 - 3_600_000, T0 + 3_600_000);
+        let by_robot = db.report(from, to, GroupBy::Robot).await.expect("report");
+        let g = server::analysis::report_group(&by_robot[0], None);
+        assert_eq!(g.j_per_m, Some(2.0 / 0.5), "J/m over the distance whose energy was measured: {g:?}");
+        assert_eq!(g.mean_throughput, Some(1.0), "the dropout is not a throughput of 0: {g:?}");
+        assert_eq!(g.time_below_throughput_s, 0.0, "nor a period that lost events: {g:?}");
+        assert_eq!(g.distance_m, 1.0, "distance is still all of it");
+        let env = db.report(from, to, GroupBy::Environment).await.expect("report");
+        let keys: Vec<&str> = env.iter().map(|r| r.key.as_str()).collect();
+        // 5.6 bits measured: low; the minute's bin is the mean of what was measured, not 2.8.
+        assert_eq!(keys, ["low"], "{env:?}");
+        let mut all_dropped = sample(1, 0, 1, 0, None, 0.5);
+        all_dropped.entropy_bits = None;
+        writer.write(&[Item::Telemetry(all_dropped)]).await.expect("written");
+        let env = db.report(from, to, GroupBy::Environment).await.expect("report");
+        let keys: Vec<&str> = env.iter().map(|r| r.key.as_str()).collect();
+        assert_eq!(keys, ["low", "unknown"], "no entropy measured: the environment is unknown, not low: {env:?}");
+        db.close().await;
+    });
 }

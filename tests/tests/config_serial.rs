@@ -129,14 +129,9 @@ async fn a_robot_started_with_the_server_and_a_server_restarted_empty_both_learn
     let r = robot(fast("r-together"), peer(std::slice::from_ref(&ep))).await;
     let (srv, token) = starting.await.expect("server task");
     grid_known(srv.http_addr, "r-together", Duration::from_secs(10)).await;
-    let put = request(
-        srv.http_addr,
-        "PUT",
-        "/api/v1/robots/r-together/config",
-        Some(&token),
-        Some(r#"{"settle_ms": 800}"#),
-    )
-    .await;
+    let put =
+        request(srv.http_addr, "PUT", "/api/v1/robots/r-together/config", Some(&token), Some(r#"{"settle_ms": 800}"#))
+            .await;
     assert_eq!(put.status, 200, "{put:?}");
     srv.stop().await;
 
@@ -144,14 +139,9 @@ async fn a_robot_started_with_the_server_and_a_server_restarted_empty_both_learn
     let fresh = tempfile::tempdir().expect("dir");
     let (srv, token) = server(&db_url(fresh.path()), std::slice::from_ref(&ep)).await;
     grid_known(srv.http_addr, "r-together", Duration::from_secs(15)).await;
-    let put = request(
-        srv.http_addr,
-        "PUT",
-        "/api/v1/robots/r-together/config",
-        Some(&token),
-        Some(r#"{"settle_ms": 900}"#),
-    )
-    .await;
+    let put =
+        request(srv.http_addr, "PUT", "/api/v1/robots/r-together/config", Some(&token), Some(r#"{"settle_ms": 900}"#))
+            .await;
     assert_eq!(put.status, 200, "{put:?}");
     assert_eq!(put.json()["config"]["settle_ms"], 900);
     r.stop().await;

@@ -63,11 +63,11 @@ async fn telemetry_rows_arrive_with_the_published_values() {
         assert_eq!(row.energy_j, t.energy_j);
         assert_eq!(row.distance_m, t.distance_m);
         assert_eq!(row.energy_total_j, t.energy_total_j);
-        assert!(row.cpu_w > 0.0 && row.energy_j > 0.0, "a real robot's values: {row:?}");
+        assert!(row.cpu_w > Some(0.0) && row.energy_j > Some(0.0), "a real robot's values: {row:?}");
     }
     assert!(compared >= 8, "compared {compared} rows of {}", rows.len());
     // Totals are the running sum of the deltas.
-    let sum: f64 = rows.iter().map(|r| r.energy_j).sum();
+    let sum: f64 = rows.iter().filter_map(|r| r.energy_j).sum();
     let last = rows.last().expect("rows").energy_total_j;
     assert!((sum - last).abs() < 1e-6 * last.max(1.0), "sum of deltas {sum} vs total {last}");
     let kinds: Vec<String> =
@@ -198,17 +198,17 @@ async fn malformed_payloads_are_counted_and_refused_while_good_data_flows() {
             period_ms: 100,
             freq_khz: 345_600,
             speed_target_mps: 0.1,
-            cpu_w: 1.0,
-            motor_w: 1.0,
-            base_w: 0.0,
-            speed_mps: 0.1,
-            throughput_mean: 1.0,
-            throughput_min: 1.0,
-            entropy_bits: 6.0,
-            event_rate: 1.0,
+            cpu_w: Some(1.0),
+            motor_w: Some(1.0),
+            base_w: Some(0.0),
+            speed_mps: Some(0.1),
+            throughput_mean: Some(1.0),
+            throughput_min: Some(1.0),
+            entropy_bits: Some(6.0),
+            event_rate: Some(1.0),
             controller: "frontier".into(),
             phase: agent::wire::Phase::Converged,
-            energy_j: 1.0,
+            energy_j: Some(1.0),
             distance_m: 0.1,
             energy_total_j: 1.0,
             distance_total_m: 0.1,
@@ -317,13 +317,10 @@ async fn configuration_round_trip_applied_or_rejected_with_nothing_changed() {
     assert!(matches!(ask(&op, "r-config", Some(unknown)).await, ConfigReply::Rejected { .. }));
 
     // Applied: the next telemetry shows it.
-    let good = ConfigProposal {
-        schema: SCHEMA_VERSION,
-        actor: Some("test".into()),
-        controller: Some("paper".into()),
-        settle_ms: Some(600),
-        ..ConfigProposal::default()
-    };
+    let good = ConfigProposal::new(
+        "test",
+        agent::control::ParamsInput { controller: Some("paper".into()), settle_ms: Some(600), ..Default::default() },
+    );
     match ask(&op, "r-config", Some(serde_json::to_value(&good).expect("json"))).await {
         ConfigReply::Applied { config, .. } => {
             assert_eq!(config.controller, "paper");

@@ -112,8 +112,11 @@ if (form) {
     const body = {};
     for (const el of form.querySelectorAll("input, select")) {
       if (el.disabled || el.value === "") continue;
-      if (el.name === "controller") body[el.name] = el.value;
-      else if (el.name.endsWith("_ms") || el.name.endsWith("_khz")) body[el.name] = /^-?\d+$/.test(el.value) ? Number(el.value) : el.value;
+      // The server names each field's kind; a value that is not one is sent as typed, so the
+      // server's 422 names it.
+      const kind = el.dataset.kind;
+      if (kind === "text") body[el.name] = el.value;
+      else if (kind === "integer") body[el.name] = /^-?\d+$/.test(el.value) ? Number(el.value) : el.value;
       else body[el.name] = isNaN(Number(el.value)) ? el.value : Number(el.value);
     }
     const state = document.getElementById("config-state");

@@ -39,14 +39,15 @@ pub struct TelemetryRow {
     pub t_ms: i64,
     pub freq_khz: i64,
     pub speed_target_mps: f64,
-    pub cpu_w: f64,
-    pub motor_w: f64,
-    pub speed_mps: f64,
-    pub throughput_mean: f64,
-    pub entropy_bits: f64,
+    pub cpu_w: Option<f64>,
+    pub motor_w: Option<f64>,
+    pub speed_mps: Option<f64>,
+    pub throughput_mean: Option<f64>,
+    pub throughput_min: Option<f64>,
+    pub entropy_bits: Option<f64>,
     pub controller: String,
     pub phase: String,
-    pub energy_j: f64,
+    pub energy_j: Option<f64>,
     pub distance_m: f64,
     pub energy_total_j: f64,
 }
@@ -95,7 +96,7 @@ impl Db {
     pub async fn telemetry_of(&self, robot: &str) -> Result<Vec<TelemetryRow>, DbError> {
         Ok(sqlx::query_as(
             "SELECT r.name AS robot, b.boot, t.seq, t.t_ms, t.freq_khz, t.speed_target_mps, t.cpu_w, t.motor_w, \
-             t.speed_mps, t.throughput_mean, t.entropy_bits, t.controller, t.phase, t.energy_j, t.distance_m, \
+             t.speed_mps, t.throughput_mean, t.throughput_min, t.entropy_bits, t.controller, t.phase, t.energy_j, t.distance_m, \
              t.energy_total_j \
              FROM telemetry t JOIN robots r ON r.id = t.robot_id JOIN boots b ON b.id = t.boot_id \
              WHERE r.name = ? ORDER BY b.id, t.seq",

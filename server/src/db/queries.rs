@@ -1,6 +1,7 @@
 //! Reads and writes of the REST API: robot state, series, the surface, configuration and audit,
 //! reports over the rollups.
 
+use super::rollup::ROLLUP_COLUMNS;
 use super::{Db, DbError};
 use sqlx::FromRow;
 
@@ -22,12 +23,13 @@ pub struct Latest {
     pub t_ms: i64,
     pub freq_khz: i64,
     pub speed_target_mps: f64,
-    pub speed_mps: f64,
-    pub cpu_w: f64,
-    pub motor_w: f64,
-    pub base_w: f64,
-    pub throughput_mean: f64,
-    pub entropy_bits: f64,
+    /// Readings are `None` when the robot did not measure them.
+    pub speed_mps: Option<f64>,
+    pub cpu_w: Option<f64>,
+    pub motor_w: Option<f64>,
+    pub base_w: Option<f64>,
+    pub throughput_mean: Option<f64>,
+    pub entropy_bits: Option<f64>,
     pub controller: String,
     pub phase: String,
     pub energy_total_j: f64,
@@ -39,14 +41,16 @@ pub struct Latest {
 pub struct SeriesPoint {
     pub t_ms: i64,
     pub samples: i64,
-    pub cpu_w: f64,
-    pub motor_w: f64,
-    pub speed_mps: f64,
-    pub throughput: f64,
-    pub throughput_min: f64,
-    pub entropy_bits: f64,
+    /// Means of the samples that measured them; `None` when none of the bucket did.
+    pub cpu_w: Option<f64>,
+    pub motor_w: Option<f64>,
+    pub speed_mps: Option<f64>,
+    pub throughput: Option<f64>,
+    pub throughput_min: Option<f64>,
+    pub entropy_bits: Option<f64>,
     pub freq_khz: f64,
-    pub energy_j: f64,
+    /// Energy of the samples that measured it.
+    pub energy_j: Option<f64>,
     pub distance_m: f64,
 }
 
@@ -104,15 +108,39 @@ pub struct Desired {
 }
 
 /// One group of an energy report.
-#[derive(Debug, Clone, PartialEq, FromRow)]
+#[derive(Debug, Clone, Default, PartialEq, FromRow)]
 pub struct ReportRow {
     pub key: String,
-    pub energy_j: f64,
-    pub distance_m: f64,
     pub samples: i64,
-    pub throughput_sum: f64,
-    pub below_ms: i64,
+    pub distance_m: f64,
     pub duration_ms: i64,
+    /// Energy of the samples that measured it, and their distance.
+    pub energy_j: f64,
+    pub energy_distance_m: f64,
+    pub throughput_sum: f64,
+    pub throughput_samples: i64,
+    /// Time below the minimum throughput, out of the time that measured throughput.
+    pub below_ms: i64,
+    pub throughput_ms: i64,
+}
+
+impl ReportRow {
+    /// The sums of `rows` under `key` (a report's total).
+    pub fn total(key: &str, rows: &[ReportRow]) -> ReportRow {
+        let mut t = ReportRow { key: key.to_owned(), ..ReportRow::default() };
+        for r in rows {
+            t.samples += r.samples;
+            t.distance_m += r.distance_m;
+            t.duration_ms += r.duration_ms;
+            t.energy_j += r.energy_j;
+            t.energy_distance_m += r.energy_distance_m;
+            t.throughput_sum += r.throughput_sum;
+            t.throughput_samples += r.throughput_samples;
+            t.below_ms += r.below_ms;
+            t.throughput_ms += r.throughput_ms;
+        }
+        t
+    }
 }
 
 /// How a report groups.
@@ -155,14 +183,16 @@ impl Db {
         .await?)
     }
 
-    /// Energy and distance of a robot since `from_ms`.
+    /// Energy of a robot since `from_ms` and the distance of the samples that measured it.
     pub async fn energy_since(&self, robot_id: i64, from_ms: i64) -> Result<(f64, f64), DbError> {
-        let (e, d): (Option<f64>, Option<f64>) =
-            sqlx::query_as("SELECT SUM(energy_j), SUM(distance_m) FROM telemetry WHERE robot_id = ? AND t_ms >= ?")
-                .bind(robot_id)
-                .bind(from_ms)
-                .fetch_one(&self.pool)
-                .await?;
+        let (e, d): (Option<f64>, Option<f64>) = sqlx::query_as(
+            "SELECT SUM(energy_j), SUM(CASE WHEN energy_j IS NOT NULL THEN distance_m END) FROM telemetry \
+             WHERE robot_id = ? AND t_ms >= ?",
+        )
+        .bind(robot_id)
+        .bind(from_ms)
+        .fetch_one(&self.pool)
+        .await?;
         Ok((e.unwrap_or(0.0), d.unwrap_or(0.0)))
     }
 
@@ -312,23 +342,28 @@ impl Db {
         let (h0, h1) = ((m0 + 59).div_euclid(60), m1.div_euclid(60));
         // Minute ranges [a, b) and [c, d); hours [h0, h1) when there is a whole hour inside.
         let (hours, a, b, c, d) = if h0 < h1 { ((h0, h1), m0, h0 * 60, h1 * 60, m1) } else { ((0, 0), m0, m1, 0, 0) };
-        const UNION: &str = "WITH u AS (SELECT hour * 60 AS minute, robot_id, app, samples, energy_j, distance_m, \
-             throughput_sum, below_ms, duration_ms, entropy_sum FROM rollup_hour WHERE hour >= ? AND hour < ? \
-             UNION ALL SELECT minute, robot_id, app, samples, energy_j, distance_m, throughput_sum, below_ms, \
-             duration_ms, entropy_sum FROM rollup_minute WHERE (minute >= ? AND minute < ?) OR (minute >= ? AND minute < ?)) ";
-        const SUMS: &str = "SUM(u.energy_j) AS energy_j, SUM(u.distance_m) AS distance_m, SUM(u.samples) AS samples, \
-             SUM(u.throughput_sum) AS throughput_sum, SUM(u.below_ms) AS below_ms, SUM(u.duration_ms) AS duration_ms";
+        let columns = ROLLUP_COLUMNS.join(", ");
+        let union = format!(
+            "WITH u AS (SELECT hour * 60 AS minute, robot_id, app, {columns} FROM rollup_hour WHERE hour >= ? AND hour < ? \
+             UNION ALL SELECT minute, robot_id, app, {columns} FROM rollup_minute \
+             WHERE (minute >= ? AND minute < ?) OR (minute >= ? AND minute < ?)) "
+        );
+        let sums = ROLLUP_COLUMNS.iter().map(|c| format!("SUM(u.{c}) AS {c}")).collect::<Vec<_>>().join(", ");
+        let (union, sums) = (union.as_str(), sums.as_str());
         let sql = match group {
             GroupBy::Robot => format!(
-                "{UNION}SELECT r.name AS key, {SUMS} FROM u JOIN robots r ON r.id = u.robot_id GROUP BY r.name ORDER BY key"
+                "{union}SELECT r.name AS key, {sums} FROM u JOIN robots r ON r.id = u.robot_id GROUP BY r.name ORDER BY key"
             ),
-            GroupBy::App => format!("{UNION}SELECT u.app AS key, {SUMS} FROM u GROUP BY u.app ORDER BY key"),
+            GroupBy::App => format!("{union}SELECT u.app AS key, {sums} FROM u GROUP BY u.app ORDER BY key"),
+            // The bin of a rollup is the mean of its measured entropies; none measured: unknown.
             GroupBy::Environment => format!(
-                "{UNION}SELECT CASE WHEN u.entropy_sum / u.samples < ? THEN 'low' WHEN u.entropy_sum / u.samples < ? \
-                 THEN 'medium' ELSE 'high' END AS key, {SUMS} FROM u GROUP BY 1 ORDER BY key"
+                "{union}SELECT CASE WHEN u.entropy_samples = 0 THEN 'unknown' \
+                 WHEN u.entropy_sum / u.entropy_samples < ? THEN 'low' \
+                 WHEN u.entropy_sum / u.entropy_samples < ? THEN 'medium' ELSE 'high' END AS key, {sums} \
+                 FROM u GROUP BY 1 ORDER BY key"
             ),
             GroupBy::Day => format!(
-                "{UNION}SELECT strftime('%Y-%m-%d', u.minute * 60, 'unixepoch') AS key, {SUMS} FROM u GROUP BY 1 ORDER BY key"
+                "{union}SELECT strftime('%Y-%m-%d', u.minute * 60, 'unixepoch') AS key, {sums} FROM u GROUP BY 1 ORDER BY key"
             ),
         };
         let q = sqlx::query_as(sqlx::AssertSqlSafe(sql)).bind(hours.0).bind(hours.1).bind(a).bind(b).bind(c).bind(d);

@@ -21,8 +21,8 @@ const RETURNED: &str =
 /// Rows per insert statement, largest first; 1024 x 21 stays under SQLite's 32,766 bound parameters.
 const STATEMENT_SIZES: [usize; 6] = [1024, 256, 64, 16, 4, 1];
 const _: () = assert!(STATEMENT_SIZES[0] * TELEMETRY_COLUMN_COUNT <= 32_766);
-/// Rollup rows per upsert statement (10 parameters each).
-const ROLLUP_CHUNK: usize = 3000;
+/// Rollup rows per upsert statement (14 parameters each).
+const ROLLUP_CHUNK: usize = 2000;
 
 /// A telemetry row as the insert returned it: only rows that were new come back.
 #[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
@@ -32,49 +32,114 @@ pub struct Inserted {
     pub seq: i64,
     pub t_ms: i64,
     pub period_ms: i64,
-    pub energy_j: f64,
+    pub energy_j: Option<f64>,
     pub distance_m: f64,
-    pub throughput_mean: f64,
-    pub throughput_min: f64,
-    pub entropy_bits: f64,
+    pub throughput_mean: Option<f64>,
+    pub throughput_min: Option<f64>,
+    pub entropy_bits: Option<f64>,
 }
 
-/// The sums of one (minute or hour, robot, app) of the rollup tables.
+/// The sums of one (minute or hour, robot, app) of the rollup tables. A reading a row did not
+/// measure (NULL) adds to neither its sum nor its count.
 #[derive(Debug, Default, Clone, PartialEq)]
 pub struct Rollup {
     pub samples: i64,
-    pub energy_j: f64,
     pub distance_m: f64,
-    pub throughput_sum: f64,
-    pub below_ms: i64,
     pub duration_ms: i64,
+    /// Energy of the rows that measured it, and their distance (J/m divides the two).
+    pub energy_j: f64,
+    pub energy_distance_m: f64,
+    pub throughput_sum: f64,
+    pub throughput_samples: i64,
+    /// Time below the minimum throughput, out of the time that measured it.
+    pub below_ms: i64,
+    pub throughput_ms: i64,
     pub entropy_sum: f64,
+    pub entropy_samples: i64,
 }
 
 impl Rollup {
     /// Adds one stored row: the one definition of what a rollup sums.
     pub fn add(&mut self, row: &Inserted) {
         self.samples += 1;
-        self.energy_j += row.energy_j;
         self.distance_m += row.distance_m;
-        self.throughput_sum += row.throughput_mean;
         self.duration_ms += row.period_ms;
-        // A period counts as below the minimum when some of it lost events.
-        if row.throughput_min < 1.0 {
-            self.below_ms += row.period_ms;
+        if let Some(e) = row.energy_j {
+            self.energy_j += e;
+            self.energy_distance_m += row.distance_m;
         }
-        self.entropy_sum += row.entropy_bits;
+        if let Some(t) = row.throughput_mean {
+            self.throughput_sum += t;
+            self.throughput_samples += 1;
+        }
+        if let Some(min) = row.throughput_min {
+            self.throughput_ms += row.period_ms;
+            // A period counts as below the minimum when some of it lost events.
+            if min < 1.0 {
+                self.below_ms += row.period_ms;
+            }
+        }
+        if let Some(h) = row.entropy_bits {
+            self.entropy_sum += h;
+            self.entropy_samples += 1;
+        }
     }
 
     /// Adds another rollup's sums.
-    pub fn merge(&mut self, other: &Rollup) {
-        self.samples += other.samples;
-        self.energy_j += other.energy_j;
-        self.distance_m += other.distance_m;
-        self.throughput_sum += other.throughput_sum;
-        self.below_ms += other.below_ms;
-        self.duration_ms += other.duration_ms;
-        self.entropy_sum += other.entropy_sum;
+    pub fn merge(&mut self, o: &Rollup) {
+        self.samples += o.samples;
+        self.distance_m += o.distance_m;
+        self.duration_ms += o.duration_ms;
+        self.energy_j += o.energy_j;
+        self.energy_distance_m += o.energy_distance_m;
+        self.throughput_sum += o.throughput_sum;
+        self.throughput_samples += o.throughput_samples;
+        self.below_ms += o.below_ms;
+        self.throughput_ms += o.throughput_ms;
+        self.entropy_sum += o.entropy_sum;
+        self.entropy_samples += o.entropy_samples;
+    }
+}
+
+/// The rollup tables' sum columns, in the order [`Rollup::binds`] gives them.
+pub const ROLLUP_COLUMNS: [&str; 11] = [
+    "samples",
+    "distance_m",
+    "duration_ms",
+    "energy_j",
+    "energy_distance_m",
+    "throughput_sum",
+    "throughput_samples",
+    "below_ms",
+    "throughput_ms",
+    "entropy_sum",
+    "entropy_samples",
+];
+
+/// One rollup column's value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RollupValue {
+    Int(i64),
+    Real(f64),
+}
+
+impl Rollup {
+    /// The values of [`ROLLUP_COLUMNS`].
+    pub fn binds(&self) -> [RollupValue; 11] {
+        use RollupValue::{Int, Real};
+        [
+            Int(self.samples),
+            Real(self.distance_m),
+            Int(self.duration_ms),
+            Real(self.energy_j),
+            Real(self.energy_distance_m),
+            Real(self.throughput_sum),
+            Int(self.throughput_samples),
+            Int(self.below_ms),
+            Int(self.throughput_ms),
+            Real(self.entropy_sum),
+            Int(self.entropy_samples),
+        ]
     }
 }
 
@@ -153,29 +218,21 @@ impl Writer<'_> {
         let hours = hours_of(minutes);
         for (table, key, rows) in [("rollup_minute", "minute", minutes), ("rollup_hour", "hour", &hours)] {
             let rows: Vec<_> = rows.iter().collect();
+            let columns = ROLLUP_COLUMNS.join(", ");
+            let updates = ROLLUP_COLUMNS.map(|c| format!("{c} = {c} + excluded.{c}")).join(", ");
             for chunk in rows.chunks(ROLLUP_CHUNK) {
-                let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new(format!(
-                    "INSERT INTO {table} ({key}, robot_id, app, samples, energy_j, distance_m, throughput_sum, \
-                     below_ms, duration_ms, entropy_sum) "
-                ));
+                let mut qb: QueryBuilder<Sqlite> =
+                    QueryBuilder::new(format!("INSERT INTO {table} ({key}, robot_id, app, {columns}) "));
                 qb.push_values(chunk, |mut b, ((k, robot, app), r)| {
-                    b.push_bind(*k)
-                        .push_bind(*robot)
-                        .push_bind(app.clone())
-                        .push_bind(r.samples)
-                        .push_bind(r.energy_j)
-                        .push_bind(r.distance_m)
-                        .push_bind(r.throughput_sum)
-                        .push_bind(r.below_ms)
-                        .push_bind(r.duration_ms)
-                        .push_bind(r.entropy_sum);
+                    b.push_bind(*k).push_bind(*robot).push_bind(app.clone());
+                    for v in r.binds() {
+                        match v {
+                            RollupValue::Int(i) => b.push_bind(i),
+                            RollupValue::Real(x) => b.push_bind(x),
+                        };
+                    }
                 });
-                qb.push(format!(
-                    " ON CONFLICT ({key}, robot_id, app) DO UPDATE SET samples = samples + excluded.samples, \
-                     energy_j = energy_j + excluded.energy_j, distance_m = distance_m + excluded.distance_m, \
-                     throughput_sum = throughput_sum + excluded.throughput_sum, below_ms = below_ms + excluded.below_ms, \
-                     duration_ms = duration_ms + excluded.duration_ms, entropy_sum = entropy_sum + excluded.entropy_sum"
-                ));
+                qb.push(format!(" ON CONFLICT ({key}, robot_id, app) DO UPDATE SET {updates}"));
                 qb.build().execute(&mut *self.conn).await?;
             }
         }

@@ -9,47 +9,10 @@ use axum::Json;
 use axum::extract::{Path, State};
 use axum::http::{HeaderMap, HeaderName, StatusCode, header};
 use axum::response::IntoResponse;
-use proto::wire::{ConfigProposal, ConfigWire, PinnedWire, SCHEMA_VERSION};
+use proto::params::ParamsInput;
+use proto::wire::{ConfigProposal, ConfigWire};
 use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
-
-/// A configuration change: any subset of the thresholds, safe values, controller and pin.
-#[derive(Debug, Clone, Default, Deserialize, Serialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct ConfigChange {
-    pub controller: Option<String>,
-    pub entropy_threshold: Option<f64>,
-    pub energy_threshold: Option<f64>,
-    pub settle_ms: Option<u64>,
-    pub measure_ms: Option<u64>,
-    pub grace_ms: Option<u64>,
-    pub throughput_min: Option<f64>,
-    pub safe_freq_khz: Option<u32>,
-    pub safe_speed_mps: Option<f64>,
-    /// `{"freq_khz", "speed_mps"}` to pin, `null` to unpin, absent to leave as is.
-    #[serde(default, with = "proto::wire::double_option", skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = Option<Object>)]
-    pub pinned: Option<Option<PinnedWire>>,
-}
-
-impl ConfigChange {
-    pub(super) fn proposal(&self, actor: &str) -> ConfigProposal {
-        ConfigProposal {
-            schema: SCHEMA_VERSION,
-            actor: Some(actor.to_owned()),
-            controller: self.controller.clone(),
-            entropy_threshold: self.entropy_threshold,
-            energy_threshold: self.energy_threshold,
-            settle_ms: self.settle_ms,
-            measure_ms: self.measure_ms,
-            grace_ms: self.grace_ms,
-            throughput_min: self.throughput_min,
-            safe_freq_khz: self.safe_freq_khz,
-            safe_speed_mps: self.safe_speed_mps,
-            pinned: self.pinned,
-        }
-    }
-}
 
 /// A robot's configuration state.
 #[derive(Debug, Serialize, ToSchema)]
@@ -129,7 +92,7 @@ pub struct ConfigOutcome {
 /// the robot refuses; 504 when it does not answer (kept and retried).
 #[utoipa::path(put, path = "/robots/{id}/config", tag = "configuration", params(("id" = String, Path),
     ("If-Match" = Option<String>, Header, description = "the version read from ETag")),
-    request_body = ConfigChange, responses(
+    request_body = ParamsInput, responses(
     (status = 200, body = ConfigOutcome), (status = 202, body = ConfigOutcome), (status = 422, body = ErrorBody),
     (status = 400, body = ErrorBody), (status = 404, body = ErrorBody), (status = 412, body = ErrorBody),
     (status = 415, body = ErrorBody), (status = 409, body = ErrorBody), (status = 401, body = ErrorBody),
@@ -139,10 +102,10 @@ pub async fn put_robot(
     Operator(op): Operator,
     Path(id): Path<String>,
     headers: HeaderMap,
-    ApiJson(change): ApiJson<ConfigChange>,
+    ApiJson(change): ApiJson<ParamsInput>,
 ) -> Result<impl IntoResponse, ApiError> {
     let expected = if_match(&headers)?;
-    match s.fleet.change_config(&id, &op.name, &change.proposal(&op.name), expected).await? {
+    match s.fleet.change_config(&id, &op.name, &ConfigProposal::new(&op.name, change), expected).await? {
         ChangeOutcome::Applied { config, version } => Ok((
             StatusCode::OK,
             etag(version),
@@ -188,15 +151,15 @@ pub async fn get_fleet(State(s): State<AppState>, _r: Reader) -> Result<Json<Fle
 
 /// Sets the defaults for robots that join. Checked against ranges that hold for any robot; values
 /// tied to a grid (safe frequency and speed, pin) are checked by each robot when it joins.
-#[utoipa::path(put, path = "/fleet/config", tag = "configuration", request_body = ConfigChange, responses(
+#[utoipa::path(put, path = "/fleet/config", tag = "configuration", request_body = ParamsInput, responses(
     (status = 200, body = FleetConfig), (status = 422, body = ErrorBody), (status = 400, body = ErrorBody),
     (status = 415, body = ErrorBody), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody)))]
 pub async fn put_fleet(
     State(s): State<AppState>,
     Operator(op): Operator,
-    ApiJson(change): ApiJson<ConfigChange>,
+    ApiJson(change): ApiJson<ParamsInput>,
 ) -> Result<Json<FleetConfig>, ApiError> {
-    s.fleet.set_defaults(&op.name, &change.proposal(&op.name)).await?;
+    s.fleet.set_defaults(&op.name, &ConfigProposal::new(&op.name, change)).await?;
     get_fleet(State(s), Reader(None)).await
 }
 

@@ -69,29 +69,29 @@ pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
         &mut out,
         "fleet_cpu_power_watts",
         "gauge",
-        "Mean CPU rail power of the last telemetry period.",
-        latest.iter().map(|(r, t)| (r.clone(), t.cpu_w)).collect(),
+        "Mean CPU rail power of the last telemetry period (absent when not measured).",
+        latest.iter().filter_map(|(r, t)| t.cpu_w.map(|v| (r.clone(), v))).collect(),
     );
     section(
         &mut out,
         "fleet_motor_power_watts",
         "gauge",
         "Mean motor power of the last telemetry period.",
-        latest.iter().map(|(r, t)| (r.clone(), t.motor_w)).collect(),
+        latest.iter().filter_map(|(r, t)| t.motor_w.map(|v| (r.clone(), v))).collect(),
     );
     section(
         &mut out,
         "fleet_speed_metres_per_second",
         "gauge",
         "Mean speed of the last telemetry period.",
-        latest.iter().map(|(r, t)| (r.clone(), t.speed_mps)).collect(),
+        latest.iter().filter_map(|(r, t)| t.speed_mps.map(|v| (r.clone(), v))).collect(),
     );
     section(
         &mut out,
         "fleet_throughput_ratio",
         "gauge",
         "Mean vision throughput of the last telemetry period (1 = no event lost).",
-        latest.iter().map(|(r, t)| (r.clone(), t.throughput_mean)).collect(),
+        latest.iter().filter_map(|(r, t)| t.throughput_mean.map(|v| (r.clone(), v))).collect(),
     );
     section(
         &mut out,

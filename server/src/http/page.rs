@@ -153,11 +153,11 @@ async fn fleet(State(s): State<AppState>, v: Visitor) -> Result<FleetPage, ApiEr
             online: r.online,
             phase: latest.as_ref().map(|l| l.phase.clone()).unwrap_or_default(),
             app: r.app.clone().unwrap_or_default(),
-            entropy: or_dash(latest.as_ref().map(|l| format!("{:.2} bit", l.entropy_bits))),
+            entropy: or_dash(latest.as_ref().and_then(|l| l.entropy_bits).map(|h| format!("{h:.2} bit"))),
             freq: or_dash(latest.as_ref().map(|l| format!("{} MHz", l.freq_khz / 1000))),
             speed: or_dash(latest.as_ref().map(|l| format!("{:.2} m/s", l.speed_target_mps))),
             j_per_m: or_dash((d1 > 0.0).then(|| format!("{:.2}", e1 / d1))),
-            throughput: or_dash(latest.as_ref().map(|l| format!("{:.3}", l.throughput_mean))),
+            throughput: or_dash(latest.as_ref().and_then(|l| l.throughput_mean).map(|t| format!("{t:.3}"))),
             energy_today: format!("{:.1} kJ", e / 1000.0),
         });
     }
@@ -248,7 +248,7 @@ async fn surface(
     let r = super::robots::find(&s, &id).await?;
     let inf = info(&r).ok_or_else(|| ApiError::NotFound(format!("robot {id:?} has not reported its grid yet")))?;
     let latest = s.db.latest(r.id).await?;
-    let entropy = q.entropy.filter(|e| e.is_finite()).or(latest.as_ref().map(|l| l.entropy_bits)).unwrap_or(0.0);
+    let entropy = q.entropy.filter(|e| e.is_finite()).or(latest.as_ref().and_then(|l| l.entropy_bits)).unwrap_or(0.0);
     let bin = analysis::entropy_bin(entropy);
     let rows = s.db.surface(r.id, &inf.app, bin, 0).await?;
     let tmin = inf.config.throughput_min;
@@ -329,6 +329,8 @@ struct FieldView {
     value: String,
     range: String,
     choices: Vec<String>,
+    /// How the page's script sends the value: `text`, `integer` or `number`.
+    kind: &'static str,
 }
 
 struct AuditView {
@@ -351,7 +353,7 @@ struct ConfigPage {
 }
 
 async fn config(State(s): State<AppState>, v: Visitor, Path(id): Path<String>) -> Result<ConfigPage, ApiError> {
-    use proto::params::limits;
+    use proto::params::{ControllerKind, FIELDS, FieldKind};
     let r = super::robots::find(&s, &id).await?;
     let inf = info(&r).ok_or_else(|| ApiError::NotFound(format!("robot {id:?} has not reported its grid yet")))?;
     let c = &inf.config;
@@ -361,73 +363,36 @@ async fn config(State(s): State<AppState>, v: Visitor, Path(id): Path<String>) -
         (false, true) => "applied",
         (false, false) => "reported",
     };
-    let range_f = |(lo, hi): (f64, f64), unit: &str| format!("{lo} to {hi} {unit}");
-    let range_u = |(lo, hi): (u64, u64)| format!("{lo} to {hi} ms");
-    let fields = vec![
-        FieldView {
-            name: "controller",
-            label: "Controller",
-            value: c.controller.clone(),
-            range: "frontier is ours; paper is the paper's".into(),
-            choices: ["frontier", "paper", "ondemand", "hs", "as", "as-star"].iter().map(|s| s.to_string()).collect(),
-        },
-        FieldView {
-            name: "entropy_threshold",
-            label: "Entropy threshold",
-            value: c.entropy_threshold.to_string(),
-            range: range_f(limits::ENTROPY_THRESHOLD, "bits"),
-            choices: vec![],
-        },
-        FieldView {
-            name: "energy_threshold",
-            label: "Energy threshold",
-            value: c.energy_threshold.to_string(),
-            range: range_f(limits::ENERGY_THRESHOLD, "J/m"),
-            choices: vec![],
-        },
-        FieldView {
-            name: "settle_ms",
-            label: "Settle delay",
-            value: c.settle_ms.to_string(),
-            range: range_u(limits::SETTLE_MS),
-            choices: vec![],
-        },
-        FieldView {
-            name: "measure_ms",
-            label: "Measurement window",
-            value: c.measure_ms.to_string(),
-            range: range_u(limits::MEASURE_MS),
-            choices: vec![],
-        },
-        FieldView {
-            name: "grace_ms",
-            label: "Grace period",
-            value: c.grace_ms.to_string(),
-            range: range_u(limits::GRACE_MS),
-            choices: vec![],
-        },
-        FieldView {
-            name: "throughput_min",
-            label: "Minimum throughput",
-            value: c.throughput_min.to_string(),
-            range: "above 0, at most 1".into(),
-            choices: vec![],
-        },
-        FieldView {
-            name: "safe_freq_khz",
-            label: "Safe frequency (kHz)",
-            value: c.safe_freq_khz.to_string(),
-            range: "from the robot's table".into(),
-            choices: inf.freqs_khz.iter().map(|f| f.to_string()).collect(),
-        },
-        FieldView {
-            name: "safe_speed_mps",
-            label: "Safe speed (m/s)",
-            value: c.safe_speed_mps.to_string(),
-            range: "one of the robot's motor levels".into(),
-            choices: inf.speeds_mps.iter().map(|v| v.to_string()).collect(),
-        },
-    ];
+    // The form is the parameter list of the protocol crate: a new parameter appears here by itself.
+    let reported = serde_json::to_value(c).unwrap_or_default();
+    let text = |v: &serde_json::Value| match v {
+        serde_json::Value::String(s) => s.clone(),
+        other => other.to_string(),
+    };
+    let fields = FIELDS
+        .iter()
+        .map(|f| {
+            let value = text(&reported[f.name]);
+            let (choices, range, kind): (Vec<String>, String, &'static str) = match f.kind {
+                FieldKind::Controller => (
+                    ControllerKind::ALL
+                        .iter()
+                        .filter(|k| **k != ControllerKind::Oracle)
+                        .map(|k| k.as_str().to_owned())
+                        .collect(),
+                    f.range.into(),
+                    "text",
+                ),
+                FieldKind::Frequency => {
+                    (inf.freqs_khz.iter().map(|k| k.to_string()).collect(), format!("{} (kHz)", f.range), "integer")
+                }
+                FieldKind::Speed => (inf.speeds_mps.iter().map(|v| v.to_string()).collect(), f.range.into(), "number"),
+                FieldKind::Integer => (vec![], f.range.into(), "integer"),
+                FieldKind::Number => (vec![], f.range.into(), "number"),
+            };
+            FieldView { name: f.name, label: f.label, value, range, choices, kind }
+        })
+        .collect();
     let audit = s
         .db
         .audit_rows(Some(&r.name), 0, i64::MAX, 10_000)
@@ -518,27 +483,12 @@ async fn reports(
     let today = now_ms() - now_ms().rem_euclid(86_400_000);
     let from_ms = q.from.as_deref().and_then(day_ms).unwrap_or(today - 6 * 86_400_000);
     let to_ms = q.to.as_deref().and_then(day_ms).unwrap_or(today) + 86_400_000;
-    let (robot_baselines, fleet_baseline) = super::reports::hs_baselines(&s).await?;
     let mut tables = Vec::new();
     for (by, group) in [("robot", GroupBy::Robot), ("environment", GroupBy::Environment)] {
-        let rows = s.db.report(from_ms, to_ms, group).await?;
-        let baseline = |key: &str| if by == "robot" { robot_baselines.get(key).copied() } else { fleet_baseline };
-        let mut groups: Vec<_> = rows.iter().map(|row| analysis::report_group(row, baseline(&row.key))).collect();
+        let report = s.fleet.energy_report(from_ms, to_ms, group).await?;
+        let mut groups = report.groups;
         if !groups.is_empty() {
-            let total_row = crate::db::queries::ReportRow {
-                key: "total".into(),
-                energy_j: rows.iter().map(|r| r.energy_j).sum(),
-                distance_m: rows.iter().map(|r| r.distance_m).sum(),
-                samples: rows.iter().map(|r| r.samples).sum(),
-                throughput_sum: rows.iter().map(|r| r.throughput_sum).sum(),
-                below_ms: rows.iter().map(|r| r.below_ms).sum(),
-                duration_ms: rows.iter().map(|r| r.duration_ms).sum(),
-            };
-            let mut total = analysis::report_group(&total_row, None);
-            total.baseline_hs_energy_j = groups.iter().map(|g| g.baseline_hs_energy_j).sum();
-            total.savings_pct =
-                total.baseline_hs_energy_j.filter(|b| *b > 0.0).map(|b| 100.0 * (1.0 - total.energy_j / b));
-            groups.push(total);
+            groups.push(report.total);
         }
         let max = groups
             .iter()

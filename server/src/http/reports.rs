@@ -3,8 +3,7 @@
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
 use super::extract::{ApiQuery, Reader};
-use super::robots::info;
-use crate::analysis::{self, ReportGroup};
+use crate::analysis::ReportGroup;
 use crate::db::queries::GroupBy;
 use axum::Json;
 use axum::extract::State;
@@ -36,23 +35,6 @@ pub struct Report {
     pub group_by: String,
     pub groups: Vec<ReportGroup>,
     pub total: ReportGroup,
-}
-
-/// Each robot's measured HS J/m (max frequency, max speed), and their mean.
-pub(super) async fn hs_baselines(
-    s: &AppState,
-) -> Result<(std::collections::HashMap<String, f64>, Option<f64>), ApiError> {
-    let mut baselines = std::collections::HashMap::new();
-    for r in s.db.robots_full().await? {
-        if let Some(i) = info(&r)
-            && let (Some(&f), Some(&v)) = (i.freqs_khz.last(), i.speeds_mps.last())
-            && let Some(j) = s.db.probe_j_per_m_at(r.id, f, v).await?
-        {
-            baselines.insert(r.name.clone(), j);
-        }
-    }
-    let fleet = (!baselines.is_empty()).then(|| baselines.values().sum::<f64>() / baselines.len() as f64);
-    Ok((baselines, fleet))
 }
 
 /// Energy J, distance m, J/m, mean throughput, time below throughput, the HS baseline for the same
@@ -88,31 +70,7 @@ pub async fn energy(
         "csv" => true,
         other => return Err(ApiError::invalid("format", format!("must be json or csv, got {other:?}"))),
     };
-    let (baselines, fleet_baseline) = hs_baselines(&s).await?;
-    let rows = s.db.report(from, to, group).await?;
-    let groups: Vec<ReportGroup> = rows
-        .iter()
-        .map(|row| {
-            let b = match group {
-                GroupBy::Robot => baselines.get(&row.key).copied(),
-                _ => fleet_baseline,
-            };
-            analysis::report_group(row, b)
-        })
-        .collect();
-    let total_row = crate::db::queries::ReportRow {
-        key: "total".into(),
-        energy_j: rows.iter().map(|r| r.energy_j).sum(),
-        distance_m: rows.iter().map(|r| r.distance_m).sum(),
-        samples: rows.iter().map(|r| r.samples).sum(),
-        throughput_sum: rows.iter().map(|r| r.throughput_sum).sum(),
-        below_ms: rows.iter().map(|r| r.below_ms).sum(),
-        duration_ms: rows.iter().map(|r| r.duration_ms).sum(),
-    };
-    let baseline_total: Option<f64> = groups.iter().map(|g| g.baseline_hs_energy_j).sum();
-    let mut total = analysis::report_group(&total_row, None);
-    total.baseline_hs_energy_j = baseline_total;
-    total.savings_pct = baseline_total.filter(|b| *b > 0.0).map(|b| 100.0 * (1.0 - total.energy_j / b));
+    let crate::service::reports::EnergyReport { groups, total } = s.fleet.energy_report(from, to, group).await?;
     let report = Report { from_ms: from, to_ms: to, group_by: group_name, groups, total };
     if !csv {
         return Ok(Json(report).into_response());

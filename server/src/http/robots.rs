@@ -66,10 +66,10 @@ async fn view(state: &AppState, r: Robot) -> Result<RobotView, ApiError> {
         phase: latest.as_ref().map(|l| l.phase.clone()),
         freq_khz: latest.as_ref().map(|l| l.freq_khz),
         speed_mps: latest.as_ref().map(|l| l.speed_target_mps),
-        entropy_bits: latest.as_ref().map(|l| l.entropy_bits),
-        throughput: latest.as_ref().map(|l| l.throughput_mean),
-        cpu_w: latest.as_ref().map(|l| l.cpu_w),
-        motor_w: latest.as_ref().map(|l| l.motor_w),
+        entropy_bits: latest.as_ref().and_then(|l| l.entropy_bits),
+        throughput: latest.as_ref().and_then(|l| l.throughput_mean),
+        cpu_w: latest.as_ref().and_then(|l| l.cpu_w),
+        motor_w: latest.as_ref().and_then(|l| l.motor_w),
         j_per_m_last_minute: (d > 0.0).then(|| e / d),
         energy_total_j: latest.as_ref().map(|l| l.energy_total_j),
         distance_total_m: latest.as_ref().map(|l| l.distance_total_m),
@@ -124,14 +124,16 @@ fn range(q: &Range) -> Result<(i64, i64), ApiError> {
 pub struct Point {
     pub t_ms: i64,
     pub samples: i64,
-    pub cpu_w: f64,
-    pub motor_w: f64,
-    pub speed_mps: f64,
-    pub throughput: f64,
-    pub throughput_min: f64,
-    pub entropy_bits: f64,
+    /// Means of the bucket's samples that measured them; `null` when none did.
+    pub cpu_w: Option<f64>,
+    pub motor_w: Option<f64>,
+    pub speed_mps: Option<f64>,
+    pub throughput: Option<f64>,
+    pub throughput_min: Option<f64>,
+    pub entropy_bits: Option<f64>,
     pub freq_khz: f64,
-    pub energy_j: f64,
+    /// Energy of the bucket's samples that measured it; `null` when none did.
+    pub energy_j: Option<f64>,
     pub distance_m: f64,
 }
 
@@ -280,7 +282,7 @@ async fn surface_of(s: &AppState, r: &Robot, q: &SurfaceQuery) -> Result<Surface
     }
     let entropy = match q.entropy {
         Some(e) => e,
-        None => s.db.latest(r.id).await?.map(|l| l.entropy_bits).unwrap_or(0.0),
+        None => s.db.latest(r.id).await?.and_then(|l| l.entropy_bits).unwrap_or(0.0),
     };
     let app = q.app.clone().unwrap_or(info.app.clone());
     let bin = analysis::entropy_bin(entropy);
@@ -398,8 +400,8 @@ async fn estimate_for(s: &AppState, r: &Robot, q: &LegQuery) -> Result<RobotEsti
     }
     let recent = {
         let (e, d) = s.db.energy_since(r.id, now_ms() - 600_000).await?;
-        let speed = s.db.latest(r.id).await?.map(|l| l.speed_mps).unwrap_or(0.0);
-        (d > 0.0).then(|| (e / d, speed))
+        let speed = s.db.latest(r.id).await?.and_then(|l| l.speed_mps);
+        speed.filter(|_| d > 0.0).map(|v| (e / d, v))
     };
     Ok(RobotEstimate {
         robot: r.name.clone(),

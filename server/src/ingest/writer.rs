@@ -141,7 +141,7 @@ impl BatchWriter {
             stats.latency.record(committed_at - row.t_ms);
             let d = per_robot.entry(row.robot_id).or_default();
             d.stored += 1;
-            d.energy_j += row.energy_j;
+            d.energy_j += row.energy_j.unwrap_or(0.0);
             d.distance_m += row.distance_m;
             if let Some((boot, gaps)) = self.gaps.get_mut(&row.robot_id)
                 && *boot == row.boot_id

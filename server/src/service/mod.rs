@@ -3,6 +3,7 @@
 //! (and HTTP above it) is tested without Zenoh.
 
 pub mod config;
+pub mod reports;
 
 use crate::db::Db;
 use futures::future::BoxFuture;

@@ -1,0 +1,215 @@
+//! HTTP over the service layer without Zenoh: `app(state).oneshot(...)` on a real SQLite file, with
+//! robots reached through a test [`FleetLink`] that validates like an agent (the protocol crate's
+//! `ControlParams::with_all`) and can be told to stay silent. Shows the configuration state
+//! machine's outcomes, the audit of every step, and the reconciler retrying a silent robot with
+//! its failures audited.
+
+use axum::body::Body;
+use axum::http::{Request, StatusCode};
+use futures::future::BoxFuture;
+use http_body_util::BodyExt;
+use proto::grid::Grid;
+use proto::params::{ControlParams, ControllerKind};
+use proto::units::{Khz, MetresPerSecond};
+use proto::wire::{CommandReply, ConfigProposal, ConfigReply, ConfigWire, Info, SCHEMA_VERSION};
+use server::auth::{Role, Tokens};
+use server::db::Db;
+use server::http::{AppState, app};
+use server::ingest::{BatchWriter, Ingest, IngestOptions, Item};
+use server::service::{Clock, Fleet, FleetLink, LinkError};
+use std::sync::atomic::{AtomicBool, AtomicI64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tower::ServiceExt;
+
+fn grid() -> Grid {
+    Grid {
+        freqs: vec![Khz(345_600), Khz(1_267_200), Khz(2_035_200)],
+        speeds: vec![MetresPerSecond(0.2), MetresPerSecond(0.5)],
+    }
+}
+
+/// A robot at the other end of the link: applies what validates, or says nothing.
+#[derive(Debug)]
+struct TestRobot {
+    params: Mutex<ControlParams>,
+    silent: AtomicBool,
+    pushes: AtomicUsize,
+}
+
+impl FleetLink for TestRobot {
+    fn push_config(
+        &self,
+        _robot: &str,
+        proposal: &ConfigProposal,
+    ) -> BoxFuture<'static, Result<ConfigReply, LinkError>> {
+        self.pushes.fetch_add(1, Ordering::SeqCst);
+        let answer = if self.silent.load(Ordering::SeqCst) {
+            Err(LinkError::Timeout(Duration::from_millis(1)))
+        } else {
+            let mut params = self.params.lock().expect("lock");
+            match params.with(&proposal.to_input(), &grid()) {
+                Ok(next) => {
+                    *params = next;
+                    Ok(ConfigReply::Applied {
+                        schema: SCHEMA_VERSION,
+                        config: ConfigWire::from_params(&params, &grid()),
+                    })
+                }
+                Err(e) => Ok(ConfigReply::rejected(&e)),
+            }
+        };
+        Box::pin(async move { answer })
+    }
+
+    fn survey(&self, _robot: &str, _actor: &str) -> BoxFuture<'static, Result<CommandReply, LinkError>> {
+        Box::pin(async { Ok(CommandReply::Accepted { schema: SCHEMA_VERSION, detail: "test".into() }) })
+    }
+}
+
+/// A clock the test moves by hand.
+#[derive(Debug)]
+struct TestClock(AtomicI64);
+
+impl Clock for TestClock {
+    fn now_ms(&self) -> i64 {
+        self.0.load(Ordering::SeqCst)
+    }
+}
+
+struct Harness {
+    state: AppState,
+    clock: Arc<TestClock>,
+    robot: Arc<TestRobot>,
+    token: String,
+    _dir: tempfile::TempDir,
+}
+
+async fn harness() -> Harness {
+    let dir = tempfile::tempdir().expect("dir");
+    let db = Db::open(&format!("sqlite://{}?mode=rwc", dir.path().join("http.db").display())).await.expect("db");
+    let (ingest, _sink) = Ingest::start(db.clone(), IngestOptions::default()).await.expect("ingest");
+    let params = ControlParams::defaults(&grid(), ControllerKind::Frontier);
+    let info = Info {
+        schema: SCHEMA_VERSION,
+        robot: "r1".into(),
+        boot: "b1".into(),
+        t_ms: proto::clock::now_ms(),
+        agent_version: "test".into(),
+        plant: "sim".into(),
+        profile: "tx2".into(),
+        app: "corners".into(),
+        freqs_khz: grid().freqs.iter().map(|f| f.0).collect(),
+        speeds_mps: grid().speeds.iter().map(|s| s.0).collect(),
+        telemetry_period_ms: 1000,
+        config: ConfigWire::from_params(&params, &grid()),
+    };
+    let json = serde_json::to_string(&info).expect("json");
+    let mut writer = BatchWriter::new(db.clone()).await.expect("writer");
+    writer
+        .write(&[Item::Info(info, json), Item::Presence { robot: "r1".into(), online: true, t_ms: 1 }])
+        .await
+        .expect("robot known");
+    let robot =
+        Arc::new(TestRobot { params: Mutex::new(params), silent: AtomicBool::new(false), pushes: AtomicUsize::new(0) });
+    let mut tokens = Tokens::in_memory();
+    let token = tokens.add("olivia", Role::Operator).expect("token");
+    let clock = Arc::new(TestClock(AtomicI64::new(1_780_000_000_000)));
+    let state = AppState {
+        db: db.clone(),
+        stats: ingest.stats(),
+        fleet: Fleet::new(db, robot.clone(), clock.clone()),
+        tokens: Arc::new(tokens),
+        public_read: true,
+    };
+    Harness { state, clock, robot, token, _dir: dir }
+}
+
+struct Answer {
+    status: StatusCode,
+    etag: Option<String>,
+    body: serde_json::Value,
+}
+
+async fn call(h: &Harness, method: &str, uri: &str, body: Option<&str>, if_match: Option<&str>) -> Answer {
+    let mut req = Request::builder().method(method).uri(uri).header("authorization", format!("Bearer {}", h.token));
+    if body.is_some() {
+        req = req.header("content-type", "application/json");
+    }
+    if let Some(tag) = if_match {
+        req = req.header("if-match", tag);
+    }
+    let req = req.body(Body::from(body.unwrap_or_default().to_owned())).expect("request");
+    let res = tokio::time::timeout(Duration::from_secs(10), app(h.state.clone()).oneshot(req))
+        .await
+        .expect("answered within 10 s")
+        .expect("infallible");
+    let status = res.status();
+    let etag = res.headers().get("etag").and_then(|v| v.to_str().ok()).map(str::to_owned);
+    let bytes = res.into_body().collect().await.expect("body").to_bytes();
+    let body = serde_json::from_slice(&bytes).unwrap_or(serde_json::Value::Null);
+    Answer { status, etag, body }
+}
+
+async fn outcomes(h: &Harness) -> Vec<String> {
+    let a = call(h, "GET", "/api/v1/audit?robot=r1", None, None).await;
+    a.body.as_array().expect("audit").iter().map(|r| r["outcome"].as_str().unwrap_or("?").to_owned()).collect()
+}
+
+#[tokio::test]
+async fn the_configuration_state_machine_through_http_without_a_network() {
+    let h = harness().await;
+    let get = call(&h, "GET", "/api/v1/robots/r1/config", None, None).await;
+    assert_eq!((get.status, get.etag.as_deref()), (StatusCode::OK, Some("\"0\"")), "{}", get.body);
+
+    // Every bad field at once, nothing pushed.
+    let bad = call(
+        &h,
+        "PUT",
+        "/api/v1/robots/r1/config",
+        Some(r#"{"settle_ms": 5, "throughput_min": 3, "safe_freq_khz": 7}"#),
+        None,
+    )
+    .await;
+    assert_eq!(bad.status, StatusCode::UNPROCESSABLE_ENTITY, "{}", bad.body);
+    let fields: Vec<&str> =
+        bad.body["fields"].as_array().expect("fields").iter().filter_map(|f| f["field"].as_str()).collect();
+    assert_eq!(fields, ["settle_ms", "throughput_min", "safe_freq_khz"], "{}", bad.body);
+    assert_eq!(h.robot.pushes.load(Ordering::SeqCst), 0, "an invalid change is never pushed");
+
+    // Applied with the version it read; a second writer with the same version is 412.
+    let ok = call(&h, "PUT", "/api/v1/robots/r1/config", Some(r#"{"settle_ms": 700}"#), Some("\"0\"")).await;
+    assert_eq!((ok.status, ok.etag.as_deref()), (StatusCode::OK, Some("\"1\"")), "{}", ok.body);
+    assert_eq!(ok.body["config"]["settle_ms"], 700);
+    let stale = call(&h, "PUT", "/api/v1/robots/r1/config", Some(r#"{"settle_ms": 800}"#), Some("\"0\"")).await;
+    assert_eq!(stale.status, StatusCode::PRECONDITION_FAILED, "{}", stale.body);
+    assert_eq!(h.robot.pushes.load(Ordering::SeqCst), 1, "a stale change is never pushed");
+
+    // A silent robot: 504, the change kept as pending; the reconciler's failed attempt is audited,
+    // and once the robot answers the change applies.
+    h.robot.silent.store(true, Ordering::SeqCst);
+    let silent = call(&h, "PUT", "/api/v1/robots/r1/config", Some(r#"{"settle_ms": 900}"#), None).await;
+    assert_eq!(silent.status, StatusCode::GATEWAY_TIMEOUT, "{}", silent.body);
+    let pending = call(&h, "GET", "/api/v1/robots/r1/config", None, None).await;
+    assert_eq!(pending.body["pending"], true, "{}", pending.body);
+    h.state.fleet.reconcile_once().await;
+    assert_eq!(outcomes(&h).await.last().map(String::as_str), Some("push_failed"));
+    h.robot.silent.store(false, Ordering::SeqCst);
+    // The failed attempt set a back-off; a reconciler round before it ends pushes nothing.
+    let pushes = h.robot.pushes.load(Ordering::SeqCst);
+    h.state.fleet.reconcile_once().await;
+    assert_eq!(h.robot.pushes.load(Ordering::SeqCst), pushes, "back-off respected");
+    h.clock.0.fetch_add(2_000, Ordering::SeqCst); // the first back-off is 2 s
+    h.state.fleet.reconcile_once().await;
+    let done = call(&h, "GET", "/api/v1/robots/r1/config", None, None).await;
+    assert_eq!(done.body["pending"], false, "{}", done.body);
+    assert_eq!(
+        outcomes(&h).await,
+        ["invalid", "applied", "pending", "push_failed", "applied"],
+        "every step audited (the 412 changed nothing)"
+    );
+    let audit = call(&h, "GET", "/api/v1/audit?robot=r1", None, None).await;
+    let last = &audit.body.as_array().expect("audit")[4];
+    let old: serde_json::Value = serde_json::from_str(last["old"].as_str().expect("old")).expect("json");
+    assert_eq!(old["settle_ms"], 700, "the reconciler's change replaced what the last one applied");
+}
