@@ -227,6 +227,14 @@ fn main() -> Result<()> {
                 if let Some(path) = args.json {
                     std::fs::write(&path, &text).with_context(|| format!("writing {}", path.display()))?;
                 }
+                if report.failed() {
+                    bail!(
+                        "{} of {} samples lost, {} transports closed",
+                        report.lost,
+                        report.published,
+                        report.transport_closed
+                    );
+                }
                 Ok(())
             }
         }

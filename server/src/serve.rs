@@ -71,14 +71,9 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
     });
     let reconciler = tokio::spawn(fleet.clone().reconcile());
     let (http_stop, stopped) = oneshot::channel::<()>();
-    let http_task = tokio::spawn(async move {
-        let serve = axum::serve(listener, app).with_graceful_shutdown(async {
-            let _ = stopped.await;
-        });
-        if let Err(e) = serve.await {
-            tracing::error!(error = %e, "http server stopped");
-        }
-    });
+    let http_task = tokio::spawn(http::serve(listener, app, async {
+        let _ = stopped.await;
+    }));
     tracing::info!(%http_addr, db = %opts.db_url, "fleet-server serving");
     Ok(Running { db, http_addr, fleet, bus, ingest, http_stop, http_task, reconciler })
 }

@@ -1,5 +1,6 @@
 //! The only code that holds SQL: the SQLite store of the fleet (sqlx, WAL, migrations at start).
 
+pub mod bench;
 pub mod config;
 pub mod queries;
 pub mod rollup;

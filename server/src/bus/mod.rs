@@ -2,6 +2,8 @@
 //! queries that ask robots for their info, and [`ZenohLink`], the [`FleetLink`] that pushes
 //! configuration and surveys. Nothing else in the server names `zenoh`.
 
+pub mod load;
+
 use crate::ingest::{Kind, Sink};
 use crate::service::{FleetLink, LinkError};
 use futures::future::BoxFuture;

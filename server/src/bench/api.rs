@@ -1,0 +1,126 @@
+//! `fleet-server bench api`: a generated fleet's history served by the real server, and the
+//! latency of real HTTP requests to the routes operators and planners use most.
+
+use super::{BenchError, err, free_port};
+use crate::db::Db;
+use crate::ingest::IngestOptions;
+use proto::clock::now_ms;
+use proto::wire::SCHEMA_VERSION;
+use proto::zenoh_options::ZenohOptions;
+use serde::Serialize;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// `bench api`: what to generate and measure.
+#[derive(Debug, Clone)]
+pub struct ApiBench {
+    pub rows: usize,
+    pub robots: usize,
+    pub requests: usize,
+}
+
+/// Latency of one route.
+#[derive(Debug, Clone, Serialize)]
+pub struct RouteLatency {
+    pub route: String,
+    pub requests: usize,
+    pub p50_ms: f64,
+    pub p99_ms: f64,
+    pub max_ms: f64,
+}
+
+/// The API bench's figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct ApiReport {
+    pub telemetry_rows: usize,
+    pub robots: usize,
+    pub generate_s: f64,
+    pub routes: Vec<RouteLatency>,
+}
+
+/// Generates `rows` telemetry rows (1 Hz per robot, ending now) with their rollups in a fresh
+/// database in `dir`, serves it, and times real HTTP requests.
+pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
+    let path = dir.join("api.db");
+    let url = format!("sqlite://{}?mode=rwc", path.display());
+    // The schema comes from the migrations, applied by the server's own code.
+    Db::open(&url).await.map_err(err)?.close().await;
+    let started = Instant::now();
+    let per_robot = cfg.rows.div_ceil(cfg.robots.max(1)) as i64;
+    let end_ms = now_ms() - now_ms() % 1000;
+    let info = move |name: &str| {
+        let grid = agent::plant::sim::Profile::tx2().grid;
+        let params = proto::params::ControlParams::defaults(&grid, proto::params::ControllerKind::Frontier);
+        serde_json::json!({
+            "schema": SCHEMA_VERSION, "robot": name, "boot": "bench", "t_ms": end_ms, "agent_version": "bench",
+            "plant": "sim", "profile": "tx2", "app": "corners",
+            "freqs_khz": grid.freqs.iter().map(|f| f.0).collect::<Vec<_>>(),
+            "speeds_mps": grid.speeds.iter().map(|s| s.0).collect::<Vec<_>>(),
+            "telemetry_period_ms": 1000,
+            "config": serde_json::to_value(proto::wire::ConfigWire::from_params(&params, &grid)).unwrap_or_default(),
+        })
+        .to_string()
+    };
+    let fleet = crate::db::bench::GeneratedFleet { robots: cfg.robots, per_robot, end_ms };
+    let gen_path = path.clone();
+    tokio::task::spawn_blocking(move || fleet.write(&gen_path, info)).await.map_err(err)?.map_err(err)?;
+    let generate_s = started.elapsed().as_secs_f64();
+
+    let zenoh = ZenohOptions { listen: vec![format!("tcp/127.0.0.1:{}", free_port()?)], ..ZenohOptions::default() };
+    let opts = crate::serve::ServeOptions {
+        db_url: url,
+        http: "127.0.0.1:0".parse().map_err(err)?,
+        zenoh,
+        ingest: IngestOptions::default(),
+        tokens: Arc::new(crate::auth::Tokens::in_memory()),
+        public_read: true,
+    };
+    let running = crate::serve::start(&opts).await.map_err(err)?;
+    let addr = running.http_addr;
+    let hour_from = end_ms - 3_600_000;
+    let day_from = end_ms - 86_400_000;
+    type PathOf = Box<dyn Fn(usize) -> String + Send>;
+    let routes: Vec<(String, PathOf)> = vec![
+        (
+            "GET /api/v1/robots/{id}/telemetry (one hour)".into(),
+            Box::new(move |i| format!("/api/v1/robots/bench-{}/telemetry?from={hour_from}&to={end_ms}", i % 7)),
+        ),
+        (
+            "GET /api/v1/reports/energy (one day, by robot)".into(),
+            Box::new(move |_| format!("/api/v1/reports/energy?from={day_from}&to={end_ms}&group_by=robot")),
+        ),
+        (
+            "GET /api/v1/reports/energy (one day, by environment)".into(),
+            Box::new(move |_| format!("/api/v1/reports/energy?from={day_from}&to={end_ms}&group_by=environment")),
+        ),
+    ];
+    let mut out = Vec::new();
+    for (name, path) in routes {
+        let mut ms = Vec::with_capacity(cfg.requests);
+        for i in 0..cfg.requests {
+            let p = path(i);
+            let t = Instant::now();
+            let status = tokio::task::spawn_blocking(move || http_status(addr, &p)).await.map_err(err)?.map_err(err)?;
+            if status != 200 {
+                return Err(BenchError::Setup(format!("{name}: status {status}")));
+            }
+            ms.push(t.elapsed().as_secs_f64() * 1000.0);
+        }
+        ms.sort_by(f64::total_cmp);
+        let q = |x: f64| ms[((ms.len() - 1) as f64 * x).round() as usize];
+        out.push(RouteLatency { route: name, requests: ms.len(), p50_ms: q(0.5), p99_ms: q(0.99), max_ms: q(1.0) });
+    }
+    running.stop().await;
+    Ok(ApiReport { telemetry_rows: per_robot as usize * cfg.robots, robots: cfg.robots, generate_s, routes: out })
+}
+
+fn http_status(addr: std::net::SocketAddr, path: &str) -> std::io::Result<u16> {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(addr)?;
+    write!(s, "GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n")?;
+    let mut body = Vec::new();
+    s.read_to_end(&mut body)?;
+    let text = String::from_utf8_lossy(&body);
+    Ok(text.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or(0))
+}

@@ -1,0 +1,306 @@
+//! `fleet-server bench ingest`: N simulated publishers over loopback Zenoh into a server with a fresh
+//! database, beside a raw SQLite ceiling measured in the same run; `api` is the API bench.
+
+pub mod api;
+
+pub use api::{ApiBench, ApiReport, RouteLatency, api};
+
+use crate::bus::Bus;
+use crate::bus::load::LoadSession;
+use crate::db::Db;
+use crate::ingest::{BatchWriter, Ingest, IngestOptions, Item};
+use proto::clock::now_ms;
+use proto::wire::{self, SCHEMA_VERSION, Telemetry};
+use proto::zenoh_options::ZenohOptions;
+use serde::Serialize;
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct IngestBench {
+    pub robots: usize,
+    pub rate_hz: f64,
+    pub seconds: f64,
+    /// Zenoh sessions the publishers are spread over.
+    pub publisher_sessions: usize,
+    /// Plain publishers instead of the agents' advanced ones (no cache, no miss detection).
+    pub plain: bool,
+}
+
+/// Latency quantiles, publish to committed.
+#[derive(Debug, Clone, Serialize)]
+pub struct LatencyMs {
+    pub p50: Option<f64>,
+    pub p99: Option<f64>,
+}
+
+/// The figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct IngestReport {
+    pub robots: usize,
+    pub rate_hz: f64,
+    pub seconds: f64,
+    pub plain: bool,
+    pub published: u64,
+    pub stored: u64,
+    /// Published and never stored: must be 0.
+    pub lost: u64,
+    pub duplicates: u64,
+    /// Stored over the time from the first publish to the last commit.
+    pub samples_per_s: f64,
+    /// Publishing took this much longer than offered (the publishers were slowed).
+    pub late_s: f64,
+    pub latency_ms: LatencyMs,
+    /// Publish to arrival at the server, before the queue and the writer.
+    pub arrival_ms: LatencyMs,
+    /// Times the server's queue was full and a Zenoh thread waited for the writer.
+    pub backpressure: u64,
+    /// Publishes that blocked longer than 10 ms (congestion control slowing a robot down).
+    pub publisher_blocked: u64,
+    /// Times a publishing session lost its transport to the server: must be 0.
+    pub transport_closed: u64,
+    pub batches: u64,
+    /// The writer alone (rows and rollups, the ingest's code on a fresh file, no network), rows/s.
+    pub writer_rows_per_s: f64,
+    /// Raw SQLite on the same schema (telemetry rows only), rows/s.
+    pub raw_sqlite_rows_per_s: f64,
+    pub writer_ratio_to_raw: f64,
+    pub ratio_to_raw: f64,
+}
+
+impl IngestReport {
+    /// Whether the run lost a sample or a transport (the bench then exits non-zero).
+    pub fn failed(&self) -> bool {
+        self.lost > 0 || self.transport_closed > 0
+    }
+}
+
+/// A bench failure.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    #[error("bench: {0}")]
+    Setup(String),
+}
+
+pub(crate) fn err(e: impl std::fmt::Display) -> BenchError {
+    BenchError::Setup(e.to_string())
+}
+
+fn sample(robot: &str, seq: u64, period_ms: u32, t_ms: i64) -> Telemetry {
+    Telemetry {
+        schema: SCHEMA_VERSION,
+        robot: robot.to_owned(),
+        boot: "bench".into(),
+        seq,
+        t_ms,
+        period_ms,
+        freq_khz: 1_267_200,
+        speed_target_mps: 0.5,
+        cpu_w: Some(1.7),
+        motor_w: Some(2.5),
+        base_w: Some(0.5),
+        speed_mps: Some(0.49),
+        throughput_mean: Some(1.0),
+        throughput_min: Some(1.0),
+        entropy_bits: Some(6.54),
+        event_rate: Some(84_000.0),
+        controller: "frontier".into(),
+        phase: proto::wire::Phase::Converged,
+        energy_j: Some(0.47),
+        distance_m: 0.049,
+        energy_total_j: seq as f64 * 0.47,
+        distance_total_m: seq as f64 * 0.049,
+    }
+}
+
+pub(crate) fn free_port() -> Result<u16, BenchError> {
+    Ok(std::net::TcpListener::bind("127.0.0.1:0").map_err(err)?.local_addr().map_err(err)?.port())
+}
+
+/// Rows per transaction of the two ceilings (the same for both, so they compare).
+const CEILING_BATCH: usize = 20_000;
+
+/// The writer's own ceiling: `rows` samples of `robots` robots, time-major as a fleet sends them,
+/// through [`BatchWriter`] (rows and rollups) on a fresh file in batches of [`CEILING_BATCH`].
+async fn writer_ceiling(path: &Path, rows: usize, robots: usize) -> Result<f64, BenchError> {
+    let db = Db::open(&format!("sqlite://{}?mode=rwc", path.display())).await.map_err(err)?;
+    let mut writer = BatchWriter::new(db.clone()).await.map_err(err)?;
+    let names: Vec<String> = (0..robots).map(|i| format!("bench-{i}")).collect();
+    let t0 = now_ms();
+    let items: Vec<Item> = (0..rows)
+        .map(|i| Item::Telemetry(sample(&names[i % robots], (i / robots) as u64, 100, t0 + (i / robots) as i64 * 100)))
+        .collect();
+    // Ids and boots first, as in a running server, so the figure is the steady state.
+    writer.write(&items[..robots.min(items.len())]).await.map_err(err)?;
+    let start = Instant::now();
+    for chunk in items[robots.min(items.len())..].chunks(CEILING_BATCH) {
+        writer.write(chunk).await.map_err(err)?;
+    }
+    let rate = rows.saturating_sub(robots) as f64 / start.elapsed().as_secs_f64().max(1e-9);
+    db.close().await;
+    Ok(rate)
+}
+
+/// Runs the bench in `dir` (fresh databases are created there).
+pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchError> {
+    let ticks = (cfg.seconds * cfg.rate_hz).round().max(1.0) as u64;
+    let offered = ticks as usize * cfg.robots;
+    let ceiling_rows = offered.clamp(cfg.robots + CEILING_BATCH, 1_000_000);
+    let raw = {
+        let (path, robots) = (dir.join("raw.db"), cfg.robots.max(1));
+        tokio::task::spawn_blocking(move || crate::db::bench::raw_ceiling(&path, ceiling_rows, robots))
+            .await
+            .map_err(err)?
+            .map_err(err)?
+    };
+    let writer_rate = writer_ceiling(&dir.join("writer.db"), ceiling_rows, cfg.robots.max(1)).await?;
+
+    let url = format!("sqlite://{}?mode=rwc", dir.join("bench.db").display());
+    let db = Db::open(&url).await.map_err(err)?;
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+    let mut server =
+        Bus::open(&ZenohOptions { listen: vec![endpoint.clone()], ..ZenohOptions::default() }).await.map_err(err)?;
+    let (ingest, sink) = Ingest::start(db.clone(), IngestOptions::default()).await.map_err(err)?;
+    server.subscribe(sink).await.map_err(err)?;
+    let stats = ingest.stats();
+
+    let published = Arc::new(AtomicU64::new(0));
+    let blocked = Arc::new(AtomicU64::new(0));
+    let sessions = cfg.publisher_sessions.clamp(1, cfg.robots.max(1));
+    let period = Duration::from_secs_f64(1.0 / cfg.rate_hz.max(0.001));
+    let period_ms = period.as_millis().max(1) as u32;
+    let mut groups = Vec::new();
+    for s in 0..sessions {
+        let mine: Vec<String> = (0..cfg.robots).filter(|i| i % sessions == s).map(|i| format!("bench-{i}")).collect();
+        groups.push(Arc::new(LoadSession::connect(&endpoint, &mine, cfg.plain).await.map_err(err)?));
+    }
+    // Warm-up: every robot publishes its first sample and the server has stored them all, so that
+    // joining (discovery, the history queries to each new robot's cache) is not measured as load.
+    for g in &groups {
+        let names: Vec<String> = g.robots().map(str::to_owned).collect();
+        for (i, robot) in names.iter().enumerate() {
+            g.put(i, wire::encode(&sample(robot, 0, period_ms, now_ms()))).await.map_err(err)?;
+        }
+    }
+    let warm = Instant::now();
+    while stats.stored.load(Ordering::Relaxed) < cfg.robots as u64 {
+        if warm.elapsed() > Duration::from_secs(120) {
+            return Err(BenchError::Setup(format!(
+                "warm-up: {} of {} robots stored after 120 s",
+                stats.stored.load(Ordering::Relaxed),
+                cfg.robots
+            )));
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let warm_up = warm.elapsed();
+    stats.reset_latency();
+    let stored_before = stats.stored.load(Ordering::Relaxed);
+    let duplicates_before = stats.duplicates.load(Ordering::Relaxed);
+    let backpressure_before = stats.backpressure.load(Ordering::Relaxed);
+    let batches_before = stats.batches.load(Ordering::Relaxed);
+
+    // Transports are watched while the robots publish: a closed one is counted, never hidden.
+    let (done_tx, done_rx) = tokio::sync::watch::channel(false);
+    let closed = Arc::new(AtomicU64::new(0));
+    let mut watchers = Vec::new();
+    for g in &groups {
+        let (g, closed, mut done) = (g.clone(), closed.clone(), done_rx.clone());
+        watchers.push(tokio::spawn(async move {
+            let mut was_up = true;
+            loop {
+                let up = g.connected().await;
+                if was_up && !up {
+                    closed.fetch_add(1, Ordering::Relaxed);
+                    tracing::error!("a publishing session lost its transport to the server");
+                }
+                was_up = up;
+                tokio::select! {
+                    _ = done.changed() => return,
+                    _ = tokio::time::sleep(Duration::from_millis(100)) => {}
+                }
+            }
+        }));
+    }
+    let mut tasks = Vec::new();
+    for g in &groups {
+        let (g, published, blocked) = (g.clone(), published.clone(), blocked.clone());
+        tasks.push(tokio::spawn(async move {
+            let names: Vec<String> = g.robots().map(str::to_owned).collect();
+            // Robots are not synchronised: each slot of the period publishes its share of them.
+            let slots = (period.as_millis() as usize / 5).clamp(1, names.len().max(1));
+            let mut interval = tokio::time::interval(period / slots as u32);
+            // A slowed publisher does not catch up in a burst: it is late, as a real robot is.
+            interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            for seq in 1..=ticks {
+                for slot in 0..slots {
+                    interval.tick().await;
+                    for (i, robot) in names.iter().enumerate().skip(slot).step_by(slots) {
+                        let put = Instant::now();
+                        if g.put(i, wire::encode(&sample(robot, seq, period_ms, now_ms()))).await.is_ok() {
+                            published.fetch_add(1, Ordering::Relaxed);
+                        }
+                        if put.elapsed() > Duration::from_millis(10) {
+                            blocked.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                }
+            }
+        }));
+    }
+    let started = Instant::now();
+    for t in tasks {
+        t.await.map_err(err)?;
+    }
+    let publishing = started.elapsed();
+    let total = published.load(Ordering::Relaxed);
+    let stored = || stats.stored.load(Ordering::Relaxed) - stored_before;
+    // Wait for the queue to drain: bounded, but generous, since a slowed run ends late.
+    let deadline = Instant::now() + Duration::from_secs(60).max(publishing);
+    while stored() < total && Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    let elapsed = started.elapsed();
+    let _ = done_tx.send(true);
+    for w in watchers {
+        let _ = w.await;
+    }
+    let snap = stats.snapshot();
+    let stored_n = stored();
+    for g in groups {
+        if let Ok(g) = Arc::try_unwrap(g) {
+            g.close().await;
+        }
+    }
+    server.close().await;
+    ingest.shutdown().await;
+    db.close().await;
+    tracing::info!(warm_up_s = warm_up.as_secs_f64(), publishing_s = publishing.as_secs_f64(), "bench phases");
+
+    let samples_per_s = stored_n as f64 / elapsed.as_secs_f64().max(1e-9);
+    Ok(IngestReport {
+        robots: cfg.robots,
+        rate_hz: cfg.rate_hz,
+        seconds: cfg.seconds,
+        plain: cfg.plain,
+        published: total,
+        stored: stored_n,
+        lost: total.saturating_sub(stored_n),
+        duplicates: snap.duplicates - duplicates_before,
+        samples_per_s,
+        late_s: (publishing.as_secs_f64() - cfg.seconds).max(0.0),
+        latency_ms: LatencyMs { p50: snap.latency_ms_p50, p99: snap.latency_ms_p99 },
+        arrival_ms: LatencyMs { p50: snap.arrival_ms_p50, p99: snap.arrival_ms_p99 },
+        backpressure: snap.backpressure - backpressure_before,
+        publisher_blocked: blocked.load(Ordering::Relaxed),
+        transport_closed: closed.load(Ordering::Relaxed),
+        batches: snap.batches - batches_before,
+        writer_rows_per_s: writer_rate,
+        raw_sqlite_rows_per_s: raw,
+        writer_ratio_to_raw: writer_rate / raw,
+        ratio_to_raw: samples_per_s / raw,
+    })
+}
