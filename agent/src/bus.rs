@@ -49,12 +49,70 @@ pub fn cache_samples(period: Duration) -> usize {
     ((600.0 / period.as_secs_f64().max(1e-3)).ceil() as usize).max(600)
 }
 
+/// Messages waiting for the publishers: enough for a minute of 10 Hz telemetry with its probes and
+/// events. The control loop never waits for the network: when this is full, a message is dropped
+/// and counted (the publishers' caches still hold what was sent for recovery).
+pub const OUTBOX: usize = 1024;
+
+/// A message on its way from the control loop to its advanced publisher.
+#[derive(Debug)]
+enum Outgoing {
+    Telemetry(Vec<u8>),
+    Probe(Vec<u8>),
+    Event(Vec<u8>),
+}
+
+/// The publishing side of a link: a thread of its own owns the advanced publishers, since a put
+/// that Zenoh's congestion control blocks waits synchronously, and it must not hold up a control
+/// tick or a runtime thread.
+struct Outbox {
+    tx: Option<mpsc::Sender<Outgoing>>,
+    thread: Option<tokio::task::JoinHandle<()>>,
+    dropped: Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl Outbox {
+    fn start(
+        telemetry: AdvancedPublisher<'static>,
+        probe: AdvancedPublisher<'static>,
+        event: AdvancedPublisher<'static>,
+    ) -> Outbox {
+        use zenoh::Wait;
+        let (tx, mut rx) = mpsc::channel::<Outgoing>(OUTBOX);
+        let thread = tokio::task::spawn_blocking(move || {
+            while let Some(msg) = rx.blocking_recv() {
+                let (what, result) = match msg {
+                    Outgoing::Telemetry(b) => ("telemetry", telemetry.put(b).wait()),
+                    Outgoing::Probe(b) => ("probe", probe.put(b).wait()),
+                    Outgoing::Event(b) => ("event", event.put(b).wait()),
+                };
+                if let Err(e) = result {
+                    tracing::warn!(what, error = %e, "not published");
+                }
+            }
+        });
+        Outbox { tx: Some(tx), thread: Some(thread), dropped: Arc::default() }
+    }
+
+    fn send(&self, msg: Outgoing) -> Result<(), BusError> {
+        let Some(tx) = &self.tx else {
+            return Err(BusError::Zenoh { what: "publishing".into(), reason: "closed".into() });
+        };
+        tx.try_send(msg).map_err(|e| {
+            let n = self.dropped.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            let reason = match e {
+                mpsc::error::TrySendError::Full(_) => format!("the outbox is full ({OUTBOX} waiting; {n} dropped)"),
+                mpsc::error::TrySendError::Closed(_) => "the publisher thread is gone".into(),
+            };
+            BusError::Zenoh { what: "publishing".into(), reason }
+        })
+    }
+}
+
 /// One robot's publishers, token and queryables.
 pub struct RobotLink {
     robot: String,
-    telemetry: AdvancedPublisher<'static>,
-    probe: AdvancedPublisher<'static>,
-    event: AdvancedPublisher<'static>,
+    outbox: Outbox,
     info: Publisher<'static>,
     info_msg: Arc<Mutex<Info>>,
     reported: Arc<Mutex<ConfigWire>>,
@@ -181,9 +239,7 @@ impl RobotLink {
             .map_err(zerr("declaring the liveliness token"))?;
         let link = RobotLink {
             robot,
-            telemetry,
-            probe,
-            event,
+            outbox: Outbox::start(telemetry, probe, event),
             info: info_pub,
             info_msg,
             reported,
@@ -199,19 +255,34 @@ impl RobotLink {
         &self.robot
     }
 
-    /// Publishes one telemetry sample.
+    /// Hands one telemetry sample to the publisher thread; never waits for the network.
     pub async fn publish_telemetry(&self, t: &Telemetry) -> Result<(), BusError> {
-        self.telemetry.put(wire::encode(t)).await.map_err(zerr("publishing telemetry"))
+        self.outbox.send(Outgoing::Telemetry(wire::encode(t)))
     }
 
-    /// Publishes one probe.
+    /// Hands one probe to the publisher thread.
     pub async fn publish_probe(&self, p: &ProbeMsg) -> Result<(), BusError> {
-        self.probe.put(wire::encode(p)).await.map_err(zerr("publishing a probe"))
+        self.outbox.send(Outgoing::Probe(wire::encode(p)))
     }
 
-    /// Publishes one event.
+    /// Hands one event to the publisher thread.
     pub async fn publish_event(&self, e: &EventMsg) -> Result<(), BusError> {
-        self.event.put(wire::encode(e)).await.map_err(zerr("publishing an event"))
+        self.outbox.send(Outgoing::Event(wire::encode(e)))
+    }
+
+    /// Messages dropped because the outbox was full.
+    pub fn dropped(&self) -> u64 {
+        self.outbox.dropped.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// Publishes what is still in the outbox (waiting at most `timeout`), then closes the link.
+    pub async fn close(mut self, timeout: Duration) {
+        self.outbox.tx.take();
+        if let Some(thread) = self.outbox.thread.take()
+            && tokio::time::timeout(timeout, thread).await.is_err()
+        {
+            tracing::warn!(?timeout, "the outbox did not empty in time");
+        }
     }
 
     /// Publishes the robot's info (at start and whenever the configuration changes).

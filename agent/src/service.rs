@@ -156,6 +156,9 @@ struct Closed {
     distance: f64,
 }
 
+/// How long a stopping robot waits for its outbox to be published.
+const LINK_CLOSE_TIMEOUT: Duration = Duration::from_secs(10);
+
 /// What a robot did while online.
 #[derive(Debug, Clone, Default)]
 pub struct Summary {
@@ -245,11 +248,13 @@ pub async fn run<P: Plant>(
         }
     }
     online.flush().await;
-    Ok(Summary {
+    let summary = Summary {
         telemetry_sent: online.seq,
         energy_total_j: online.energy_total,
         distance_total_m: online.distance_total,
-    })
+    };
+    online.link.close(LINK_CLOSE_TIMEOUT).await;
+    Ok(summary)
 }
 
 impl<P: Plant> Online<P> {

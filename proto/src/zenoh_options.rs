@@ -22,6 +22,10 @@ pub fn zerr(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> BusError {
     move |e| BusError::Zenoh { what, reason: e.to_string() }
 }
 
+/// How long (µs) a message that must not be dropped waits for room in a congested link before
+/// Zenoh gives the transport up: a minute (Zenoh's default is 5 s).
+pub const BLOCK_WAIT_US: u64 = 60_000_000;
+
 /// How to join the Zenoh network. Shared by the agent and the server.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ZenohOptions {
@@ -33,6 +37,30 @@ pub struct ZenohOptions {
     pub config_file: Option<PathBuf>,
     /// Whether to discover peers by UDP multicast (off unless asked: fleets name their routers).
     pub multicast_scouting: bool,
+    /// Zenoh's mode; `None` keeps the file's (or Zenoh's default, `peer`).
+    pub mode: Option<ZenohMode>,
+}
+
+/// How a session takes part in the network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ZenohMode {
+    /// Talks to the peers it reaches (the agents).
+    Peer,
+    /// Routes for the sessions that connect to it (the server: robots connect to it).
+    Router,
+    /// Talks only through the one router or peer it connects to.
+    Client,
+}
+
+impl ZenohMode {
+    /// Zenoh's name of the mode.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ZenohMode::Peer => "peer",
+            ZenohMode::Router => "router",
+            ZenohMode::Client => "client",
+        }
+    }
 }
 
 /// The command-line flags that make [`ZenohOptions`], shared by `fleet-agent` and `fleet-server`.
@@ -50,6 +78,19 @@ pub struct ZenohArgs {
     /// Discover peers by UDP multicast.
     #[arg(long)]
     pub multicast_scouting: bool,
+    /// Zenoh mode (peer, client, router); default the file's, else peer. A client needs what it
+    /// connects to to be up when it starts.
+    #[arg(long, env = "FLEET_ZENOH_MODE", value_parser = parse_mode)]
+    pub zenoh_mode: Option<ZenohMode>,
+}
+
+fn parse_mode(s: &str) -> Result<ZenohMode, String> {
+    match s {
+        "peer" => Ok(ZenohMode::Peer),
+        "client" => Ok(ZenohMode::Client),
+        "router" => Ok(ZenohMode::Router),
+        other => Err(format!("must be peer, client or router, got {other:?}")),
+    }
 }
 
 impl ZenohArgs {
@@ -60,6 +101,7 @@ impl ZenohArgs {
             listen: self.listen.clone(),
             config_file: self.zenoh_config.clone(),
             multicast_scouting: self.multicast_scouting,
+            mode: self.zenoh_mode,
         }
     }
 }
@@ -83,8 +125,22 @@ impl ZenohOptions {
         if !self.listen.is_empty() {
             set(&mut c, "listen/endpoints", list(&self.listen))?;
         }
+        if let Some(mode) = self.mode {
+            set(&mut c, "mode", format!("\"{}\"", mode.as_str()))?;
+        }
         if self.config_file.is_none() || self.multicast_scouting {
             set(&mut c, "scouting/multicast/enabled", self.multicast_scouting.to_string())?;
+        }
+        if self.config_file.is_none() {
+            // Zenoh closes a transport when a blocking message waits longer than this for room in
+            // the link's queue (5 s by default). A server that is busy writing is slow, not gone:
+            // its peers wait for it (back-pressure) rather than drop the link and lose what is
+            // queued. A gone peer is found by the link's lease, not by this.
+            set(
+                &mut c,
+                "transport/link/tx/queue/congestion_control/block/wait_before_close",
+                BLOCK_WAIT_US.to_string(),
+            )?;
         }
         Ok(c)
     }

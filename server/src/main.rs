@@ -144,6 +144,9 @@ struct IngestArgs {
     /// Plain publishers instead of the agents' advanced ones (no cache, no miss detection).
     #[arg(long)]
     plain: bool,
+    /// The simulated robots join as Zenoh clients of the server instead of peers.
+    #[arg(long)]
+    client: bool,
     /// Also write the figures as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -220,6 +223,7 @@ fn main() -> Result<()> {
                     seconds: args.seconds,
                     publisher_sessions: args.sessions,
                     plain: args.plain,
+                    mode: args.client.then_some(proto::zenoh_options::ZenohMode::Client),
                 };
                 let report = server::bench::run(&cfg, dir.path()).await?;
                 let text = serde_json::to_string_pretty(&report)?;

@@ -105,10 +105,9 @@ async fn harness() -> Harness {
         config: ConfigWire::from_params(&params, &grid()),
     };
     let json = serde_json::to_string(&info).expect("json");
-    let mut writer = BatchWriter::new(db.clone()).await.expect("writer");
+    let mut writer = BatchWriter::new(&db).expect("writer");
     writer
         .write(&[Item::Info(info, json), Item::Presence { robot: "r1".into(), online: true, t_ms: 1 }])
-        .await
         .expect("robot known");
     let robot =
         Arc::new(TestRobot { params: Mutex::new(params), silent: AtomicBool::new(false), pushes: AtomicUsize::new(0) });

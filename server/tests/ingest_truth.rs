@@ -71,7 +71,7 @@ async fn check(ops: Vec<Op>) -> Result<(), TestCaseError> {
     let dir = tempfile::tempdir().expect("temp dir");
     let url = format!("sqlite://{}?mode=rwc", dir.path().join("truth.db").display());
     let mut db = Db::open(&url).await.expect("db");
-    let mut writer = BatchWriter::new(db.clone()).await.expect("writer");
+    let mut writer = BatchWriter::new(&db).expect("writer");
     let mut batch = Vec::new();
     let mut keys = BTreeSet::new();
     for op in ops.into_iter().chain([Op::Commit]) {
@@ -82,7 +82,7 @@ async fn check(ops: Vec<Op>) -> Result<(), TestCaseError> {
             }
             Op::Commit | Op::Restart => {
                 let before = db.telemetry_count().await.expect("count");
-                let committed = writer.write(&batch).await.expect("batch written");
+                let committed = writer.write(&batch).expect("batch written");
                 let after = db.telemetry_count().await.expect("count");
                 prop_assert_eq!(committed.telemetry.len() as i64, after - before, "returned rows = new rows");
                 prop_assert_eq!(committed.telemetry.len() as u64 + committed.duplicates, batch.len() as u64);
@@ -91,7 +91,7 @@ async fn check(ops: Vec<Op>) -> Result<(), TestCaseError> {
                     drop(writer);
                     db.close().await;
                     db = Db::open(&url).await.expect("db reopens");
-                    writer = BatchWriter::new(db.clone()).await.expect("writer");
+                    writer = BatchWriter::new(&db).expect("writer");
                 }
             }
         }
@@ -160,7 +160,7 @@ fn a_dropout_is_unknown_not_zero() {
     rt.block_on(async {
         let dir = tempfile::tempdir().expect("temp dir");
         let db = Db::open(&format!("sqlite://{}?mode=rwc", dir.path().join("drop.db").display())).await.expect("db");
-        let mut writer = BatchWriter::new(db.clone()).await.expect("writer");
+        let mut writer = BatchWriter::new(&db).expect("writer");
         let measured = sample(0, 0, 1, 0, Some(2.0), 0.5);
         let mut dropped = sample(0, 0, 2, 1000, None, 0.5);
         (dropped.entropy_bits, dropped.throughput_mean, dropped.throughput_min) = (None, None, None);
@@ -168,7 +168,7 @@ fn a_dropout_is_unknown_not_zero() {
         assert!(text["entropy_bits"].is_null() && text["energy_j"].is_null(), "null on the wire: {text}");
         text["robot"] = ROBOTS[0].into();
         let decoded: Telemetry = proto::wire::decode(text.to_string().as_bytes()).expect("decodes");
-        writer.write(&[Item::Telemetry(measured.clone()), Item::Telemetry(decoded)]).await.expect("written");
+        writer.write(&[Item::Telemetry(measured.clone()), Item::Telemetry(decoded)]).expect("written");
         let rows = db.telemetry_of(ROBOTS[0]).await.expect("rows");
         assert_eq!((rows[1].entropy_bits, rows[1].throughput_min, rows[1].energy_j), (None, None, None), "{rows:?}");
         let (from, to) = (T0 - 3_600_000, T0 + 3_600_000);
@@ -184,7 +184,7 @@ fn a_dropout_is_unknown_not_zero() {
         assert_eq!(keys, ["low"], "{env:?}");
         let mut all_dropped = sample(1, 0, 1, 0, None, 0.5);
         all_dropped.entropy_bits = None;
-        writer.write(&[Item::Telemetry(all_dropped)]).await.expect("written");
+        writer.write(&[Item::Telemetry(all_dropped)]).expect("written");
         let env = db.report(from, to, GroupBy::Environment).await.expect("report");
         let keys: Vec<&str> = env.iter().map(|r| r.key.as_str()).collect();
         assert_eq!(keys, ["low", "unknown"], "no entropy measured: the environment is unknown, not low: {env:?}");

@@ -28,6 +28,8 @@ pub struct IngestBench {
     pub publisher_sessions: usize,
     /// Plain publishers instead of the agents' advanced ones (no cache, no miss detection).
     pub plain: bool,
+    /// The robots' Zenoh mode (`None`: peer, the agents' default).
+    pub mode: Option<proto::zenoh_options::ZenohMode>,
 }
 
 /// Latency quantiles, publish to committed.
@@ -44,7 +46,11 @@ pub struct IngestReport {
     pub rate_hz: f64,
     pub seconds: f64,
     pub plain: bool,
+    /// The robots' Zenoh mode.
+    pub mode: String,
     pub published: u64,
+    /// Telemetry messages the server's subscriber handed to the ingest.
+    pub received: u64,
     pub stored: u64,
     /// Published and never stored: must be 0.
     pub lost: u64,
@@ -127,17 +133,17 @@ const CEILING_BATCH: usize = 20_000;
 /// through [`BatchWriter`] (rows and rollups) on a fresh file in batches of [`CEILING_BATCH`].
 async fn writer_ceiling(path: &Path, rows: usize, robots: usize) -> Result<f64, BenchError> {
     let db = Db::open(&format!("sqlite://{}?mode=rwc", path.display())).await.map_err(err)?;
-    let mut writer = BatchWriter::new(db.clone()).await.map_err(err)?;
+    let mut writer = BatchWriter::new(&db).map_err(err)?;
     let names: Vec<String> = (0..robots).map(|i| format!("bench-{i}")).collect();
     let t0 = now_ms();
     let items: Vec<Item> = (0..rows)
         .map(|i| Item::Telemetry(sample(&names[i % robots], (i / robots) as u64, 100, t0 + (i / robots) as i64 * 100)))
         .collect();
     // Ids and boots first, as in a running server, so the figure is the steady state.
-    writer.write(&items[..robots.min(items.len())]).await.map_err(err)?;
+    writer.write(&items[..robots.min(items.len())]).map_err(err)?;
     let start = Instant::now();
     for chunk in items[robots.min(items.len())..].chunks(CEILING_BATCH) {
-        writer.write(chunk).await.map_err(err)?;
+        writer.write(chunk).map_err(err)?;
     }
     let rate = rows.saturating_sub(robots) as f64 / start.elapsed().as_secs_f64().max(1e-9);
     db.close().await;
@@ -175,7 +181,7 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     let mut groups = Vec::new();
     for s in 0..sessions {
         let mine: Vec<String> = (0..cfg.robots).filter(|i| i % sessions == s).map(|i| format!("bench-{i}")).collect();
-        groups.push(Arc::new(LoadSession::connect(&endpoint, &mine, cfg.plain).await.map_err(err)?));
+        groups.push(Arc::new(LoadSession::connect(&endpoint, &mine, cfg.plain, cfg.mode).await.map_err(err)?));
     }
     // Warm-up: every robot publishes its first sample and the server has stored them all, so that
     // joining (discovery, the history queries to each new robot's cache) is not measured as load.
@@ -199,6 +205,7 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     let warm_up = warm.elapsed();
     stats.reset_latency();
     let stored_before = stats.stored.load(Ordering::Relaxed);
+    let received_before = stats.received.load(Ordering::Relaxed);
     let duplicates_before = stats.duplicates.load(Ordering::Relaxed);
     let backpressure_before = stats.backpressure.load(Ordering::Relaxed);
     let batches_before = stats.batches.load(Ordering::Relaxed);
@@ -258,12 +265,17 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     let publishing = started.elapsed();
     let total = published.load(Ordering::Relaxed);
     let stored = || stats.stored.load(Ordering::Relaxed) - stored_before;
-    // Wait for the queue to drain: bounded, but generous, since a slowed run ends late.
+    // Wait for the queue to drain: bounded, but generous, since a slowed run ends late. The rate
+    // is taken at the last commit seen, not at the deadline.
     let deadline = Instant::now() + Duration::from_secs(60).max(publishing);
-    while stored() < total && Instant::now() < deadline {
+    let (mut last, mut elapsed) = (stored(), started.elapsed());
+    while last < total && Instant::now() < deadline {
         tokio::time::sleep(Duration::from_millis(5)).await;
+        let now = stored();
+        if now != last {
+            (last, elapsed) = (now, started.elapsed());
+        }
     }
-    let elapsed = started.elapsed();
     let _ = done_tx.send(true);
     for w in watchers {
         let _ = w.await;
@@ -286,7 +298,9 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
         rate_hz: cfg.rate_hz,
         seconds: cfg.seconds,
         plain: cfg.plain,
+        mode: cfg.mode.map_or("peer", |m| m.as_str()).into(),
         published: total,
+        received: snap.received - received_before,
         stored: stored_n,
         lost: total.saturating_sub(stored_n),
         duplicates: snap.duplicates - duplicates_before,

@@ -2,7 +2,7 @@
 //! robot ids, with the agents' advanced publishers (cache, miss detection) or plain ones.
 
 use proto::wire;
-use proto::zenoh_options::{BusError, ZenohOptions, zerr};
+use proto::zenoh_options::{BusError, ZenohMode, ZenohOptions, zerr};
 use std::time::Duration;
 use zenoh::Session;
 use zenoh::qos::CongestionControl;
@@ -28,8 +28,14 @@ impl std::fmt::Debug for LoadSession {
 impl LoadSession {
     /// Connects to `endpoint` and declares a telemetry publisher for each robot. Publishers block
     /// when the network is congested (as the agents' do), so a slow server slows them down.
-    pub async fn connect(endpoint: &str, robots: &[String], plain: bool) -> Result<LoadSession, BusError> {
-        let session = ZenohOptions { connect: vec![endpoint.to_owned()], ..ZenohOptions::default() }.open().await?;
+    pub async fn connect(
+        endpoint: &str,
+        robots: &[String],
+        plain: bool,
+        mode: Option<ZenohMode>,
+    ) -> Result<LoadSession, BusError> {
+        let session =
+            ZenohOptions { connect: vec![endpoint.to_owned()], mode, ..ZenohOptions::default() }.open().await?;
         let mut out = Vec::with_capacity(robots.len());
         for robot in robots {
             let builder =

@@ -53,19 +53,38 @@ impl Bus {
     /// once at start every running robot's info.
     pub async fn subscribe(&mut self, sink: Sink) -> Result<(), BusError> {
         for kind in [Kind::Telemetry, Kind::Probe, Kind::Event] {
+            // Samples of advanced publishers (the agents': sequence numbers, caches) go through an
+            // advanced subscriber, which recovers what it missed. Samples without a sequence
+            // number (a plain Zenoh publisher, any language) go through a plain subscriber: the
+            // advanced one orders those by timestamp per clock and drops any that arrive behind
+            // another from the same clock, which a router's clock makes every robot's.
             let s = sink.clone();
-            let sub = self
+            let advanced = self
                 .session
                 .declare_subscriber(format!("fleet/*/{}", kind.segment()))
                 .history(HistoryConfig::default().detect_late_publishers())
                 .recovery(RecoveryConfig::default().heartbeat())
                 .subscriber_detection()
                 .callback(move |sample| {
-                    s.message(sample.key_expr().as_str(), kind, &sample.payload().to_bytes());
+                    if sample.source_info().is_some() {
+                        s.message(sample.key_expr().as_str(), kind, &sample.payload().to_bytes());
+                    }
                 })
                 .await
                 .map_err(zerr(format!("subscribing to {}", kind.segment())))?;
-            self.subscribers.push(Box::new(sub));
+            self.subscribers.push(Box::new(advanced));
+            let s = sink.clone();
+            let plain = self
+                .session
+                .declare_subscriber(format!("fleet/*/{}", kind.segment()))
+                .callback(move |sample| {
+                    if sample.source_info().is_none() {
+                        s.message(sample.key_expr().as_str(), kind, &sample.payload().to_bytes());
+                    }
+                })
+                .await
+                .map_err(zerr(format!("subscribing to {} from plain publishers", kind.segment())))?;
+            self.subscribers.push(Box::new(plain));
         }
         let s = sink.clone();
         let info = self

@@ -4,10 +4,10 @@ pub mod bench;
 pub mod config;
 pub mod queries;
 pub mod rollup;
+pub mod writer;
 
-use proto::wire::{EventMsg, ProbeMsg};
+use sqlx::SqlitePool;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
-use sqlx::{QueryBuilder, Sqlite, SqliteConnection, SqlitePool};
 use std::str::FromStr;
 use std::time::Duration;
 
@@ -20,6 +20,8 @@ pub enum DbError {
     Migrate(#[from] sqlx::migrate::MigrateError),
     #[error("database: {0}")]
     Sql(#[from] sqlx::Error),
+    #[error("database: {0}")]
+    Write(#[from] rusqlite::Error),
 }
 
 /// The default database URL.
@@ -29,6 +31,8 @@ pub const DEFAULT_URL: &str = "sqlite://fleet.db?mode=rwc";
 #[derive(Debug, Clone)]
 pub struct Db {
     pool: SqlitePool,
+    /// The file, for the ingest's own writing connection.
+    path: std::path::PathBuf,
 }
 
 /// A telemetry row as stored.
@@ -67,9 +71,10 @@ impl Db {
             .foreign_keys(true)
             .pragma("cache_size", "-65536")
             .pragma("temp_store", "memory");
+        let path = options.get_filename().to_owned();
         let pool = SqlitePoolOptions::new().max_connections(4).connect_with(options).await.map_err(open_err)?;
         sqlx::migrate!("../migrations").run(&pool).await?;
-        Ok(Db { pool })
+        Ok(Db { pool, path })
     }
 
     /// The connection pool (readers use it directly).
@@ -141,127 +146,6 @@ impl Db {
             .bind(robot)
             .fetch_one(&self.pool)
             .await?)
-    }
-}
-
-/// Writes of the ingest task, on one connection inside one transaction.
-#[derive(Debug)]
-pub struct Writer<'c> {
-    pub conn: &'c mut SqliteConnection,
-}
-
-impl Writer<'_> {
-    /// The id of robot `name`, created if new.
-    pub async fn robot_id(&mut self, name: &str) -> Result<i64, DbError> {
-        sqlx::query("INSERT INTO robots (name) VALUES (?) ON CONFLICT (name) DO NOTHING")
-            .bind(name)
-            .execute(&mut *self.conn)
-            .await?;
-        Ok(sqlx::query_scalar("SELECT id FROM robots WHERE name = ?").bind(name).fetch_one(&mut *self.conn).await?)
-    }
-
-    /// The id of `boot` of robot `robot_id`, created if new, and the highest sequence stored for it.
-    pub async fn boot_id(&mut self, robot_id: i64, boot: &str, t_ms: i64) -> Result<(i64, Option<i64>), DbError> {
-        sqlx::query("INSERT INTO boots (robot_id, boot, first_ms) VALUES (?, ?, ?) ON CONFLICT DO NOTHING")
-            .bind(robot_id)
-            .bind(boot)
-            .bind(t_ms)
-            .execute(&mut *self.conn)
-            .await?;
-        let id: i64 = sqlx::query_scalar("SELECT id FROM boots WHERE robot_id = ? AND boot = ?")
-            .bind(robot_id)
-            .bind(boot)
-            .fetch_one(&mut *self.conn)
-            .await?;
-        let max: Option<i64> = sqlx::query_scalar("SELECT MAX(seq) FROM telemetry WHERE robot_id = ? AND boot_id = ?")
-            .bind(robot_id)
-            .bind(id)
-            .fetch_one(&mut *self.conn)
-            .await?;
-        Ok((id, max))
-    }
-
-    /// Inserts one probe.
-    pub async fn insert_probe(&mut self, robot_id: i64, boot_id: i64, p: &ProbeMsg) -> Result<(), DbError> {
-        sqlx::query(
-            "INSERT OR IGNORE INTO probes (robot_id, boot_id, seq, t_ms, app, freq_khz, speed_mps, entropy_bits, \
-             j_per_m, throughput, feasible, accepted) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-        )
-        .bind(robot_id)
-        .bind(boot_id)
-        .bind(p.seq as i64)
-        .bind(p.t_ms)
-        .bind(&p.app)
-        .bind(i64::from(p.freq_khz))
-        .bind(p.speed_mps)
-        .bind(p.entropy_bits)
-        .bind(p.j_per_m)
-        .bind(p.throughput)
-        .bind(p.feasible)
-        .bind(p.accepted)
-        .execute(&mut *self.conn)
-        .await?;
-        Ok(())
-    }
-
-    /// Inserts one event.
-    pub async fn insert_event(&mut self, robot_id: i64, boot_id: i64, e: &EventMsg) -> Result<(), DbError> {
-        sqlx::query(
-            "INSERT OR IGNORE INTO events (robot_id, boot_id, seq, t_ms, kind, detail) VALUES (?, ?, ?, ?, ?, ?)",
-        )
-        .bind(robot_id)
-        .bind(boot_id)
-        .bind(e.seq as i64)
-        .bind(e.t_ms)
-        .bind(e.kind.as_str())
-        .bind(&e.detail)
-        .execute(&mut *self.conn)
-        .await?;
-        Ok(())
-    }
-
-    /// Records a robot's info message and what it says about the robot.
-    pub async fn set_info(&mut self, robot_id: i64, json: &str, app: &str, profile: &str) -> Result<(), DbError> {
-        sqlx::query("UPDATE robots SET info_json = ?, app = ?, profile = ? WHERE id = ?")
-            .bind(json)
-            .bind(app)
-            .bind(profile)
-            .bind(robot_id)
-            .execute(&mut *self.conn)
-            .await?;
-        Ok(())
-    }
-
-    /// Records a liveliness transition.
-    pub async fn set_presence(&mut self, robot_id: i64, online: bool, t_ms: i64) -> Result<(), DbError> {
-        sqlx::query("UPDATE robots SET online = ?, last_seen_ms = ? WHERE id = ?")
-            .bind(online)
-            .bind(t_ms)
-            .bind(robot_id)
-            .execute(&mut *self.conn)
-            .await?;
-        sqlx::query("INSERT INTO presence (robot_id, t_ms, online) VALUES (?, ?, ?)")
-            .bind(robot_id)
-            .bind(t_ms)
-            .bind(online)
-            .execute(&mut *self.conn)
-            .await?;
-        Ok(())
-    }
-
-    /// Moves robots' last-seen times forward: `(robot_id, t_ms)` pairs, one statement per 10,000.
-    pub async fn touch(&mut self, seen: &[(i64, i64)]) -> Result<(), DbError> {
-        for chunk in seen.chunks(10_000) {
-            let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new("WITH v(id, t) AS (");
-            qb.push_values(chunk, |mut b, (id, t)| {
-                b.push_bind(*id).push_bind(*t);
-            });
-            qb.push(
-                ") UPDATE robots SET last_seen_ms = MAX(COALESCE(last_seen_ms, 0), v.t) FROM v WHERE robots.id = v.id",
-            );
-            qb.build().execute(&mut *self.conn).await?;
-        }
-        Ok(())
     }
 }
 

@@ -184,9 +184,13 @@ impl Ingest {
         db.mark_all_offline().await?;
         let stats = Arc::new(Stats::new());
         let (tx, rx) = flume::bounded::<Item>(opts.queue_capacity.max(1));
-        let batch_writer = BatchWriter::new(db).await?;
+        let batch_writer = BatchWriter::new(&db)?;
         let loop_opts = writer::LoopOptions { batch_max: opts.batch_max, batch_age: opts.batch_age };
-        let writer = tokio::spawn(writer::write_loop(batch_writer, rx, stats.clone(), loop_opts));
+        let (s, tracing_span) = (stats.clone(), tracing::Span::current());
+        let writer = tokio::task::spawn_blocking(move || {
+            let _span = tracing_span.enter();
+            writer::write_loop(batch_writer, rx, s, loop_opts)
+        });
         let sink = Sink { tx: tx.clone(), stats: stats.clone() };
         Ok((Ingest { stats, tx: Some(tx), writer: Some(writer) }, sink))
     }

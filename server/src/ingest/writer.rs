@@ -1,12 +1,14 @@
-//! The single writer: one task owns the database writes, so robot and boot ids are assigned without
-//! races and batches stay large under load. A batch is one transaction; whether a sample counts is
-//! what SQLite stored (the rows `insert_telemetry` returns), so the rollups equal the rows.
+//! The single writer: one thread owns the database writes (its own connection), so robot and boot
+//! ids are assigned without races and batches stay large under load. A batch is one transaction;
+//! whether a sample counts is what SQLite stored (the rows `insert_telemetry` returns), so the
+//! rollups equal the rows.
 
 use super::Item;
 use super::gaps::Gaps;
 use super::stats::Stats;
 use crate::db::rollup::Inserted;
-use crate::db::{Db, DbError, Writer};
+use crate::db::writer::{WriteConn, WriteTx};
+use crate::db::{Db, DbError};
 use std::collections::HashMap;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
@@ -15,7 +17,7 @@ use std::time::{Duration, Instant};
 /// gaps of each robot's newest boot (for counters only).
 #[derive(Debug)]
 pub struct BatchWriter {
-    db: Db,
+    conn: WriteConn,
     apps: HashMap<i64, String>,
     robots: HashMap<String, i64>,
     boots: HashMap<(i64, String), i64>,
@@ -32,26 +34,38 @@ pub struct Committed {
 }
 
 impl BatchWriter {
-    /// A writer on `db`, with the robots' apps loaded.
-    pub async fn new(db: Db) -> Result<Self, DbError> {
-        let apps = db.robot_apps().await?;
-        Ok(Self { db, apps, robots: HashMap::new(), boots: HashMap::new(), gaps: HashMap::new() })
+    /// A writer on `db` (its own connection to the same file), with the robots' apps loaded.
+    pub fn new(db: &Db) -> Result<Self, DbError> {
+        let conn = WriteConn::open(db)?;
+        let apps = conn.robot_apps()?;
+        Ok(Self { conn, apps, robots: HashMap::new(), boots: HashMap::new(), gaps: HashMap::new() })
     }
+}
 
-    async fn robot_id(&mut self, w: &mut Writer<'_>, name: &str) -> Result<i64, DbError> {
+/// Ids cached across batches: robots by name, boots by (robot, boot), and each robot's newest boot
+/// with its gaps.
+#[derive(Debug)]
+struct Ids<'a> {
+    robots: &'a mut HashMap<String, i64>,
+    boots: &'a mut HashMap<(i64, String), i64>,
+    gaps: &'a mut HashMap<i64, (i64, Gaps)>,
+}
+
+impl Ids<'_> {
+    fn robot_id(&mut self, w: &WriteTx<'_>, name: &str) -> Result<i64, DbError> {
         if let Some(&id) = self.robots.get(name) {
             return Ok(id);
         }
-        let id = w.robot_id(name).await?;
+        let id = w.robot_id(name)?;
         self.robots.insert(name.to_owned(), id);
         Ok(id)
     }
 
-    async fn boot_id(&mut self, w: &mut Writer<'_>, robot: i64, boot: &str, t_ms: i64) -> Result<i64, DbError> {
+    fn boot_id(&mut self, w: &WriteTx<'_>, robot: i64, boot: &str, t_ms: i64) -> Result<i64, DbError> {
         if let Some(&id) = self.boots.get(&(robot, boot.to_owned())) {
             return Ok(id);
         }
-        let (id, max) = w.boot_id(robot, boot, t_ms).await?;
+        let (id, max) = w.boot_id(robot, boot, t_ms)?;
         self.boots.insert((robot, boot.to_owned()), id);
         // A new boot of a robot replaces the gaps of its previous one; an older boot seen again
         // (recovered from a cache) is not tracked.
@@ -60,11 +74,13 @@ impl BatchWriter {
         }
         Ok(id)
     }
+}
 
+impl BatchWriter {
     /// Writes `batch` in one transaction. On error nothing of it is stored and the writer's memory
     /// is as before, apart from ids (which are only a cache), so the batch can be retried.
-    pub async fn write(&mut self, batch: &[Item]) -> Result<Committed, DbError> {
-        let result = self.try_write(batch).await;
+    pub fn write(&mut self, batch: &[Item]) -> Result<Committed, DbError> {
+        let result = self.try_write(batch);
         if result.is_err() {
             // Ids cached during a rolled-back transaction may name rows that do not exist.
             self.robots.clear();
@@ -74,39 +90,38 @@ impl BatchWriter {
         result
     }
 
-    async fn try_write(&mut self, batch: &[Item]) -> Result<Committed, DbError> {
-        let db = self.db.clone();
-        let mut tx = db.pool().begin().await?;
-        let mut w = Writer { conn: &mut tx };
+    fn try_write(&mut self, batch: &[Item]) -> Result<Committed, DbError> {
+        let w = self.conn.transaction()?;
+        let mut ids = Ids { robots: &mut self.robots, boots: &mut self.boots, gaps: &mut self.gaps };
         let mut rows = Vec::new();
         let mut last_seen: HashMap<i64, i64> = HashMap::new();
         for item in batch {
             match item {
                 Item::Telemetry(t) => {
-                    let r = self.robot_id(&mut w, &t.robot).await?;
-                    let b = self.boot_id(&mut w, r, &t.boot, t.t_ms).await?;
+                    let r = ids.robot_id(&w, &t.robot)?;
+                    let b = ids.boot_id(&w, r, &t.boot, t.t_ms)?;
                     rows.push((r, b, t));
                     let seen = last_seen.entry(r).or_insert(t.t_ms);
                     *seen = (*seen).max(t.t_ms);
                 }
                 Item::Probe(p) => {
-                    let r = self.robot_id(&mut w, &p.robot).await?;
-                    let b = self.boot_id(&mut w, r, &p.boot, p.t_ms).await?;
-                    w.insert_probe(r, b, p).await?;
+                    let r = ids.robot_id(&w, &p.robot)?;
+                    let b = ids.boot_id(&w, r, &p.boot, p.t_ms)?;
+                    w.insert_probe(r, b, p)?;
                 }
                 Item::Event(e) => {
-                    let r = self.robot_id(&mut w, &e.robot).await?;
-                    let b = self.boot_id(&mut w, r, &e.boot, e.t_ms).await?;
-                    w.insert_event(r, b, e).await?;
+                    let r = ids.robot_id(&w, &e.robot)?;
+                    let b = ids.boot_id(&w, r, &e.boot, e.t_ms)?;
+                    w.insert_event(r, b, e)?;
                 }
                 Item::Info(i, json) => {
-                    let r = self.robot_id(&mut w, &i.robot).await?;
-                    self.boot_id(&mut w, r, &i.boot, i.t_ms).await?;
-                    w.set_info(r, json, &i.app, &i.profile).await?;
+                    let r = ids.robot_id(&w, &i.robot)?;
+                    ids.boot_id(&w, r, &i.boot, i.t_ms)?;
+                    w.set_info(r, json, &i.app, &i.profile)?;
                 }
                 Item::Presence { robot, online, t_ms } => {
-                    let r = self.robot_id(&mut w, robot).await?;
-                    w.set_presence(r, *online, *t_ms).await?;
+                    let r = ids.robot_id(&w, robot)?;
+                    w.set_presence(r, *online, *t_ms)?;
                 }
             }
         }
@@ -116,15 +131,15 @@ impl BatchWriter {
         let mut apps = self.apps.clone();
         for item in batch {
             if let Item::Info(i, _) = item
-                && let Some(&r) = self.robots.get(&i.robot)
+                && let Some(&r) = ids.robots.get(&i.robot)
             {
                 apps.insert(r, i.app.clone());
             }
         }
-        let inserted = w.insert_telemetry(&rows, |r| apps.get(&r).cloned().unwrap_or_else(|| "unknown".into())).await?;
+        let inserted = w.insert_telemetry(&rows, |r| apps.get(&r).cloned().unwrap_or_else(|| "unknown".into()))?;
         let seen: Vec<(i64, i64)> = last_seen.into_iter().collect();
-        w.touch(&seen).await?;
-        tx.commit().await?;
+        w.touch(&seen)?;
+        w.commit()?;
         self.apps = apps;
         Ok(Committed { duplicates: (rows.len() - inserted.len()) as u64, telemetry: inserted })
     }
@@ -174,25 +189,21 @@ pub struct LoopOptions {
     pub batch_age: Duration,
 }
 
-/// Takes batches from the queue and writes them until the queue closes and is empty.
-pub async fn write_loop(
-    mut writer: BatchWriter,
-    rx: flume::Receiver<Item>,
-    stats: std::sync::Arc<Stats>,
-    opts: LoopOptions,
-) {
+/// Takes batches from the queue and writes them until the queue closes and is empty. Runs on its
+/// own thread: the writer never waits for an async runtime that publishers or HTTP may keep busy.
+pub fn write_loop(mut writer: BatchWriter, rx: flume::Receiver<Item>, stats: std::sync::Arc<Stats>, opts: LoopOptions) {
     let mut batch = Vec::with_capacity(opts.batch_max);
-    while let Ok(first) = rx.recv_async().await {
+    while let Ok(first) = rx.recv() {
         batch.push(first);
         if rx.is_empty() && !opts.batch_age.is_zero() {
-            tokio::time::sleep(opts.batch_age).await;
+            std::thread::sleep(opts.batch_age);
         }
         batch.extend(rx.try_iter().take(opts.batch_max.saturating_sub(1)));
         // A failed batch is retried (the database may be busy); it is never dropped silently.
         let mut attempt = 0;
         let started = Instant::now();
         loop {
-            match writer.write(&batch).await {
+            match writer.write(&batch) {
                 Ok(committed) => {
                     writer.count(&batch, &committed, &stats);
                     tracing::debug!(
@@ -207,7 +218,7 @@ pub async fn write_loop(
                     stats.write_errors.fetch_add(1, Ordering::Relaxed);
                     attempt += 1;
                     tracing::error!(error = %e, attempt, rows = batch.len(), "batch not written, retrying");
-                    tokio::time::sleep(Duration::from_millis(100 * attempt.min(50))).await;
+                    std::thread::sleep(Duration::from_millis(100 * attempt.min(50)));
                 }
             }
         }

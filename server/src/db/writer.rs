@@ -1,0 +1,250 @@
+//! The ingest's own connection: one synchronous SQLite connection (rusqlite, statements prepared
+//! once and cached) on the same file the pool reads, used only by the writer thread. WAL lets the
+//! API's readers go on while it writes.
+//!
+//! Whether a sample counts in the rollups is what SQLite says: `INSERT OR IGNORE` changes one row
+//! or none, and only the rows it stored are summed into the rollups, in the same transaction.
+
+use super::rollup::{Inserted, ROLLUP_COLUMNS, Rollup, RollupKey, RollupValue, hours_of};
+use super::{Db, DbError};
+use proto::wire::{EventMsg, ProbeMsg, Telemetry};
+use rusqlite::{OptionalExtension, params};
+use std::collections::HashMap;
+use std::time::Duration;
+
+/// Prepared statements kept per connection: the handful the writer uses, with room to spare.
+const STATEMENT_CACHE: usize = 32;
+
+/// The writer's connection.
+#[derive(Debug)]
+pub struct WriteConn {
+    conn: rusqlite::Connection,
+    rollup_sql: [String; 2],
+}
+
+/// A row to insert: robot id, boot id, the sample.
+pub type NewRow<'a> = (i64, i64, &'a Telemetry);
+
+impl WriteConn {
+    /// Opens the writing connection on `db`'s file (already migrated by [`Db::open`]), with the
+    /// same durability settings as the pool.
+    pub fn open(db: &Db) -> Result<WriteConn, DbError> {
+        let conn = rusqlite::Connection::open(&db.path)?;
+        conn.busy_timeout(Duration::from_secs(5))?;
+        conn.pragma_update(None, "journal_mode", "WAL")?;
+        conn.pragma_update(None, "synchronous", "NORMAL")?;
+        conn.pragma_update(None, "foreign_keys", "ON")?;
+        conn.pragma_update(None, "cache_size", "-65536")?;
+        conn.set_prepared_statement_cache_capacity(STATEMENT_CACHE);
+        let columns = ROLLUP_COLUMNS.join(", ");
+        let marks = vec!["?"; ROLLUP_COLUMNS.len()].join(", ");
+        let updates = ROLLUP_COLUMNS.map(|c| format!("{c} = {c} + excluded.{c}")).join(", ");
+        let sql = |table: &str, key: &str| {
+            format!(
+                "INSERT INTO {table} ({key}, robot_id, app, {columns}) VALUES (?, ?, ?, {marks}) \
+                 ON CONFLICT ({key}, robot_id, app) DO UPDATE SET {updates}"
+            )
+        };
+        Ok(WriteConn { conn, rollup_sql: [sql("rollup_minute", "minute"), sql("rollup_hour", "hour")] })
+    }
+
+    /// Each robot's app, from its last info.
+    pub fn robot_apps(&self) -> Result<HashMap<i64, String>, DbError> {
+        let mut st = self.conn.prepare("SELECT id, app FROM robots WHERE app IS NOT NULL")?;
+        let rows = st.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))?;
+        Ok(rows.collect::<Result<_, _>>()?)
+    }
+
+    /// Starts a transaction (`BEGIN IMMEDIATE`: the writer is the only writer, and a reader never
+    /// upgrades it).
+    pub fn transaction(&mut self) -> Result<WriteTx<'_>, DbError> {
+        let rollup_sql = &self.rollup_sql;
+        let tx = self.conn.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+        Ok(WriteTx { tx, rollup_sql })
+    }
+}
+
+/// One batch's transaction. Dropped without [`WriteTx::commit`], nothing of it is stored.
+#[derive(Debug)]
+pub struct WriteTx<'c> {
+    tx: rusqlite::Transaction<'c>,
+    rollup_sql: &'c [String; 2],
+}
+
+impl WriteTx<'_> {
+    /// The id of robot `name`, created if new.
+    pub fn robot_id(&self, name: &str) -> Result<i64, DbError> {
+        self.tx
+            .prepare_cached("INSERT INTO robots (name) VALUES (?) ON CONFLICT (name) DO NOTHING")?
+            .execute([name])?;
+        Ok(self.tx.prepare_cached("SELECT id FROM robots WHERE name = ?")?.query_row([name], |r| r.get(0))?)
+    }
+
+    /// The id of `boot` of robot `robot_id`, created if new, and the highest sequence stored for it.
+    pub fn boot_id(&self, robot_id: i64, boot: &str, t_ms: i64) -> Result<(i64, Option<i64>), DbError> {
+        self.tx
+            .prepare_cached("INSERT INTO boots (robot_id, boot, first_ms) VALUES (?, ?, ?) ON CONFLICT DO NOTHING")?
+            .execute(params![robot_id, boot, t_ms])?;
+        let id: i64 = self
+            .tx
+            .prepare_cached("SELECT id FROM boots WHERE robot_id = ? AND boot = ?")?
+            .query_row(params![robot_id, boot], |r| r.get(0))?;
+        let max: Option<i64> = self
+            .tx
+            .prepare_cached("SELECT MAX(seq) FROM telemetry WHERE robot_id = ? AND boot_id = ?")?
+            .query_row(params![robot_id, id], |r| r.get(0))
+            .optional()?
+            .flatten();
+        Ok((id, max))
+    }
+
+    /// Inserts telemetry rows, ignoring ones already stored, and adds exactly the rows stored to
+    /// the rollups under their robot's app (`app_of`). Returns the rows stored.
+    pub fn insert_telemetry(
+        &self,
+        rows: &[NewRow<'_>],
+        app_of: impl Fn(i64) -> String,
+    ) -> Result<Vec<Inserted>, DbError> {
+        let mut st = self.tx.prepare_cached(
+            "INSERT OR IGNORE INTO telemetry (robot_id, boot_id, seq, t_ms, period_ms, freq_khz, speed_target_mps, \
+             cpu_w, motor_w, base_w, speed_mps, throughput_mean, throughput_min, entropy_bits, event_rate, controller, \
+             phase, energy_j, distance_m, energy_total_j, distance_total_m) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        )?;
+        let mut inserted = Vec::with_capacity(rows.len());
+        for &(robot_id, boot_id, t) in rows {
+            let changed = st.execute(params![
+                robot_id,
+                boot_id,
+                t.seq as i64,
+                t.t_ms,
+                i64::from(t.period_ms),
+                i64::from(t.freq_khz),
+                t.speed_target_mps,
+                t.cpu_w,
+                t.motor_w,
+                t.base_w,
+                t.speed_mps,
+                t.throughput_mean,
+                t.throughput_min,
+                t.entropy_bits,
+                t.event_rate,
+                t.controller,
+                t.phase.as_str(),
+                t.energy_j,
+                t.distance_m,
+                t.energy_total_j,
+                t.distance_total_m,
+            ])?;
+            // One row changed: SQLite stored this sample; none: the key was already there.
+            if changed == 1 {
+                inserted.push(Inserted {
+                    robot_id,
+                    boot_id,
+                    seq: t.seq as i64,
+                    t_ms: t.t_ms,
+                    period_ms: i64::from(t.period_ms),
+                    energy_j: t.energy_j,
+                    distance_m: t.distance_m,
+                    throughput_mean: t.throughput_mean,
+                    throughput_min: t.throughput_min,
+                    entropy_bits: t.entropy_bits,
+                });
+            }
+        }
+        let mut minutes: HashMap<RollupKey, Rollup> = HashMap::new();
+        let mut apps: HashMap<i64, String> = HashMap::new();
+        for row in &inserted {
+            let app = apps.entry(row.robot_id).or_insert_with(|| app_of(row.robot_id)).clone();
+            minutes.entry((row.t_ms.div_euclid(60_000), row.robot_id, app)).or_default().add(row);
+        }
+        self.upsert_rollups(&minutes)?;
+        Ok(inserted)
+    }
+
+    /// Adds sums to the per-minute rollups, `(minute, robot_id, app) -> sums`, and to the hourly ones.
+    fn upsert_rollups(&self, minutes: &HashMap<RollupKey, Rollup>) -> Result<(), DbError> {
+        let hours = hours_of(minutes);
+        for (sql, rows) in self.rollup_sql.iter().zip([minutes, &hours]) {
+            let mut st = self.tx.prepare_cached(sql)?;
+            for ((k, robot, app), r) in rows {
+                let mut values: Vec<rusqlite::types::Value> = vec![(*k).into(), (*robot).into(), app.clone().into()];
+                values.extend(r.binds().map(|v| match v {
+                    RollupValue::Int(i) => rusqlite::types::Value::from(i),
+                    RollupValue::Real(x) => rusqlite::types::Value::from(x),
+                }));
+                st.execute(rusqlite::params_from_iter(values))?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Inserts one probe (a recovered duplicate is ignored).
+    pub fn insert_probe(&self, robot_id: i64, boot_id: i64, p: &ProbeMsg) -> Result<(), DbError> {
+        self.tx
+            .prepare_cached(
+                "INSERT OR IGNORE INTO probes (robot_id, boot_id, seq, t_ms, app, freq_khz, speed_mps, entropy_bits, \
+                 j_per_m, throughput, feasible, accepted) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            )?
+            .execute(params![
+                robot_id,
+                boot_id,
+                p.seq as i64,
+                p.t_ms,
+                p.app,
+                i64::from(p.freq_khz),
+                p.speed_mps,
+                p.entropy_bits,
+                p.j_per_m,
+                p.throughput,
+                p.feasible,
+                p.accepted
+            ])?;
+        Ok(())
+    }
+
+    /// Inserts one event (a recovered duplicate is ignored).
+    pub fn insert_event(&self, robot_id: i64, boot_id: i64, e: &EventMsg) -> Result<(), DbError> {
+        self.tx
+            .prepare_cached(
+                "INSERT OR IGNORE INTO events (robot_id, boot_id, seq, t_ms, kind, detail) VALUES (?, ?, ?, ?, ?, ?)",
+            )?
+            .execute(params![robot_id, boot_id, e.seq as i64, e.t_ms, e.kind.as_str(), e.detail])?;
+        Ok(())
+    }
+
+    /// Records a robot's info message and what it says about the robot.
+    pub fn set_info(&self, robot_id: i64, json: &str, app: &str, profile: &str) -> Result<(), DbError> {
+        self.tx
+            .prepare_cached("UPDATE robots SET info_json = ?, app = ?, profile = ? WHERE id = ?")?
+            .execute(params![json, app, profile, robot_id])?;
+        Ok(())
+    }
+
+    /// Records a liveliness transition.
+    pub fn set_presence(&self, robot_id: i64, online: bool, t_ms: i64) -> Result<(), DbError> {
+        self.tx
+            .prepare_cached("UPDATE robots SET online = ?, last_seen_ms = ? WHERE id = ?")?
+            .execute(params![online, t_ms, robot_id])?;
+        self.tx
+            .prepare_cached("INSERT INTO presence (robot_id, t_ms, online) VALUES (?, ?, ?)")?
+            .execute(params![robot_id, t_ms, online])?;
+        Ok(())
+    }
+
+    /// Moves robots' last-seen times forward: `(robot_id, t_ms)` pairs.
+    pub fn touch(&self, seen: &[(i64, i64)]) -> Result<(), DbError> {
+        let mut st = self.tx.prepare_cached(
+            "UPDATE robots SET last_seen_ms = ?2 WHERE id = ?1 AND (last_seen_ms IS NULL OR last_seen_ms < ?2)",
+        )?;
+        for (id, t) in seen {
+            st.execute(params![id, t])?;
+        }
+        Ok(())
+    }
+
+    /// Commits the batch.
+    pub fn commit(self) -> Result<(), DbError> {
+        Ok(self.tx.commit()?)
+    }
+}
