@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod config;
+pub mod overview;
 pub mod queries;
 pub mod rollup;
 pub mod writer;

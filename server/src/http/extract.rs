@@ -4,7 +4,6 @@
 use super::AppState;
 use super::error::ApiError;
 use crate::auth::{Principal, Role};
-use axum::extract::rejection::{JsonRejection, QueryRejection};
 use axum::extract::{FromRequest, FromRequestParts, Request};
 use axum::http::header;
 use axum::http::request::Parts;
@@ -70,50 +69,58 @@ impl FromRequestParts<AppState> for Operator {
 #[derive(Debug)]
 pub struct ApiJson<T>(pub T);
 
-/// The field a serde error names, if any.
-fn serde_field(message: &str) -> String {
-    if let Some(rest) = message.split("unknown field `").nth(1) {
-        return rest.split('`').next().unwrap_or("body").to_owned();
+/// A deserialisation error as a response: the path of the field that failed (from
+/// serde_path_to_error, never parsed out of a message), what was wrong with it.
+fn refused(e: serde_path_to_error::Error<impl std::fmt::Display>, syntax: bool) -> ApiError {
+    let path = e.path().to_string();
+    // "." is the root; "?" a place the parser had not named yet (not JSON at all).
+    let field = if path == "." || path.contains('?') { "body".to_owned() } else { path };
+    let message = e.into_inner().to_string();
+    if syntax {
+        // A value JSON cannot hold (NaN, Infinity, 1e999) fails as syntax inside a field: that is
+        // an invalid value, named. A body that is not JSON at all is a bad request.
+        if field == "body" {
+            ApiError::BadRequest(format!("the body is not JSON: {message}"))
+        } else {
+            ApiError::invalid(field, format!("{message} (numbers must be finite JSON numbers)"))
+        }
+    } else {
+        ApiError::invalid(field, message)
     }
-    if let Some(rest) = message.split("missing field `").nth(1) {
-        return rest.split('`').next().unwrap_or("body").to_owned();
-    }
-    message.split_once(": ").map(|(path, _)| path.to_owned()).filter(|p| !p.contains(' ')).unwrap_or("body".into())
+}
+
+fn is_json(req: &Request) -> bool {
+    req.headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|ct| ct.split(';').next())
+        .map(|m| m.trim().to_ascii_lowercase())
+        .is_some_and(|m| m == "application/json" || (m.starts_with("application/") && m.ends_with("+json")))
 }
 
 impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for ApiJson<T> {
     type Rejection = ApiError;
     async fn from_request(req: Request, state: &S) -> Result<Self, ApiError> {
-        match axum::Json::<T>::from_request(req, state).await {
-            Ok(axum::Json(v)) => Ok(ApiJson(v)),
-            Err(JsonRejection::JsonDataError(e)) => {
-                let message = e.body_text();
-                let message = message
-                    .strip_prefix("Failed to deserialize the JSON body into the target type: ")
-                    .unwrap_or(&message)
-                    .to_owned();
-                Err(ApiError::invalid(serde_field(&message), message))
+        if !is_json(&req) {
+            return Err(ApiError::Unsupported("send the body as Content-Type: application/json".into()));
+        }
+        let bytes = axum::body::Bytes::from_request(req, state).await.map_err(|e| {
+            if e.status() == axum::http::StatusCode::PAYLOAD_TOO_LARGE {
+                ApiError::TooLarge
+            } else {
+                ApiError::BadRequest(e.body_text())
             }
-            Err(JsonRejection::JsonSyntaxError(e)) => {
-                // A value JSON cannot hold (NaN, Infinity, 1e999) fails as syntax, but the parser
-                // knows which field it was in: that is an invalid value, named.
-                let message = e.body_text();
-                let message =
-                    message.strip_prefix("Failed to parse the request body as JSON: ").unwrap_or(&message).to_owned();
-                match message.split_once(": ") {
-                    Some((path, _)) if !path.is_empty() && !path.contains(' ') => {
-                        Err(ApiError::invalid(path, format!("{message} (numbers must be finite JSON numbers)")))
-                    }
-                    _ => Err(ApiError::BadRequest(message)),
-                }
+        })?;
+        let mut de = serde_json::Deserializer::from_slice(&bytes);
+        match serde_path_to_error::deserialize::<_, T>(&mut de) {
+            Ok(v) => match de.end() {
+                Ok(()) => Ok(ApiJson(v)),
+                Err(e) => Err(ApiError::BadRequest(format!("the body is not one JSON value: {e}"))),
+            },
+            Err(e) => {
+                let syntax = !matches!(e.inner().classify(), serde_json::error::Category::Data);
+                Err(refused(e, syntax))
             }
-            Err(JsonRejection::MissingJsonContentType(_)) => {
-                Err(ApiError::Unsupported("send the body as Content-Type: application/json".into()))
-            }
-            Err(JsonRejection::BytesRejection(e)) if e.status() == axum::http::StatusCode::PAYLOAD_TOO_LARGE => {
-                Err(ApiError::TooLarge)
-            }
-            Err(e) => Err(ApiError::BadRequest(e.body_text())),
         }
     }
 }
@@ -124,16 +131,9 @@ pub struct ApiQuery<T>(pub T);
 
 impl<T: DeserializeOwned, S: Send + Sync> FromRequestParts<S> for ApiQuery<T> {
     type Rejection = ApiError;
-    async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, ApiError> {
-        match axum::extract::Query::<T>::from_request_parts(parts, state).await {
-            Ok(axum::extract::Query(v)) => Ok(ApiQuery(v)),
-            Err(QueryRejection::FailedToDeserializeQueryString(e)) => {
-                let message = e.body_text();
-                let message =
-                    message.strip_prefix("Failed to deserialize query string: ").unwrap_or(&message).to_owned();
-                Err(ApiError::invalid(serde_field(&message), message))
-            }
-            Err(e) => Err(ApiError::BadRequest(e.body_text())),
-        }
+    async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, ApiError> {
+        let query = parts.uri.query().unwrap_or_default();
+        let de = serde_urlencoded::Deserializer::new(form_urlencoded::parse(query.as_bytes()));
+        serde_path_to_error::deserialize::<_, T>(de).map(ApiQuery).map_err(|e| refused(e, false))
     }
 }

@@ -139,25 +139,24 @@ fn or_dash(v: Option<String>) -> String {
 }
 
 async fn fleet(State(s): State<AppState>, v: Visitor) -> Result<FleetPage, ApiError> {
-    let midnight = now_ms() - now_ms().rem_euclid(86_400_000);
+    // A view of the same one query as `GET /robots`.
     let (mut energy, mut distance) = (0.0, 0.0);
     let mut rows = Vec::new();
-    for r in s.db.robots_full().await? {
-        let latest = s.db.latest(r.id).await?;
-        let (e1, d1) = s.db.energy_since(r.id, now_ms() - 60_000).await?;
-        let (e, d) = s.db.energy_since(r.id, midnight).await?;
+    for o in super::robots::overview(&s, None).await? {
+        let (e1, d1) = (o.minute_energy_j.unwrap_or(0.0), o.minute_energy_distance_m.unwrap_or(0.0));
+        let (e, d) = (o.day_energy_j.unwrap_or(0.0), o.day_energy_distance_m.unwrap_or(0.0));
         energy += e;
         distance += d;
         rows.push(FleetRow {
-            id: r.name.clone(),
-            online: r.online,
-            phase: latest.as_ref().map(|l| l.phase.clone()).unwrap_or_default(),
-            app: r.app.clone().unwrap_or_default(),
-            entropy: or_dash(latest.as_ref().and_then(|l| l.entropy_bits).map(|h| format!("{h:.2} bit"))),
-            freq: or_dash(latest.as_ref().map(|l| format!("{} MHz", l.freq_khz / 1000))),
-            speed: or_dash(latest.as_ref().map(|l| format!("{:.2} m/s", l.speed_target_mps))),
+            id: o.robot.name.clone(),
+            online: o.robot.online,
+            phase: o.phase.clone().unwrap_or_default(),
+            app: o.robot.app.clone().unwrap_or_default(),
+            entropy: or_dash(o.entropy_bits.map(|h| format!("{h:.2} bit"))),
+            freq: or_dash(o.freq_khz.map(|f| format!("{} MHz", f / 1000))),
+            speed: or_dash(o.speed_target_mps.map(|v| format!("{v:.2} m/s"))),
             j_per_m: or_dash((d1 > 0.0).then(|| format!("{:.2}", e1 / d1))),
-            throughput: or_dash(latest.as_ref().and_then(|l| l.throughput_mean).map(|t| format!("{t:.3}"))),
+            throughput: or_dash(o.throughput_mean.map(|t| format!("{t:.3}"))),
             energy_today: format!("{:.1} kJ", e / 1000.0),
         });
     }

@@ -4,6 +4,7 @@ use super::AppState;
 use super::error::{ApiError, ErrorBody};
 use super::extract::{ApiQuery, Operator, Reader};
 use crate::analysis::{self, BinOptimum, Estimate, SurfaceCell};
+use crate::db::overview::OverviewRow;
 use crate::db::queries::Robot;
 use axum::Json;
 use axum::extract::{Path, State};
@@ -52,50 +53,52 @@ pub(super) async fn find(state: &AppState, id: &str) -> Result<Robot, ApiError> 
     state.db.robot(id).await?.ok_or_else(|| ApiError::NotFound(format!("no robot {id:?}")))
 }
 
-async fn view(state: &AppState, r: Robot) -> Result<RobotView, ApiError> {
-    let latest = state.db.latest(r.id).await?;
-    let (e, d) = state.db.energy_since(r.id, now_ms() - 60_000).await?;
-    let info = info(&r);
-    Ok(RobotView {
+fn view(o: OverviewRow) -> RobotView {
+    let info = info(&o.robot);
+    let r = o.robot;
+    let (e, d) = (o.minute_energy_j.unwrap_or(0.0), o.minute_energy_distance_m.unwrap_or(0.0));
+    RobotView {
         id: r.name,
         online: r.online,
         last_seen_ms: r.last_seen_ms,
         app: r.app,
         profile: r.profile,
-        controller: latest.as_ref().map(|l| l.controller.clone()),
-        phase: latest.as_ref().map(|l| l.phase.clone()),
-        freq_khz: latest.as_ref().map(|l| l.freq_khz),
-        speed_mps: latest.as_ref().map(|l| l.speed_target_mps),
-        entropy_bits: latest.as_ref().and_then(|l| l.entropy_bits),
-        throughput: latest.as_ref().and_then(|l| l.throughput_mean),
-        cpu_w: latest.as_ref().and_then(|l| l.cpu_w),
-        motor_w: latest.as_ref().and_then(|l| l.motor_w),
+        controller: o.controller,
+        phase: o.phase,
+        freq_khz: o.freq_khz,
+        speed_mps: o.speed_target_mps,
+        entropy_bits: o.entropy_bits,
+        throughput: o.throughput_mean,
+        cpu_w: o.cpu_w,
+        motor_w: o.motor_w,
         j_per_m_last_minute: (d > 0.0).then(|| e / d),
-        energy_total_j: latest.as_ref().map(|l| l.energy_total_j),
-        distance_total_m: latest.as_ref().map(|l| l.distance_total_m),
+        energy_total_j: o.energy_total_j,
+        distance_total_m: o.distance_total_m,
         config: info.as_ref().map(|i| i.config.clone()),
         freqs_khz: info.as_ref().map(|i| i.freqs_khz.clone()).unwrap_or_default(),
         speeds_mps: info.as_ref().map(|i| i.speeds_mps.clone()).unwrap_or_default(),
-    })
+    }
+}
+
+/// The fleet overview (one query): every robot, or the one named.
+pub(super) async fn overview(state: &AppState, name: Option<&str>) -> Result<Vec<OverviewRow>, ApiError> {
+    let now = now_ms();
+    Ok(state.db.overview(name, now - 60_000, now - now.rem_euclid(86_400_000)).await?)
 }
 
 /// Every robot of the fleet.
 #[utoipa::path(get, path = "/robots", tag = "fleet", responses(
     (status = 200, body = [RobotView]), (status = 401, body = ErrorBody)))]
 pub async fn list(State(s): State<AppState>, _r: Reader) -> Result<Json<Vec<RobotView>>, ApiError> {
-    let mut out = Vec::new();
-    for r in s.db.robots_full().await? {
-        out.push(view(&s, r).await?);
-    }
-    Ok(Json(out))
+    Ok(Json(overview(&s, None).await?.into_iter().map(view).collect()))
 }
 
 /// One robot.
 #[utoipa::path(get, path = "/robots/{id}", tag = "fleet", params(("id" = String, Path)), responses(
     (status = 200, body = RobotView), (status = 404, body = ErrorBody)))]
 pub async fn one(State(s): State<AppState>, _r: Reader, Path(id): Path<String>) -> Result<Json<RobotView>, ApiError> {
-    let r = find(&s, &id).await?;
-    Ok(Json(view(&s, r).await?))
+    let row = overview(&s, Some(&id)).await?.pop().ok_or_else(|| ApiError::NotFound(format!("no robot {id:?}")))?;
+    Ok(Json(view(row)))
 }
 
 /// A time range in Unix milliseconds.

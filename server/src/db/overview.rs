@@ -1,0 +1,67 @@
+//! The fleet overview in one query: each robot with its newest sample, the energy and distance of
+//! its last minute, and of today (from the minute rollups). REST (`GET /robots`) and the fleet
+//! page are both views of it.
+
+use super::queries::Robot;
+use super::{Db, DbError};
+use sqlx::FromRow;
+
+/// One robot of the overview; sample fields are `None` when it never sent one, readings also
+/// when they were not measured.
+#[derive(Debug, Clone, PartialEq, FromRow)]
+pub struct OverviewRow {
+    #[sqlx(flatten)]
+    pub robot: Robot,
+    pub t_ms: Option<i64>,
+    pub freq_khz: Option<i64>,
+    pub speed_target_mps: Option<f64>,
+    pub speed_mps: Option<f64>,
+    pub cpu_w: Option<f64>,
+    pub motor_w: Option<f64>,
+    pub throughput_mean: Option<f64>,
+    pub entropy_bits: Option<f64>,
+    pub controller: Option<String>,
+    pub phase: Option<String>,
+    pub energy_total_j: Option<f64>,
+    pub distance_total_m: Option<f64>,
+    /// Energy since `minute_from` and the distance of the samples that measured it.
+    pub minute_energy_j: Option<f64>,
+    pub minute_energy_distance_m: Option<f64>,
+    /// Energy since `day_from` (whole minutes, from the rollups) and its distances.
+    pub day_energy_j: Option<f64>,
+    pub day_energy_distance_m: Option<f64>,
+    pub day_distance_m: Option<f64>,
+}
+
+impl Db {
+    /// Every robot (or the one named) with its newest sample and its energy since `minute_from`
+    /// (raw rows, through the (robot, time) index) and since `day_from` (minute rollups).
+    pub async fn overview(
+        &self,
+        name: Option<&str>,
+        minute_from: i64,
+        day_from: i64,
+    ) -> Result<Vec<OverviewRow>, DbError> {
+        Ok(sqlx::query_as(
+            "SELECT r.id, r.name, r.online, r.last_seen_ms, r.app, r.profile, r.info_json, \
+             l.t_ms, l.freq_khz, l.speed_target_mps, l.speed_mps, l.cpu_w, l.motor_w, l.throughput_mean, \
+             l.entropy_bits, l.controller, l.phase, l.energy_total_j, l.distance_total_m, \
+             (SELECT SUM(energy_j) FROM telemetry WHERE robot_id = r.id AND t_ms >= ?1) AS minute_energy_j, \
+             (SELECT SUM(distance_m) FROM telemetry WHERE robot_id = r.id AND t_ms >= ?1 AND energy_j IS NOT NULL) \
+               AS minute_energy_distance_m, \
+             d.energy_j AS day_energy_j, d.energy_distance_m AS day_energy_distance_m, d.distance_m AS day_distance_m \
+             FROM robots r \
+             LEFT JOIN telemetry l ON l.robot_id = r.id AND (l.boot_id, l.seq) = \
+               (SELECT boot_id, seq FROM telemetry WHERE robot_id = r.id ORDER BY t_ms DESC LIMIT 1) \
+             LEFT JOIN (SELECT robot_id, SUM(energy_j) AS energy_j, SUM(energy_distance_m) AS energy_distance_m, \
+               SUM(distance_m) AS distance_m FROM rollup_minute WHERE minute >= ?2 GROUP BY robot_id) d \
+               ON d.robot_id = r.id \
+             WHERE ?3 IS NULL OR r.name = ?3 ORDER BY r.name",
+        )
+        .bind(minute_from)
+        .bind(day_from.div_euclid(60_000))
+        .bind(name)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+}
