@@ -149,12 +149,3 @@ impl Db {
             .await?)
     }
 }
-
-impl Db {
-    /// Each robot's app, from its last info.
-    pub async fn robot_apps(&self) -> Result<std::collections::HashMap<i64, String>, DbError> {
-        let rows: Vec<(i64, Option<String>)> =
-            sqlx::query_as("SELECT id, app FROM robots").fetch_all(&self.pool).await?;
-        Ok(rows.into_iter().filter_map(|(id, app)| app.map(|a| (id, a))).collect())
-    }
-}
