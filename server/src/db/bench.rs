@@ -2,7 +2,7 @@
 //! is compared with, and a generated fleet's history for the API bench (its rollups summed with
 //! the ingest's own formula, [`Rollup::add`]).
 
-use super::rollup::{Inserted, ROLLUP_COLUMNS, Rollup, RollupKey, RollupValue, hours_of};
+use super::rollup::{Inserted, ROLLUP_COLUMNS, Rollup, RollupKey, hours_of};
 use std::collections::HashMap;
 use std::path::Path;
 use std::time::Instant;
@@ -94,13 +94,8 @@ impl GeneratedFleet {
             let sql =
                 format!("INSERT INTO {table} ({key}, robot_id, app, {}) VALUES ({marks})", ROLLUP_COLUMNS.join(", "));
             let mut st = tx.prepare(&sql)?;
-            for ((k, robot, app), r) in rows {
-                let mut values: Vec<rusqlite::types::Value> = vec![(*k).into(), (*robot).into(), app.clone().into()];
-                values.extend(r.binds().map(|v| match v {
-                    RollupValue::Int(i) => rusqlite::types::Value::from(i),
-                    RollupValue::Real(x) => rusqlite::types::Value::from(x),
-                }));
-                st.execute(rusqlite::params_from_iter(values))?;
+            for (row_key, r) in rows {
+                st.execute(rusqlite::params_from_iter(r.row(row_key)))?;
             }
         }
         tx.commit()?;

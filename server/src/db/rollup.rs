@@ -81,7 +81,7 @@ impl Rollup {
     }
 }
 
-/// The rollup tables' sum columns, in the order [`Rollup::binds`] gives them.
+/// The rollup tables' sum columns, in the order [`Rollup::row`] gives them (after the key).
 pub const ROLLUP_COLUMNS: [&str; 11] = [
     "samples",
     "distance_m",
@@ -96,29 +96,25 @@ pub const ROLLUP_COLUMNS: [&str; 11] = [
     "entropy_samples",
 ];
 
-/// One rollup column's value.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum RollupValue {
-    Int(i64),
-    Real(f64),
-}
-
 impl Rollup {
-    /// The values of [`ROLLUP_COLUMNS`].
-    pub fn binds(&self) -> [RollupValue; 11] {
-        use RollupValue::{Int, Real};
+    /// One row of a rollup table: the key (minute or hour, robot, app), then [`ROLLUP_COLUMNS`].
+    pub fn row(&self, (k, robot, app): &RollupKey) -> [rusqlite::types::Value; 14] {
+        use rusqlite::types::Value::{Integer, Real, Text};
         [
-            Int(self.samples),
+            Integer(*k),
+            Integer(*robot),
+            Text(app.clone()),
+            Integer(self.samples),
             Real(self.distance_m),
-            Int(self.duration_ms),
+            Integer(self.duration_ms),
             Real(self.energy_j),
             Real(self.energy_distance_m),
             Real(self.throughput_sum),
-            Int(self.throughput_samples),
-            Int(self.below_ms),
-            Int(self.throughput_ms),
+            Integer(self.throughput_samples),
+            Integer(self.below_ms),
+            Integer(self.throughput_ms),
             Real(self.entropy_sum),
-            Int(self.entropy_samples),
+            Integer(self.entropy_samples),
         ]
     }
 }

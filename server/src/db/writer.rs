@@ -5,7 +5,7 @@
 //! Whether a sample counts in the rollups is what SQLite says: `INSERT OR IGNORE` changes one row
 //! or none, and only the rows it stored are summed into the rollups, in the same transaction.
 
-use super::rollup::{Inserted, ROLLUP_COLUMNS, Rollup, RollupKey, RollupValue, hours_of};
+use super::rollup::{Inserted, ROLLUP_COLUMNS, Rollup, RollupKey, hours_of};
 use super::{Db, DbError};
 use proto::wire::{EventMsg, ProbeMsg, Telemetry};
 use rusqlite::{OptionalExtension, params};
@@ -167,13 +167,8 @@ impl WriteTx<'_> {
         let hours = hours_of(minutes);
         for (sql, rows) in self.rollup_sql.iter().zip([minutes, &hours]) {
             let mut st = self.tx.prepare_cached(sql)?;
-            for ((k, robot, app), r) in rows {
-                let mut values: Vec<rusqlite::types::Value> = vec![(*k).into(), (*robot).into(), app.clone().into()];
-                values.extend(r.binds().map(|v| match v {
-                    RollupValue::Int(i) => rusqlite::types::Value::from(i),
-                    RollupValue::Real(x) => rusqlite::types::Value::from(x),
-                }));
-                st.execute(rusqlite::params_from_iter(values))?;
+            for (key, r) in rows {
+                st.execute(rusqlite::params_from_iter(r.row(key)))?;
             }
         }
         Ok(())
