@@ -222,11 +222,13 @@ impl RobotLink {
         let info_q =
             session.declare_queryable(wire::key(&robot, "info")).await.map_err(zerr("declaring the info queryable"))?;
         let info_for_q = info_msg.clone();
+        // Answered on the robot's own key, not the query's: a query for `fleet/*/info` must learn
+        // whose info each answer is.
+        let info_key = wire::key(&robot, "info");
         let info_task = tokio::spawn(async move {
             while let Ok(query) = info_q.recv_async().await {
                 let body = wire::encode(&*lock(&info_for_q));
-                let key = query.key_expr().clone();
-                if let Err(e) = query.reply(key, body).encoding(Encoding::APPLICATION_JSON).await {
+                if let Err(e) = query.reply(info_key.clone(), body).encoding(Encoding::APPLICATION_JSON).await {
                     tracing::warn!(%e, "cannot answer an info query");
                 }
             }

@@ -267,7 +267,7 @@ impl<P: Plant> Online<P> {
             seq,
             t_ms: now_ms(),
             kind,
-            detail,
+            detail: crate::wire::truncate_detail(detail),
         }
     }
 

@@ -105,6 +105,7 @@ impl ParamError {
 #[serde(deny_unknown_fields)]
 pub struct PinnedInput {
     /// Frequency from the robot's table.
+    #[serde(deserialize_with = "whole::value")]
     pub freq_khz: u32,
     /// Speed of one of the robot's motor levels.
     pub speed_mps: f64,
@@ -128,19 +129,19 @@ pub struct ParamsInput {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub energy_threshold: Option<f64>,
     /// Wait after applying a configuration before measuring it (ms).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default, deserialize_with = "whole::option", skip_serializing_if = "Option::is_none")]
     pub settle_ms: Option<u64>,
     /// Length of a measurement window (ms).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default, deserialize_with = "whole::option", skip_serializing_if = "Option::is_none")]
     pub measure_ms: Option<u64>,
     /// How long throughput may stay low or a sensor silent before falling back (ms).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default, deserialize_with = "whole::option", skip_serializing_if = "Option::is_none")]
     pub grace_ms: Option<u64>,
     /// Minimum acceptable throughput, in (0, 1].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub throughput_min: Option<f64>,
     /// Frequency applied at start and on fallback (kHz, from the robot's table).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default, deserialize_with = "whole::option", skip_serializing_if = "Option::is_none")]
     pub safe_freq_khz: Option<u32>,
     /// Speed applied at start and on fallback (m/s, one of the robot's levels).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -149,6 +150,61 @@ pub struct ParamsInput {
     #[serde(default, with = "crate::wire::double_option", skip_serializing_if = "Option::is_none")]
     #[cfg_attr(feature = "openapi", schema(value_type = Option<PinnedInput>))]
     pub pinned: Option<Option<PinnedInput>>,
+}
+
+/// Whole numbers as JSON may write them: `71` or `71.0` (JSON Schema calls both integers, so a
+/// client generated from the API's schema may send either); `71.5`, negatives and values out of
+/// the type's range are refused by name.
+mod whole {
+    use serde::de::{Deserializer, Error, Visitor};
+    use std::fmt;
+    use std::marker::PhantomData;
+
+    struct Whole<T>(PhantomData<T>);
+
+    impl<T: TryFrom<u64>> Visitor<'_> for Whole<T> {
+        type Value = T;
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            write!(f, "a whole number that fits {}", std::any::type_name::<T>())
+        }
+        fn visit_u64<E: Error>(self, v: u64) -> Result<T, E> {
+            T::try_from(v).map_err(|_| E::custom(format!("{v} is too large")))
+        }
+        fn visit_i64<E: Error>(self, v: i64) -> Result<T, E> {
+            u64::try_from(v).map_err(|_| E::custom(format!("{v} is negative"))).and_then(|v| self.visit_u64(v))
+        }
+        fn visit_f64<E: Error>(self, v: f64) -> Result<T, E> {
+            if v.fract() == 0.0 && (0.0..=u64::MAX as f64).contains(&v) {
+                self.visit_u64(v as u64)
+            } else {
+                Err(E::custom(format!("{v} is not a whole number >= 0")))
+            }
+        }
+    }
+
+    pub fn value<'de, D: Deserializer<'de>, T: TryFrom<u64>>(d: D) -> Result<T, D::Error> {
+        d.deserialize_any(Whole(PhantomData))
+    }
+
+    pub fn option<'de, D: Deserializer<'de>, T: TryFrom<u64>>(d: D) -> Result<Option<T>, D::Error> {
+        struct Maybe<T>(PhantomData<T>);
+        impl<'de, T: TryFrom<u64>> Visitor<'de> for Maybe<T> {
+            type Value = Option<T>;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a whole number or null")
+            }
+            fn visit_none<E: Error>(self) -> Result<Option<T>, E> {
+                Ok(None)
+            }
+            fn visit_unit<E: Error>(self) -> Result<Option<T>, E> {
+                Ok(None)
+            }
+            fn visit_some<D2: Deserializer<'de>>(self, d: D2) -> Result<Option<T>, D2::Error> {
+                value(d).map(Some)
+            }
+        }
+        d.deserialize_option(Maybe(PhantomData))
+    }
 }
 
 /// How a parameter's value is chosen in a form.
@@ -401,6 +457,30 @@ mod tests {
 
     fn input() -> ParamsInput {
         ParamsInput::default()
+    }
+
+    /// (JSON body, settle_ms read, or the refusal's text)
+    #[test]
+    fn whole_numbers_may_be_written_as_integral_floats() {
+        let cases: [(&str, Result<Option<u64>, &str>); 6] = [
+            (r#"{"settle_ms": 500}"#, Ok(Some(500))),
+            (r#"{"settle_ms": 500.0}"#, Ok(Some(500))),
+            (r#"{"settle_ms": null}"#, Ok(None)),
+            (r#"{}"#, Ok(None)),
+            (r#"{"settle_ms": 500.5}"#, Err("500.5 is not a whole number")),
+            (r#"{"settle_ms": -1}"#, Err("-1 is negative")),
+        ];
+        for (body, want) in cases {
+            let got = serde_json::from_str::<ParamsInput>(body).map(|p| p.settle_ms).map_err(|e| e.to_string());
+            match want {
+                Ok(v) => assert_eq!(got, Ok(v), "{body}"),
+                Err(text) => assert!(got.as_ref().is_err_and(|e| e.contains(text)), "{body}: {got:?}"),
+            }
+        }
+        let pinned: ParamsInput =
+            serde_json::from_str(r#"{"pinned": {"freq_khz": 71.0, "speed_mps": 1}}"#).expect("json");
+        assert_eq!(pinned.pinned, Some(Some(PinnedInput { freq_khz: 71, speed_mps: 1.0 })));
+        assert!(serde_json::from_str::<ParamsInput>(r#"{"safe_freq_khz": 5000000000}"#).is_err(), "over u32");
     }
 
     #[test]

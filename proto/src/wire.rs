@@ -17,6 +17,17 @@ pub const SCHEMA_VERSION: u32 = 2;
 /// (it could not say otherwise); every other message kind is the same in both versions.
 pub const OLDEST_SCHEMA_VERSION: u32 = 1;
 
+/// Longest id (robot, boot) in bytes.
+pub const MAX_ID_LEN: usize = 64;
+/// Longest name (controller, app, profile, plant, agent version) in bytes.
+pub const MAX_NAME_LEN: usize = 64;
+/// Longest event detail in bytes.
+pub const MAX_DETAIL_LEN: usize = 1024;
+/// Largest message in bytes: anything bigger is refused before it is parsed.
+pub const MAX_MESSAGE_BYTES: usize = 64 * 1024;
+/// Most frequencies, and most motor levels, a grid may have.
+pub const MAX_GRID_POINTS: usize = 256;
+
 /// Key of one robot's message kind: `fleet/<robot>/<kind>`.
 pub fn key(robot: &str, kind: &str) -> String {
     format!("fleet/{robot}/{kind}")
@@ -46,13 +57,24 @@ pub enum WireError {
     /// The robot id inside differs from the one in the key, or is not a valid id.
     #[error("robot id {inside:?} does not match the key's {in_key:?}")]
     RobotMismatch { inside: String, in_key: String },
-    /// A value outside its physical range.
+    /// A value outside its physical range, or a string longer than its limit.
     #[error("{field} {problem}")]
     Invalid { field: &'static str, problem: String },
+    /// Bigger than [`MAX_MESSAGE_BYTES`]: refused unread.
+    #[error("message of {bytes} bytes is over the limit of {MAX_MESSAGE_BYTES}")]
+    TooLarge { bytes: usize },
+    /// Dated too far from the receiver's clock to be believed.
+    #[error(
+        "t_ms {t_ms} is {skew_ms} ms from the server's clock (accepted: {max_behind_ms} ms behind to {max_ahead_ms} ms ahead)"
+    )]
+    Clock { t_ms: i64, skew_ms: i64, max_behind_ms: i64, max_ahead_ms: i64 },
 }
 
 /// Parses a message of type `T` and checks its schema version.
 pub fn decode<T: for<'de> Deserialize<'de> + Versioned>(bytes: &[u8]) -> Result<T, WireError> {
+    if bytes.len() > MAX_MESSAGE_BYTES {
+        return Err(WireError::TooLarge { bytes: bytes.len() });
+    }
     #[derive(Deserialize)]
     struct Header {
         schema: u32,
@@ -89,6 +111,35 @@ fn fraction(field: &'static str, v: f64) -> Result<f64, WireError> {
     } else {
         Err(WireError::Invalid { field, problem: format!("must be in [0, 1], got {v}") })
     }
+}
+
+fn bounded(field: &'static str, v: &str, max: usize) -> Result<(), WireError> {
+    if v.len() > max {
+        Err(WireError::Invalid { field, problem: format!("must be at most {max} bytes, got {}", v.len()) })
+    } else {
+        Ok(())
+    }
+}
+
+fn id(field: &'static str, v: &str) -> Result<(), WireError> {
+    if v.is_empty() {
+        return Err(WireError::Invalid { field, problem: "must not be empty".into() });
+    }
+    bounded(field, v, MAX_ID_LEN)
+}
+
+/// `detail` cut to [`MAX_DETAIL_LEN`] bytes on a character boundary, so a sender never makes an
+/// event the receiver refuses.
+pub fn truncate_detail(mut detail: String) -> String {
+    if detail.len() > MAX_DETAIL_LEN {
+        let mut end = MAX_DETAIL_LEN - '…'.len_utf8();
+        while !detail.is_char_boundary(end) {
+            end -= 1;
+        }
+        detail.truncate(end);
+        detail.push('…');
+    }
+    detail
 }
 
 fn same_robot(inside: &str, in_key: &str) -> Result<(), WireError> {
@@ -143,9 +194,8 @@ impl Telemetry {
     /// Checks every value; `key_robot` is the robot id taken from the key it arrived on.
     pub fn validate(&self, key_robot: &str) -> Result<(), WireError> {
         same_robot(&self.robot, key_robot)?;
-        if self.boot.is_empty() || self.boot.len() > 64 {
-            return Err(WireError::Invalid { field: "boot", problem: "must be 1 to 64 characters".into() });
-        }
+        id("boot", &self.boot)?;
+        bounded("controller", &self.controller, MAX_NAME_LEN)?;
         for (field, v) in [
             ("cpu_w", self.cpu_w),
             ("motor_w", self.motor_w),
@@ -200,6 +250,8 @@ impl ProbeMsg {
     /// Checks every value against the key's robot id.
     pub fn validate(&self, key_robot: &str) -> Result<(), WireError> {
         same_robot(&self.robot, key_robot)?;
+        id("boot", &self.boot)?;
+        bounded("app", &self.app, MAX_NAME_LEN)?;
         non_negative("speed_mps", self.speed_mps)?;
         non_negative("entropy_bits", self.entropy_bits)?;
         non_negative("j_per_m", self.j_per_m)?;
@@ -225,9 +277,11 @@ pub struct EventMsg {
 impl Versioned for EventMsg {}
 
 impl EventMsg {
-    /// Checks the robot id and the kind.
+    /// Checks the robot id and the lengths.
     pub fn validate(&self, key_robot: &str) -> Result<(), WireError> {
-        same_robot(&self.robot, key_robot)
+        same_robot(&self.robot, key_robot)?;
+        id("boot", &self.boot)?;
+        bounded("detail", &self.detail, MAX_DETAIL_LEN)
     }
 }
 
@@ -421,16 +475,41 @@ pub struct Info {
 impl Versioned for Info {}
 
 impl Info {
-    /// Checks the robot id and the grid.
+    /// Checks the robot id, the names, the grid, and the configuration against that grid (an
+    /// info the server stores is one whose configuration it can build on).
     pub fn validate(&self, key_robot: &str) -> Result<(), WireError> {
         same_robot(&self.robot, key_robot)?;
-        if self.freqs_khz.is_empty() || self.speeds_mps.is_empty() {
-            return Err(WireError::Invalid { field: "freqs_khz", problem: "the grid must not be empty".into() });
+        id("boot", &self.boot)?;
+        for (field, v) in [
+            ("agent_version", &self.agent_version),
+            ("plant", &self.plant),
+            ("profile", &self.profile),
+            ("app", &self.app),
+        ] {
+            bounded(field, v, MAX_NAME_LEN)?;
+        }
+        let grid_problem = |field, problem: String| Err(WireError::Invalid { field, problem });
+        for (field, len) in [("freqs_khz", self.freqs_khz.len()), ("speeds_mps", self.speeds_mps.len())] {
+            if !(1..=MAX_GRID_POINTS).contains(&len) {
+                return grid_problem(field, format!("must hold 1 to {MAX_GRID_POINTS} values, got {len}"));
+            }
         }
         for &s in &self.speeds_mps {
             non_negative("speeds_mps", s)?;
         }
-        Ok(())
+        if self.freqs_khz.contains(&0) || self.freqs_khz.windows(2).any(|w| w[0] >= w[1]) {
+            return grid_problem("freqs_khz", "must be above 0 and strictly increasing".into());
+        }
+        if self.speeds_mps.windows(2).any(|w| w[0] >= w[1]) {
+            return grid_problem("speeds_mps", "must be strictly increasing".into());
+        }
+        if self.telemetry_period_ms == 0 {
+            return grid_problem("telemetry_period_ms", "must be above 0".into());
+        }
+        self.config
+            .to_params(&self.grid())
+            .map(|_| ())
+            .map_err(|e| WireError::Invalid { field: "config", problem: e.to_string() })
     }
 }
 

@@ -33,6 +33,8 @@ pub enum ServeError {
     Bus(#[from] BusError),
     #[error(transparent)]
     Ingest(#[from] IngestError),
+    #[error("the database failed its integrity check: {0}")]
+    Corrupt(String),
     #[error("cannot listen on {addr}: {source}")]
     Http { addr: SocketAddr, source: std::io::Error },
 }
@@ -54,6 +56,13 @@ pub struct Running {
 /// Starts everything; returns once the ingest is subscribed and the HTTP port is bound.
 pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
     let db = Db::open(&opts.db_url).await?;
+    // The full scan runs here, once: `/readyz` stays cheap.
+    let checked = std::time::Instant::now();
+    let integrity = db.integrity_check().await?;
+    if integrity != "ok" {
+        return Err(ServeError::Corrupt(integrity));
+    }
+    tracing::info!(ms = checked.elapsed().as_millis() as u64, "database integrity check passed");
     let mut bus = Bus::open(&opts.zenoh).await?;
     let (ingest, sink) = Ingest::start(db.clone(), opts.ingest.clone()).await?;
     bus.subscribe(sink).await?;

@@ -182,13 +182,20 @@ async fn the_configuration_state_machine_through_http_without_a_network() {
     assert_eq!(ok.body["config"]["settle_ms"], 700);
     let stale = call(&h, "PUT", "/api/v1/robots/r1/config", Some(r#"{"settle_ms": 800}"#), Some("\"0\"")).await;
     assert_eq!(stale.status, StatusCode::PRECONDITION_FAILED, "{}", stale.body);
+    // An If-Match that is no version is a 400, whatever the body.
+    for bad_tag in ["\"0", "W/1", "null", "\"\""] {
+        let odd = call(&h, "PUT", "/api/v1/robots/r1/config", Some(r#"{"settle_ms": 800}"#), Some(bad_tag)).await;
+        assert_eq!(odd.status, StatusCode::BAD_REQUEST, "If-Match {bad_tag}: {}", odd.body);
+    }
     assert_eq!(h.robot.pushes.load(Ordering::SeqCst), 1, "a stale change is never pushed");
 
-    // A silent robot: 504, the change kept as pending; the reconciler's failed attempt is audited,
-    // and once the robot answers the change applies.
+    // A silent robot: 202, the change kept as pending (the answer says why); the reconciler's
+    // failed attempt is audited, and once the robot answers the change applies.
     h.robot.silent.store(true, Ordering::SeqCst);
     let silent = call(&h, "PUT", "/api/v1/robots/r1/config", Some(r#"{"settle_ms": 900}"#), None).await;
-    assert_eq!(silent.status, StatusCode::GATEWAY_TIMEOUT, "{}", silent.body);
+    assert_eq!((silent.status, silent.etag.as_deref()), (StatusCode::ACCEPTED, Some("\"2\"")), "{}", silent.body);
+    assert_eq!(silent.body["outcome"], "pending", "{}", silent.body);
+    assert!(silent.body["detail"].as_str().is_some_and(|d| d.contains("did not answer")), "{}", silent.body);
     let pending = call(&h, "GET", "/api/v1/robots/r1/config", None, None).await;
     assert_eq!(pending.body["pending"], true, "{}", pending.body);
     h.state.fleet.reconcile_once().await;

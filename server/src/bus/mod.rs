@@ -182,10 +182,18 @@ async fn query<T: for<'de> serde::Deserialize<'de> + wire::Versioned>(
         .timeout(QUERY_TIMEOUT)
         .await
         .map_err(|e| LinkError::Transport(e.to_string()))?;
+    let started = std::time::Instant::now();
     let reply = tokio::time::timeout(QUERY_TIMEOUT + Duration::from_secs(1), replies.recv_async())
         .await
         .map_err(|_| LinkError::Timeout(QUERY_TIMEOUT))?
-        .map_err(|_| LinkError::Timeout(QUERY_TIMEOUT))?;
+        // The replies end at the query's timeout, or earlier when no queryable took it.
+        .map_err(|_| {
+            if started.elapsed() >= QUERY_TIMEOUT {
+                LinkError::Timeout(QUERY_TIMEOUT)
+            } else {
+                LinkError::NoReply(key.clone())
+            }
+        })?;
     let sample = reply.into_result().map_err(|e| LinkError::Garbled(format!("{e:?}")))?;
     wire::decode::<T>(&sample.payload().to_bytes()).map_err(|e| LinkError::Garbled(e.to_string()))
 }

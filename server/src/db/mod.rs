@@ -25,6 +25,31 @@ pub enum DbError {
     Write(#[from] rusqlite::Error),
 }
 
+impl DbError {
+    /// Whether the failure comes from the data written (a constraint, a type, a value too big),
+    /// so retrying the same rows fails again, rather than from the database (busy, full, I/O).
+    pub fn is_data_error(&self) -> bool {
+        use rusqlite::ErrorCode as C;
+        match self {
+            DbError::Write(rusqlite::Error::SqliteFailure(e, _)) => {
+                matches!(e.code, C::ConstraintViolation | C::TypeMismatch | C::TooBig)
+            }
+            DbError::Write(rusqlite::Error::ToSqlConversionFailure(_)) => true,
+            _ => false,
+        }
+    }
+}
+
+/// A message the writer set aside, as stored.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, sqlx::FromRow)]
+pub struct SetAside {
+    pub id: i64,
+    pub t_ms: i64,
+    pub kind: String,
+    pub robot: String,
+    pub error: String,
+}
+
 /// The default database URL.
 pub const DEFAULT_URL: &str = "sqlite://fleet.db?mode=rwc";
 
@@ -91,6 +116,22 @@ impl Db {
     /// `PRAGMA integrity_check`: "ok" for a sound file.
     pub async fn integrity_check(&self) -> Result<String, DbError> {
         Ok(sqlx::query_scalar("PRAGMA integrity_check").fetch_one(&self.pool).await?)
+    }
+
+    /// A cheap readiness probe: the pool hands out a connection that answers.
+    pub async fn ping(&self) -> Result<(), DbError> {
+        sqlx::query("SELECT 1").execute(&self.pool).await?;
+        Ok(())
+    }
+
+    /// How many messages were set aside, and the newest `limit` of them (without their payload).
+    pub async fn set_aside(&self, limit: i64) -> Result<(i64, Vec<SetAside>), DbError> {
+        let n = sqlx::query_scalar("SELECT COUNT(*) FROM ingest_set_aside").fetch_one(&self.pool).await?;
+        let rows = sqlx::query_as("SELECT id, t_ms, kind, robot, error FROM ingest_set_aside ORDER BY id DESC LIMIT ?")
+            .bind(limit)
+            .fetch_all(&self.pool)
+            .await?;
+        Ok((n, rows))
     }
 
     /// Every robot marked offline (at start: liveliness will say who is back).

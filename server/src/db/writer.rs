@@ -48,6 +48,24 @@ impl WriteConn {
         Ok(WriteConn { conn, rollup_sql: [sql("rollup_minute", "minute"), sql("rollup_hour", "hour")] })
     }
 
+    /// Lets the file grow to at most `bytes` (rounded down to whole pages) through this
+    /// connection: past it SQLite answers "database or disk is full", as a full disk would.
+    pub fn limit_size(&self, bytes: u64) -> Result<(), DbError> {
+        let page: i64 = self.conn.query_row("PRAGMA page_size", [], |r| r.get(0))?;
+        let pages = (bytes / page.max(1) as u64).max(1);
+        self.conn.query_row(&format!("PRAGMA max_page_count = {pages}"), [], |_| Ok(()))?;
+        Ok(())
+    }
+
+    /// Keeps a message the writer could not store (see [`DbError::is_data_error`]), in its own
+    /// transaction.
+    pub fn set_aside(&mut self, kind: &str, robot: &str, payload: &str, error: &str, t_ms: i64) -> Result<(), DbError> {
+        self.conn
+            .prepare_cached("INSERT INTO ingest_set_aside (t_ms, kind, robot, payload, error) VALUES (?, ?, ?, ?, ?)")?
+            .execute(params![t_ms, kind, robot, payload, error])?;
+        Ok(())
+    }
+
     /// Each robot's app, from its last info.
     pub fn robot_apps(&self) -> Result<HashMap<i64, String>, DbError> {
         let mut st = self.conn.prepare("SELECT id, app FROM robots WHERE app IS NOT NULL")?;

@@ -43,11 +43,13 @@ fn if_match(headers: &HeaderMap) -> Result<Option<i64>, ApiError> {
     if text == "*" {
         return Ok(None);
     }
-    text.trim_start_matches("W/")
-        .trim_matches('"')
-        .parse()
-        .map(Some)
-        .map_err(|_| ApiError::BadRequest(format!("If-Match must be a version from an ETag, like \"3\", got {text}")))
+    let quoted = text.strip_prefix("W/").unwrap_or(text);
+    let digits = quoted.strip_prefix('"').and_then(|q| q.strip_suffix('"')).unwrap_or(text);
+    let bad = || ApiError::BadRequest(format!("If-Match must be a version from an ETag, like \"3\", got {text}"));
+    if digits.is_empty() || digits.len() > 18 || !digits.bytes().all(|b| b.is_ascii_digit()) {
+        return Err(bad());
+    }
+    digits.parse().map(Some).map_err(|_| bad())
 }
 
 /// Desired, reported and pending configuration of a robot, with its version as `ETag`.
@@ -87,16 +89,16 @@ pub struct ConfigOutcome {
 
 /// Changes a robot's thresholds, safe values, controller or pin, one change at a time per robot.
 /// With `If-Match` (a version from `ETag`) a change is refused (412) if another landed since.
-/// 200 with the applied values once the robot confirms; 202 when it is offline (pushed when it
-/// returns); 422 when invalid, every bad field named (nothing stored, nothing pushed); 409 when
-/// the robot refuses; 504 when it does not answer (kept and retried).
+/// 200 with the applied values once the robot confirms; 202 when it is offline or does not answer
+/// (kept, and pushed until it does; `detail` says which); 422 when invalid, every bad field named
+/// (nothing stored, nothing pushed); 409 when the robot refuses.
 #[utoipa::path(put, path = "/robots/{id}/config", tag = "configuration", params(("id" = String, Path),
-    ("If-Match" = Option<String>, Header, description = "the version read from ETag")),
+    ("If-Match" = Option<String>, Header, nullable = false, pattern = r#"^(\*|(W/)?"[0-9]{1,18}"|[0-9]{1,18})$"#, description = "the version read from ETag, or `*`")),
     request_body = ParamsInput, responses(
     (status = 200, body = ConfigOutcome), (status = 202, body = ConfigOutcome), (status = 422, body = ErrorBody),
     (status = 400, body = ErrorBody), (status = 404, body = ErrorBody), (status = 412, body = ErrorBody),
     (status = 415, body = ErrorBody), (status = 409, body = ErrorBody), (status = 401, body = ErrorBody),
-    (status = 403, body = ErrorBody), (status = 504, body = ErrorBody)))]
+    (status = 403, body = ErrorBody)))]
 pub async fn put_robot(
     State(s): State<AppState>,
     Operator(op): Operator,
@@ -116,15 +118,10 @@ pub async fn put_robot(
                 version,
             }),
         )),
-        ChangeOutcome::Pending { version } => Ok((
+        ChangeOutcome::Pending { version, detail } => Ok((
             StatusCode::ACCEPTED,
             etag(version),
-            Json(ConfigOutcome {
-                outcome: "pending".into(),
-                config: None,
-                detail: "the robot is offline; the change is kept and pushed when it returns".into(),
-                version,
-            }),
+            Json(ConfigOutcome { outcome: "pending".into(), config: None, detail, version }),
         )),
     }
 }
@@ -165,10 +162,17 @@ pub async fn put_fleet(
 
 /// Which audit rows.
 #[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct AuditQuery {
+    /// Only this robot's rows.
+    #[param(max_length = 64)]
     pub robot: Option<String>,
+    /// Start (inclusive), Unix ms; default 0.
+    #[param(minimum = 0, maximum = 4_102_444_800_000_i64)]
     pub from: Option<i64>,
+    /// End (exclusive), Unix ms; default no end.
+    #[param(minimum = 0, maximum = 4_102_444_800_000_i64)]
     pub to: Option<i64>,
 }
 
@@ -193,6 +197,11 @@ pub async fn audit(
     _r: Reader,
     ApiQuery(q): ApiQuery<AuditQuery>,
 ) -> Result<Json<Vec<AuditEntry>>, ApiError> {
+    super::bounds::Check::default()
+        .text("robot", q.robot.as_deref(), proto::wire::MAX_ID_LEN)
+        .time("from", q.from)
+        .time("to", q.to)
+        .done()?;
     let to = q.to.unwrap_or(i64::MAX);
     let rows = s.db.audit_rows(q.robot.as_deref(), q.from.unwrap_or(0), to, 10_000).await?;
     Ok(Json(

@@ -75,8 +75,7 @@ impl From<crate::service::config::ConfigError> for ApiError {
             ),
             E::Stale { .. } => ApiError::PreconditionFailed(e.to_string()),
             E::Rejected { field, reason } => ApiError::Conflict { field, reason },
-            E::NoAnswer(_) => ApiError::Timeout(e.to_string()),
-            E::Reported(d) => ApiError::Internal(format!("reported configuration: {d}")),
+            E::Reported(_) => ApiError::Conflict { field: "robot".into(), reason: e.to_string() },
             E::Db(d) => d.into(),
         }
     }

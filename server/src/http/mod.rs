@@ -4,9 +4,11 @@
 //! `app()` builds the router so that tests call it directly. Every API route is declared with
 //! utoipa, so it appears in `/api/v1/openapi.json` by construction.
 
+mod bounds;
 mod config;
 pub mod error;
 pub mod extract;
+mod openapi;
 mod ops;
 mod page;
 mod reports;
@@ -42,28 +44,6 @@ pub const BODY_LIMIT: usize = 64 * 1024;
 /// Longest a request may take.
 pub const REQUEST_TIMEOUT: Duration = Duration::from_secs(15);
 
-#[derive(OpenApi)]
-#[openapi(
-    info(title = "fleet-energy", description = "Fleet state, energy surfaces, remote configuration, mission-planner estimates and energy reports of robots that tune CPU frequency and motor speed together."),
-    modifiers(&BearerAuth),
-    security(("bearer" = [])),
-    tags((name = "fleet"), (name = "configuration"), (name = "planning"), (name = "reports"), (name = "operations"))
-)]
-struct ApiDoc;
-
-struct BearerAuth;
-
-impl utoipa::Modify for BearerAuth {
-    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
-        use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
-        let components = openapi.components.get_or_insert_with(Default::default);
-        components.add_security_scheme(
-            "bearer",
-            SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).bearer_format("token").build()),
-        );
-    }
-}
-
 /// The API routes and their OpenAPI document.
 pub fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
     let v1 = OpenApiRouter::new()
@@ -83,7 +63,10 @@ pub fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(ops::ingest));
     let ops =
         OpenApiRouter::new().routes(routes!(ops::health)).routes(routes!(ops::ready)).routes(routes!(ops::metrics));
-    OpenApiRouter::with_openapi(ApiDoc::openapi()).nest("/api/v1", v1).merge(ops).split_for_parts()
+    let (router, mut doc) =
+        OpenApiRouter::with_openapi(openapi::ApiDoc::openapi()).nest("/api/v1", v1).merge(ops).split_for_parts();
+    openapi::complete(&mut doc);
+    (router, doc)
 }
 
 /// The whole router.

@@ -1,6 +1,7 @@
 //! Operations: health, readiness, ingest counters, Prometheus metrics.
 
 use super::AppState;
+use super::error::{ApiError, ErrorBody};
 use super::extract::Reader;
 use crate::ingest::StatsSnapshot;
 use axum::Json;
@@ -10,28 +11,59 @@ use axum::response::{IntoResponse, Response};
 use std::fmt::Write as _;
 
 /// Liveness.
-#[utoipa::path(get, path = "/healthz", tag = "operations", responses((status = 200, body = String)))]
+#[utoipa::path(get, path = "/healthz", tag = "operations", security(()), responses(
+    (status = 200, body = String, content_type = "text/plain")))]
 pub async fn health() -> &'static str {
     "ok"
 }
 
-/// Readiness: the database answers and is sound.
-#[utoipa::path(get, path = "/readyz", tag = "operations", responses((status = 200, body = String), (status = 503)))]
+/// How long readiness waits for a database connection.
+const READY_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// Readiness, cheap enough to probe every second: the database hands out a connection that answers,
+/// and the ingest's writer commits. 503 says which is not so. The file's full integrity check runs
+/// at start (`fleet-server db check` runs it on demand).
+#[utoipa::path(get, path = "/readyz", tag = "operations", security(()), responses(
+    (status = 200, body = String, content_type = "text/plain"),
+    (status = 503, body = ErrorBody, description = "not ready, and why")))]
 pub async fn ready(State(s): State<AppState>) -> Response {
-    match s.db.integrity_check().await {
-        Ok(ok) if ok == "ok" => "ready".into_response(),
-        other => {
-            tracing::error!(result = ?other.map_err(|e| e.to_string()), "not ready");
-            let body = serde_json::json!({"error": "unavailable", "detail": "the database is not ready"});
-            (StatusCode::SERVICE_UNAVAILABLE, Json(body)).into_response()
+    let unavailable = |detail: String| {
+        let body = ErrorBody { error: "unavailable".into(), detail, fields: vec![] };
+        (StatusCode::SERVICE_UNAVAILABLE, Json(body)).into_response()
+    };
+    if let Some(f) = s.stats.writer_failure() {
+        return unavailable(format!(
+            "the ingest cannot commit since {} ({} attempts): {}; messages wait in the queue",
+            f.since_ms, f.attempts, f.error
+        ));
+    }
+    match tokio::time::timeout(READY_TIMEOUT, s.db.ping()).await {
+        Ok(Ok(())) => "ready".into_response(),
+        Ok(Err(e)) => {
+            tracing::error!(error = %e, "not ready");
+            unavailable("the database does not answer".into())
         }
+        Err(_) => unavailable(format!("the database did not answer within {} s", READY_TIMEOUT.as_secs())),
     }
 }
 
-/// Ingest counters: received, stored, duplicates, rejected, back-pressure, latency, per robot.
-#[utoipa::path(get, path = "/ingest", tag = "operations", responses((status = 200, body = Object)))]
-pub async fn ingest(State(s): State<AppState>, _r: Reader) -> Json<StatsSnapshot> {
-    Json(s.stats.snapshot())
+/// The ingest's counters and what it set aside.
+#[derive(Debug, serde::Serialize)]
+pub struct IngestView {
+    #[serde(flatten)]
+    pub counters: StatsSnapshot,
+    /// Messages kept in `ingest_set_aside` (all time), and the newest of them.
+    pub set_aside_kept: i64,
+    pub set_aside_newest: Vec<crate::db::SetAside>,
+}
+
+/// Ingest counters: received, stored, duplicates, rejected (and the newest refusals), back-pressure,
+/// latency, per robot; whether the writer commits; messages set aside.
+#[utoipa::path(get, path = "/ingest", tag = "operations", responses(
+    (status = 200, body = Object), (status = 401, body = ErrorBody)))]
+pub async fn ingest(State(s): State<AppState>, _r: Reader) -> Result<Json<IngestView>, ApiError> {
+    let (set_aside_kept, set_aside_newest) = s.db.set_aside(20).await?;
+    Ok(Json(IngestView { counters: s.stats.snapshot(), set_aside_kept, set_aside_newest }))
 }
 
 fn label(v: &str) -> String {
@@ -40,7 +72,8 @@ fn label(v: &str) -> String {
 
 /// Prometheus text format: energy and distance as `_total` counters per robot, power gauges in
 /// watts, throughput, and the ingest's counters.
-#[utoipa::path(get, path = "/metrics", tag = "operations", responses((status = 200, body = String)))]
+#[utoipa::path(get, path = "/metrics", tag = "operations", responses(
+    (status = 200, body = String, content_type = "text/plain"), (status = 401, body = ErrorBody)))]
 pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
     let snap = s.stats.snapshot();
     let latest = s.stats.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone();
@@ -104,8 +137,12 @@ pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
         &mut out,
         "fleet_ingest_rejected_messages_total",
         "counter",
-        "Malformed messages refused, per robot id of the key.",
-        snap.robots.iter().map(|(r, c)| (r.clone(), c.rejected as f64)).collect(),
+        "Messages refused, per robot that has stored something; every other key under robot=\"(unattributed)\".",
+        snap.robots
+            .iter()
+            .map(|(r, c)| (r.clone(), c.rejected as f64))
+            .chain([(crate::ingest::UNATTRIBUTED.to_owned(), snap.unattributed_rejected as f64)])
+            .collect(),
     );
     section(
         &mut out,
@@ -120,8 +157,14 @@ pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
         ("fleet_ingest_backpressure_total", "Times the ingest queue was full and Zenoh waited.", snap.backpressure),
         ("fleet_ingest_batches_total", "Transactions written.", snap.batches),
         ("fleet_ingest_write_errors_total", "Failed (and retried) transactions.", snap.write_errors),
+        ("fleet_ingest_set_aside_total", "Messages that could not be stored and were kept aside.", snap.set_aside),
     ] {
         let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} counter\n{name} {v}");
     }
+    let failing = u8::from(snap.writer_failure.is_some());
+    let _ = writeln!(
+        out,
+        "# HELP fleet_ingest_writer_failing 1 while the writer's commits fail (it retries).\n# TYPE fleet_ingest_writer_failing gauge\nfleet_ingest_writer_failing {failing}"
+    );
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")], out).into_response()
 }

@@ -1,6 +1,7 @@
 //! Fleet state: robots, their series, probes, events, the energy surface, surveys, estimates.
 
 use super::AppState;
+use super::bounds;
 use super::error::{ApiError, ErrorBody};
 use super::extract::{ApiQuery, Operator, Reader};
 use crate::analysis::{self, BinOptimum, Estimate, SurfaceCell};
@@ -103,23 +104,40 @@ pub async fn one(State(s): State<AppState>, _r: Reader, Path(id): Path<String>) 
 
 /// A time range in Unix milliseconds.
 #[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct Range {
     /// Start (inclusive), Unix ms; default an hour before `to`.
+    #[param(minimum = 0, maximum = 4_102_444_800_000_i64)]
     pub from: Option<i64>,
     /// End (exclusive), Unix ms; default now.
+    #[param(minimum = 0, maximum = 4_102_444_800_000_i64)]
     pub to: Option<i64>,
     /// Bucket width in ms (telemetry only); default so that at most 500 points come back.
+    #[param(minimum = 1, maximum = 4_102_444_800_000_i64)]
     pub step: Option<i64>,
 }
 
+/// A time range in Unix milliseconds, without buckets.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+#[serde(deny_unknown_fields)]
+pub struct Span {
+    /// Start (inclusive), Unix ms; default an hour before `to`.
+    #[param(minimum = 0, maximum = 4_102_444_800_000_i64)]
+    pub from: Option<i64>,
+    /// End (exclusive), Unix ms; default now.
+    #[param(minimum = 0, maximum = 4_102_444_800_000_i64)]
+    pub to: Option<i64>,
+}
+
+fn span(q: &Span) -> Result<(i64, i64), ApiError> {
+    range(&Range { from: q.from, to: q.to, step: None })
+}
+
 fn range(q: &Range) -> Result<(i64, i64), ApiError> {
-    let to = q.to.unwrap_or_else(|| now_ms() + 1);
-    let from = q.from.unwrap_or(to - 3_600_000);
-    if from >= to {
-        return Err(ApiError::invalid("from", format!("must be before to ({from} >= {to})")));
-    }
-    Ok((from, to))
+    let to = q.to.unwrap_or_else(|| (now_ms() + 1).min(bounds::MAX_UNIX_MS));
+    bounds::time_range(q.from, Some(to), 3_600_000)
 }
 
 /// A downsampled telemetry point.
@@ -151,8 +169,8 @@ pub async fn telemetry(
 ) -> Result<Json<Vec<Point>>, ApiError> {
     let (from, to) = range(&q)?;
     let step = q.step.unwrap_or(((to - from) / 500).max(1));
-    if step <= 0 {
-        return Err(ApiError::invalid("step", "must be a positive number of milliseconds"));
+    if !(1..=bounds::MAX_UNIX_MS).contains(&step) {
+        return Err(ApiError::invalid("step", format!("must be 1 to {} ms, got {step}", bounds::MAX_UNIX_MS)));
     }
     if (to - from) / step > MAX_POINTS {
         return Err(ApiError::invalid(
@@ -196,15 +214,15 @@ pub struct ProbeView {
 }
 
 /// Probes over a range (at most 10,000).
-#[utoipa::path(get, path = "/robots/{id}/probes", tag = "fleet", params(("id" = String, Path), Range), responses(
+#[utoipa::path(get, path = "/robots/{id}/probes", tag = "fleet", params(("id" = String, Path), Span), responses(
     (status = 200, body = [ProbeView]), (status = 404, body = ErrorBody)))]
 pub async fn probes(
     State(s): State<AppState>,
     _r: Reader,
     Path(id): Path<String>,
-    ApiQuery(q): ApiQuery<Range>,
+    ApiQuery(q): ApiQuery<Span>,
 ) -> Result<Json<Vec<ProbeView>>, ApiError> {
-    let (from, to) = range(&q)?;
+    let (from, to) = span(&q)?;
     let r = find(&s, &id).await?;
     let rows = s.db.probes(r.id, from, to, 10_000).await?;
     Ok(Json(
@@ -233,15 +251,15 @@ pub struct EventView {
 }
 
 /// Events over a range (at most 10,000).
-#[utoipa::path(get, path = "/robots/{id}/events", tag = "fleet", params(("id" = String, Path), Range), responses(
+#[utoipa::path(get, path = "/robots/{id}/events", tag = "fleet", params(("id" = String, Path), Span), responses(
     (status = 200, body = [EventView]), (status = 404, body = ErrorBody)))]
 pub async fn events(
     State(s): State<AppState>,
     _r: Reader,
     Path(id): Path<String>,
-    ApiQuery(q): ApiQuery<Range>,
+    ApiQuery(q): ApiQuery<Span>,
 ) -> Result<Json<Vec<EventView>>, ApiError> {
-    let (from, to) = range(&q)?;
+    let (from, to) = span(&q)?;
     let r = find(&s, &id).await?;
     let rows = s.db.events(r.id, from, to, 10_000).await?;
     Ok(Json(rows.into_iter().map(|e| EventView { t_ms: e.t_ms, kind: e.kind, detail: e.detail }).collect()))
@@ -249,13 +267,17 @@ pub async fn events(
 
 /// Which part of the surface.
 #[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct SurfaceQuery {
     /// Entropy in bits; its 0.5-bit bin is served. Default: the robot's current entropy.
+    #[param(minimum = 0, maximum = 64)]
     pub entropy: Option<f64>,
     /// App; default the robot's.
+    #[param(max_length = 64)]
     pub app: Option<String>,
     /// Only probes since this Unix ms.
+    #[param(minimum = 0, maximum = 4_102_444_800_000_i64)]
     pub since: Option<i64>,
 }
 
@@ -278,11 +300,11 @@ pub struct Surface {
 async fn surface_of(s: &AppState, r: &Robot, q: &SurfaceQuery) -> Result<Surface, ApiError> {
     let info =
         info(r).ok_or_else(|| ApiError::NotFound(format!("robot {:?} has not reported its grid yet", r.name)))?;
-    if let Some(e) = q.entropy
-        && !(e.is_finite() && (0.0..=64.0).contains(&e))
-    {
-        return Err(ApiError::invalid("entropy", format!("must be a number of bits in [0, 64], got {e}")));
-    }
+    bounds::Check::default()
+        .number("entropy", q.entropy, 0.0, bounds::MAX_ENTROPY_BITS, false, "bits")
+        .text("app", q.app.as_deref(), proto::wire::MAX_NAME_LEN)
+        .time("since", q.since)
+        .done()?;
     let entropy = match q.entropy {
         Some(e) => e,
         None => s.db.latest(r.id).await?.and_then(|l| l.entropy_bits).unwrap_or(0.0),
@@ -346,31 +368,26 @@ pub async fn survey(
 
 /// A mission leg.
 #[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct LegQuery {
     /// Expected entropy of the leg (bits).
+    #[param(minimum = 0, maximum = 64)]
     pub entropy: f64,
     /// Length of the leg (m).
+    #[param(exclusive_minimum = 0, maximum = 10_000_000)]
     pub distance_m: f64,
     /// App the robot will run; default its current one.
+    #[param(max_length = 64)]
     pub app: Option<String>,
 }
 
 fn check_leg(q: &LegQuery) -> Result<(), ApiError> {
-    let mut fields = Vec::new();
-    if !(q.entropy.is_finite() && (0.0..=64.0).contains(&q.entropy)) {
-        fields.push(super::error::FieldError {
-            field: "entropy".into(),
-            message: format!("must be in [0, 64] bits, got {}", q.entropy),
-        });
-    }
-    if !(q.distance_m.is_finite() && q.distance_m > 0.0) {
-        fields.push(super::error::FieldError {
-            field: "distance_m".into(),
-            message: format!("must be a positive distance, got {}", q.distance_m),
-        });
-    }
-    if fields.is_empty() { Ok(()) } else { Err(ApiError::Invalid(fields)) }
+    bounds::Check::default()
+        .number("entropy", Some(q.entropy), 0.0, bounds::MAX_ENTROPY_BITS, false, "bits")
+        .number("distance_m", Some(q.distance_m), 0.0, bounds::MAX_LEG_M, true, "m")
+        .text("app", q.app.as_deref(), proto::wire::MAX_NAME_LEN)
+        .done()
 }
 
 /// A robot's estimate for a leg.

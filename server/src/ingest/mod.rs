@@ -9,7 +9,7 @@ mod gaps;
 mod stats;
 mod writer;
 
-pub use stats::{RobotCounters, Stats, StatsSnapshot};
+pub use stats::{RECENT_REFUSALS, Refusal, RobotCounters, Stats, StatsSnapshot, UNATTRIBUTED, WriterFailure};
 pub use writer::{BatchWriter, Committed};
 
 use crate::db::{Db, DbError};
@@ -27,6 +27,39 @@ pub struct IngestOptions {
     pub batch_max: usize,
     /// After the first message of a batch, wait this long for more before writing what is there.
     pub batch_age: Duration,
+    /// Which message times are believed, around the server's clock.
+    pub window: ClockWindow,
+    /// Largest database the writer lets SQLite grow to (bytes; `None`: the disk is the limit).
+    /// Past it writes fail as on a full disk: nothing is lost, `/readyz` says why.
+    pub max_db_bytes: Option<u64>,
+}
+
+/// How far a message's `t_ms` may be from the server's clock. Older samples are a robot's cache
+/// replayed after an outage (a day covers a night offline); newer ones a clock that is wrong,
+/// which would otherwise stay the robot's "latest" for good.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ClockWindow {
+    pub max_behind: Duration,
+    pub max_ahead: Duration,
+}
+
+impl Default for ClockWindow {
+    fn default() -> Self {
+        Self { max_behind: Duration::from_secs(86_400), max_ahead: Duration::from_secs(300) }
+    }
+}
+
+impl ClockWindow {
+    /// `Ok` when `t_ms` lies in the window around `now_ms`.
+    pub fn check(&self, t_ms: i64, now_ms: i64) -> Result<(), WireError> {
+        let (behind, ahead) = (self.max_behind.as_millis() as i64, self.max_ahead.as_millis() as i64);
+        let skew_ms = t_ms.saturating_sub(now_ms);
+        if (-behind..=ahead).contains(&skew_ms) {
+            Ok(())
+        } else {
+            Err(WireError::Clock { t_ms, skew_ms, max_behind_ms: behind, max_ahead_ms: ahead })
+        }
+    }
 }
 
 impl Default for IngestOptions {
@@ -34,7 +67,13 @@ impl Default for IngestOptions {
         // Group commit: the writer takes whatever has arrived (after a short pause to coalesce a
         // burst) and writes it in one transaction; under load, messages pile up while it writes,
         // so commits grow by themselves (SQLite's WAL rewrites every page a commit touches).
-        Self { queue_capacity: 200_000, batch_max: 50_000, batch_age: Duration::from_millis(5) }
+        Self {
+            queue_capacity: 200_000,
+            batch_max: 50_000,
+            batch_age: Duration::from_millis(5),
+            window: ClockWindow::default(),
+            max_db_bytes: None,
+        }
     }
 }
 
@@ -76,29 +115,32 @@ pub enum Item {
     Presence { robot: String, online: bool, t_ms: i64 },
 }
 
-/// Decodes and validates a message that arrived on `key`.
-fn decode(key: &str, kind: Kind, bytes: &[u8]) -> Result<Item, (String, WireError)> {
-    let robot = wire::robot_of_key(key, kind.segment()).unwrap_or("?").to_owned();
-    let fail = |e| (robot.clone(), e);
+/// Decodes and validates a message that arrived on `key`; a refusal names the key's robot id
+/// (`None` when the key holds no valid one).
+fn decode(key: &str, kind: Kind, bytes: &[u8], window: &ClockWindow) -> Result<Item, (Option<String>, WireError)> {
+    let robot = wire::robot_of_key(key, kind.segment()).filter(|r| wire::valid_robot_id(r));
+    let fail = |e| (robot.map(str::to_owned), e);
+    let key_robot = robot.unwrap_or("");
+    let now = proto::clock::now_ms();
     match kind {
         Kind::Telemetry => {
             let t: Telemetry = wire::decode(bytes).map_err(fail)?;
-            t.validate(&robot).map_err(fail)?;
+            t.validate(key_robot).and_then(|()| window.check(t.t_ms, now)).map_err(fail)?;
             Ok(Item::Telemetry(t))
         }
         Kind::Probe => {
             let p: ProbeMsg = wire::decode(bytes).map_err(fail)?;
-            p.validate(&robot).map_err(fail)?;
+            p.validate(key_robot).and_then(|()| window.check(p.t_ms, now)).map_err(fail)?;
             Ok(Item::Probe(p))
         }
         Kind::Event => {
             let e: EventMsg = wire::decode(bytes).map_err(fail)?;
-            e.validate(&robot).map_err(fail)?;
+            e.validate(key_robot).and_then(|()| window.check(e.t_ms, now)).map_err(fail)?;
             Ok(Item::Event(e))
         }
         Kind::Info => {
             let i: Info = wire::decode(bytes).map_err(fail)?;
-            i.validate(&robot).map_err(fail)?;
+            i.validate(key_robot).and_then(|()| window.check(i.t_ms, now)).map_err(fail)?;
             let json = String::from_utf8_lossy(bytes).into_owned();
             Ok(Item::Info(i, json))
         }
@@ -110,6 +152,7 @@ fn decode(key: &str, kind: Kind, bytes: &[u8]) -> Result<Item, (String, WireErro
 pub struct Sink {
     tx: flume::Sender<Item>,
     stats: Arc<Stats>,
+    window: ClockWindow,
 }
 
 impl Sink {
@@ -119,20 +162,20 @@ impl Sink {
         if kind == Kind::Telemetry {
             self.stats.received.fetch_add(1, Ordering::Relaxed);
         }
-        match decode(key, kind, bytes) {
+        match decode(key, kind, bytes, &self.window) {
             Ok(item) => {
                 if let Item::Telemetry(t) = &item {
                     self.stats.arrival.record(proto::clock::now_ms() - t.t_ms);
                 }
                 self.send(item)
             }
-            Err((robot, e)) => self.stats.refuse(key, &robot, &e),
+            Err((robot, e)) => self.stats.refuse(key, robot.as_deref(), &e),
         }
     }
 
     /// The same from an async task (answers to a query).
     pub async fn message_async(&self, key: &str, kind: Kind, bytes: &[u8]) {
-        match decode(key, kind, bytes) {
+        match decode(key, kind, bytes, &self.window) {
             Ok(item) => {
                 if self.tx.is_full() {
                     self.stats.backpressure.fetch_add(1, Ordering::Relaxed);
@@ -141,7 +184,7 @@ impl Sink {
                     tracing::error!("ingest queue closed: a message arrived during shutdown and was not stored");
                 }
             }
-            Err((robot, e)) => self.stats.refuse(key, &robot, &e),
+            Err((robot, e)) => self.stats.refuse(key, robot.as_deref(), &e),
         }
     }
 
@@ -185,13 +228,16 @@ impl Ingest {
         let stats = Arc::new(Stats::new());
         let (tx, rx) = flume::bounded::<Item>(opts.queue_capacity.max(1));
         let batch_writer = BatchWriter::new(&db)?;
+        if let Some(bytes) = opts.max_db_bytes {
+            batch_writer.limit_size(bytes)?;
+        }
         let loop_opts = writer::LoopOptions { batch_max: opts.batch_max, batch_age: opts.batch_age };
         let (s, tracing_span) = (stats.clone(), tracing::Span::current());
         let writer = tokio::task::spawn_blocking(move || {
             let _span = tracing_span.enter();
             writer::write_loop(batch_writer, rx, s, loop_opts)
         });
-        let sink = Sink { tx: tx.clone(), stats: stats.clone() };
+        let sink = Sink { tx: tx.clone(), stats: stats.clone(), window: opts.window };
         Ok((Ingest { stats, tx: Some(tx), writer: Some(writer) }, sink))
     }
 

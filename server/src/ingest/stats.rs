@@ -85,7 +85,41 @@ pub struct Stats {
     pub(super) arrival: Latency,
     /// The newest telemetry of each robot (power gauges, current state).
     pub latest: Mutex<HashMap<String, Telemetry>>,
+    /// Refusals not attributed to a robot: the key held no valid robot id, or one that has stored
+    /// nothing (counting those per id would let any peer mint series).
+    pub unattributed_rejected: AtomicU64,
+    /// Messages the writer could not store because of what they hold, kept in `ingest_set_aside`.
+    pub set_aside: AtomicU64,
+    writer_failure: Mutex<Option<WriterFailure>>,
+    recent_refusals: Mutex<std::collections::VecDeque<Refusal>>,
     last_log: Mutex<HashMap<String, Instant>>,
+}
+
+/// Why the writer cannot commit, while it cannot.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct WriterFailure {
+    pub error: String,
+    pub since_ms: i64,
+    pub attempts: u64,
+}
+
+/// The most recent refusals kept for the operator.
+pub const RECENT_REFUSALS: usize = 32;
+
+/// One refused message, as the operator sees it (key and reason cut to a sane length).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Refusal {
+    pub key: String,
+    pub error: String,
+    pub t_ms: i64,
+}
+
+/// The label refusals are counted under when they name no robot that stored anything (not a valid
+/// robot id, so it cannot collide with one).
+pub const UNATTRIBUTED: &str = "(unattributed)";
+
+fn cut(s: &str, max: usize) -> String {
+    s.chars().take(max).collect()
 }
 
 /// A snapshot of [`Stats`].
@@ -104,6 +138,12 @@ pub struct StatsSnapshot {
     pub arrival_ms_p50: Option<f64>,
     pub arrival_ms_p99: Option<f64>,
     pub robots: HashMap<String, RobotCounters>,
+    pub unattributed_rejected: u64,
+    pub set_aside: u64,
+    /// Set while the writer's commits fail (it retries; nothing is dropped).
+    pub writer_failure: Option<WriterFailure>,
+    /// The newest refusals, newest last.
+    pub recent_refusals: Vec<Refusal>,
 }
 
 impl Stats {
@@ -120,6 +160,10 @@ impl Stats {
             latency: Latency::new(),
             arrival: Latency::new(),
             latest: Mutex::new(HashMap::new()),
+            unattributed_rejected: AtomicU64::new(0),
+            set_aside: AtomicU64::new(0),
+            writer_failure: Mutex::new(None),
+            recent_refusals: Mutex::new(std::collections::VecDeque::with_capacity(RECENT_REFUSALS)),
             last_log: Mutex::new(HashMap::new()),
         }
     }
@@ -141,6 +185,33 @@ impl Stats {
             arrival_ms_p50: self.arrival.quantile(0.50),
             arrival_ms_p99: self.arrival.quantile(0.99),
             robots,
+            unattributed_rejected: self.unattributed_rejected.load(Ordering::Relaxed),
+            set_aside: self.set_aside.load(Ordering::Relaxed),
+            writer_failure: self.writer_failure(),
+            recent_refusals: lock(&self.recent_refusals).iter().cloned().collect(),
+        }
+    }
+
+    /// Why the writer cannot commit, if it cannot.
+    pub fn writer_failure(&self) -> Option<WriterFailure> {
+        lock(&self.writer_failure).clone()
+    }
+
+    pub(super) fn writer_failing(&self, error: &str) {
+        let mut f = lock(&self.writer_failure);
+        match f.as_mut() {
+            Some(f) => {
+                f.attempts += 1;
+                f.error = cut(error, 256);
+            }
+            None => *f = Some(WriterFailure { error: cut(error, 256), since_ms: proto::clock::now_ms(), attempts: 1 }),
+        }
+    }
+
+    pub(super) fn writer_recovered(&self) {
+        let mut f = lock(&self.writer_failure);
+        if f.take().is_some() {
+            tracing::info!("the writer commits again");
         }
     }
 
@@ -154,19 +225,39 @@ impl Stats {
         f(lock(&self.robots).entry(robot.to_owned()).or_default())
     }
 
-    pub(super) fn refuse(&self, key: &str, robot: &str, e: &WireError) {
+    pub(super) fn refuse(&self, key: &str, robot: Option<&str>, e: &WireError) {
         self.rejected.fetch_add(1, Ordering::Relaxed);
-        // Refusals are counted under the key's robot id, cut to a sane length.
-        let who: String = robot.chars().take(64).collect();
-        self.robot(&who, |c| {
-            c.rejected += 1;
-            c.last_error = Some(e.to_string());
+        // Counted per robot only for robots that stored something; any other id, valid or not,
+        // goes under one label, so no peer can grow the counters or the metrics' series.
+        let attributed = robot.is_some_and(|r| {
+            lock(&self.robots)
+                .get_mut(r)
+                .map(|c| {
+                    c.rejected += 1;
+                    c.last_error = Some(cut(&e.to_string(), 256));
+                })
+                .is_some()
         });
+        if !attributed {
+            self.unattributed_rejected.fetch_add(1, Ordering::Relaxed);
+        }
+        {
+            let mut recent = lock(&self.recent_refusals);
+            if recent.len() == RECENT_REFUSALS {
+                recent.pop_front();
+            }
+            recent.push_back(Refusal {
+                key: cut(key, 128),
+                error: cut(&e.to_string(), 256),
+                t_ms: proto::clock::now_ms(),
+            });
+        }
+        let who = robot.filter(|_| attributed).unwrap_or(UNATTRIBUTED);
         let now = Instant::now();
         let mut last = lock(&self.last_log);
-        if last.get(&who).is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(10)) {
-            last.insert(who.clone(), now);
-            tracing::warn!(key, robot = %who, error = %e, "refused a message (logged at most every 10 s per robot)");
+        if last.get(who).is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(10)) {
+            last.insert(who.to_owned(), now);
+            tracing::warn!(key = %cut(key, 128), robot = %who, error = %cut(&e.to_string(), 256), "refused a message (logged at most every 10 s per robot)");
         }
     }
 }

@@ -21,9 +21,15 @@ pub struct BatchWriter {
     apps: HashMap<i64, String>,
     robots: HashMap<String, i64>,
     boots: HashMap<(i64, String), i64>,
+    /// boot id -> the highest sequence stored before this writer first saw it.
+    boot_max: HashMap<i64, Option<u64>>,
     /// robot id -> (boot id, its gaps): only the newest boot of each robot.
     gaps: HashMap<i64, (i64, Gaps)>,
 }
+
+/// Boots remembered by id before the cache is emptied (it is only a cache: a boot seen again is
+/// looked up), so a peer minting boot ids cannot grow the writer's memory.
+const BOOT_CACHE: usize = 65_536;
 
 /// What one committed batch stored.
 #[derive(Debug, Default, Clone, PartialEq)]
@@ -38,17 +44,50 @@ impl BatchWriter {
     pub fn new(db: &Db) -> Result<Self, DbError> {
         let conn = WriteConn::open(db)?;
         let apps = conn.robot_apps()?;
-        Ok(Self { conn, apps, robots: HashMap::new(), boots: HashMap::new(), gaps: HashMap::new() })
+        Ok(Self {
+            conn,
+            apps,
+            robots: HashMap::new(),
+            boots: HashMap::new(),
+            boot_max: HashMap::new(),
+            gaps: HashMap::new(),
+        })
+    }
+
+    /// Caps the database at `bytes` for this writer (see [`WriteConn::limit_size`]).
+    pub fn limit_size(&self, bytes: u64) -> Result<(), DbError> {
+        self.conn.limit_size(bytes)
+    }
+
+    /// Keeps `item`, which cannot be stored because of what it holds, with the reason.
+    pub fn set_aside(&mut self, item: &Item, error: &DbError) -> Result<(), DbError> {
+        let (kind, robot, payload) = describe(item);
+        self.conn.set_aside(kind, robot, &payload, &error.to_string(), proto::clock::now_ms())
     }
 }
 
-/// Ids cached across batches: robots by name, boots by (robot, boot), and each robot's newest boot
-/// with its gaps.
+/// An item as the set-aside table keeps it: its kind, its robot and its wire form.
+fn describe(item: &Item) -> (&'static str, &str, String) {
+    use proto::wire::encode;
+    let text = |v: Vec<u8>| String::from_utf8(v).unwrap_or_default();
+    match item {
+        Item::Telemetry(t) => ("telemetry", &t.robot, text(encode(t))),
+        Item::Probe(p) => ("probe", &p.robot, text(encode(p))),
+        Item::Event(e) => ("event", &e.robot, text(encode(e))),
+        Item::Info(i, json) => ("info", &i.robot, json.clone()),
+        Item::Presence { robot, online, t_ms } => {
+            ("presence", robot, serde_json::json!({ "robot": robot, "online": online, "t_ms": t_ms }).to_string())
+        }
+    }
+}
+
+/// Ids cached across batches: robots by name, boots by (robot, boot) with the highest sequence
+/// stored before.
 #[derive(Debug)]
 struct Ids<'a> {
     robots: &'a mut HashMap<String, i64>,
     boots: &'a mut HashMap<(i64, String), i64>,
-    gaps: &'a mut HashMap<i64, (i64, Gaps)>,
+    boot_max: &'a mut HashMap<i64, Option<u64>>,
 }
 
 impl Ids<'_> {
@@ -66,12 +105,12 @@ impl Ids<'_> {
             return Ok(id);
         }
         let (id, max) = w.boot_id(robot, boot, t_ms)?;
-        self.boots.insert((robot, boot.to_owned()), id);
-        // A new boot of a robot replaces the gaps of its previous one; an older boot seen again
-        // (recovered from a cache) is not tracked.
-        if self.gaps.get(&robot).is_none_or(|(b, _)| *b < id) {
-            self.gaps.insert(robot, (id, Gaps::starting_at(max.map(|m| m as u64))));
+        if self.boots.len() >= BOOT_CACHE {
+            self.boots.clear();
+            self.boot_max.clear();
         }
+        self.boots.insert((robot, boot.to_owned()), id);
+        self.boot_max.entry(id).or_insert(max.map(|m| m as u64));
         Ok(id)
     }
 }
@@ -85,6 +124,7 @@ impl BatchWriter {
             // Ids cached during a rolled-back transaction may name rows that do not exist.
             self.robots.clear();
             self.boots.clear();
+            self.boot_max.clear();
             self.gaps.clear();
         }
         result
@@ -92,7 +132,7 @@ impl BatchWriter {
 
     fn try_write(&mut self, batch: &[Item]) -> Result<Committed, DbError> {
         let w = self.conn.transaction()?;
-        let mut ids = Ids { robots: &mut self.robots, boots: &mut self.boots, gaps: &mut self.gaps };
+        let mut ids = Ids { robots: &mut self.robots, boots: &mut self.boots, boot_max: &mut self.boot_max };
         let mut rows = Vec::new();
         let mut last_seen: HashMap<i64, i64> = HashMap::new();
         for item in batch {
@@ -158,6 +198,13 @@ impl BatchWriter {
             d.stored += 1;
             d.energy_j += row.energy_j.unwrap_or(0.0);
             d.distance_m += row.distance_m;
+            // Rows come sorted by (robot, boot, seq). A newer boot of a robot replaces the gaps of
+            // its previous one; an older boot seen again (recovered from a cache) is not tracked.
+            let start = || Gaps::starting_at(self.boot_max.get(&row.boot_id).copied().flatten());
+            let tracked = self.gaps.entry(row.robot_id).or_insert_with(|| (row.boot_id, start()));
+            if row.boot_id > tracked.0 {
+                *tracked = (row.boot_id, start());
+            }
             if let Some((boot, gaps)) = self.gaps.get_mut(&row.robot_id)
                 && *boot == row.boot_id
             {
@@ -199,29 +246,69 @@ pub fn write_loop(mut writer: BatchWriter, rx: flume::Receiver<Item>, stats: std
             std::thread::sleep(opts.batch_age);
         }
         batch.extend(rx.try_iter().take(opts.batch_max.saturating_sub(1)));
-        // A failed batch is retried (the database may be busy); it is never dropped silently.
-        let mut attempt = 0;
         let started = Instant::now();
-        loop {
-            match writer.write(&batch) {
-                Ok(committed) => {
-                    writer.count(&batch, &committed, &stats);
-                    tracing::debug!(
-                        rows = batch.len(),
-                        ms = started.elapsed().as_millis() as u64,
-                        queued = rx.len(),
-                        "batch written"
-                    );
-                    break;
-                }
-                Err(e) => {
-                    stats.write_errors.fetch_add(1, Ordering::Relaxed);
-                    attempt += 1;
-                    tracing::error!(error = %e, attempt, rows = batch.len(), "batch not written, retrying");
-                    std::thread::sleep(Duration::from_millis(100 * attempt.min(50)));
+        match write_retrying(&mut writer, &batch, &stats) {
+            Ok(()) => tracing::debug!(
+                rows = batch.len(),
+                ms = started.elapsed().as_millis() as u64,
+                queued = rx.len(),
+                "batch written"
+            ),
+            // Something in the batch cannot be stored: each item on its own, so the rest is
+            // stored and only what fails by itself is set aside.
+            Err(e) => {
+                tracing::warn!(error = %e, rows = batch.len(), "a batch holds what cannot be stored: writing it item by item");
+                for item in &batch {
+                    if let Err(e) = write_retrying(&mut writer, std::slice::from_ref(item), &stats) {
+                        set_aside(&mut writer, item, &e, &stats);
+                    }
                 }
             }
         }
         batch.clear();
+    }
+}
+
+/// Writes `batch`, retrying while the database fails (busy, full, I/O: never dropped, and
+/// `/readyz` says why meanwhile); returns the error when it comes from the data itself.
+fn write_retrying(writer: &mut BatchWriter, batch: &[Item], stats: &Stats) -> Result<(), DbError> {
+    let mut attempt: u64 = 0;
+    loop {
+        match writer.write(batch) {
+            Ok(committed) => {
+                writer.count(batch, &committed, stats);
+                stats.writer_recovered();
+                return Ok(());
+            }
+            Err(e) => {
+                stats.write_errors.fetch_add(1, Ordering::Relaxed);
+                if e.is_data_error() {
+                    return Err(e);
+                }
+                attempt += 1;
+                stats.writer_failing(&e.to_string());
+                tracing::error!(error = %e, attempt, rows = batch.len(), "batch not written, retrying");
+                std::thread::sleep(Duration::from_millis(100 * attempt.min(50)));
+            }
+        }
+    }
+}
+
+fn set_aside(writer: &mut BatchWriter, item: &Item, error: &DbError, stats: &Stats) {
+    let mut attempt: u64 = 0;
+    loop {
+        match writer.set_aside(item, error) {
+            Ok(()) => {
+                stats.set_aside.fetch_add(1, Ordering::Relaxed);
+                tracing::error!(%error, "a message that cannot be stored was set aside (see /api/v1/ingest)");
+                return;
+            }
+            Err(e) => {
+                attempt += 1;
+                stats.writer_failing(&e.to_string());
+                tracing::error!(error = %e, attempt, "could not set a message aside, retrying");
+                std::thread::sleep(Duration::from_millis(100 * attempt.min(50)));
+            }
+        }
     }
 }

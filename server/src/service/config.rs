@@ -6,7 +6,7 @@
 //! The reconciler shares the same steps: it gives robots that join the fleet defaults, and pushes
 //! what is pending to robots that are online, concurrently, each failure audited.
 
-use super::{Fleet, LinkError};
+use super::Fleet;
 use crate::db::DbError;
 use crate::db::config::{AuditOutcome, AuditRecord, ConfigRow, DesiredRecord};
 use crate::db::queries::Robot;
@@ -39,8 +39,6 @@ pub enum ConfigError {
     Stale { expected: i64, current: i64 },
     #[error("the robot refused {field}: {reason}")]
     Rejected { field: String, reason: String },
-    #[error("{0}; the change is kept and retried")]
-    NoAnswer(LinkError),
     #[error("the robot's reported configuration is unusable: {0}")]
     Reported(String),
     #[error(transparent)]
@@ -52,8 +50,9 @@ pub enum ConfigError {
 pub enum ChangeOutcome {
     /// The robot confirmed; the configuration now in force.
     Applied { config: ConfigWire, version: i64 },
-    /// The robot is offline; kept and pushed when it returns.
-    Pending { version: i64 },
+    /// The robot is offline or did not answer; kept, and pushed by the reconciler until it
+    /// answers. `detail` says which.
+    Pending { version: i64, detail: String },
 }
 
 /// A robot's configuration as the API shows it.
@@ -143,13 +142,49 @@ pub fn validate(input: &ParamsInput, base: &ConfigWire, grid: &Grid) -> Result<(
     if found.is_empty() { Ok(()) } else { Err(ConfigError::Invalid(found)) }
 }
 
-/// Validates fleet defaults: only the fields that hold for any robot (the grid-bound ones, safe
-/// frequency and speed and the pin, are checked by each robot as it joins).
-pub fn validate_defaults(input: &ParamsInput) -> Result<(), ConfigError> {
-    let grid = Grid { freqs: vec![Khz(1)], speeds: vec![MetresPerSecond(1.0)] };
+/// Validates fleet defaults against every grid they will be pushed to (`grids`: the known robots'
+/// grids, by robot): a pin or a safe value must lie on each of them. With no robot known, the
+/// grid-bound fields are checked for what holds on any grid (a positive frequency, a finite
+/// non-negative speed); each robot that joins checks them again.
+pub fn validate_defaults(input: &ParamsInput, grids: &[(String, Grid)]) -> Result<(), ConfigError> {
+    let any = Grid { freqs: vec![Khz(1)], speeds: vec![MetresPerSecond(1.0)] };
     let grid_free = ParamsInput { safe_freq_khz: None, safe_speed_mps: None, pinned: None, ..input.clone() };
-    let base = ConfigWire::from_params(&ControlParams::defaults(&grid, ControllerKind::Frontier), &grid);
-    validate(&grid_free, &base, &grid)
+    let base = ConfigWire::from_params(&ControlParams::defaults(&any, ControllerKind::Frontier), &any);
+    let mut found = match validate(&grid_free, &base, &any) {
+        Ok(()) => Vec::new(),
+        Err(ConfigError::Invalid(found)) => found,
+        Err(e) => return Err(e),
+    };
+    let freqs = [input.safe_freq_khz, input.pinned.flatten().map(|p| p.freq_khz)];
+    let speeds = [input.safe_speed_mps, input.pinned.flatten().map(|p| p.speed_mps)];
+    let names = [("safe_freq_khz", "safe_speed_mps"), ("pinned.freq_khz", "pinned.speed_mps")];
+    for ((f, v), (f_name, v_name)) in freqs.iter().zip(speeds).zip(names) {
+        if *f == Some(0) {
+            found.push(FieldProblem { field: f_name.into(), message: "must be above 0 kHz".into() });
+        }
+        if let Some(v) = v.filter(|v| !(v.is_finite() && *v >= 0.0)) {
+            found.push(FieldProblem { field: v_name.into(), message: format!("must be a speed >= 0 m/s, got {v}") });
+        }
+    }
+    let grid_bound = ParamsInput {
+        safe_freq_khz: input.safe_freq_khz,
+        safe_speed_mps: input.safe_speed_mps,
+        pinned: input.pinned,
+        ..ParamsInput::default()
+    };
+    if found.is_empty() {
+        for (robot, grid) in grids {
+            let base = ConfigWire::from_params(&ControlParams::defaults(grid, ControllerKind::Frontier), grid);
+            if let Err(ConfigError::Invalid(problems)) = validate(&grid_bound, &base, grid) {
+                found.extend(
+                    problems
+                        .into_iter()
+                        .map(|p| FieldProblem { message: format!("not on robot {robot}'s grid: {}", p.message), ..p }),
+                );
+            }
+        }
+    }
+    if found.is_empty() { Ok(()) } else { Err(ConfigError::Invalid(found)) }
 }
 
 impl Fleet {
@@ -188,11 +223,6 @@ impl Fleet {
         let info = info_of(&r).ok_or(ConfigError::NoGrid)?;
         let row = self.db.config_row(r.id).await?;
         let version = row.as_ref().map_or(0, |d| d.version);
-        if let Some(expected) = if_match
-            && expected != version
-        {
-            return Err(ConfigError::Stale { expected, current: version });
-        }
         let current = in_force(&info, row.as_ref());
         let old = json(&current);
         let proposal = ConfigProposal { actor: Some(actor.to_owned()), ..proposal.clone() };
@@ -216,13 +246,20 @@ impl Fleet {
             self.db.audit(&audit(AuditOutcome::Invalid, &new, &detail)).await?;
             return Err(e);
         }
+        // Checked after the change itself: an invalid change is refused as such whatever version
+        // it names.
+        if let Some(expected) = if_match
+            && expected != version
+        {
+            return Err(ConfigError::Stale { expected, current: version });
+        }
         let desired = |pending| DesiredRecord { proposal: &new, actor, t_ms: now, pending, version: version + 1 };
         if !r.online {
             let detail = "robot offline: pushed when it returns";
             self.db
                 .record_change(Some(&desired(true)), None, None, &audit(AuditOutcome::Pending, &new, detail))
                 .await?;
-            return Ok(ChangeOutcome::Pending { version: version + 1 });
+            return Ok(ChangeOutcome::Pending { version: version + 1, detail: detail.to_owned() });
         }
         match self.link.push_config(&r.name, &proposal).await {
             Ok(ConfigReply::Applied { config, .. }) => {
@@ -240,11 +277,11 @@ impl Fleet {
             }
             Err(e) => {
                 // Kept as desired and pending: the reconciler retries.
-                let detail = format!("{e}; retried");
+                let detail = format!("{e}; the change is kept and retried");
                 self.db
                     .record_change(Some(&desired(true)), None, None, &audit(AuditOutcome::Pending, &new, &detail))
                     .await?;
-                Err(ConfigError::NoAnswer(e))
+                Ok(ChangeOutcome::Pending { version: version + 1, detail })
             }
         }
     }
@@ -256,7 +293,14 @@ impl Fleet {
         let now = self.clock.now_ms();
         let record =
             |outcome, detail| AuditRecord { robot_id: None, t_ms: now, actor, old: None, new: &new, outcome, detail };
-        if let Err(e) = validate_defaults(&proposal.to_input()) {
+        let grids: Vec<(String, Grid)> = self
+            .db
+            .robots_full()
+            .await?
+            .iter()
+            .filter_map(|r| info_of(r).map(|i| (r.name.clone(), i.grid())))
+            .collect();
+        if let Err(e) = validate_defaults(&proposal.to_input(), &grids) {
             self.db.audit(&record(AuditOutcome::Invalid, "fleet defaults")).await?;
             return Err(e);
         }

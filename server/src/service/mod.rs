@@ -19,6 +19,9 @@ pub enum LinkError {
     Transport(String),
     #[error("the robot did not answer within {0:?}")]
     Timeout(Duration),
+    /// The query ended without an answer (nothing answers on the key, or the robot dropped it).
+    #[error("nothing answered on {0}")]
+    NoReply(String),
     #[error("the robot answered something unreadable: {0}")]
     Garbled(String),
 }

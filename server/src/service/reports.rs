@@ -47,8 +47,10 @@ impl Fleet {
             })
             .collect();
         let mut total = analysis::report_group(&ReportRow::total("total", &rows), None);
-        // The total's baseline exists only when every group has one.
-        total.baseline_hs_energy_j = groups.iter().map(|g| g.baseline_hs_energy_j).sum();
+        // The total's baseline exists only when every group has one (and there is a group: an
+        // empty sum of floats is -0.0, not "no baseline").
+        total.baseline_hs_energy_j =
+            if groups.is_empty() { None } else { groups.iter().map(|g| g.baseline_hs_energy_j).sum() };
         total.savings_pct = total.baseline_hs_energy_j.filter(|b| *b > 0.0).map(|b| 100.0 * (1.0 - total.energy_j / b));
         Ok(EnergyReport { groups, total })
     }

@@ -1,0 +1,210 @@
+//! What a hostile or broken peer can make the server store, remember or emit is bounded: every
+//! refusal below is counted, names what was wrong, stores nothing and leaves the ingest healthy.
+//! Messages go through the ingest's real `Sink` and writer into a real SQLite file; HTTP through
+//! the real router.
+
+mod common;
+
+use common::*;
+use proto::wire::{EventKind, EventMsg, SCHEMA_VERSION};
+use server::auth::Tokens;
+use server::ingest::{Ingest, IngestOptions, Kind};
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+const WAIT: Duration = Duration::from_secs(20);
+
+#[tokio::test]
+async fn hostile_messages_are_refused_counted_and_store_nothing() {
+    let (db, _dir) = temp_db().await;
+    let (ingest, sink) = Ingest::start(db.clone(), IngestOptions::default()).await.expect("ingest");
+    let stats = ingest.stats();
+    // A robot that stored something, so refusals of its own messages are attributed to it.
+    sink.message("fleet/r1/info", Kind::Info, &bytes(&info("r1", "corners")));
+    sink.message("fleet/r1/telemetry", Kind::Telemetry, &bytes(&telemetry("r1", "b1", 0)));
+    wait_until(WAIT, "the first sample stored", || stats.stored.load(Ordering::Relaxed) == 1).await;
+
+    let now = proto::clock::now_ms();
+    let long = |n| "x".repeat(n);
+    let mut cases: Vec<(&str, &str, Kind, Vec<u8>)> = Vec::new();
+    let mut t = telemetry("r1", "b1", 1);
+    t.controller = long(65);
+    cases.push(("a 65-byte controller", "fleet/r1/telemetry", Kind::Telemetry, bytes(&t)));
+    let mut t = telemetry("r1", "b1", 2);
+    t.t_ms = now + 100 * 365 * 86_400_000;
+    cases.push(("a sample 100 years ahead", "fleet/r1/telemetry", Kind::Telemetry, bytes(&t)));
+    let mut t = telemetry("r1", "b1", 3);
+    t.t_ms = now - 2 * 86_400_000;
+    cases.push(("a sample two days old", "fleet/r1/telemetry", Kind::Telemetry, bytes(&t)));
+    let mut t = telemetry("r1", long(65).as_str(), 4);
+    t.boot = long(65);
+    cases.push(("a 65-byte boot id", "fleet/r1/telemetry", Kind::Telemetry, bytes(&t)));
+    let event = EventMsg {
+        schema: SCHEMA_VERSION,
+        robot: "r1".into(),
+        boot: "b1".into(),
+        seq: 0,
+        t_ms: now,
+        kind: EventKind::Converged,
+        detail: long(1025),
+    };
+    cases.push(("a 1025-byte event detail", "fleet/r1/event", Kind::Event, bytes(&event)));
+    let mut big = serde_json::to_value(telemetry("r1", "b1", 5)).expect("json");
+    big["padding"] = long(70 * 1024).into();
+    cases.push(("a 70 KiB message", "fleet/r1/telemetry", Kind::Telemetry, big.to_string().into_bytes()));
+    let mut i = info("r1", "corners");
+    i.config.throughput_min = 3.0;
+    cases.push(("an info whose configuration is invalid", "fleet/r1/info", Kind::Info, bytes(&i)));
+    let mut i = info("r1", "corners");
+    i.freqs_khz = vec![2_035_200, 345_600];
+    cases.push(("an info whose frequencies decrease", "fleet/r1/info", Kind::Info, bytes(&i)));
+    let mut i = info("r1", "corners");
+    i.app = long(65);
+    cases.push(("an info with a 65-byte app", "fleet/r1/info", Kind::Info, bytes(&i)));
+    for (what, key, kind, payload) in &cases {
+        let before = stats.rejected.load(Ordering::Relaxed);
+        sink.message(key, *kind, payload);
+        assert_eq!(stats.rejected.load(Ordering::Relaxed), before + 1, "{what} was not refused");
+    }
+    let snap = stats.snapshot();
+    let r1 = &snap.robots["r1"];
+    assert_eq!(r1.rejected, cases.len() as u64, "refusals of a known robot are its own: {r1:?}");
+    let last = r1.last_error.as_deref().unwrap_or_default();
+    assert!(last.contains("app must be at most 64 bytes"), "the last refusal is named: {last}");
+    let reasons: Vec<&str> = snap.recent_refusals.iter().map(|r| r.error.as_str()).collect();
+    for needle in [
+        "controller must be at most 64",
+        "from the server's clock",
+        "detail must be at most 1024",
+        "over the limit",
+        "config throughput_min",
+    ] {
+        assert!(reasons.iter().any(|r| r.contains(needle)), "no refusal says {needle:?}: {reasons:#?}");
+    }
+
+    // 5,000 keys that name no robot, and 5,000 valid ids that never stored anything.
+    for n in 0..5_000 {
+        sink.message(&format!("fleet/GARBAGE-{n:05}/telemetry"), Kind::Telemetry, b"{\"schema\":2}");
+        sink.message(&format!("fleet/ghost-{n:05}/telemetry"), Kind::Telemetry, b"not json");
+    }
+    let snap = stats.snapshot();
+    assert_eq!(snap.unattributed_rejected, 10_000);
+    assert_eq!(snap.robots.len(), 1, "no counters per bad key: {:?}", snap.robots.keys().take(5).collect::<Vec<_>>());
+    assert!(snap.recent_refusals.len() <= server::ingest::RECENT_REFUSALS);
+
+    // Still healthy: a valid sample after all that is stored; nothing refused was.
+    sink.message("fleet/r1/telemetry", Kind::Telemetry, &bytes(&telemetry("r1", "b1", 6)));
+    wait_until(WAIT, "the sample after the flood stored", || stats.stored.load(Ordering::Relaxed) == 2).await;
+    assert_eq!(db.telemetry_count().await.expect("count"), 2);
+    assert_eq!(db.robots_full().await.expect("robots").len(), 1, "no robot row for a refused key");
+    let r = db.robot("r1").await.expect("db").expect("r1");
+    assert!(
+        r.info_json.as_deref().is_some_and(|j| j.contains("\"throughput_min\":1.0")),
+        "the refused info replaced nothing"
+    );
+    assert!(db.event_kinds_of("r1").await.expect("events").is_empty());
+
+    // /metrics stays small after 10,000 bad keys: a fixed number of series plus a few per robot.
+    let state = state(&db, stats.clone(), Tokens::in_memory());
+    let metrics = call(&state, "GET", "/metrics", None, None).await;
+    let series = metrics.body.lines().filter(|l| !l.starts_with('#') && !l.is_empty()).count();
+    assert!(series < 40, "{series} series:\n{}", metrics.body);
+    assert!(
+        metrics.body.contains("fleet_ingest_rejected_messages_total{robot=\"(unattributed)\"} 10000"),
+        "{}",
+        metrics.body
+    );
+    let ready = call(&state, "GET", "/readyz", None, None).await;
+    assert_eq!(ready.status, 200, "{}", ready.body);
+}
+
+#[tokio::test]
+async fn a_message_that_cannot_be_stored_is_set_aside_and_the_rest_flows() {
+    let (db, _dir) = temp_db().await;
+    // What makes a message unstorable here is the database's own refusal of its content (a
+    // trigger, as a CHECK constraint added by a later migration would): a real SQLite error.
+    sqlx::query(
+        "CREATE TRIGGER poison BEFORE INSERT ON events WHEN NEW.detail = 'poison' \
+         BEGIN SELECT RAISE(ABORT, 'poisoned row'); END",
+    )
+    .execute(db.pool())
+    .await
+    .expect("trigger");
+    let (ingest, sink) = Ingest::start(db.clone(), IngestOptions::default()).await.expect("ingest");
+    let stats = ingest.stats();
+    let event = |seq, detail: &str| EventMsg {
+        schema: SCHEMA_VERSION,
+        robot: "r1".into(),
+        boot: "b1".into(),
+        seq,
+        t_ms: proto::clock::now_ms(),
+        kind: EventKind::Converged,
+        detail: detail.into(),
+    };
+    sink.message("fleet/r1/event", Kind::Event, &bytes(&event(0, "fine")));
+    sink.message("fleet/r1/event", Kind::Event, &bytes(&event(1, "poison")));
+    for seq in 0..50 {
+        sink.message("fleet/r1/telemetry", Kind::Telemetry, &bytes(&telemetry("r1", "b1", seq)));
+    }
+    sink.message("fleet/r1/event", Kind::Event, &bytes(&event(2, "fine too")));
+    wait_until(WAIT, "the batch stored around the poisoned message", || {
+        stats.stored.load(Ordering::Relaxed) == 50 && stats.set_aside.load(Ordering::Relaxed) == 1
+    })
+    .await;
+    let kinds = db.event_kinds_of("r1").await.expect("events");
+    assert_eq!(kinds.iter().map(|(_, d)| d.as_str()).collect::<Vec<_>>(), ["fine", "fine too"]);
+    assert_eq!(db.telemetry_count().await.expect("count"), 50);
+    let state = state(&db, stats.clone(), Tokens::in_memory());
+    let view = call(&state, "GET", "/api/v1/ingest", None, None).await.json();
+    assert_eq!(view["set_aside_kept"], 1, "{view}");
+    let kept = &view["set_aside_newest"][0];
+    assert_eq!((kept["kind"].as_str(), kept["robot"].as_str()), (Some("event"), Some("r1")), "{view}");
+    assert!(kept["error"].as_str().is_some_and(|e| e.contains("poisoned row")), "{view}");
+    let payload: String =
+        sqlx::query_scalar("SELECT payload FROM ingest_set_aside").fetch_one(db.pool()).await.expect("row");
+    assert!(payload.contains("\"detail\":\"poison\""), "kept whole: {payload}");
+    assert!(view["writer_failure"].is_null(), "the writer is not failing: {view}");
+}
+
+#[test]
+fn readiness_is_503_with_the_reason_while_the_database_is_full() {
+    // The writer retries a full database for ever (nothing is dropped), so this test's runtime is
+    // shut down in the background at the end instead of waiting for it.
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().expect("runtime");
+    let dir = rt.block_on(async {
+        let (db, dir) = temp_db().await;
+        let size: i64 =
+            sqlx::query_scalar("SELECT page_count * page_size FROM pragma_page_count(), pragma_page_size()")
+                .fetch_one(db.pool())
+                .await
+                .expect("size");
+        // Room for a few samples only: past it SQLite answers SQLITE_FULL, as a full disk would.
+        let opts = IngestOptions { max_db_bytes: Some(size as u64 + 8 * 4096), ..IngestOptions::default() };
+        let (ingest, sink) = Ingest::start(db.clone(), opts).await.expect("ingest");
+        let stats = ingest.stats();
+        let state = state(&db, stats.clone(), Tokens::in_memory());
+        assert_eq!(call(&state, "GET", "/readyz", None, None).await.status, 200);
+        let mut seq = 0;
+        let deadline = std::time::Instant::now() + WAIT;
+        while stats.writer_failure().is_none() {
+            assert!(std::time::Instant::now() < deadline, "the database never filled ({seq} samples sent)");
+            for _ in 0..200 {
+                sink.message("fleet/r1/telemetry", Kind::Telemetry, &bytes(&telemetry("r1", "b1", seq)));
+                seq += 1;
+            }
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        let ready = call(&state, "GET", "/readyz", None, None).await;
+        assert_eq!(ready.status, 503, "{}", ready.body);
+        assert!(ready.body.contains("database or disk is full"), "the reason is given: {}", ready.body);
+        let snap = stats.snapshot();
+        assert_eq!(snap.rejected, 0, "nothing refused: it waits");
+        assert!(snap.stored < seq, "what did not fit is queued, not counted as stored");
+        let metrics = call(&state, "GET", "/metrics", None, None).await;
+        assert!(metrics.body.contains("fleet_ingest_writer_failing 1"), "{}", metrics.body);
+        std::mem::forget(ingest);
+        dir
+    });
+    rt.shutdown_background();
+    drop(dir);
+}
