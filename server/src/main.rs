@@ -4,7 +4,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use proto::zenoh_options::ZenohOptions;
 use server::bench::IngestBench;
-use server::ingest::IngestOptions;
+use server::ingest::{ClockWindow, IngestOptions};
 use server::serve::{self, ServeOptions};
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -29,6 +29,19 @@ enum Command {
     /// Bearer tokens.
     #[command(subcommand)]
     Token(TokenCommand),
+    /// The database file.
+    #[command(subcommand)]
+    Db(DbCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum DbCommand {
+    /// Runs SQLite's full integrity check (a scan of the whole file; `serve` runs it at start).
+    Check {
+        /// SQLite database URL.
+        #[arg(long, env = "FLEET_DB", default_value = server::db::DEFAULT_URL)]
+        db: String,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -40,6 +53,20 @@ enum TokenCommand {
         /// `viewer` (reads) or `operator` (reads and configuration changes).
         #[arg(long)]
         role: String,
+        /// The tokens file.
+        #[arg(long, env = "FLEET_TOKENS", default_value = "fleet-tokens.jsonl")]
+        tokens: PathBuf,
+    },
+    /// Revoke a token: a running server stops accepting it within a second (or at once on SIGHUP).
+    Remove {
+        /// Whose token.
+        name: String,
+        /// The tokens file.
+        #[arg(long, env = "FLEET_TOKENS", default_value = "fleet-tokens.jsonl")]
+        tokens: PathBuf,
+    },
+    /// List the tokens' names and roles.
+    List {
         /// The tokens file.
         #[arg(long, env = "FLEET_TOKENS", default_value = "fleet-tokens.jsonl")]
         tokens: PathBuf,
@@ -65,6 +92,21 @@ struct ServeArgs {
     /// Allow reads without a token (writes still need an operator token).
     #[arg(long, env = "FLEET_PUBLIC_READ")]
     public_read: bool,
+    /// Oldest message accepted, seconds before the server's clock (a robot's cache replayed
+    /// after an outage is this old at most).
+    #[arg(long, env = "FLEET_MAX_SAMPLE_AGE_S", default_value_t = ClockWindow::default().max_behind.as_secs())]
+    max_sample_age_s: u64,
+    /// Furthest ahead of the server's clock a message may be dated, seconds.
+    #[arg(long, env = "FLEET_MAX_CLOCK_AHEAD_S", default_value_t = ClockWindow::default().max_ahead.as_secs())]
+    max_clock_ahead_s: u64,
+    /// Largest size the ingest lets the database grow to, bytes (default: the disk is the limit).
+    /// Past it the ingest waits, `/readyz` is 503 and says why; nothing is dropped.
+    #[arg(long, env = "FLEET_MAX_DB_BYTES")]
+    max_db_bytes: Option<u64>,
+    /// Mark the login cookie `Secure` (set when the dashboard is served over HTTPS, for example
+    /// behind a TLS-terminating proxy).
+    #[arg(long, env = "FLEET_SECURE_COOKIE")]
+    secure_cookie: bool,
 }
 
 impl ServeArgs {
@@ -79,7 +121,16 @@ impl ServeArgs {
             db_url: self.db.clone(),
             http: self.http,
             zenoh: self.zenoh.options(),
-            ingest: IngestOptions { queue_capacity: self.queue_capacity, ..IngestOptions::default() },
+            ingest: IngestOptions {
+                queue_capacity: self.queue_capacity,
+                window: ClockWindow {
+                    max_behind: std::time::Duration::from_secs(self.max_sample_age_s),
+                    max_ahead: std::time::Duration::from_secs(self.max_clock_ahead_s),
+                },
+                max_db_bytes: self.max_db_bytes,
+                ..IngestOptions::default()
+            },
+            secure_cookie: self.secure_cookie,
         })
     }
 }
@@ -185,6 +236,7 @@ fn main() -> Result<()> {
                     http: args.http,
                     zenoh: ZenohOptions { listen: vec![args.listen], ..ZenohOptions::default() },
                     ingest: IngestOptions::default(),
+                    secure_cookie: false,
                 };
                 server::demo::run(opts, server::demo::robots(args.robots)).await.context("running the demo")
             }
@@ -194,6 +246,30 @@ fn main() -> Result<()> {
                 let token = store.add(&name, role)?;
                 println!("{token}");
                 eprintln!("token {name:?} ({role:?}) added to {}; it is shown only now", tokens.display());
+                Ok(())
+            }
+            Command::Token(TokenCommand::Remove { name, tokens }) => {
+                let mut store = server::auth::Tokens::load(&tokens)?;
+                store.remove(&name)?;
+                eprintln!(
+                    "token {name:?} removed from {}; a running server refuses it within a second",
+                    tokens.display()
+                );
+                Ok(())
+            }
+            Command::Token(TokenCommand::List { tokens }) => {
+                for (name, role) in server::auth::Tokens::load(&tokens)?.list() {
+                    println!("{name}\t{role:?}");
+                }
+                Ok(())
+            }
+            Command::Db(DbCommand::Check { db }) => {
+                let db = server::db::Db::open(&db).await.context("opening the database")?;
+                let result = db.integrity_check().await?;
+                println!("{result}");
+                if result != "ok" {
+                    bail!("the database failed its integrity check");
+                }
                 Ok(())
             }
             Command::Bench(BenchCommand::Api(args)) => {

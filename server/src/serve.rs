@@ -22,6 +22,8 @@ pub struct ServeOptions {
     pub http: SocketAddr,
     pub zenoh: ZenohOptions,
     pub ingest: IngestOptions,
+    /// Mark the login cookie `Secure`.
+    pub secure_cookie: bool,
 }
 
 /// A server that could not start.
@@ -51,6 +53,7 @@ pub struct Running {
     http_stop: oneshot::Sender<()>,
     http_task: tokio::task::JoinHandle<()>,
     reconciler: tokio::task::JoinHandle<()>,
+    token_watch: tokio::task::JoinHandle<()>,
 }
 
 /// Starts everything; returns once the ingest is subscribed and the HTTP port is bound.
@@ -77,14 +80,16 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
         fleet: fleet.clone(),
         tokens: opts.tokens.clone(),
         public_read: opts.public_read,
+        web: http::WebSettings { secure_cookie: opts.secure_cookie, ..Default::default() },
     });
     let reconciler = tokio::spawn(fleet.clone().reconcile());
+    let token_watch = tokio::spawn(opts.tokens.clone().watch());
     let (http_stop, stopped) = oneshot::channel::<()>();
     let http_task = tokio::spawn(http::serve(listener, app, async {
         let _ = stopped.await;
     }));
     tracing::info!(%http_addr, db = %opts.db_url, "fleet-server serving");
-    Ok(Running { db, http_addr, fleet, bus, ingest, http_stop, http_task, reconciler })
+    Ok(Running { db, http_addr, fleet, bus, ingest, http_stop, http_task, reconciler, token_watch })
 }
 
 impl Running {
@@ -98,6 +103,7 @@ impl Running {
         let _ = self.http_stop.send(());
         let _ = self.http_task.await;
         self.reconciler.abort();
+        self.token_watch.abort();
         // Unsubscribing drops the bus's sinks, so the ingest's queue closes once it is written.
         self.bus.close().await;
         self.ingest.shutdown().await;

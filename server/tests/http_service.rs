@@ -120,6 +120,7 @@ async fn harness() -> Harness {
         fleet: Fleet::new(db, robot.clone(), clock.clone()),
         tokens: Arc::new(tokens),
         public_read: true,
+        web: Default::default(),
     };
     Harness { state, clock, robot, token, _dir: dir }
 }

@@ -102,6 +102,7 @@ pub mod fleet {
             http: "127.0.0.1:0".parse().expect("addr"),
             zenoh: ZenohOptions { connect: connect.to_vec(), listen: listen.to_vec(), ..ZenohOptions::default() },
             ingest: IngestOptions { batch_age: Duration::from_millis(10), ..IngestOptions::default() },
+            secure_cookie: false,
         };
         within(Duration::from_secs(20), "the server starts", serve::start(&opts)).await.expect("server starts")
     }

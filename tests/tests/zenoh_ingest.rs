@@ -240,13 +240,17 @@ async fn malformed_payloads_are_counted_and_refused_while_good_data_flows() {
     for p in payloads {
         publisher.put(p).await.expect("put");
     }
+    // Robot x never stored anything: its refusals are counted under one label (no peer can mint
+    // per-key counters), and the newest refusals name the key and the reason.
     let stats = eventually(T, "every bad payload counted", || async {
         let s = srv.stats().snapshot();
-        if s.robots.get("x").map(|c| c.rejected) == Some(n_bad) && s.rejected == n_bad { Ok(s) } else { Err(s) }
+        if s.unattributed_rejected == n_bad && s.rejected == n_bad { Ok(s) } else { Err(s) }
     })
     .await;
-    assert_eq!(stats.rejected, n_bad, "{stats:#?}");
-    assert!(stats.robots["x"].last_error.is_some());
+    assert!(!stats.robots.contains_key("x"), "{stats:#?}");
+    assert_eq!(stats.recent_refusals.len() as u64, n_bad, "{stats:#?}");
+    assert!(stats.recent_refusals.iter().all(|r| r.key == "fleet/x/telemetry"), "{stats:#?}");
+    assert!(stats.recent_refusals.iter().any(|r| r.error.contains("does not match")), "{stats:#?}");
     eventually(T, "good data keeps flowing", || async {
         let n = seqs(&srv.db, "r-good").await.len();
         if n >= before + 5 { Ok(()) } else { Err(n) }

@@ -75,6 +75,7 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
         ingest: IngestOptions::default(),
         tokens: Arc::new(crate::auth::Tokens::in_memory()),
         public_read: true,
+        secure_cookie: false,
     };
     let running = crate::serve::start(&opts).await.map_err(err)?;
     let addr = running.http_addr;
@@ -82,6 +83,7 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
     let day_from = end_ms - 86_400_000;
     type PathOf = Box<dyn Fn(usize) -> String + Send>;
     let routes: Vec<(String, PathOf)> = vec![
+        ("GET /readyz".into(), Box::new(|_| "/readyz".into())),
         (
             "GET /api/v1/robots/{id}/telemetry (one hour)".into(),
             Box::new(move |i| format!("/api/v1/robots/bench-{}/telemetry?from={hour_from}&to={end_ms}", i % 7)),

@@ -13,14 +13,17 @@ mod ops;
 mod page;
 mod reports;
 mod robots;
+pub mod throttle;
 
 use crate::auth::Tokens;
 use crate::db::Db;
 use crate::ingest::Stats;
 use axum::Router;
 use axum::extract::DefaultBodyLimit;
+use axum::http::{HeaderValue, header};
 use std::sync::Arc;
 use std::time::Duration;
+use tower_http::set_header::SetResponseHeaderLayer;
 use tower_http::timeout::TimeoutLayer;
 use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
@@ -37,6 +40,16 @@ pub struct AppState {
     pub tokens: Arc<Tokens>,
     /// Reads without a token.
     pub public_read: bool,
+    /// The dashboard's sign-in.
+    pub web: WebSettings,
+}
+
+/// How the dashboard signs people in.
+#[derive(Debug, Clone, Default)]
+pub struct WebSettings {
+    /// Mark the login cookie `Secure` (served over HTTPS).
+    pub secure_cookie: bool,
+    pub login_throttle: Arc<throttle::LoginThrottle>,
 }
 
 /// Largest request body.
@@ -75,6 +88,12 @@ pub fn app(state: AppState) -> Router {
     api.merge(page::routes())
         .merge(SwaggerUi::new("/api/v1/docs").url("/api/v1/openapi.json", doc))
         .layer(DefaultBodyLimit::max(BODY_LIMIT))
+        .layer(SetResponseHeaderLayer::if_not_present(header::X_FRAME_OPTIONS, HeaderValue::from_static("DENY")))
+        .layer(SetResponseHeaderLayer::if_not_present(
+            header::X_CONTENT_TYPE_OPTIONS,
+            HeaderValue::from_static("nosniff"),
+        ))
+        .layer(SetResponseHeaderLayer::if_not_present(header::REFERRER_POLICY, HeaderValue::from_static("no-referrer")))
         .layer(TimeoutLayer::with_status_code(axum::http::StatusCode::REQUEST_TIMEOUT, REQUEST_TIMEOUT))
         .layer(tower_http::trace::TraceLayer::new_for_http())
         .with_state(state)
@@ -86,6 +105,7 @@ pub async fn serve(
     app: Router,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) {
+    let app = app.into_make_service_with_connect_info::<std::net::SocketAddr>();
     if let Err(e) = axum::serve(listener, app).with_graceful_shutdown(shutdown).await {
         tracing::error!(error = %e, "http server stopped");
     }

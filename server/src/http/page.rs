@@ -10,8 +10,9 @@ use crate::auth::{Principal, Role};
 use crate::db::queries::GroupBy;
 use askama::Template;
 use askama_web::WebTemplate;
+use axum::Extension;
 use axum::Router;
-use axum::extract::{Form, FromRequestParts, Path, Query, State};
+use axum::extract::{ConnectInfo, Form, FromRequestParts, Path, Query, State};
 use axum::http::request::Parts;
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Redirect, Response};
@@ -19,6 +20,13 @@ use axum::routing::get;
 use proto::clock::now_ms;
 
 /// Page routes and assets.
+/// The dashboard's Content-Security-Policy: scripts, styles, images and requests from this server
+/// only, no inline script, no framing. Inline `style` attributes stay allowed (the reports' bars
+/// and the surface's cells are sized by them; no script can be injected through a style).
+pub const CONTENT_SECURITY_POLICY: &str = "default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; \
+     img-src 'self' data:; connect-src 'self'; object-src 'none'; base-uri 'none'; form-action 'self'; \
+     frame-ancestors 'none'";
+
 pub fn routes() -> Router<AppState> {
     Router::new()
         .route("/", get(fleet))
@@ -29,9 +37,14 @@ pub fn routes() -> Router<AppState> {
         .route("/robots/{id}/config", get(config))
         .route("/reports", get(reports))
         .route("/static/{*path}", get(asset))
+        .layer(tower_http::set_header::SetResponseHeaderLayer::if_not_present(
+            header::CONTENT_SECURITY_POLICY,
+            header::HeaderValue::from_static(CONTENT_SECURITY_POLICY),
+        ))
 }
 
-const ASSETS: [(&str, &str, &[u8]); 4] = [
+const ASSETS: [(&str, &str, &[u8]); 5] = [
+    ("errors.js", "text/javascript; charset=utf-8", include_bytes!("../../../web/static/errors.js")),
     ("app.js", "text/javascript; charset=utf-8", include_bytes!("../../../web/static/app.js")),
     ("app.css", "text/css; charset=utf-8", include_bytes!("../../../web/static/app.css")),
     (
@@ -94,18 +107,35 @@ struct LoginForm {
     token: String,
 }
 
-async fn login(State(s): State<AppState>, Form(f): Form<LoginForm>) -> Response {
+async fn login(
+    State(s): State<AppState>,
+    peer: Option<Extension<ConnectInfo<std::net::SocketAddr>>>,
+    Form(f): Form<LoginForm>,
+) -> Response {
+    let addr = peer.map(|Extension(ConnectInfo(a))| a.ip());
+    let throttle = &s.web.login_throttle;
+    let now = std::time::Instant::now();
+    if let Err(wait) = throttle.check(addr, now) {
+        let error = format!("Too many failed sign-ins from your address: try again in {} s.", wait.as_secs() + 1);
+        let page = LoginPage { signed_in: false, user: String::new(), error: Some(error) };
+        let retry = (header::RETRY_AFTER, (wait.as_secs() + 1).to_string());
+        return (StatusCode::TOO_MANY_REQUESTS, [retry], page).into_response();
+    }
     let token = f.token.trim();
     if s.tokens.verify(token).is_none() {
+        throttle.failed(addr, now);
         let page = LoginPage { signed_in: false, user: String::new(), error: Some("That token is not valid.".into()) };
         return (StatusCode::UNAUTHORIZED, page).into_response();
     }
-    let cookie = format!("{COOKIE}={token}; HttpOnly; SameSite=Strict; Path=/; Max-Age=604800");
+    throttle.succeeded(addr);
+    let secure = if s.web.secure_cookie { "; Secure" } else { "" };
+    let cookie = format!("{COOKIE}={token}; HttpOnly; SameSite=Strict; Path=/; Max-Age=604800{secure}");
     ([(header::SET_COOKIE, cookie)], Redirect::to("/")).into_response()
 }
 
-async fn logout() -> Response {
-    let cookie = format!("{COOKIE}=; HttpOnly; SameSite=Strict; Path=/; Max-Age=0");
+async fn logout(State(s): State<AppState>) -> Response {
+    let secure = if s.web.secure_cookie { "; Secure" } else { "" };
+    let cookie = format!("{COOKIE}=; HttpOnly; SameSite=Strict; Path=/; Max-Age=0{secure}");
     ([(header::SET_COOKIE, cookie)], Redirect::to("/login")).into_response()
 }
 

@@ -110,6 +110,7 @@ pub fn state(db: &Db, stats: Arc<Stats>, tokens: Tokens) -> AppState {
         fleet: Fleet::new(db.clone(), Arc::new(NoRobots), Arc::new(SystemClock)),
         tokens: Arc::new(tokens),
         public_read: true,
+        web: Default::default(),
     }
 }
 
@@ -124,6 +125,13 @@ pub struct Answer {
 impl Answer {
     pub fn json(&self) -> serde_json::Value {
         serde_json::from_str(&self.body).unwrap_or_else(|e| panic!("not JSON ({e}): {}", self.body))
+    }
+
+    /// The fields a 422 names.
+    pub fn fields(&self) -> Vec<String> {
+        let body = self.json();
+        let fields = body["fields"].as_array().unwrap_or_else(|| panic!("no fields: {}", self.body));
+        fields.iter().map(|f| f["field"].as_str().unwrap_or("").to_owned()).collect()
     }
 }
 
