@@ -26,6 +26,11 @@ pub fn zerr(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> BusError {
 /// Zenoh gives the transport up: a minute (Zenoh's default is 5 s).
 pub const BLOCK_WAIT_US: u64 = 60_000_000;
 
+/// The largest message Zenoh reassembles (bytes): a fleet message is at most
+/// [`crate::wire::MAX_MESSAGE_BYTES`], so a peer cannot make a session buffer more than this
+/// (Zenoh's default is 1 GiB); larger fragmented messages are dropped by Zenoh before any copy.
+pub const MAX_REASSEMBLED_BYTES: usize = 1024 * 1024;
+
 /// How to join the Zenoh network. Shared by the agent and the server.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ZenohOptions {
@@ -141,6 +146,7 @@ impl ZenohOptions {
                 "transport/link/tx/queue/congestion_control/block/wait_before_close",
                 BLOCK_WAIT_US.to_string(),
             )?;
+            set(&mut c, "transport/link/rx/max_message_size", MAX_REASSEMBLED_BYTES.to_string())?;
         }
         Ok(c)
     }

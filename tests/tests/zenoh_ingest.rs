@@ -235,8 +235,12 @@ async fn malformed_payloads_are_counted_and_refused_while_good_data_flows() {
         with("throughput_mean", 1.5.into()), // throughput out of range
         with("robot", "y".into()),           // robot id does not match the key
         nan_power(),                         // NaN is not JSON
+        vec![b' '; 70 * 1024],               // over the 64 KiB limit: refused unread
     ];
     let n_bad = payloads.len() as u64;
+    // Over the 1 MiB Zenoh reassembles: dropped by the server's session before any copy, so never
+    // counted (published first: what follows on the same key arrives after it would have).
+    publisher.put(vec![b'x'; 2 * 1024 * 1024]).await.expect("put");
     for p in payloads {
         publisher.put(p).await.expect("put");
     }
@@ -251,6 +255,8 @@ async fn malformed_payloads_are_counted_and_refused_while_good_data_flows() {
     assert_eq!(stats.recent_refusals.len() as u64, n_bad, "{stats:#?}");
     assert!(stats.recent_refusals.iter().all(|r| r.key == "fleet/x/telemetry"), "{stats:#?}");
     assert!(stats.recent_refusals.iter().any(|r| r.error.contains("does not match")), "{stats:#?}");
+    assert!(stats.recent_refusals.iter().any(|r| r.error.contains("71680 bytes")), "{stats:#?}");
+    assert!(!stats.recent_refusals.iter().any(|r| r.error.contains("2097152")), "{stats:#?}");
     eventually(T, "good data keeps flowing", || async {
         let n = seqs(&srv.db, "r-good").await.len();
         if n >= before + 5 { Ok(()) } else { Err(n) }
