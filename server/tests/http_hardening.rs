@@ -154,3 +154,56 @@ async fn a_removed_token_stops_working_without_a_restart() {
     }
     watch.abort();
 }
+
+/// A robot whose first command query finds no queryable (as during a route change), then answers.
+#[derive(Debug, Default)]
+struct SecondTime(std::sync::atomic::AtomicUsize);
+
+impl server::service::FleetLink for SecondTime {
+    fn push_config(
+        &self,
+        robot: &str,
+        p: &proto::wire::ConfigProposal,
+    ) -> futures::future::BoxFuture<'static, Result<proto::wire::ConfigReply, server::service::LinkError>> {
+        NoRobots.push_config(robot, p)
+    }
+    fn survey(
+        &self,
+        robot: &str,
+        _actor: &str,
+    ) -> futures::future::BoxFuture<'static, Result<proto::wire::CommandReply, server::service::LinkError>> {
+        let first = self.0.fetch_add(1, std::sync::atomic::Ordering::SeqCst) == 0;
+        let key = proto::wire::key(robot, "command");
+        Box::pin(async move {
+            if first {
+                Err(server::service::LinkError::NoReply(key))
+            } else {
+                Ok(proto::wire::CommandReply::Accepted {
+                    schema: proto::wire::SCHEMA_VERSION,
+                    detail: "6 cells".into(),
+                })
+            }
+        })
+    }
+}
+
+#[tokio::test]
+async fn a_survey_whose_query_found_no_robot_is_asked_once_more() {
+    let (mut state, _dir, token) = fleet_with_one_robot("corners").await;
+    let mut writer = BatchWriter::new(&state.db).expect("writer");
+    writer.write(&[Item::Presence { robot: "r1".into(), online: true, t_ms: 1 }]).expect("online");
+    let link = std::sync::Arc::new(SecondTime::default());
+    state.fleet =
+        server::service::Fleet::new(state.db.clone(), link.clone(), std::sync::Arc::new(server::service::SystemClock));
+    let a = call(&state, "POST", "/api/v1/robots/r1/survey", Some(&token), None).await;
+    assert_eq!(a.status, 202, "{}", a.body);
+    assert_eq!(link.0.load(std::sync::atomic::Ordering::SeqCst), 2, "asked twice");
+    // A robot that never answers is still a 504 after the second try.
+    state.fleet = server::service::Fleet::new(
+        state.db.clone(),
+        std::sync::Arc::new(NoRobots),
+        std::sync::Arc::new(server::service::SystemClock),
+    );
+    let a = call(&state, "POST", "/api/v1/robots/r1/survey", Some(&token), None).await;
+    assert_eq!(a.status, 504, "{}", a.body);
+}

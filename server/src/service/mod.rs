@@ -87,7 +87,13 @@ impl Fleet {
         if !r.online {
             return Err(SurveyError::Offline);
         }
-        match self.link.survey(&r.name, actor).await {
+        // A query that ended with no answer at all never reached the robot's command queryable:
+        // asked once more (a survey it did receive would answer, accepted or rejected).
+        let mut answer = self.link.survey(&r.name, actor).await;
+        if matches!(answer, Err(LinkError::NoReply(_))) {
+            answer = self.link.survey(&r.name, actor).await;
+        }
+        match answer {
             Ok(CommandReply::Accepted { detail, .. }) => Ok(detail),
             Ok(CommandReply::Rejected { reason, .. }) => Err(SurveyError::Rejected(reason)),
             Err(e) => Err(SurveyError::NoAnswer(e)),
