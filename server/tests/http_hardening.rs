@@ -76,6 +76,9 @@ async fn fleet_defaults_are_checked_against_every_grid() {
     let a = put(r#"{"safe_freq_khz": 345601}"#).await;
     assert_eq!(a.status, 422, "{}", a.body);
     assert!(a.body.contains("robot r1's grid"), "names the robot: {}", a.body);
+    // One ULP above the maximum is above it (numbers are parsed correctly rounded).
+    let a = put(r#"{"energy_threshold": 100.00000000000001}"#).await;
+    assert_eq!(a.status, 422, "{}", a.body);
     let a = put(r#"{"safe_freq_khz": 1267200, "settle_ms": 800}"#).await;
     assert_eq!(a.status, 200, "{}", a.body);
     // A body that is not an object is refused (serde would read a struct from an array).
