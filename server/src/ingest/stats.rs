@@ -227,6 +227,7 @@ impl Stats {
 
     pub(super) fn refuse(&self, key: &str, robot: Option<&str>, e: &WireError) {
         self.rejected.fetch_add(1, Ordering::Relaxed);
+        let reason = cut(&e.to_string(), 256);
         // Counted per robot only for robots that stored something; any other id, valid or not,
         // goes under one label, so no peer can grow the counters or the metrics' series.
         let attributed = robot.is_some_and(|r| {
@@ -234,7 +235,7 @@ impl Stats {
                 .get_mut(r)
                 .map(|c| {
                     c.rejected += 1;
-                    c.last_error = Some(cut(&e.to_string(), 256));
+                    c.last_error = Some(reason.clone());
                 })
                 .is_some()
         });
@@ -246,18 +247,14 @@ impl Stats {
             if recent.len() == RECENT_REFUSALS {
                 recent.pop_front();
             }
-            recent.push_back(Refusal {
-                key: cut(key, 128),
-                error: cut(&e.to_string(), 256),
-                t_ms: proto::clock::now_ms(),
-            });
+            recent.push_back(Refusal { key: cut(key, 128), error: reason.clone(), t_ms: proto::clock::now_ms() });
         }
         let who = robot.filter(|_| attributed).unwrap_or(UNATTRIBUTED);
         let now = Instant::now();
         let mut last = lock(&self.last_log);
         if last.get(who).is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(10)) {
             last.insert(who.to_owned(), now);
-            tracing::warn!(key = %cut(key, 128), robot = %who, error = %cut(&e.to_string(), 256), "refused a message (logged at most every 10 s per robot)");
+            tracing::warn!(key = %cut(key, 128), robot = %who, error = %reason, "refused a message (logged at most every 10 s per robot)");
         }
     }
 }
