@@ -157,7 +157,10 @@ impl<P: Plant> Agent<P> {
 mod tests {
     use super::*;
     use crate::control::{ControllerKind, Decision, Phase};
+    use crate::plant::Plant;
     use crate::plant::sim::{Profile, SimRobot, builtin_environments};
+    use crate::units::{Bits, JoulesPerMetre};
+    use proto::params::{ControlParams, limits};
 
     /// Goes to `first`, then after `switch_after` ticks to `second`.
     struct Script {
@@ -202,6 +205,51 @@ mod tests {
             assert!(a.plant().truth().throughput >= 1.0, "no event lost on the way down: {r:?}");
         }
         assert_eq!(order, [Cell::new(11, 2), Cell::new(3, 2)]);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+        /// The control core cannot fail: every controller, under any configuration the protocol
+        /// accepts, drives the simulated robot for two simulated minutes without a panic and only
+        /// ever onto the grid. (The API fuzzer once found `measure_ms` above 8 s panicking it.)
+        #[test]
+        fn every_accepted_configuration_runs_without_a_panic(
+            kind in proptest::sample::select(vec![
+                ControllerKind::Paper, ControllerKind::Frontier, ControllerKind::Survey, ControllerKind::Ondemand,
+            ]),
+            entropy_threshold in limits::ENTROPY_THRESHOLD.0..=limits::ENTROPY_THRESHOLD.1,
+            energy_threshold in limits::ENERGY_THRESHOLD.0..=limits::ENERGY_THRESHOLD.1,
+            settle_ms in limits::SETTLE_MS.0..=limits::SETTLE_MS.1,
+            measure_ms in limits::MEASURE_MS.0..=limits::MEASURE_MS.1,
+            grace_ms in limits::GRACE_MS.0..=limits::GRACE_MS.1,
+            throughput_min in f64::MIN_POSITIVE..=limits::THROUGHPUT_MIN.1,
+            safe in (0usize..12, 0usize..13),
+            seed in 0u64..1000,
+        ) {
+            let p = Profile::tx2();
+            let app = p.app("corners").expect("app").clone();
+            let environments = builtin_environments();
+            let environment = environments[seed as usize % environments.len()].clone();
+            let robot = SimRobot::new(p, app, environment, seed, true);
+            let grid = robot.grid().clone();
+            let params = ControlParams {
+                controller: kind,
+                entropy_threshold: Bits(entropy_threshold),
+                energy_threshold: JoulesPerMetre(energy_threshold),
+                settle: Duration::from_millis(settle_ms),
+                measure: Duration::from_millis(measure_ms),
+                grace: Duration::from_millis(grace_ms),
+                throughput_min,
+                safe: Cell::new(safe.0.min(grid.max_freq()), safe.1.min(grid.max_level())),
+                pinned: None,
+            };
+            let controller = crate::control::build(&params, &grid).expect("not the oracle");
+            let mut a = Agent::new(robot, controller, Duration::from_millis(100)).expect("applies");
+            for tick in 0..1200 {
+                let r = a.step();
+                proptest::prop_assert!(grid.contains(r.applied), "tick {}: {:?} is off the grid", tick, r.applied);
+            }
+        }
     }
 
     #[test]

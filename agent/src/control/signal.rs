@@ -131,13 +131,17 @@ impl EntropyWatch {
         let sigma = d[n / 2] / 0.954;
         // An exponential filter leaves sigma^2 dt / (2 tau) of variance: solve for sigma_f = threshold / 7.
         let needed = dt.as_secs_f64() / 2.0 * (7.0 * sigma / threshold.0).powi(2);
-        Duration::from_secs_f64(needed.clamp(self.tau.as_secs_f64(), MAX_TAU.as_secs_f64()))
+        // A configured window longer than MAX_TAU is itself the ceiling: never smooth less than
+        // asked. An unknowable noise (NaN) keeps the configured constant.
+        let ceiling = MAX_TAU.max(self.tau);
+        Duration::try_from_secs_f64(needed.clamp(self.tau.as_secs_f64(), ceiling.as_secs_f64())).unwrap_or(self.tau)
     }
 
     /// Feeds one reading; returns `(reference, filtered)` when the shift exceeds `threshold` and has
     /// lasted long enough. The first reading seeds the filter.
     pub fn update(&mut self, entropy: Option<Bits>, dt: Duration, threshold: Bits) -> Option<(Bits, Bits)> {
-        let e = entropy?.0;
+        // A reading that is not a number says nothing about the scene and would poison the filter.
+        let e = entropy.map(|b| b.0).filter(|e| e.is_finite())?;
         if self.seen > 0 {
             let prev = self.recent[(self.seen - 1) % RECENT];
             self.diffs[(self.seen - 1) % DIFFS] = (e - prev).abs();
@@ -211,6 +215,53 @@ mod tests {
         // The scene changes by 0.8 bits: a trigger within ten seconds.
         let fired = (0..100).any(|_| w.update(Some(Bits(6.6 + noise.sample(&mut rng))), TICK, Bits(0.25)).is_some());
         assert!(fired);
+    }
+
+    #[test]
+    fn a_window_longer_than_the_ceiling_or_a_vanishing_threshold_is_smoothed_not_a_panic() {
+        // (window, threshold): found by the API fuzzer, a measure_ms above 8 s once made
+        // `clamp(min > max)` panic the robot.
+        let table = [(8_489, 0.25), (60_000, 0.25), (100, f64::MIN_POSITIVE), (100, 5e-324), (60_000, 1e300)];
+        for (window_ms, threshold) in table {
+            let tau = Duration::from_millis(window_ms);
+            let mut w = EntropyWatch::new(tau, Duration::from_millis(500), Bits(0.0));
+            for i in 0..40 {
+                w.update(Some(Bits(6.0 + f64::from(i % 3) * 0.4)), TICK, Bits(threshold));
+            }
+            let got = w.tau_for(TICK, Bits(threshold));
+            assert!(got >= tau && got <= MAX_TAU.max(tau), "window {window_ms} ms, threshold {threshold}: tau {got:?}");
+        }
+    }
+
+    proptest::proptest! {
+        /// Whatever a valid configuration and a finite scene feed it, the filter answers and its
+        /// time constant stays between the configured window and the ceiling.
+        #[test]
+        fn any_window_threshold_and_scene_keep_the_filter_bounded(
+            window_ms in 100u64..=60_000,
+            threshold in proptest::num::f64::POSITIVE,
+            readings in proptest::collection::vec(0.0f64..64.0, 1..60),
+        ) {
+            let tau = Duration::from_millis(window_ms);
+            let mut w = EntropyWatch::new(tau, Duration::from_millis(100), Bits(0.0));
+            for r in &readings {
+                w.update(Some(Bits(*r)), TICK, Bits(threshold));
+            }
+            let got = w.tau_for(TICK, Bits(threshold));
+            proptest::prop_assert!(got >= tau && got <= MAX_TAU.max(tau), "tau {:?}", got);
+            let f = w.filtered().map(|b| b.0);
+            proptest::prop_assert!(f.is_some_and(|f| (0.0..64.0).contains(&f)), "filtered {:?}", f);
+        }
+    }
+
+    #[test]
+    fn a_non_finite_reading_leaves_the_filter_as_it_was() {
+        let mut w = watch();
+        let before = w.filtered();
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            assert!(w.update(Some(Bits(bad)), TICK, Bits(0.25)).is_none());
+            assert_eq!(w.filtered(), before, "after {bad}");
+        }
     }
 
     #[test]
