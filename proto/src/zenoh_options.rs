@@ -42,8 +42,11 @@ pub struct ZenohOptions {
     pub config_file: Option<PathBuf>,
     /// Whether to discover peers by UDP multicast (off unless asked: fleets name their routers).
     pub multicast_scouting: bool,
-    /// Zenoh's mode; `None` keeps the file's (or Zenoh's default, `peer`).
+    /// Zenoh's mode; `None` keeps the file's, else [`Self::fallback_mode`].
     pub mode: Option<ZenohMode>,
+    /// The mode when neither [`Self::mode`] nor the file names one; `None` is Zenoh's `peer`.
+    /// The server's bus falls back to `router`: it is the hub the robots connect to.
+    pub fallback_mode: Option<ZenohMode>,
 }
 
 /// How a session takes part in the network.
@@ -83,7 +86,8 @@ pub struct ZenohArgs {
     /// Discover peers by UDP multicast.
     #[arg(long)]
     pub multicast_scouting: bool,
-    /// Zenoh mode (peer, client, router); default the file's, else peer. A client needs what it
+    /// Zenoh mode (peer, client, router); default the file's, else peer for a robot and router for
+    /// the server. A client needs what it
     /// connects to to be up when it starts.
     #[arg(long, env = "FLEET_ZENOH_MODE", value_parser = parse_mode)]
     pub zenoh_mode: Option<ZenohMode>,
@@ -107,6 +111,7 @@ impl ZenohArgs {
             config_file: self.zenoh_config.clone(),
             multicast_scouting: self.multicast_scouting,
             mode: self.zenoh_mode,
+            fallback_mode: None,
         }
     }
 }
@@ -130,8 +135,11 @@ impl ZenohOptions {
         if !self.listen.is_empty() {
             set(&mut c, "listen/endpoints", list(&self.listen))?;
         }
-        if let Some(mode) = self.mode {
-            set(&mut c, "mode", format!("\"{}\"", mode.as_str()))?;
+        let file_names_a_mode = c.get_json("mode").is_ok_and(|m| m != "null");
+        match (self.mode, self.fallback_mode) {
+            (Some(mode), _) => set(&mut c, "mode", format!("\"{}\"", mode.as_str()))?,
+            (None, Some(fallback)) if !file_names_a_mode => set(&mut c, "mode", format!("\"{}\"", fallback.as_str()))?,
+            _ => {}
         }
         if self.config_file.is_none() || self.multicast_scouting {
             set(&mut c, "scouting/multicast/enabled", self.multicast_scouting.to_string())?;
@@ -154,5 +162,35 @@ impl ZenohOptions {
     /// Opens a session.
     pub async fn open(&self) -> Result<Session, BusError> {
         zenoh::open(self.to_config()?).await.map_err(zerr("opening the session"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mode_of(opts: &ZenohOptions) -> String {
+        opts.to_config().expect("config").get_json("mode").expect("mode")
+    }
+
+    #[test]
+    fn the_mode_is_the_flag_then_the_file_then_the_fallback() {
+        let dir = tempfile::tempdir().expect("dir");
+        let file = dir.path().join("peer.json5");
+        std::fs::write(&file, r#"{ mode: "peer" }"#).expect("write");
+        let router = Some(ZenohMode::Router);
+        // (flag, file, fallback, expected mode)
+        let table = [
+            (None, None, None, "null"),
+            (None, None, router, "\"router\""),
+            (Some(ZenohMode::Client), None, router, "\"client\""),
+            (None, Some(file.clone()), router, "\"peer\""),
+            (Some(ZenohMode::Router), Some(file.clone()), None, "\"router\""),
+        ];
+        for (mode, config_file, fallback_mode, expected) in table {
+            let opts =
+                ZenohOptions { mode, config_file: config_file.clone(), fallback_mode, ..ZenohOptions::default() };
+            assert_eq!(mode_of(&opts), expected, "flag {mode:?}, file {config_file:?}, fallback {fallback_mode:?}");
+        }
     }
 }

@@ -3,16 +3,17 @@
 //! configuration and surveys. Nothing else in the server names `zenoh`.
 
 pub mod load;
+mod replay;
 
 use crate::ingest::{Kind, Sink};
 use crate::service::{FleetLink, LinkError};
 use futures::future::BoxFuture;
 use proto::wire::{self, Command, CommandKind, CommandReply, ConfigProposal, ConfigReply, SCHEMA_VERSION};
-use proto::zenoh_options::{BusError, ZenohOptions, zerr};
+use proto::zenoh_options::{BusError, ZenohMode, ZenohOptions, zerr};
 use std::time::Duration;
 use zenoh::Session;
 use zenoh::sample::SampleKind;
-use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig, RecoveryConfig};
+use zenoh_ext::{AdvancedSubscriberBuilderExt, RecoveryConfig};
 
 /// How long a push or a survey command waits for the robot.
 pub const QUERY_TIMEOUT: Duration = Duration::from_secs(5);
@@ -35,7 +36,13 @@ impl std::fmt::Debug for Bus {
 
 impl Bus {
     /// Opens the session; when it connects somewhere, waits (bounded) for a peer first.
+    ///
+    /// The server is a Zenoh router unless the options or the file say otherwise: robots connect
+    /// to it, and a router routes their samples from cached routes, where a peer recomputed each
+    /// sample's route among a thousand robots' declarations (p99 commit 600-800 ms and closed
+    /// transports against 18 ms; BENCHMARKS.md).
     pub async fn open(opts: &ZenohOptions) -> Result<Bus, BusError> {
+        let opts = ZenohOptions { fallback_mode: opts.fallback_mode.or(Some(ZenohMode::Router)), ..opts.clone() };
         let session = opts.open().await?;
         if !opts.connect.is_empty() {
             wait_for_a_peer(&session).await;
@@ -49,7 +56,7 @@ impl Bus {
     }
 
     /// Subscribes to the fleet and hands everything to `sink`: telemetry, probes and events with
-    /// history and recovery, info, liveliness (asking each robot that appears for its info), and
+    /// recovery of gaps and a replay of each robot's cache when it (re)appears, info, liveliness (asking each robot that appears for its info), and
     /// once at start every running robot's info.
     pub async fn subscribe(&mut self, sink: Sink) -> Result<(), BusError> {
         for kind in [Kind::Telemetry, Kind::Probe, Kind::Event] {
@@ -62,7 +69,6 @@ impl Bus {
             let advanced = self
                 .session
                 .declare_subscriber(format!("fleet/*/{}", kind.segment()))
-                .history(HistoryConfig::default().detect_late_publishers())
                 .recovery(RecoveryConfig::default().heartbeat())
                 .subscriber_detection()
                 .callback(move |sample| {
@@ -85,6 +91,8 @@ impl Bus {
                 .await
                 .map_err(zerr(format!("subscribing to {} from plain publishers", kind.segment())))?;
             self.subscribers.push(Box::new(plain));
+            // What a robot published while we could not hear it comes from its cache: see replay.
+            self.subscribers.push(Box::new(replay::Replayer::declare(&self.session, kind, sink.clone()).await?));
         }
         let s = sink.clone();
         let info = self
@@ -146,10 +154,9 @@ async fn ask_info(session: Session, key: String, sink: Sink) {
     }
 }
 
-/// Waits (bounded) until the session is connected to a peer or router: the subscribers' history
-/// query at declaration asks whoever is connected then, so declaring before the connection is up
-/// would miss what the robots cached while the server was down. Robots that connect later are
-/// found by late-publisher detection anyway.
+/// Waits (bounded) until the session is connected to a peer or router, so that the subscriptions
+/// are declared where the robots are. Robots that connect later are found by their caches'
+/// liveliness tokens anyway (see replay).
 async fn wait_for_a_peer(session: &Session) {
     let deadline = tokio::time::Instant::now() + PEER_WAIT;
     loop {
