@@ -198,6 +198,10 @@ struct IngestArgs {
     /// The simulated robots join as Zenoh clients of the server instead of peers.
     #[arg(long)]
     client: bool,
+    /// Run the server's session as a Zenoh peer instead of a router (`serve`'s default), to
+    /// compare the two.
+    #[arg(long)]
+    server_peer: bool,
     /// Also write the figures as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -300,6 +304,7 @@ fn main() -> Result<()> {
                     publisher_sessions: args.sessions,
                     plain: args.plain,
                     mode: args.client.then_some(proto::zenoh_options::ZenohMode::Client),
+                    server_mode: args.server_peer.then_some(proto::zenoh_options::ZenohMode::Peer),
                 };
                 let report = server::bench::run(&cfg, dir.path()).await?;
                 let text = serde_json::to_string_pretty(&report)?;

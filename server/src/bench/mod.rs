@@ -30,6 +30,8 @@ pub struct IngestBench {
     pub plain: bool,
     /// The robots' Zenoh mode (`None`: peer, the agents' default).
     pub mode: Option<proto::zenoh_options::ZenohMode>,
+    /// The server's Zenoh mode (`None`: router, `serve`'s default).
+    pub server_mode: Option<proto::zenoh_options::ZenohMode>,
 }
 
 /// Latency quantiles, publish to committed.
@@ -48,6 +50,8 @@ pub struct IngestReport {
     pub plain: bool,
     /// The robots' Zenoh mode.
     pub mode: String,
+    /// The server's Zenoh mode.
+    pub server_mode: String,
     pub published: u64,
     /// Telemetry messages the server's subscriber handed to the ingest.
     pub received: u64,
@@ -168,7 +172,9 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     let db = Db::open(&url).await.map_err(err)?;
     let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
     let mut server =
-        Bus::open(&ZenohOptions { listen: vec![endpoint.clone()], ..ZenohOptions::default() }).await.map_err(err)?;
+        Bus::open(&ZenohOptions { listen: vec![endpoint.clone()], mode: cfg.server_mode, ..ZenohOptions::default() })
+            .await
+            .map_err(err)?;
     let (ingest, sink) = Ingest::start(db.clone(), IngestOptions::default()).await.map_err(err)?;
     server.subscribe(sink).await.map_err(err)?;
     let stats = ingest.stats();
@@ -299,6 +305,7 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
         seconds: cfg.seconds,
         plain: cfg.plain,
         mode: cfg.mode.map_or("peer", |m| m.as_str()).into(),
+        server_mode: cfg.server_mode.map_or("router", |m| m.as_str()).into(),
         published: total,
         received: snap.received - received_before,
         stored: stored_n,
