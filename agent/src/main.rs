@@ -386,6 +386,7 @@ fn run_command(args: RunArgs) -> Result<()> {
         tracing::info!(
             robot = %args.robot_id,
             telemetry = summary.telemetry_sent,
+            outbox_dropped = summary.outbox_dropped,
             energy_j = summary.energy_total_j,
             distance_m = summary.distance_total_m,
             "agent stopped"

@@ -162,7 +162,14 @@ const LINK_CLOSE_TIMEOUT: Duration = Duration::from_secs(10);
 /// What a robot did while online.
 #[derive(Debug, Clone, Default)]
 pub struct Summary {
+    /// Control ticks run.
+    pub ticks: u64,
+    /// Telemetry windows handed to the outbox. A window dropped there is not sent (its sequence
+    /// number goes to the next), and the next one's running totals still include it.
     pub telemetry_sent: u64,
+    /// Messages dropped because the outbox was full: the network was slower than the robot for
+    /// longer than the outbox holds.
+    pub outbox_dropped: u64,
     pub energy_total_j: f64,
     pub distance_total_m: f64,
 }
@@ -191,6 +198,7 @@ struct Online<P: Plant> {
     factory: ControllerFactory,
     spec: RobotSpec,
     link: RobotLink,
+    ticks: u64,
     window: TelemetryWindow,
     seq: u64,
     probe_seq: u64,
@@ -226,6 +234,7 @@ pub async fn run<P: Plant>(
         spec,
         link,
         window: TelemetryWindow::default(),
+        ticks: 0,
         seq: 0,
         probe_seq: 0,
         event_seq: std::sync::atomic::AtomicU64::new(0),
@@ -249,7 +258,9 @@ pub async fn run<P: Plant>(
     }
     online.flush().await;
     let summary = Summary {
+        ticks: online.ticks,
         telemetry_sent: online.seq,
+        outbox_dropped: online.link.dropped(),
         energy_total_j: online.energy_total,
         distance_total_m: online.distance_total,
     };
@@ -284,6 +295,7 @@ impl<P: Plant> Online<P> {
     }
 
     async fn tick(&mut self) {
+        self.ticks += 1;
         let r = self.agent.step();
         self.clock += r.observation.dt;
         self.phase = r.decision.phase;
