@@ -4,8 +4,7 @@
 //! `fleet-server token remove` revokes without a restart.
 
 use sha2::{Digest, Sha256};
-use std::io::Write as _;
-use std::os::unix::fs::{MetadataExt, OpenOptionsExt, PermissionsExt};
+use std::os::unix::fs::{MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::RwLock;
 use subtle::ConstantTimeEq;
@@ -174,22 +173,12 @@ impl Tokens {
     /// sees half of it).
     fn save(&self) -> Result<(), AuthError> {
         let Some(path) = &self.path else { return Ok(()) };
-        let tmp = path.with_extension("tmp");
         let mut text = String::new();
         for (e, _) in self.read().iter() {
             text.push_str(&serde_json::to_string(e).unwrap_or_default());
             text.push('\n');
         }
-        let mut f = std::fs::OpenOptions::new()
-            .create(true)
-            .write(true)
-            .truncate(true)
-            .mode(0o600)
-            .open(&tmp)
-            .map_err(|e| self.file_error(e))?;
-        f.set_permissions(std::fs::Permissions::from_mode(0o600)).map_err(|e| self.file_error(e))?;
-        f.write_all(text.as_bytes()).and_then(|()| f.sync_all()).map_err(|e| self.file_error(e))?;
-        std::fs::rename(&tmp, path).map_err(|e| self.file_error(e))?;
+        crate::files::write_private(path, text.as_bytes()).map_err(|e| self.file_error(e))?;
         Ok(())
     }
 

@@ -10,8 +10,10 @@ pub mod bench;
 pub mod bus;
 pub mod db;
 pub mod demo;
+pub mod files;
 pub mod http;
 pub mod ingest;
+pub mod pki;
 pub mod serve;
 pub mod service;
 

@@ -32,6 +32,47 @@ enum Command {
     /// The database file.
     #[command(subcommand)]
     Db(DbCommand),
+    /// The fleet's certificate authority.
+    #[command(subcommand)]
+    Pki(PkiCommand),
+    /// Robots' identities.
+    #[command(subcommand)]
+    Robot(RobotCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum PkiCommand {
+    /// Makes a fleet CA, the server's certificate and its Zenoh configuration (mutual TLS), in DIR.
+    Init {
+        /// Directory for the PKI (created; an existing CA there is never overwritten).
+        #[arg(long, env = "FLEET_PKI")]
+        dir: PathBuf,
+        /// A host name or IP address robots reach the server by (repeatable).
+        #[arg(long = "name", default_values_t = ["localhost".to_owned(), "127.0.0.1".to_owned()])]
+        names: Vec<String>,
+        /// The TLS endpoint the server listens on.
+        #[arg(long, default_value = "tls/127.0.0.1:7448")]
+        listen: String,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum RobotCommand {
+    /// Issues a robot's certificate and writes its ready Zenoh configuration
+    /// (`fleet-agent run --zenoh-config FILE`).
+    Enroll {
+        /// The robot's id: its certificate's common name.
+        robot_id: String,
+        /// The PKI directory (`pki init`).
+        #[arg(long, env = "FLEET_PKI")]
+        dir: PathBuf,
+        /// Where to write the robot's Zenoh configuration (mode 0600: it holds the robot's key).
+        #[arg(long)]
+        out: PathBuf,
+        /// The server's TLS endpoint the robot connects to (default: the one the server listens on).
+        #[arg(long)]
+        connect: Option<String>,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -265,6 +306,23 @@ fn main() -> Result<()> {
                 for (name, role) in server::auth::Tokens::load(&tokens)?.list() {
                     println!("{name}\t{role:?}");
                 }
+                Ok(())
+            }
+            Command::Pki(PkiCommand::Init { dir, names, listen }) => {
+                let pki = server::pki::PkiDir::new(&dir);
+                pki.init(&names, &listen).context("making the fleet PKI")?;
+                println!("fleet CA and server certificate in {}", dir.display());
+                println!("serve with: fleet-server serve --zenoh-config {}", pki.server_config().display());
+                Ok(())
+            }
+            Command::Robot(RobotCommand::Enroll { robot_id, dir, out, connect }) => {
+                let pki = server::pki::PkiDir::new(&dir);
+                let connect = match connect {
+                    Some(c) => c,
+                    None => pki.server_endpoint()?,
+                };
+                pki.enroll(&robot_id, &connect, &out).with_context(|| format!("enrolling {robot_id}"))?;
+                println!("{robot_id} enrolled: fleet-agent run --robot-id {robot_id} --zenoh-config {}", out.display());
                 Ok(())
             }
             Command::Db(DbCommand::Check { db }) => {

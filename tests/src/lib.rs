@@ -87,6 +87,21 @@ pub mod fleet {
         server_with(db_url, connect, listen, server::auth::Tokens::in_memory(), true).await
     }
 
+    /// Starts an in-process server on `db_url` joining Zenoh as `zenoh` says, readable without a
+    /// token.
+    pub async fn server_zenoh(db_url: &str, zenoh: ZenohOptions) -> Running {
+        let opts = ServeOptions {
+            tokens: std::sync::Arc::new(server::auth::Tokens::in_memory()),
+            public_read: true,
+            db_url: db_url.to_owned(),
+            http: "127.0.0.1:0".parse().expect("addr"),
+            zenoh,
+            ingest: IngestOptions { batch_age: Duration::from_millis(10), ..IngestOptions::default() },
+            secure_cookie: false,
+        };
+        within(Duration::from_secs(20), "the server starts", serve::start(&opts)).await.expect("server starts")
+    }
+
     /// Starts an in-process server with these tokens.
     pub async fn server_with(
         db_url: &str,

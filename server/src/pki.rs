@@ -1,0 +1,265 @@
+//! The fleet's PKI: a CA, the server's certificate, one certificate per robot whose common name
+//! is the robot's id (what Zenoh's mutual TLS authenticates and its access control matches), and
+//! the Zenoh configuration files that use them. Keys are written 0600 and never overwritten.
+
+use base64::Engine as _;
+use proto::wire;
+use proto::zenoh_options::{BLOCK_WAIT_US, MAX_REASSEMBLED_BYTES};
+use rcgen::{
+    BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, Issuer, KeyPair, KeyUsagePurpose,
+};
+use std::path::{Path, PathBuf};
+use time::{Duration, OffsetDateTime};
+
+/// The common name of the server's certificate.
+pub const SERVER_NAME: &str = "fleet-server";
+/// How long the CA is valid.
+const CA_VALIDITY: Duration = Duration::days(10 * 365);
+/// How long the server's and a robot's certificates are valid: enrolling again renews them.
+const LEAF_VALIDITY: Duration = Duration::days(365);
+
+/// A PKI operation that failed, naming the file or the value at fault.
+#[derive(Debug, thiserror::Error)]
+pub enum PkiError {
+    #[error("{0} exists: a fleet CA is never overwritten (use another --dir)")]
+    Exists(PathBuf),
+    #[error("{path}: {reason}")]
+    File { path: PathBuf, reason: String },
+    #[error("robot id must match [a-z0-9-]{{1,64}}, got {0:?}")]
+    RobotId(String),
+    #[error("endpoint must be tls/<host>:<port>, got {0:?}")]
+    Endpoint(String),
+    #[error("certificate: {0}")]
+    Certificate(#[from] rcgen::Error),
+}
+
+/// The files of a fleet PKI directory.
+#[derive(Debug, Clone)]
+pub struct PkiDir {
+    dir: PathBuf,
+}
+
+impl PkiDir {
+    /// The PKI kept in `dir`.
+    pub fn new(dir: impl Into<PathBuf>) -> Self {
+        Self { dir: dir.into() }
+    }
+
+    /// The CA's certificate: what every robot and the server trust.
+    pub fn ca_cert(&self) -> PathBuf {
+        self.dir.join("ca.pem")
+    }
+
+    fn ca_key(&self) -> PathBuf {
+        self.dir.join("ca.key")
+    }
+
+    /// The server's certificate.
+    pub fn server_cert(&self) -> PathBuf {
+        self.dir.join("server.pem")
+    }
+
+    fn server_key(&self) -> PathBuf {
+        self.dir.join("server.key")
+    }
+
+    /// The server's Zenoh configuration (`fleet-server serve --zenoh-config`).
+    pub fn server_config(&self) -> PathBuf {
+        self.dir.join("server.json5")
+    }
+
+    /// Makes the CA and the server's certificate (valid for `names`: host names or IP addresses
+    /// robots connect to) and a Zenoh configuration that listens on `listen` with mutual TLS.
+    pub fn init(&self, names: &[String], listen: &str) -> Result<(), PkiError> {
+        check_endpoint(listen)?;
+        if self.ca_key().exists() {
+            return Err(PkiError::Exists(self.ca_key()));
+        }
+        std::fs::create_dir_all(&self.dir).map_err(|e| file_error(&self.dir, e))?;
+        let now = OffsetDateTime::now_utc();
+        let mut ca = CertificateParams::new(Vec::<String>::new())?;
+        ca.distinguished_name.push(DnType::CommonName, "fleet-energy CA");
+        ca.is_ca = IsCa::Ca(BasicConstraints::Constrained(0));
+        ca.key_usages = vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign, KeyUsagePurpose::DigitalSignature];
+        ca.not_before = now - Duration::minutes(5);
+        ca.not_after = now + CA_VALIDITY;
+        let ca_key = KeyPair::generate()?;
+        let ca_cert = ca.self_signed(&ca_key)?;
+        write_private(&self.ca_key(), ca_key.serialize_pem().as_bytes())?;
+        write_public(&self.ca_cert(), ca_cert.pem().as_bytes())?;
+        let issuer = Issuer::new(ca, ca_key);
+
+        let (cert, key) = leaf(&issuer, SERVER_NAME, names.to_vec(), now)?;
+        write_private(&self.server_key(), key.as_bytes())?;
+        write_public(&self.server_cert(), cert.as_bytes())?;
+        let config = serde_json::json!({
+            "mode": "router",
+            "listen": { "endpoints": [listen] },
+            "scouting": { "multicast": { "enabled": false }, "gossip": { "enabled": false } },
+            "transport": { "link": {
+                "rx": { "max_message_size": MAX_REASSEMBLED_BYTES },
+                "tx": { "queue": { "congestion_control": { "block": { "wait_before_close": BLOCK_WAIT_US } } } },
+                "tls": {
+                "root_ca_certificate": abs(&self.ca_cert()),
+                "listen_certificate": abs(&self.server_cert()),
+                "listen_private_key": abs(&self.server_key()),
+                "connect_certificate": abs(&self.server_cert()),
+                "connect_private_key": abs(&self.server_key()),
+                "enable_mtls": true,
+                "close_link_on_expiration": true,
+            } } },
+        });
+        write_private(&self.server_config(), pretty(&config).as_bytes())
+    }
+
+    /// Where robots connect by default: the endpoint the server's configuration listens on,
+    /// unless that is a wildcard address (then the robots must be told).
+    pub fn server_endpoint(&self) -> Result<String, PkiError> {
+        let path = self.server_config();
+        let v: serde_json::Value = serde_json::from_str(&read(&path)?)
+            .map_err(|e| PkiError::File { path: path.clone(), reason: e.to_string() })?;
+        let listen = v["listen"]["endpoints"][0].as_str().unwrap_or_default().to_owned();
+        if listen.contains("0.0.0.0") || listen.contains("[::]") || listen.is_empty() {
+            return Err(PkiError::File {
+                path,
+                reason: format!(
+                    "listens on {listen:?}, which is not an address a robot can connect to: give --connect"
+                ),
+            });
+        }
+        Ok(listen)
+    }
+
+    /// Issues `robot`'s certificate and writes to `out` a Zenoh configuration with everything a
+    /// robot needs to join the fleet at `connect` over mutual TLS (certificates embedded, so it is
+    /// one file to copy; it holds the robot's key, so it is written 0600).
+    pub fn enroll(&self, robot: &str, connect: &str, out: &Path) -> Result<(), PkiError> {
+        if !wire::valid_robot_id(robot) {
+            return Err(PkiError::RobotId(robot.to_owned()));
+        }
+        check_endpoint(connect)?;
+        let ca_pem = read(&self.ca_cert())?;
+        let ca_key = KeyPair::from_pem(&read(&self.ca_key())?)
+            .map_err(|e| PkiError::File { path: self.ca_key(), reason: e.to_string() })?;
+        let issuer = Issuer::from_ca_cert_pem(&ca_pem, ca_key)
+            .map_err(|e| PkiError::File { path: self.ca_cert(), reason: e.to_string() })?;
+        let (cert, key) = leaf(&issuer, robot, vec![robot.to_owned()], OffsetDateTime::now_utc())?;
+        let b64 = |s: &str| base64::engine::general_purpose::STANDARD.encode(s);
+        let config = serde_json::json!({
+            "mode": "peer",
+            "connect": { "endpoints": [connect] },
+            "listen": { "endpoints": [] },
+            "scouting": { "multicast": { "enabled": false }, "gossip": { "enabled": false } },
+            "transport": { "link": {
+                "rx": { "max_message_size": MAX_REASSEMBLED_BYTES },
+                "tx": { "queue": { "congestion_control": { "block": { "wait_before_close": BLOCK_WAIT_US } } } },
+                "tls": {
+                "root_ca_certificate_base64": b64(&ca_pem),
+                "connect_certificate_base64": b64(&cert),
+                "connect_private_key_base64": b64(&key),
+                "enable_mtls": true,
+                "close_link_on_expiration": true,
+            } } },
+        });
+        if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(|e| file_error(parent, e))?;
+        }
+        write_private(out, pretty(&config).as_bytes())
+    }
+}
+
+/// A certificate and key (PEM) for `name`, signed by the CA, usable as client and server.
+fn leaf(
+    issuer: &Issuer<'_, KeyPair>,
+    name: &str,
+    alt_names: Vec<String>,
+    now: OffsetDateTime,
+) -> Result<(String, String), PkiError> {
+    let mut p = CertificateParams::new(alt_names)?;
+    p.distinguished_name.push(DnType::CommonName, name);
+    p.use_authority_key_identifier_extension = true;
+    p.key_usages = vec![KeyUsagePurpose::DigitalSignature];
+    p.extended_key_usages = vec![ExtendedKeyUsagePurpose::ClientAuth, ExtendedKeyUsagePurpose::ServerAuth];
+    p.not_before = now - Duration::minutes(5);
+    p.not_after = now + LEAF_VALIDITY;
+    let key = KeyPair::generate()?;
+    let cert = p.signed_by(&key, issuer)?;
+    Ok((cert.pem(), key.serialize_pem()))
+}
+
+fn check_endpoint(endpoint: &str) -> Result<(), PkiError> {
+    let ok = endpoint
+        .strip_prefix("tls/")
+        .and_then(|a| a.rsplit_once(':'))
+        .is_some_and(|(host, port)| !host.is_empty() && port.parse::<u16>().is_ok());
+    if ok { Ok(()) } else { Err(PkiError::Endpoint(endpoint.to_owned())) }
+}
+
+fn abs(path: &Path) -> String {
+    std::path::absolute(path).unwrap_or_else(|_| path.to_owned()).display().to_string()
+}
+
+fn pretty(v: &serde_json::Value) -> String {
+    serde_json::to_string_pretty(v).unwrap_or_default() + "\n"
+}
+
+fn file_error(path: &Path, e: std::io::Error) -> PkiError {
+    PkiError::File { path: path.to_owned(), reason: e.to_string() }
+}
+
+fn read(path: &Path) -> Result<String, PkiError> {
+    std::fs::read_to_string(path).map_err(|e| file_error(path, e))
+}
+
+fn write_private(path: &Path, bytes: &[u8]) -> Result<(), PkiError> {
+    crate::files::write_private(path, bytes).map_err(|e| file_error(path, e))
+}
+
+fn write_public(path: &Path, bytes: &[u8]) -> Result<(), PkiError> {
+    std::fs::write(path, bytes).map_err(|e| file_error(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::fs::PermissionsExt;
+
+    #[test]
+    fn init_writes_private_keys_and_refuses_to_overwrite_a_ca() {
+        let t = tempfile::tempdir().expect("dir");
+        let pki = PkiDir::new(t.path().join("pki"));
+        pki.init(&["localhost".into(), "127.0.0.1".into()], "tls/127.0.0.1:7448").expect("init");
+        for (file, mode) in [("ca.key", 0o600), ("server.key", 0o600), ("server.json5", 0o600)] {
+            let m = std::fs::metadata(t.path().join("pki").join(file)).expect(file).permissions().mode() & 0o777;
+            assert_eq!(m, mode, "{file}");
+        }
+        let again = pki.init(&[], "tls/127.0.0.1:7448").expect_err("second init");
+        assert!(again.to_string().contains("ca.key exists"), "{again}");
+        let out = t.path().join("robots").join("r1.json5");
+        pki.enroll("r1", "tls/127.0.0.1:7448", &out).expect("enroll");
+        assert_eq!(std::fs::metadata(&out).expect("out").permissions().mode() & 0o777, 0o600);
+        let text = std::fs::read_to_string(&out).expect("read");
+        assert!(text.contains("connect_private_key_base64") && text.contains("tls/127.0.0.1:7448"), "{text}");
+    }
+
+    #[test]
+    fn bad_input_is_refused_by_name_and_writes_nothing() {
+        let t = tempfile::tempdir().expect("dir");
+        let pki = PkiDir::new(t.path());
+        // (what, error expected to contain)
+        let bad_listen = pki.init(&[], "tcp/127.0.0.1:7448").expect_err("tcp");
+        assert!(bad_listen.to_string().contains("tls/<host>:<port>"), "{bad_listen}");
+        assert!(!pki.ca_cert().exists(), "nothing written");
+        pki.init(&[], "tls/127.0.0.1:7448").expect("init");
+        let out = t.path().join("x.json5");
+        for (robot, connect, expected) in [
+            ("Robot_1", "tls/127.0.0.1:7448", "robot id must match"),
+            ("r1", "tls/127.0.0.1", "endpoint must be"),
+            ("r1", "tcp/127.0.0.1:7448", "endpoint must be"),
+        ] {
+            let e = pki.enroll(robot, connect, &out).expect_err(robot);
+            assert!(e.to_string().contains(expected), "{robot} {connect}: {e}");
+            assert!(!out.exists());
+        }
+    }
+}
