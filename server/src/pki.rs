@@ -68,6 +68,20 @@ impl PkiDir {
         self.dir.join("server.json5")
     }
 
+    /// The enrolled robots, one id a line: what the server's access control is made from.
+    fn robots_file(&self) -> PathBuf {
+        self.dir.join("robots.txt")
+    }
+
+    /// The enrolled robots.
+    pub fn robots(&self) -> Result<Vec<String>, PkiError> {
+        match std::fs::read_to_string(self.robots_file()) {
+            Ok(text) => Ok(text.lines().map(str::trim).filter(|l| !l.is_empty()).map(str::to_owned).collect()),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
+            Err(e) => Err(file_error(&self.robots_file(), e)),
+        }
+    }
+
     /// Makes the CA and the server's certificate (valid for `names`: host names or IP addresses
     /// robots connect to) and a Zenoh configuration that listens on `listen` with mutual TLS.
     pub fn init(&self, names: &[String], listen: &str) -> Result<(), PkiError> {
@@ -92,9 +106,18 @@ impl PkiDir {
         let (cert, key) = leaf(&issuer, SERVER_NAME, names.to_vec(), now)?;
         write_private(&self.server_key(), key.as_bytes())?;
         write_public(&self.server_cert(), cert.as_bytes())?;
+        std::fs::write(self.dir.join("listen"), listen).map_err(|e| file_error(&self.dir, e))?;
+        self.write_server_config()
+    }
+
+    /// Writes the server's Zenoh configuration: its TLS identity, and access control made from
+    /// the enrolled robots. Zenoh reads it at start, so a newly enrolled robot is admitted once
+    /// the server restarts.
+    fn write_server_config(&self) -> Result<(), PkiError> {
+        let listen = read(&self.dir.join("listen"))?;
         let config = serde_json::json!({
             "mode": "router",
-            "listen": { "endpoints": [listen] },
+            "listen": { "endpoints": [listen.trim()] },
             "scouting": { "multicast": { "enabled": false }, "gossip": { "enabled": false } },
             "transport": { "link": {
                 "rx": { "max_message_size": MAX_REASSEMBLED_BYTES },
@@ -108,6 +131,7 @@ impl PkiDir {
                 "enable_mtls": true,
                 "close_link_on_expiration": true,
             } } },
+            "access_control": server_acl(&self.robots()?),
         });
         write_private(&self.server_config(), pretty(&config).as_bytes())
     }
@@ -160,12 +184,89 @@ impl PkiDir {
                 "enable_mtls": true,
                 "close_link_on_expiration": true,
             } } },
+            "access_control": robot_acl(),
         });
         if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
             std::fs::create_dir_all(parent).map_err(|e| file_error(parent, e))?;
         }
-        write_private(out, pretty(&config).as_bytes())
+        write_private(out, pretty(&config).as_bytes())?;
+        let mut robots = self.robots()?;
+        if !robots.iter().any(|r| r == robot) {
+            robots.push(robot.to_owned());
+            std::fs::write(self.robots_file(), robots.join("\n") + "\n")
+                .map_err(|e| file_error(&self.robots_file(), e))?;
+        }
+        self.write_server_config()
     }
+}
+
+/// Every message kind Zenoh's access control knows.
+const ALL_MESSAGES: [&str; 9] = [
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "declare_queryable",
+    "reply",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+];
+
+/// The server's access control: each robot may only put, declare queryables and tokens, and
+/// reply, on its own keys (`**` does not reach `@`-chunks, hence the second key: its caches);
+/// robots may receive anything on the fleet's keys (it comes from the server or from another
+/// robot's own keys); everything else, and everyone else, is denied.
+fn server_acl(robots: &[String]) -> serde_json::Value {
+    let mut rules = Vec::new();
+    let mut subjects = Vec::new();
+    let mut policies = Vec::new();
+    for r in robots {
+        rules.push(serde_json::json!({
+            "id": format!("own-{r}"),
+            "messages": ["put", "delete", "declare_queryable", "reply", "liveliness_token"],
+            "flows": ["ingress"],
+            "permission": "allow",
+            "key_exprs": [format!("fleet/{r}/**"), format!("fleet/{r}/*/@adv/**")],
+        }));
+        subjects.push(serde_json::json!({ "id": format!("robot-{r}"), "cert_common_names": [r] }));
+        policies.push(serde_json::json!({ "rules": [format!("own-{r}")], "subjects": [format!("robot-{r}")] }));
+    }
+    if !robots.is_empty() {
+        rules.push(serde_json::json!({
+            "id": "to-robots",
+            "messages": ALL_MESSAGES,
+            "flows": ["egress"],
+            "permission": "allow",
+            "key_exprs": ["fleet/**", "fleet/*/*/@adv/**"],
+        }));
+        subjects.push(serde_json::json!({ "id": "robots", "cert_common_names": robots }));
+        policies.push(serde_json::json!({ "rules": ["to-robots"], "subjects": ["robots"] }));
+    }
+    serde_json::json!({
+        "enabled": true,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    })
+}
+
+/// A robot's access control: only the server's identity may exchange anything with it.
+fn robot_acl() -> serde_json::Value {
+    serde_json::json!({
+        "enabled": true,
+        "default_permission": "deny",
+        "rules": [{
+            "id": "server",
+            "messages": ALL_MESSAGES,
+            "flows": ["ingress", "egress"],
+            "permission": "allow",
+            "key_exprs": ["fleet/**", "fleet/*/*/@adv/**"],
+        }],
+        "subjects": [{ "id": "server", "cert_common_names": [SERVER_NAME] }],
+        "policies": [{ "rules": ["server"], "subjects": ["server"] }],
+    })
 }
 
 /// A certificate and key (PEM) for `name`, signed by the CA, usable as client and server.
