@@ -38,7 +38,7 @@ pub struct ZenohOptions {
     pub connect: Vec<String>,
     /// Endpoints to listen on.
     pub listen: Vec<String>,
-    /// A json5 Zenoh configuration file, passed through (routers, TLS, user/password auth).
+    /// A json5 Zenoh configuration file, passed through (routers, mutual TLS, access control).
     pub config_file: Option<PathBuf>,
     /// Whether to discover peers by UDP multicast (off unless asked: fleets name their routers).
     pub multicast_scouting: bool,
@@ -80,7 +80,7 @@ pub struct ZenohArgs {
     /// Zenoh endpoint to listen on, e.g. `tcp/0.0.0.0:7448` (repeatable).
     #[arg(long, env = "FLEET_ZENOH_LISTEN", value_delimiter = ',')]
     pub listen: Vec<String>,
-    /// Zenoh json5 configuration file, passed through (routers, TLS, user/password auth).
+    /// Zenoh json5 configuration file, passed through (routers, mutual TLS, access control).
     #[arg(long, env = "FLEET_ZENOH_CONFIG")]
     pub zenoh_config: Option<PathBuf>,
     /// Discover peers by UDP multicast.

@@ -35,3 +35,40 @@ fn token_add_prints_a_token_once_and_stores_only_its_hash() {
         assert!(stderr.contains(text), "{args:?}: {stderr}");
     }
 }
+
+#[test]
+fn pki_init_and_robot_enroll_make_private_files_and_name_bad_input() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().expect("dir");
+    let pki = dir.path().join("pki");
+    let out = server_cmd().args(["pki", "init", "--dir"]).arg(&pki).output().expect("runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("serve with: fleet-server serve --zenoh-config"));
+    let robot = dir.path().join("r1.json5");
+    let out = server_cmd()
+        .args(["robot", "enroll", "r1", "--dir"])
+        .arg(&pki)
+        .arg("--out")
+        .arg(&robot)
+        .output()
+        .expect("runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(std::fs::metadata(&robot).expect("file").permissions().mode() & 0o777, 0o600);
+    let acl = std::fs::read_to_string(pki.join("server.json5")).expect("server config");
+    assert!(acl.contains("fleet/r1/**"), "the enrolled robot is in the server's access control: {acl}");
+    // (arguments, error text)
+    let table: [(Vec<&str>, &str); 3] = [
+        (vec!["pki", "init", "--dir"], "a fleet CA is never overwritten"),
+        (vec!["robot", "enroll", "R 1", "--out", "/dev/null", "--dir"], "robot id must match"),
+        (
+            vec!["robot", "enroll", "r2", "--connect", "tcp/10.0.0.1:7447", "--out", "/dev/null", "--dir"],
+            "endpoint must be tls/",
+        ),
+    ];
+    for (args, text) in table {
+        let out = server_cmd().args(&args).arg(&pki).output().expect("runs");
+        assert!(!out.status.success(), "{args:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(text), "{args:?}: {stderr}");
+    }
+}
