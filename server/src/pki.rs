@@ -173,7 +173,7 @@ impl PkiDir {
             "mode": "peer",
             "connect": { "endpoints": [connect] },
             "listen": { "endpoints": [] },
-            "scouting": { "multicast": { "enabled": false }, "gossip": { "enabled": false } },
+            "scouting": { "multicast": { "enabled": false } },
             "transport": { "link": {
                 "rx": { "max_message_size": MAX_REASSEMBLED_BYTES },
                 "tx": { "queue": { "congestion_control": { "block": { "wait_before_close": BLOCK_WAIT_US } } } },
