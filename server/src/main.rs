@@ -72,6 +72,9 @@ enum RobotCommand {
         /// The server's TLS endpoint the robot connects to (default: the one the server listens on).
         #[arg(long)]
         connect: Option<String>,
+        /// Days the certificate is valid (enroll again before it ends to rotate it).
+        #[arg(long, default_value_t = server::pki::LEAF_VALIDITY_DAYS, value_parser = clap::value_parser!(u32).range(1..=3650))]
+        valid_days: u32,
     },
 }
 
@@ -315,13 +318,16 @@ fn main() -> Result<()> {
                 println!("serve with: fleet-server serve --zenoh-config {}", pki.server_config().display());
                 Ok(())
             }
-            Command::Robot(RobotCommand::Enroll { robot_id, dir, out, connect }) => {
+            Command::Robot(RobotCommand::Enroll { robot_id, dir, out, connect, valid_days }) => {
                 let pki = server::pki::PkiDir::new(&dir);
                 let connect = match connect {
                     Some(c) => c,
                     None => pki.server_endpoint()?,
                 };
-                pki.enroll(&robot_id, &connect, &out).with_context(|| format!("enrolling {robot_id}"))?;
+                let now = std::time::SystemTime::now();
+                let until = now + std::time::Duration::from_secs(86_400 * u64::from(valid_days));
+                pki.enroll_valid(&robot_id, &connect, &out, now - std::time::Duration::from_secs(300), until)
+                    .with_context(|| format!("enrolling {robot_id}"))?;
                 println!("{robot_id} enrolled: fleet-agent run --robot-id {robot_id} --zenoh-config {}", out.display());
                 Ok(())
             }

@@ -15,8 +15,8 @@ use time::{Duration, OffsetDateTime};
 pub const SERVER_NAME: &str = "fleet-server";
 /// How long the CA is valid.
 const CA_VALIDITY: Duration = Duration::days(10 * 365);
-/// How long the server's and a robot's certificates are valid: enrolling again renews them.
-const LEAF_VALIDITY: Duration = Duration::days(365);
+/// How long the server's certificate is valid, and a robot's unless told: enrolling again renews.
+pub const LEAF_VALIDITY_DAYS: u32 = 365;
 
 /// A PKI operation that failed, naming the file or the value at fault.
 #[derive(Debug, thiserror::Error)]
@@ -103,7 +103,8 @@ impl PkiDir {
         write_public(&self.ca_cert(), ca_cert.pem().as_bytes())?;
         let issuer = Issuer::new(ca, ca_key);
 
-        let (cert, key) = leaf(&issuer, SERVER_NAME, names.to_vec(), now)?;
+        let validity = (now - Duration::minutes(5), now + Duration::days(LEAF_VALIDITY_DAYS.into()));
+        let (cert, key) = leaf(&issuer, SERVER_NAME, names.to_vec(), validity)?;
         write_private(&self.server_key(), key.as_bytes())?;
         write_public(&self.server_cert(), cert.as_bytes())?;
         std::fs::write(self.dir.join("listen"), listen).map_err(|e| file_error(&self.dir, e))?;
@@ -158,6 +159,21 @@ impl PkiDir {
     /// robot needs to join the fleet at `connect` over mutual TLS (certificates embedded, so it is
     /// one file to copy; it holds the robot's key, so it is written 0600).
     pub fn enroll(&self, robot: &str, connect: &str, out: &Path) -> Result<(), PkiError> {
+        let now = std::time::SystemTime::now();
+        let days = std::time::Duration::from_secs(86_400 * u64::from(LEAF_VALIDITY_DAYS));
+        self.enroll_valid(robot, connect, out, now - std::time::Duration::from_secs(300), now + days)
+    }
+
+    /// [`Self::enroll`] with a certificate valid from `not_before` to `not_after` (rotation on a
+    /// shorter period; a test's expired certificate).
+    pub fn enroll_valid(
+        &self,
+        robot: &str,
+        connect: &str,
+        out: &Path,
+        not_before: std::time::SystemTime,
+        not_after: std::time::SystemTime,
+    ) -> Result<(), PkiError> {
         if !wire::valid_robot_id(robot) {
             return Err(PkiError::RobotId(robot.to_owned()));
         }
@@ -167,7 +183,7 @@ impl PkiDir {
             .map_err(|e| PkiError::File { path: self.ca_key(), reason: e.to_string() })?;
         let issuer = Issuer::from_ca_cert_pem(&ca_pem, ca_key)
             .map_err(|e| PkiError::File { path: self.ca_cert(), reason: e.to_string() })?;
-        let (cert, key) = leaf(&issuer, robot, vec![robot.to_owned()], OffsetDateTime::now_utc())?;
+        let (cert, key) = leaf(&issuer, robot, vec![robot.to_owned()], (not_before.into(), not_after.into()))?;
         let b64 = |s: &str| base64::engine::general_purpose::STANDARD.encode(s);
         let config = serde_json::json!({
             "mode": "peer",
@@ -274,15 +290,15 @@ fn leaf(
     issuer: &Issuer<'_, KeyPair>,
     name: &str,
     alt_names: Vec<String>,
-    now: OffsetDateTime,
+    (not_before, not_after): (OffsetDateTime, OffsetDateTime),
 ) -> Result<(String, String), PkiError> {
     let mut p = CertificateParams::new(alt_names)?;
     p.distinguished_name.push(DnType::CommonName, name);
     p.use_authority_key_identifier_extension = true;
     p.key_usages = vec![KeyUsagePurpose::DigitalSignature];
     p.extended_key_usages = vec![ExtendedKeyUsagePurpose::ClientAuth, ExtendedKeyUsagePurpose::ServerAuth];
-    p.not_before = now - Duration::minutes(5);
-    p.not_after = now + LEAF_VALIDITY;
+    p.not_before = not_before;
+    p.not_after = not_after;
     let key = KeyPair::generate()?;
     let cert = p.signed_by(&key, issuer)?;
     Ok((cert.pem(), key.serialize_pem()))

@@ -47,7 +47,7 @@ async fn an_enrolled_robot_joins_over_mutual_tls_and_strangers_cannot() {
         ZenohOptions { config_file: Some(pki.server_config()), ..ZenohOptions::default() },
     )
     .await;
-    let r = robot(fast("r-tls"), ZenohOptions { config_file: Some(enrolled), ..ZenohOptions::default() }).await;
+    let r = robot(fast("r-tls"), ZenohOptions { config_file: Some(enrolled.clone()), ..ZenohOptions::default() }).await;
     eventually(T, "the enrolled robot's telemetry stored", || async {
         let n = seqs(&srv.db, "r-tls").await.len();
         if n >= 3 { Ok(()) } else { Err(n) }
@@ -82,6 +82,22 @@ async fn an_enrolled_robot_joins_over_mutual_tls_and_strangers_cannot() {
     )
     .await;
     assert!(foreign.is_err(), "a client with another CA's certificate joined");
+
+    // This fleet's CA, but a certificate that expired an hour ago: the robot's own session with
+    // it never reaches the server (as a client, opening fails).
+    let as_client = |file: std::path::PathBuf| ZenohOptions {
+        config_file: Some(file),
+        mode: Some(proto::zenoh_options::ZenohMode::Client),
+        ..ZenohOptions::default()
+    };
+    let valid = within(T, "a client with a valid enrolled file", as_client(enrolled).open()).await;
+    valid.expect("the same kind of file with a valid certificate joins as a client").close().await.expect("close");
+    let expired = dir.path().join("r-expired.json5");
+    let now = std::time::SystemTime::now();
+    let hour = Duration::from_secs(3600);
+    pki.enroll_valid("r-expired", &endpoint, &expired, now - 2 * hour, now - hour).expect("enroll expired");
+    let expired_open = within(T, "a client with an expired certificate", as_client(expired).open()).await;
+    assert!(expired_open.is_err(), "a client with an expired certificate joined");
 
     // Plain TCP on the TLS port.
     let mut tcp = zenoh::Config::default();
