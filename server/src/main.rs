@@ -324,9 +324,7 @@ fn main() -> Result<()> {
                     Some(c) => c,
                     None => pki.server_endpoint()?,
                 };
-                let now = std::time::SystemTime::now();
-                let until = now + std::time::Duration::from_secs(86_400 * u64::from(valid_days));
-                pki.enroll_valid(&robot_id, &connect, &out, now - std::time::Duration::from_secs(300), until)
+                pki.enroll_for_days(&robot_id, &connect, &out, valid_days)
                     .with_context(|| format!("enrolling {robot_id}"))?;
                 println!("{robot_id} enrolled: fleet-agent run --robot-id {robot_id} --zenoh-config {}", out.display());
                 Ok(())

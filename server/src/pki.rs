@@ -159,9 +159,14 @@ impl PkiDir {
     /// robot needs to join the fleet at `connect` over mutual TLS (certificates embedded, so it is
     /// one file to copy; it holds the robot's key, so it is written 0600).
     pub fn enroll(&self, robot: &str, connect: &str, out: &Path) -> Result<(), PkiError> {
+        self.enroll_for_days(robot, connect, out, LEAF_VALIDITY_DAYS)
+    }
+
+    /// [`Self::enroll`] with a certificate valid for `days` from now.
+    pub fn enroll_for_days(&self, robot: &str, connect: &str, out: &Path, days: u32) -> Result<(), PkiError> {
         let now = std::time::SystemTime::now();
-        let days = std::time::Duration::from_secs(86_400 * u64::from(LEAF_VALIDITY_DAYS));
-        self.enroll_valid(robot, connect, out, now - std::time::Duration::from_secs(300), now + days)
+        let valid = std::time::Duration::from_secs(86_400 * u64::from(days));
+        self.enroll_valid(robot, connect, out, now - std::time::Duration::from_secs(300), now + valid)
     }
 
     /// [`Self::enroll`] with a certificate valid from `not_before` to `not_after` (rotation on a

@@ -90,16 +90,7 @@ pub mod fleet {
     /// Starts an in-process server on `db_url` joining Zenoh as `zenoh` says, readable without a
     /// token.
     pub async fn server_zenoh(db_url: &str, zenoh: ZenohOptions) -> Running {
-        let opts = ServeOptions {
-            tokens: std::sync::Arc::new(server::auth::Tokens::in_memory()),
-            public_read: true,
-            db_url: db_url.to_owned(),
-            http: "127.0.0.1:0".parse().expect("addr"),
-            zenoh,
-            ingest: IngestOptions { batch_age: Duration::from_millis(10), ..IngestOptions::default() },
-            secure_cookie: false,
-        };
-        within(Duration::from_secs(20), "the server starts", serve::start(&opts)).await.expect("server starts")
+        start(db_url, zenoh, server::auth::Tokens::in_memory(), true).await
     }
 
     /// Starts an in-process server with these tokens.
@@ -110,12 +101,17 @@ pub mod fleet {
         tokens: server::auth::Tokens,
         public_read: bool,
     ) -> Running {
+        let zenoh = ZenohOptions { connect: connect.to_vec(), listen: listen.to_vec(), ..ZenohOptions::default() };
+        start(db_url, zenoh, tokens, public_read).await
+    }
+
+    async fn start(db_url: &str, zenoh: ZenohOptions, tokens: server::auth::Tokens, public_read: bool) -> Running {
         let opts = ServeOptions {
             tokens: std::sync::Arc::new(tokens),
             public_read,
             db_url: db_url.to_owned(),
             http: "127.0.0.1:0".parse().expect("addr"),
-            zenoh: ZenohOptions { connect: connect.to_vec(), listen: listen.to_vec(), ..ZenohOptions::default() },
+            zenoh,
             ingest: IngestOptions { batch_age: Duration::from_millis(10), ..IngestOptions::default() },
             secure_cookie: false,
         };
