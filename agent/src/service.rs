@@ -8,7 +8,8 @@ use crate::plant::Plant;
 use crate::runtime::{Agent, TickReport};
 use crate::units::Metres;
 use crate::wire::{
-    CommandKind, CommandReply, ConfigReply, ConfigWire, EventKind, EventMsg, Info, ProbeMsg, SCHEMA_VERSION, Telemetry,
+    AppliedChange, CommandKind, CommandReply, ConfigReply, ConfigWire, EventKind, EventMsg, Info, ProbeMsg,
+    SCHEMA_VERSION, Telemetry,
 };
 use std::collections::HashMap;
 use std::future::Future;
@@ -270,6 +271,11 @@ pub async fn run<P: Plant>(
 
 impl<P: Plant> Online<P> {
     fn event(&self, kind: EventKind, detail: String) -> EventMsg {
+        self.change_event(kind, detail, None)
+    }
+
+    /// An event that records a change the robot applied, for the server's audit.
+    fn change_event(&self, kind: EventKind, detail: String, change: Option<AppliedChange>) -> EventMsg {
         let seq = self.event_seq.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         EventMsg {
             schema: SCHEMA_VERSION,
@@ -279,6 +285,7 @@ impl<P: Plant> Online<P> {
             t_ms: now_ms(),
             kind,
             detail: crate::wire::truncate_detail(detail),
+            change,
         }
     }
 
@@ -396,7 +403,13 @@ impl<P: Plant> Online<P> {
                         self.surveying = true;
                         let cells = grid.freqs.len() * grid.speeds.len();
                         let detail = format!("by {actor}: {cells} cells");
-                        self.send_event(self.event(EventKind::SurveyStarted, detail.clone())).await;
+                        let change = AppliedChange {
+                            actor: actor.clone(),
+                            old: ConfigWire::from_params(&self.params, &grid),
+                            new: ConfigWire::from_params(&survey, &grid),
+                        };
+                        self.send_event(self.change_event(EventKind::SurveyStarted, detail.clone(), Some(change)))
+                            .await;
                         CommandReply::Accepted { schema: SCHEMA_VERSION, detail }
                     }
                     Some(Err(e)) => CommandReply::Rejected { schema: SCHEMA_VERSION, reason: e.to_string() },
@@ -455,6 +468,7 @@ impl<P: Plant> Online<P> {
                 })?;
                 Ok((next, controller))
             });
+        let old = ConfigWire::from_params(&self.params, &grid);
         let reply = match outcome {
             Err(rejected) => rejected,
             Ok((next, controller)) => match self.agent.replace_controller(controller) {
@@ -474,15 +488,17 @@ impl<P: Plant> Online<P> {
                 }
             },
         };
-        let (kind, detail) = match &reply {
-            ConfigReply::Applied { config, .. } => {
-                (EventKind::ConfigApplied, format!("by {actor}: {}", serde_json::to_string(config).unwrap_or_default()))
-            }
+        let event = match &reply {
+            ConfigReply::Applied { config, .. } => self.change_event(
+                EventKind::ConfigApplied,
+                format!("by {actor}: {}", serde_json::to_string(config).unwrap_or_default()),
+                Some(AppliedChange { actor: actor.clone(), old, new: config.clone() }),
+            ),
             ConfigReply::Rejected { field, reason, .. } => {
-                (EventKind::ConfigRejected, format!("by {actor}: {field}: {reason}"))
+                self.event(EventKind::ConfigRejected, format!("by {actor}: {field}: {reason}"))
             }
         };
-        self.send_event(self.event(kind, detail)).await;
+        self.send_event(event).await;
         let _ = req.reply.send(reply);
     }
 

@@ -272,16 +272,36 @@ pub struct EventMsg {
     pub kind: EventKind,
     /// Human-readable detail.
     pub detail: String,
+    /// For a change the robot applied (`config_applied`, `survey_started`): who asked, and the
+    /// configuration before and after. The server records it in the audit, so the audit holds
+    /// every change a robot made, not only the ones the server asked for.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub change: Option<AppliedChange>,
 }
 
 impl Versioned for EventMsg {}
+
+/// A configuration change as the robot applied it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AppliedChange {
+    /// Who the request named (the server puts the signed-in user's name there).
+    pub actor: String,
+    pub old: ConfigWire,
+    pub new: ConfigWire,
+}
 
 impl EventMsg {
     /// Checks the robot id and the lengths.
     pub fn validate(&self, key_robot: &str) -> Result<(), WireError> {
         same_robot(&self.robot, key_robot)?;
         id("boot", &self.boot)?;
-        bounded("detail", &self.detail, MAX_DETAIL_LEN)
+        bounded("detail", &self.detail, MAX_DETAIL_LEN)?;
+        if let Some(c) = &self.change {
+            bounded("change.actor", &c.actor, MAX_NAME_LEN)?;
+            bounded("change.old.controller", &c.old.controller, MAX_NAME_LEN)?;
+            bounded("change.new.controller", &c.new.controller, MAX_NAME_LEN)?;
+        }
+        Ok(())
     }
 }
 

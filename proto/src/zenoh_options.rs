@@ -31,6 +31,11 @@ pub const BLOCK_WAIT_US: u64 = 60_000_000;
 /// (Zenoh's default is 1 GiB); larger fragmented messages are dropped by Zenoh before any copy.
 pub const MAX_REASSEMBLED_BYTES: usize = 1024 * 1024;
 
+/// Where a router listens when nobody said: loopback, Zenoh's port.
+pub const DEFAULT_ROUTER_LISTEN: &str = "tcp/127.0.0.1:7447";
+/// Where a peer listens when nobody said: loopback, any free port.
+pub const DEFAULT_PEER_LISTEN: &str = "tcp/127.0.0.1:0";
+
 /// How to join the Zenoh network. Shared by the agent and the server.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ZenohOptions {
@@ -141,6 +146,21 @@ impl ZenohOptions {
             (None, Some(fallback)) if !file_names_a_mode => set(&mut c, "mode", format!("\"{}\"", fallback.as_str()))?,
             _ => {}
         }
+        // Zenoh's own default listens on every interface (a router on tcp/[::]:7447, a peer on
+        // tcp/[::]:0): nobody asked for that. Unless the flags or the file name endpoints, a
+        // router that connects nowhere listens on loopback, a peer on a loopback port of the
+        // system's choosing (so the peers of one machine still reach each other directly, as
+        // ROS 2's rmw_zenoh does), and anything else not at all. A peer that scouts by multicast
+        // keeps Zenoh's, since the peers it finds must reach it.
+        let default_listen = Config::default().get_json("listen/endpoints").ok();
+        if c.get_json("listen/endpoints").ok() == default_listen && !self.multicast_scouting {
+            let endpoints = match mode_of(&c) {
+                ZenohMode::Router if self.connect.is_empty() => format!("[\"{DEFAULT_ROUTER_LISTEN}\"]"),
+                ZenohMode::Peer => format!("[\"{DEFAULT_PEER_LISTEN}\"]"),
+                _ => "[]".to_owned(),
+            };
+            set(&mut c, "listen/endpoints", endpoints)?;
+        }
         if self.config_file.is_none() || self.multicast_scouting {
             set(&mut c, "scouting/multicast/enabled", self.multicast_scouting.to_string())?;
         }
@@ -165,9 +185,110 @@ impl ZenohOptions {
     }
 }
 
+/// The mode a configuration runs in (Zenoh's default is peer).
+pub fn mode_of(c: &Config) -> ZenohMode {
+    match c.get_json("mode").as_deref() {
+        Ok("\"router\"") => ZenohMode::Router,
+        Ok("\"client\"") => ZenohMode::Client,
+        _ => ZenohMode::Peer,
+    }
+}
+
+/// The endpoints a configuration listens on, for its mode.
+pub fn listen_endpoints(c: &Config) -> Vec<String> {
+    let Ok(json) = c.get_json("listen/endpoints") else { return Vec::new() };
+    let Ok(value) = serde_json::from_str::<serde_json::Value>(&json) else { return Vec::new() };
+    // Either a list, or one list per mode.
+    let list = match &value {
+        serde_json::Value::Object(by_mode) => by_mode.get(mode_of(c).as_str()).cloned().unwrap_or_default(),
+        other => other.clone(),
+    };
+    list.as_array().into_iter().flatten().filter_map(|e| e.as_str().map(str::to_owned)).collect()
+}
+
+/// The endpoints of `c` that accept anyone who can reach them: not TLS, and not on loopback.
+pub fn open_listeners(c: &Config) -> Vec<String> {
+    listen_endpoints(c).into_iter().filter(|e| !is_private_endpoint(e)).collect()
+}
+
+/// An endpoint that authenticates its peers (TLS; mutual TLS is the fleet's file's), or that only
+/// this machine reaches (loopback).
+fn is_private_endpoint(endpoint: &str) -> bool {
+    let Some((protocol, rest)) = endpoint.split_once('/') else { return false };
+    if matches!(protocol, "tls" | "quic") {
+        return true;
+    }
+    let address = rest.split(['#', '?']).next().unwrap_or_default();
+    let host = address.rsplit_once(':').map_or(address, |(h, _)| h);
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    host == "localhost" || host.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_what_was_asked_for_is_listened_on() {
+        let dir = tempfile::tempdir().expect("dir");
+        let file = dir.path().join("listens.json5");
+        std::fs::write(&file, r#"{ listen: { endpoints: ["tls/0.0.0.0:7448"] } }"#).expect("write");
+        let router = Some(ZenohMode::Router);
+        let flags = vec!["tcp/127.0.0.1:9000".to_owned()];
+        let robot = vec!["tcp/127.0.0.1:9001".to_owned()];
+        // (connect, listen flags, file, fallback mode, multicast, expected endpoints)
+        type Row = (Vec<String>, Vec<String>, Option<PathBuf>, Option<ZenohMode>, bool, Vec<&'static str>);
+        let table: [Row; 9] = [
+            (vec![], vec![], None, None, false, vec![DEFAULT_PEER_LISTEN]),
+            (robot.clone(), vec![], None, None, false, vec![DEFAULT_PEER_LISTEN]),
+            (robot.clone(), vec![], None, Some(ZenohMode::Client), false, vec![]),
+            (vec![], vec![], None, router, false, vec![DEFAULT_ROUTER_LISTEN]),
+            (robot.clone(), vec![], None, router, false, vec![]),
+            (vec![], flags.clone(), None, router, false, vec!["tcp/127.0.0.1:9000"]),
+            (robot.clone(), flags.clone(), None, None, false, vec!["tcp/127.0.0.1:9000"]),
+            (vec![], vec![], Some(file.clone()), router, false, vec!["tls/0.0.0.0:7448"]),
+            (vec![], vec![], None, None, true, vec!["tcp/[::]:0"]),
+        ];
+        for (connect, listen, config_file, fallback_mode, multicast_scouting, expected) in table {
+            let opts = ZenohOptions {
+                connect: connect.clone(),
+                listen: listen.clone(),
+                config_file: config_file.clone(),
+                fallback_mode,
+                multicast_scouting,
+                ..ZenohOptions::default()
+            };
+            let c = opts.to_config().expect("config");
+            assert_eq!(
+                listen_endpoints(&c),
+                expected,
+                "connect {connect:?}, listen {listen:?}, file {config_file:?}, fallback {fallback_mode:?}, \
+                 multicast {multicast_scouting}"
+            );
+        }
+    }
+
+    #[test]
+    fn open_listeners_are_plain_ones_off_loopback() {
+        // (endpoint, open to anyone who reaches it)
+        let table = [
+            ("tcp/127.0.0.1:7447", false),
+            ("tcp/127.9.9.9:7447", false),
+            ("tcp/[::1]:7447", false),
+            ("tcp/localhost:7447", false),
+            ("tcp/0.0.0.0:7447", true),
+            ("tcp/[::]:7447", true),
+            ("tcp/192.168.1.10:7447#iface=eth0", true),
+            ("tcp/robots.example:7447", true),
+            ("tls/0.0.0.0:7448", false),
+            ("udp/127.0.0.1:7447", false),
+            ("udp/10.0.0.1:7447", true),
+            ("garbage", true),
+        ];
+        for (endpoint, open) in table {
+            assert_eq!(!is_private_endpoint(endpoint), open, "{endpoint}");
+        }
+    }
 
     fn mode_of(opts: &ZenohOptions) -> String {
         opts.to_config().expect("config").get_json("mode").expect("mode")

@@ -1,11 +1,50 @@
-//! `fleet-server demo`: the server plus simulated robots on loopback Zenoh, in one command.
+//! `fleet-server demo`: the server plus simulated robots on loopback Zenoh with mutual TLS (a
+//! throwaway fleet PKI under the demo's directory), in one command.
 
+use crate::pki::{PkiDir, PkiError};
 use crate::serve::{self, ServeError, ServeOptions};
 use agent::bus::ZenohOptions;
 use agent::control::ControllerKind;
 use agent::simrobot::{self, SimSetup};
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 use tokio::sync::watch;
+
+/// The robot id the demo enrols for the user to join with.
+pub const SPARE_ROBOT: &str = "my-robot";
+
+/// The demo's fleet over mutual TLS: the server's Zenoh options, each robot's, and the file a
+/// robot of the user's joins with.
+#[derive(Debug, Clone)]
+pub struct SecureFleet {
+    pub server: ZenohOptions,
+    pub robots: Vec<(SimSetup, ZenohOptions)>,
+    /// `SPARE_ROBOT`'s enrolled Zenoh file.
+    pub spare: PathBuf,
+}
+
+/// Makes (or reuses) the fleet PKI in `dir/pki` with the server listening on `listen`, and
+/// enrols each robot and [`SPARE_ROBOT`] into `dir/robots/<id>.json5`.
+pub fn secure_fleet(dir: &Path, listen: &str, robots: Vec<SimSetup>) -> Result<SecureFleet, PkiError> {
+    let pki = PkiDir::new(dir.join("pki"));
+    if !pki.ca_cert().exists() {
+        pki.init(&["localhost".into(), "127.0.0.1".into()], listen)?;
+    }
+    let file = |id: &str| dir.join("robots").join(format!("{id}.json5"));
+    let mut joined = Vec::new();
+    for setup in robots {
+        let out = file(&setup.robot);
+        pki.enroll(&setup.robot, listen, &out)?;
+        joined.push((setup, ZenohOptions { config_file: Some(out), ..ZenohOptions::default() }));
+    }
+    let spare = file(SPARE_ROBOT);
+    pki.enroll(SPARE_ROBOT, listen, &spare)?;
+    Ok(SecureFleet {
+        server: ZenohOptions { config_file: Some(pki.server_config()), ..ZenohOptions::default() },
+        robots: joined,
+        spare,
+    })
+}
 
 /// The demo's robots: environments and apps in turn, so the fleet shows different optima.
 pub fn robots(n: usize) -> Vec<SimSetup> {
@@ -23,17 +62,17 @@ pub fn robots(n: usize) -> Vec<SimSetup> {
         .collect()
 }
 
-/// Runs the server and `robots` until SIGINT/SIGTERM.
-pub async fn run(opts: ServeOptions, robots: Vec<SimSetup>) -> Result<(), ServeError> {
+/// Runs the server (with `fleet`'s Zenoh options) and the robots until SIGINT/SIGTERM.
+pub async fn run(opts: ServeOptions, fleet: SecureFleet) -> Result<(), ServeError> {
+    let opts = ServeOptions { zenoh: fleet.server.clone(), ..opts };
     let running = serve::start(&opts).await?;
     let url = format!("http://{}/", running.http_addr);
-    println!("fleet-energy demo: {} simulated robots", robots.len());
+    println!("fleet-energy demo: {} simulated robots over mutual TLS", fleet.robots.len());
     println!("dashboard: {url}");
-    println!("join another robot: fleet-agent run --robot-id my-robot --connect {}", opts.zenoh.listen.join(","));
+    println!("join another robot: fleet-agent run --robot-id {SPARE_ROBOT} --zenoh-config {}", fleet.spare.display());
     let (stop_tx, stop_rx) = watch::channel(false);
     let mut tasks = Vec::new();
-    for setup in robots {
-        let zenoh = ZenohOptions { connect: opts.zenoh.listen.clone(), ..ZenohOptions::default() };
+    for (setup, zenoh) in fleet.robots {
         let mut stop = stop_rx.clone();
         tasks.push(tokio::spawn(async move {
             let name = setup.robot.clone();

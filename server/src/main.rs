@@ -2,7 +2,6 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use proto::zenoh_options::ZenohOptions;
 use server::bench::IngestBench;
 use server::ingest::{ClockWindow, IngestOptions};
 use server::serve::{self, ServeOptions};
@@ -75,6 +74,15 @@ enum RobotCommand {
         /// Days the certificate is valid (enroll again before it ends to rotate it).
         #[arg(long, default_value_t = server::pki::LEAF_VALIDITY_DAYS, value_parser = clap::value_parser!(u32).range(1..=3650))]
         valid_days: u32,
+    },
+    /// Revokes a robot: a running server stops admitting it within seconds, without a restart
+    /// (its Zenoh access control is rewritten and reloaded). The id is never enrolled again.
+    Revoke {
+        /// The robot's id.
+        robot_id: String,
+        /// The PKI directory (`pki init`).
+        #[arg(long, env = "FLEET_PKI")]
+        dir: PathBuf,
     },
 }
 
@@ -151,6 +159,10 @@ struct ServeArgs {
     /// behind a TLS-terminating proxy).
     #[arg(long, env = "FLEET_SECURE_COOKIE")]
     secure_cookie: bool,
+    /// Allow Zenoh to listen without TLS on an address other than loopback. Anyone who reaches it
+    /// can then publish as any robot; the server warns at start and on `/readyz`.
+    #[arg(long, env = "FLEET_INSECURE")]
+    insecure: bool,
 }
 
 impl ServeArgs {
@@ -175,6 +187,7 @@ impl ServeArgs {
                 ..IngestOptions::default()
             },
             secure_cookie: self.secure_cookie,
+            insecure: self.insecure,
         })
     }
 }
@@ -190,9 +203,13 @@ struct DemoArgs {
     /// SQLite database URL.
     #[arg(long, default_value = "sqlite://fleet-demo.db?mode=rwc")]
     db: String,
-    /// Zenoh endpoint the server listens on; the robots (and yours) connect to it.
-    #[arg(long, default_value = "tcp/127.0.0.1:7447")]
+    /// Zenoh endpoint the server listens on (mutual TLS); the robots (and yours) connect to it.
+    #[arg(long, default_value = "tls/127.0.0.1:7448")]
     listen: String,
+    /// Where the demo keeps its throwaway fleet PKI (`pki/`) and the robots' enrolled Zenoh
+    /// files (`robots/`); made on the first run, reused after.
+    #[arg(long, default_value = "fleet-demo")]
+    dir: PathBuf,
 }
 
 #[derive(Debug, Subcommand)]
@@ -246,6 +263,10 @@ struct IngestArgs {
     /// compare the two.
     #[arg(long)]
     server_peer: bool,
+    /// Mutual TLS with a fleet PKI and its access control (made in the bench's directory), as
+    /// `serve --zenoh-config` runs it, instead of plain TCP.
+    #[arg(long)]
+    tls: bool,
     /// Also write the figures as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -277,16 +298,19 @@ fn main() -> Result<()> {
                 let mut tokens = server::auth::Tokens::in_memory();
                 let token = tokens.add("demo-operator", server::auth::Role::Operator)?;
                 println!("operator token (this run only): {token}");
+                let fleet = server::demo::secure_fleet(&args.dir, &args.listen, server::demo::robots(args.robots))
+                    .with_context(|| format!("making the demo's fleet PKI in {}", args.dir.display()))?;
                 let opts = ServeOptions {
                     tokens: std::sync::Arc::new(tokens),
                     public_read: true,
                     db_url: args.db,
                     http: args.http,
-                    zenoh: ZenohOptions { listen: vec![args.listen], ..ZenohOptions::default() },
+                    zenoh: fleet.server.clone(),
                     ingest: IngestOptions::default(),
                     secure_cookie: false,
+                    insecure: false,
                 };
-                server::demo::run(opts, server::demo::robots(args.robots)).await.context("running the demo")
+                server::demo::run(opts, fleet).await.context("running the demo")
             }
             Command::Token(TokenCommand::Add { name, role, tokens }) => {
                 let role: server::auth::Role = role.parse()?;
@@ -327,6 +351,17 @@ fn main() -> Result<()> {
                 pki.enroll_for_days(&robot_id, &connect, &out, valid_days)
                     .with_context(|| format!("enrolling {robot_id}"))?;
                 println!("{robot_id} enrolled: fleet-agent run --robot-id {robot_id} --zenoh-config {}", out.display());
+                eprintln!("a server running with {} admits it within seconds", pki.server_config().display());
+                Ok(())
+            }
+            Command::Robot(RobotCommand::Revoke { robot_id, dir }) => {
+                let pki = server::pki::PkiDir::new(&dir);
+                pki.revoke(&robot_id).with_context(|| format!("revoking {robot_id}"))?;
+                println!("{robot_id} revoked");
+                eprintln!(
+                    "a server running with {} stops admitting it within seconds (its robots reconnect)",
+                    pki.server_config().display()
+                );
                 Ok(())
             }
             Command::Db(DbCommand::Check { db }) => {
@@ -367,6 +402,7 @@ fn main() -> Result<()> {
                     plain: args.plain,
                     mode: args.client.then_some(proto::zenoh_options::ZenohMode::Client),
                     server_mode: args.server_peer.then_some(proto::zenoh_options::ZenohMode::Peer),
+                    tls: args.tls,
                 };
                 let report = server::bench::run(&cfg, dir.path()).await?;
                 let text = serde_json::to_string_pretty(&report)?;

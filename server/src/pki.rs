@@ -31,6 +31,12 @@ pub enum PkiError {
     Endpoint(String),
     #[error("certificate: {0}")]
     Certificate(#[from] rcgen::Error),
+    #[error(
+        "{0} was revoked: a revoked id is never enrolled again (its old certificates name it too); enroll the robot under a new id"
+    )]
+    Revoked(String),
+    #[error("{0} is not enrolled")]
+    NotEnrolled(String),
 }
 
 /// The files of a fleet PKI directory.
@@ -73,13 +79,38 @@ impl PkiDir {
         self.dir.join("robots.txt")
     }
 
+    /// The revoked robots, one id a line: never admitted again.
+    fn revoked_file(&self) -> PathBuf {
+        self.dir.join("revoked.txt")
+    }
+
     /// The enrolled robots.
     pub fn robots(&self) -> Result<Vec<String>, PkiError> {
-        match std::fs::read_to_string(self.robots_file()) {
-            Ok(text) => Ok(text.lines().map(str::trim).filter(|l| !l.is_empty()).map(str::to_owned).collect()),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
-            Err(e) => Err(file_error(&self.robots_file(), e)),
+        read_ids(&self.robots_file())
+    }
+
+    /// The revoked robots.
+    pub fn revoked(&self) -> Result<Vec<String>, PkiError> {
+        read_ids(&self.revoked_file())
+    }
+
+    /// Revokes `robot`: its id leaves the server's access control, so every certificate that
+    /// names it (they all do: Zenoh matches the common name) may still complete a TLS handshake
+    /// but can neither publish nor query anything. A running server takes the rewritten
+    /// `server.json5` within a second (it watches the file; SIGHUP at once), without a restart.
+    pub fn revoke(&self, robot: &str) -> Result<(), PkiError> {
+        let mut robots = self.robots()?;
+        let before = robots.len();
+        robots.retain(|r| r != robot);
+        if robots.len() == before {
+            return Err(PkiError::NotEnrolled(robot.to_owned()));
         }
+        let mut revoked = self.revoked()?;
+        revoked.push(robot.to_owned());
+        // Revoked first: a crash between the two writes leaves the id revoked, never admitted.
+        write_ids(&self.revoked_file(), &revoked)?;
+        write_ids(&self.robots_file(), &robots)?;
+        self.write_server_config()
     }
 
     /// Makes the CA and the server's certificate (valid for `names`: host names or IP addresses
@@ -112,8 +143,8 @@ impl PkiDir {
     }
 
     /// Writes the server's Zenoh configuration: its TLS identity, and access control made from
-    /// the enrolled robots. Zenoh reads it at start, so a newly enrolled robot is admitted once
-    /// the server restarts.
+    /// the enrolled robots. Zenoh reads it when a session opens; a running server reopens its
+    /// session when the file changes, so an enrolment or a revocation takes effect within seconds.
     fn write_server_config(&self) -> Result<(), PkiError> {
         let listen = read(&self.dir.join("listen"))?;
         let config = serde_json::json!({
@@ -182,6 +213,9 @@ impl PkiDir {
         if !wire::valid_robot_id(robot) {
             return Err(PkiError::RobotId(robot.to_owned()));
         }
+        if self.revoked()?.iter().any(|r| r == robot) {
+            return Err(PkiError::Revoked(robot.to_owned()));
+        }
         check_endpoint(connect)?;
         let ca_pem = read(&self.ca_cert())?;
         let ca_key = KeyPair::from_pem(&read(&self.ca_key())?)
@@ -214,8 +248,7 @@ impl PkiDir {
         let mut robots = self.robots()?;
         if !robots.iter().any(|r| r == robot) {
             robots.push(robot.to_owned());
-            std::fs::write(self.robots_file(), robots.join("\n") + "\n")
-                .map_err(|e| file_error(&self.robots_file(), e))?;
+            write_ids(&self.robots_file(), &robots)?;
         }
         self.write_server_config()
     }
@@ -309,6 +342,19 @@ fn leaf(
     Ok((cert.pem(), key.serialize_pem()))
 }
 
+fn read_ids(path: &Path) -> Result<Vec<String>, PkiError> {
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok(text.lines().map(str::trim).filter(|l| !l.is_empty()).map(str::to_owned).collect()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
+        Err(e) => Err(file_error(path, e)),
+    }
+}
+
+fn write_ids(path: &Path, ids: &[String]) -> Result<(), PkiError> {
+    let text: String = ids.iter().map(|id| format!("{id}\n")).collect();
+    crate::files::write_private(path, text.as_bytes()).map_err(|e| file_error(path, e))
+}
+
 fn check_endpoint(endpoint: &str) -> Result<(), PkiError> {
     let ok = endpoint
         .strip_prefix("tls/")
@@ -362,6 +408,30 @@ mod tests {
         assert_eq!(std::fs::metadata(&out).expect("out").permissions().mode() & 0o777, 0o600);
         let text = std::fs::read_to_string(&out).expect("read");
         assert!(text.contains("connect_private_key_base64") && text.contains("tls/127.0.0.1:7448"), "{text}");
+    }
+
+    #[test]
+    fn a_revoked_robot_leaves_the_access_control_and_is_never_enrolled_again() {
+        let t = tempfile::tempdir().expect("dir");
+        let pki = PkiDir::new(t.path());
+        pki.init(&[], "tls/127.0.0.1:7448").expect("init");
+        for r in ["r1", "r2"] {
+            pki.enroll(r, "tls/127.0.0.1:7448", &t.path().join(format!("{r}.json5"))).expect(r);
+        }
+        let subjects = |pki: &PkiDir| {
+            let text = std::fs::read_to_string(pki.server_config()).expect("server.json5");
+            let v: serde_json::Value = serde_json::from_str(&text).expect("json");
+            v["access_control"]["subjects"].to_string()
+        };
+        assert!(subjects(&pki).contains("\"r1\""), "{}", subjects(&pki));
+        pki.revoke("r1").expect("revoke");
+        assert_eq!(pki.robots().expect("robots"), ["r2"]);
+        assert!(!subjects(&pki).contains("\"r1\"") && subjects(&pki).contains("\"r2\""), "{}", subjects(&pki));
+        let again = pki.enroll("r1", "tls/127.0.0.1:7448", &t.path().join("again.json5")).expect_err("re-enrol");
+        assert!(again.to_string().contains("r1 was revoked"), "{again}");
+        assert!(!t.path().join("again.json5").exists());
+        let twice = pki.revoke("r1").expect_err("twice");
+        assert!(twice.to_string().contains("r1 is not enrolled"), "{twice}");
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! `fleet-server serve`: the database, the ingest and the HTTP server together, with a graceful stop
 //! that flushes the ingest queue before the database closes.
 
-use crate::bus::Bus;
+use crate::bus::{Bus, Reload};
 use crate::db::{Db, DbError};
 use crate::http::{self, AppState};
 use crate::ingest::{Ingest, IngestError, IngestOptions};
@@ -24,6 +24,8 @@ pub struct ServeOptions {
     pub ingest: IngestOptions,
     /// Mark the login cookie `Secure`.
     pub secure_cookie: bool,
+    /// Allow Zenoh listeners without TLS off loopback (anyone who reaches them is trusted).
+    pub insecure: bool,
 }
 
 /// A server that could not start.
@@ -39,6 +41,12 @@ pub enum ServeError {
     Corrupt(String),
     #[error("cannot listen on {addr}: {source}")]
     Http { addr: SocketAddr, source: std::io::Error },
+    #[error(
+        "refusing to listen without TLS on {}: anyone who reaches it could publish as any robot; listen on \
+         loopback, use the fleet's TLS configuration (fleet-server pki init), or give --insecure",
+        .0.join(", ")
+    )]
+    Insecure(Vec<String>),
 }
 
 /// A running server.
@@ -48,12 +56,13 @@ pub struct Running {
     pub http_addr: SocketAddr,
     /// The service layer (what HTTP calls), for tests and the demo.
     pub fleet: Fleet,
-    bus: Bus,
+    bus: Arc<tokio::sync::Mutex<Bus>>,
     ingest: Ingest,
     http_stop: oneshot::Sender<()>,
     http_task: tokio::task::JoinHandle<()>,
     reconciler: tokio::task::JoinHandle<()>,
     token_watch: tokio::task::JoinHandle<()>,
+    bus_watch: tokio::task::JoinHandle<()>,
 }
 
 /// Starts everything; returns once the ingest is subscribed and the HTTP port is bound.
@@ -67,7 +76,16 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
     }
     tracing::info!(ms = checked.elapsed().as_millis() as u64, "database integrity check passed");
     let mut bus = Bus::open(&opts.zenoh).await?;
+    let open = proto::zenoh_options::open_listeners(bus.config());
+    if !open.is_empty() {
+        if !opts.insecure {
+            bus.close().await;
+            return Err(ServeError::Insecure(open));
+        }
+        tracing::warn!(listeners = ?open, "--insecure: zenoh listens without TLS off loopback; anyone who reaches it is trusted");
+    }
     let (ingest, sink) = Ingest::start(db.clone(), opts.ingest.clone()).await?;
+    ingest.stats().bus_loaded(proto::clock::now_ms(), false, open);
     bus.subscribe(sink).await?;
     let listener = tokio::net::TcpListener::bind(opts.http)
         .await
@@ -84,12 +102,14 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
     });
     let reconciler = tokio::spawn(fleet.clone().reconcile());
     let token_watch = tokio::spawn(opts.tokens.clone().watch());
+    let bus = Arc::new(tokio::sync::Mutex::new(bus));
+    let bus_watch = tokio::spawn(watch_zenoh_config(bus.clone(), ingest.stats(), opts.insecure));
     let (http_stop, stopped) = oneshot::channel::<()>();
     let http_task = tokio::spawn(http::serve(listener, app, async {
         let _ = stopped.await;
     }));
     tracing::info!(%http_addr, db = %opts.db_url, "fleet-server serving");
-    Ok(Running { db, http_addr, fleet, bus, ingest, http_stop, http_task, reconciler, token_watch })
+    Ok(Running { db, http_addr, fleet, bus, ingest, http_stop, http_task, reconciler, token_watch, bus_watch })
 }
 
 impl Running {
@@ -104,11 +124,50 @@ impl Running {
         let _ = self.http_task.await;
         self.reconciler.abort();
         self.token_watch.abort();
+        self.bus_watch.abort();
         // Unsubscribing drops the bus's sinks, so the ingest's queue closes once it is written.
-        self.bus.close().await;
+        self.bus.lock().await.close().await;
         self.ingest.shutdown().await;
         self.db.close().await;
         tracing::info!("fleet-server stopped");
+    }
+}
+
+/// Reopens the Zenoh session whenever its configuration file changes (checked every
+/// [`crate::auth::RELOAD_EVERY`]) or on SIGHUP: enrolling or revoking a robot rewrites the
+/// server's file, and this is how it takes effect without a restart. A file that is refused, or
+/// that would open a listener without TLS off loopback when `--insecure` was not given, leaves the
+/// configuration in force, and the error shows on `/api/v1/ingest`.
+async fn watch_zenoh_config(bus: Arc<tokio::sync::Mutex<Bus>>, stats: Arc<crate::ingest::Stats>, insecure: bool) {
+    let mut hup = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup()).ok();
+    let mut tick = tokio::time::interval(crate::auth::RELOAD_EVERY);
+    loop {
+        let force = tokio::select! {
+            _ = tick.tick() => false,
+            _ = async {
+                match hup.as_mut() {
+                    Some(h) => { h.recv().await; }
+                    None => std::future::pending::<()>().await,
+                }
+            } => true,
+        };
+        let started = std::time::Instant::now();
+        let mut bus = bus.lock().await;
+        match bus.reload(force, insecure).await {
+            Ok(Reload::Unchanged) => {}
+            Ok(Reload::Reopened) => {
+                let open = proto::zenoh_options::open_listeners(bus.config());
+                stats.bus_loaded(proto::clock::now_ms(), true, open);
+                tracing::info!(
+                    ms = started.elapsed().as_millis() as u64,
+                    "zenoh configuration reloaded: session reopened"
+                );
+            }
+            Err(e) => {
+                tracing::error!(error = %e, "zenoh configuration not reloaded: the one in force stays");
+                stats.bus_reload_failed(e.to_string());
+            }
+        }
     }
 }
 

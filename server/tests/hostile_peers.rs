@@ -47,6 +47,7 @@ async fn hostile_messages_are_refused_counted_and_store_nothing() {
         t_ms: now,
         kind: EventKind::Converged,
         detail: long(1025),
+        change: None,
     };
     cases.push(("a 1025-byte event detail", "fleet/r1/event", Kind::Event, bytes(&event)));
     let mut big = serde_json::to_value(telemetry("r1", "b1", 5)).expect("json");
@@ -140,6 +141,7 @@ async fn a_message_that_cannot_be_stored_is_set_aside_and_the_rest_flows() {
         t_ms: proto::clock::now_ms(),
         kind: EventKind::Converged,
         detail: detail.into(),
+        change: None,
     };
     sink.message("fleet/r1/event", Kind::Event, &bytes(&event(0, "fine")));
     sink.message("fleet/r1/event", Kind::Event, &bytes(&event(1, "poison")));

@@ -114,6 +114,7 @@ pub mod fleet {
             zenoh,
             ingest: IngestOptions { batch_age: Duration::from_millis(10), ..IngestOptions::default() },
             secure_cookie: false,
+            insecure: false,
         };
         within(Duration::from_secs(20), "the server starts", serve::start(&opts)).await.expect("server starts")
     }

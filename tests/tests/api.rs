@@ -337,9 +337,17 @@ async fn a_change_for_an_offline_robot_is_kept_and_applied_when_it_returns() {
         if s["pending"] == false && s["reported"]["entropy_threshold"] == 0.6 { Ok(()) } else { Err(s) }
     })
     .await;
-    let audit = get(addr, "/api/v1/audit?robot=r-away", &keys.viewer).await.json();
-    let outcomes: Vec<&str> = audit.as_array().expect("audit").iter().filter_map(|a| a["outcome"].as_str()).collect();
-    assert_eq!(outcomes, ["pending", "applied"], "{audit}");
+    // The server's rows (kept, then pushed and confirmed) and the robot's own report of the
+    // change it applied, which may be dated a moment before the server recorded the reply.
+    let audit = eventually(T, "the robot's report in the audit", || async {
+        let audit = get(addr, "/api/v1/audit?robot=r-away", &keys.viewer).await.json();
+        let mut outcomes: Vec<String> =
+            audit.as_array().expect("audit").iter().filter_map(|a| a["outcome"].as_str().map(str::to_owned)).collect();
+        outcomes.sort();
+        if outcomes.len() >= 3 { Ok((outcomes, audit)) } else { Err(audit) }
+    })
+    .await;
+    assert_eq!(audit.0, ["applied", "applied_on_robot", "pending"], "{}", audit.1);
     r.stop().await;
     srv.stop().await;
 }

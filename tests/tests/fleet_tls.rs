@@ -36,23 +36,13 @@ fn client(
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_enrolled_robot_joins_over_mutual_tls_and_strangers_cannot() {
     let dir = tempfile::tempdir().expect("dir");
-    let port = free_port();
-    let endpoint = format!("tls/127.0.0.1:{port}");
-    let pki = PkiDir::new(dir.path().join("pki"));
-    pki.init(&["localhost".into(), "127.0.0.1".into()], &endpoint).expect("pki init");
+    let (pki, endpoint) = pki_in(dir.path());
+    let port = endpoint.rsplit(':').next().expect("port").to_owned();
     let enrolled = dir.path().join("r-tls.json5");
     pki.enroll("r-tls", &pki.server_endpoint().expect("endpoint"), &enrolled).expect("enroll");
-    let srv = server_zenoh(
-        &db_url(dir.path()),
-        ZenohOptions { config_file: Some(pki.server_config()), ..ZenohOptions::default() },
-    )
-    .await;
-    let r = robot(fast("r-tls"), ZenohOptions { config_file: Some(enrolled.clone()), ..ZenohOptions::default() }).await;
-    eventually(T, "the enrolled robot's telemetry stored", || async {
-        let n = seqs(&srv.db, "r-tls").await.len();
-        if n >= 3 { Ok(()) } else { Err(n) }
-    })
-    .await;
+    let srv = server_zenoh(&db_url(dir.path()), joins(pki.server_config())).await;
+    let r = robot(fast("r-tls"), joins(&enrolled)).await;
+    stored(&srv.db, "r-tls", 3).await;
 
     // The same client with a certificate of this fleet's CA joins: what fails below is the identity.
     let fleet_identity = (pki.server_cert(), dir.path().join("pki").join("server.key"));
@@ -147,66 +137,35 @@ fn telemetry(robot: &str, seq: u64) -> Vec<u8> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_robot_identity_reaches_only_its_own_keys() {
     let dir = tempfile::tempdir().expect("dir");
-    let endpoint = format!("tls/127.0.0.1:{}", free_port());
-    let pki = PkiDir::new(dir.path().join("pki"));
-    pki.init(&["127.0.0.1".into()], &endpoint).expect("pki init");
+    let (pki, endpoint) = pki_in(dir.path());
     let (one, two) = (dir.path().join("r-one.json5"), dir.path().join("r-two.json5"));
     pki.enroll("r-one", &endpoint, &one).expect("enroll one");
     pki.enroll("r-two", &endpoint, &two).expect("enroll two");
-    let srv = server_zenoh(
-        &db_url(dir.path()),
-        ZenohOptions { config_file: Some(pki.server_config()), ..ZenohOptions::default() },
-    )
-    .await;
-    let r2 = robot(fast("r-two"), ZenohOptions { config_file: Some(two), ..ZenohOptions::default() }).await;
-    eventually(T, "r-two's telemetry stored", || async {
-        let n = seqs(&srv.db, "r-two").await.len();
-        if n >= 2 { Ok(()) } else { Err(n) }
-    })
-    .await;
+    let srv = server_zenoh(&db_url(dir.path()), joins(pki.server_config())).await;
+    let r2 = robot(fast("r-two"), joins(two)).await;
+    stored(&srv.db, "r-two", 2).await;
 
     // A session holding r-one's identity (its enrolled file), as a compromised robot would.
-    let mallory =
-        within(T, "r-one's session", ZenohOptions { config_file: Some(one), ..ZenohOptions::default() }.open())
-            .await
-            .expect("r-one's identity joins");
+    let mallory = within(T, "r-one's session", joins(one).open()).await.expect("r-one's identity joins");
     // Its own key works: the session is connected and admitted.
     mallory.put(agent::wire::key("r-one", "telemetry"), telemetry("r-one", 0)).await.expect("put");
-    eventually(T, "r-one's own sample stored", || async {
-        let n = seqs(&srv.db, "r-one").await.len();
-        if n >= 1 { Ok(()) } else { Err(n) }
-    })
-    .await;
+    stored(&srv.db, "r-one", 1).await;
     // As r-two: refused by Zenoh where it enters; then one more own sample, to know the forged
     // ones had their chance to arrive first.
     for seq in 0..20 {
         mallory.put(agent::wire::key("r-two", "telemetry"), telemetry("r-two", seq)).await.expect("put");
     }
     mallory.put(agent::wire::key("r-one", "telemetry"), telemetry("r-one", 1)).await.expect("put");
-    eventually(T, "r-one's second sample stored", || async {
-        let n = seqs(&srv.db, "r-one").await.len();
-        if n >= 2 { Ok(()) } else { Err(n) }
-    })
-    .await;
+    stored(&srv.db, "r-one", 2).await;
     let forged = seqs(&srv.db, "r-two").await.into_iter().filter(|(boot, _)| boot == "forged").count();
     assert_eq!(forged, 0, "samples forged as r-two were stored");
 
     // r-one's identity asks r-two to change its configuration: nothing answers, nothing changes.
-    let replies = mallory
-        .get(agent::wire::key("r-two", "config"))
-        .payload(r#"{"schema":1,"actor":"mallory","controller":"paper"}"#)
-        .timeout(Duration::from_secs(3))
-        .await
-        .expect("get");
-    let answered = within(T, "the query ends", async {
-        let mut n = 0;
-        while let Ok(reply) = replies.recv_async().await {
-            if reply.result().is_ok() {
-                n += 1;
-            }
-        }
-        n
-    })
+    let answered = answers(
+        &mallory,
+        agent::wire::key("r-two", "config"),
+        r#"{"schema":1,"actor":"mallory","controller":"paper"}"#,
+    )
     .await;
     assert_eq!(answered, 0, "r-two answered a configuration query from r-one's identity");
     // The server's own change goes through: the refusal above is the identity, not the path.
@@ -231,5 +190,217 @@ async fn a_robot_identity_reaches_only_its_own_keys() {
     assert!(!events.iter().any(|(_, d)| d.contains("mallory")), "r-one's identity changed r-two: {events:?}");
     mallory.close().await.expect("close");
     r2.stop().await;
+    srv.stop().await;
+}
+
+/// Waits until the server has reopened its Zenoh session `n` times in all.
+async fn reloads(srv: &server::serve::Running, n: u64) -> Duration {
+    let started = std::time::Instant::now();
+    eventually(T, &format!("zenoh reload {n}"), || async {
+        let bus = srv.stats().bus();
+        if bus.reloads >= n { Ok(()) } else { Err(bus) }
+    })
+    .await;
+    started.elapsed()
+}
+
+/// Waits until `robot` has at least `n` rows.
+async fn stored(db: &server::db::Db, robot: &str, n: usize) {
+    eventually(T, &format!("{n} rows of {robot} stored"), || async {
+        let have = seqs(db, robot).await.len();
+        if have >= n { Ok(()) } else { Err(have) }
+    })
+    .await;
+}
+
+/// Asks `key` with `payload` and counts the answers (not the errors) until the query ends.
+async fn answers(session: &zenoh::Session, key: String, payload: &str) -> usize {
+    let replies = session.get(key).payload(payload).timeout(Duration::from_secs(3)).await.expect("get");
+    within(T, "the query ends", async {
+        let mut n = 0;
+        while let Ok(reply) = replies.recv_async().await {
+            n += usize::from(reply.result().is_ok());
+        }
+        n
+    })
+    .await
+}
+
+/// A fleet PKI in `dir/pki` whose server listens on a free loopback TLS port.
+fn pki_in(dir: &std::path::Path) -> (PkiDir, String) {
+    let endpoint = format!("tls/127.0.0.1:{}", free_port());
+    let pki = PkiDir::new(dir.join("pki"));
+    pki.init(&["localhost".into(), "127.0.0.1".into()], &endpoint).expect("pki init");
+    (pki, endpoint)
+}
+
+/// Options that join with a Zenoh file (an enrolled robot's, the server's).
+fn joins(file: impl Into<std::path::PathBuf>) -> ZenohOptions {
+    ZenohOptions { config_file: Some(file.into()), ..ZenohOptions::default() }
+}
+
+/// Waits for five more of `robot`'s rows than it has now.
+async fn five_more(db: &server::db::Db, robot: &str) {
+    let from = seqs(db, robot).await.len();
+    eventually(T, &format!("five more rows of {robot}"), || async {
+        let n = seqs(db, robot).await.len();
+        if n >= from + 5 { Ok(()) } else { Err(n) }
+    })
+    .await;
+}
+
+/// The audit rows of `robot` with `outcome`, over HTTP.
+async fn audit(srv: &server::serve::Running, robot: &str, outcome: &str) -> Vec<serde_json::Value> {
+    let path = format!("/api/v1/audit?robot={robot}");
+    let r = fleet_tests::http::request(srv.http_addr, "GET", &path, None, None).await;
+    r.json().as_array().into_iter().flatten().filter(|a| a["outcome"] == outcome).cloned().collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn enrolment_revocation_changes_and_restarts_over_tls_without_restarting_the_fleet() {
+    let dir = tempfile::tempdir().expect("dir");
+    let (pki, endpoint) = pki_in(dir.path());
+    let file = |r: &str| dir.path().join(format!("{r}.json5"));
+    pki.enroll("r-early", &endpoint, &file("r-early")).expect("enroll early");
+    let url = db_url(dir.path());
+    let server_opts = joins(pki.server_config());
+    let srv = server_zenoh(&url, server_opts.clone()).await;
+    let early = robot(fast("r-early"), joins(file("r-early"))).await;
+    stored(&srv.db, "r-early", 2).await;
+
+    // Enrolled while the server runs: admitted without a restart, and what it published before
+    // it was admitted comes back from its cache.
+    let enrolled_at = std::time::Instant::now();
+    pki.enroll("r-late", &endpoint, &file("r-late")).expect("enroll late");
+    let late = robot(fast("r-late"), joins(file("r-late"))).await;
+    let reload = reloads(&srv, 1).await;
+    stored(&srv.db, "r-late", 3).await;
+    println!(
+        "enrolment: session reopened {} ms after the file changed, first rows {} ms after enrolling",
+        reload.as_millis(),
+        enrolled_at.elapsed().as_millis()
+    );
+    let s = seqs(&srv.db, "r-late").await;
+    assert!(s.iter().map(|(_, q)| *q).eq(0..s.len() as i64), "r-late's rows from its first on: {s:?}");
+
+    // Changes over TLS: the server's own (audited as asked and as applied on the robot) and a
+    // survey command. A second process holding the server's key is not the server: the
+    // server's access control names no such subject, so its query reaches nobody.
+    let proposal: agent::wire::ConfigProposal =
+        serde_json::from_str(r#"{"schema":1,"settle_ms":700}"#).expect("proposal");
+    let outcome = srv.fleet.change_config("r-late", "operator", &proposal, None).await.expect("change");
+    assert!(matches!(outcome, server::service::config::ChangeOutcome::Applied { .. }), "{outcome:?}");
+    srv.fleet.survey("r-late", "operator").await.expect("survey accepted");
+    let script = within(
+        T,
+        "a session with the server's identity",
+        zenoh::open(client(
+            &endpoint,
+            &pki.ca_cert(),
+            Some((&pki.server_cert(), &dir.path().join("pki").join("server.key"))),
+        ))
+        .into_future(),
+    )
+    .await
+    .expect("the server's identity joins");
+    let answered =
+        answers(&script, agent::wire::key("r-late", "config"), r#"{"schema":1,"actor":"ops-script","grace_ms":9000}"#)
+            .await;
+    assert_eq!(answered, 0, "a second holder of the server's key reconfigured r-late");
+    script.close().await.expect("close");
+    let applied = eventually(T, "both changes applied on r-late in the audit", || async {
+        let rows = audit(&srv, "r-late", "applied_on_robot").await;
+        if rows.len() >= 2 { Ok(rows) } else { Err(rows) }
+    })
+    .await;
+    let detail: Vec<(&str, &str)> =
+        applied.iter().filter_map(|a| Some((a["actor"].as_str()?, a["detail"].as_str()?))).collect();
+    assert!(detail.iter().all(|(actor, _)| *actor == "operator"), "{applied:?}");
+    assert!(detail.iter().any(|(_, d)| d.starts_with("config_applied")), "{applied:?}");
+    assert!(detail.iter().any(|(_, d)| d.starts_with("survey_started")), "{applied:?}");
+    assert_eq!(audit(&srv, "r-late", "applied").await.len(), 1, "the server's own request, confirmed");
+    eventually(T, "r-late's probes stored", || async {
+        let n = srv.db.probe_count_of("r-late").await.expect("probes");
+        if n > 0 { Ok(()) } else { Err(n) }
+    })
+    .await;
+
+    // Revoked while the server runs: nothing of r-early is stored once the session reopened,
+    // while r-late flows on.
+    let revoked_at = std::time::Instant::now();
+    pki.revoke("r-early").expect("revoke");
+    let reload = reloads(&srv, 2).await;
+    // The queue is written in order: once rows of r-late that arrived after the reload are
+    // stored, so is everything of r-early that arrived before it.
+    five_more(&srv.db, "r-late").await;
+    let early_rows = seqs(&srv.db, "r-early").await.len();
+    five_more(&srv.db, "r-late").await;
+    five_more(&srv.db, "r-late").await;
+    assert_eq!(seqs(&srv.db, "r-early").await.len(), early_rows, "a revoked robot's samples were stored");
+    println!(
+        "revocation: session reopened {} ms after the file changed ({} ms after revoking)",
+        reload.as_millis(),
+        revoked_at.elapsed().as_millis()
+    );
+    early.stop().await;
+
+    // A server restart over TLS loses and duplicates nothing of r-late.
+    srv.stop().await;
+    let srv = server_zenoh(&url, server_opts).await;
+    let before = seqs(&srv.db, "r-late").await.len();
+    eventually(T, "r-late stored after the restart, every seq once", || async {
+        let s = seqs(&srv.db, "r-late").await;
+        let contiguous = s.iter().map(|(_, q)| *q).eq(0..s.len() as i64);
+        if s.len() >= before + 5 && contiguous { Ok(()) } else { Err(s.len()) }
+    })
+    .await;
+    late.stop().await;
+    srv.stop().await;
+}
+
+/// The Python interpreter that has `eclipse-zenoh` (`FLEET_PYTHON`, set by `.ci/run` to its
+/// virtual environment's), or `None` when there is none and `FLEET_REQUIRE_PYTHON` is not `1`.
+fn python_with_zenoh() -> Option<String> {
+    let python = std::env::var("FLEET_PYTHON").unwrap_or_else(|_| "python3".into());
+    let has_zenoh = std::process::Command::new(&python)
+        .args(["-c", "import zenoh"])
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !has_zenoh {
+        assert!(
+            std::env::var("FLEET_REQUIRE_PYTHON").as_deref() != Ok("1"),
+            "FLEET_REQUIRE_PYTHON=1 but {python} cannot import zenoh (pip install eclipse-zenoh)"
+        );
+        eprintln!("skipped: {python} cannot import zenoh");
+        return None;
+    }
+    Some(python)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_python_client_with_an_enrolled_file_reaches_only_its_own_keys() {
+    let Some(python) = python_with_zenoh() else { return };
+    let dir = tempfile::tempdir().expect("dir");
+    let (pki, endpoint) = pki_in(dir.path());
+    let (mine, other) = (dir.path().join("py-robot.json5"), dir.path().join("r-other.json5"));
+    pki.enroll("py-robot", &endpoint, &mine).expect("enroll");
+    pki.enroll("r-other", &endpoint, &other).expect("enroll other");
+    let srv = server_zenoh(&db_url(dir.path()), joins(pki.server_config())).await;
+    let r = robot(fast("r-other"), joins(other)).await;
+    stored(&srv.db, "r-other", 2).await;
+    let script = fleet_tests::repo_root().join("tests/python/fleet_client.py");
+    let mut run = tokio::process::Command::new(&python);
+    run.arg(&script).arg(&mine).args(["py-robot", "r-other"]).kill_on_drop(true);
+    let out = within(T, "the Python client", run.output()).await.expect("python runs");
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "the Python client failed:\n{stdout}\n{stderr}");
+    let seen: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: {stdout}"));
+    assert_eq!(seen["config_answers"], 0, "r-other answered a query from py-robot's identity: {seen}");
+    stored(&srv.db, "py-robot", 6).await;
+    // The forged samples were put before the client's last own one, so they had their chance.
+    let forged = seqs(&srv.db, "r-other").await.into_iter().filter(|(boot, _)| boot == "python").count();
+    assert_eq!(forged, 0, "samples the Python client forged as r-other were stored");
+    r.stop().await;
     srv.stop().await;
 }

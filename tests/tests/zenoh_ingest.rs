@@ -356,6 +356,31 @@ async fn configuration_round_trip_applied_or_rejected_with_nothing_changed() {
         }
     })
     .await;
+    // The change did not come through the server, yet the audit holds it, from the robot's own
+    // report: who asked, the configuration before and after. The refusals changed nothing and
+    // are not there.
+    let audit = eventually(T, "the robot's change in /api/v1/audit", || async {
+        let r = fleet_tests::http::request(srv.http_addr, "GET", "/api/v1/audit?robot=r-config", None, None).await;
+        let rows = r.json().as_array().cloned().unwrap_or_default();
+        if rows.iter().any(|a| a["outcome"] == "applied_on_robot") { Ok(rows) } else { Err(r.body) }
+    })
+    .await;
+    assert_eq!(audit.len(), 1, "one change was applied: {audit:?}");
+    let row = &audit[0];
+    assert_eq!(row["actor"], "test", "{row}");
+    let config = |field: &str| -> serde_json::Value {
+        serde_json::from_str(row[field].as_str().unwrap_or_else(|| panic!("{field} in {row}"))).expect("json")
+    };
+    assert_eq!(
+        (config("old")["controller"].clone(), config("old")["settle_ms"].clone()),
+        ("frontier".into(), before.settle_ms.into()),
+        "{row}"
+    );
+    assert_eq!(
+        (config("new")["controller"].clone(), config("new")["settle_ms"].clone()),
+        ("paper".into(), 600.into()),
+        "{row}"
+    );
     r.stop().await;
     let _ = op.close().await;
     srv.stop().await;

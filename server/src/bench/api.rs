@@ -76,6 +76,7 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
         tokens: Arc::new(crate::auth::Tokens::in_memory()),
         public_read: true,
         secure_cookie: false,
+        insecure: false,
     };
     let running = crate::serve::start(&opts).await.map_err(err)?;
     let addr = running.http_addr;

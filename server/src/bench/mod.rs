@@ -32,6 +32,8 @@ pub struct IngestBench {
     pub mode: Option<proto::zenoh_options::ZenohMode>,
     /// The server's Zenoh mode (`None`: router, `serve`'s default).
     pub server_mode: Option<proto::zenoh_options::ZenohMode>,
+    /// Mutual TLS with the fleet's PKI and access control, as `serve --zenoh-config` runs it.
+    pub tls: bool,
 }
 
 /// Latency quantiles, publish to committed.
@@ -52,6 +54,8 @@ pub struct IngestReport {
     pub mode: String,
     /// The server's Zenoh mode.
     pub server_mode: String,
+    /// `tls` (mutual TLS, access control) or `tcp`.
+    pub transport: String,
     pub published: u64,
     /// Telemetry messages the server's subscriber handed to the ingest.
     pub received: u64,
@@ -93,6 +97,36 @@ impl IngestReport {
 pub enum BenchError {
     #[error("bench: {0}")]
     Setup(String),
+}
+
+/// A fleet PKI in `dir` for the TLS bench: the server's configuration as `pki init` writes it,
+/// and one enrolled identity per publishing session. A session carries many robots, which the
+/// access control would refuse (an identity may publish only as itself), so each load
+/// identity's rule is widened to the bench's robots: the same rules, checked the same way, for
+/// every sample.
+fn tls_fleet(
+    dir: &Path,
+    sessions: usize,
+) -> Result<(String, ZenohOptions, Vec<Option<std::path::PathBuf>>), BenchError> {
+    let endpoint = format!("tls/127.0.0.1:{}", free_port()?);
+    let pki = crate::pki::PkiDir::new(dir.join("pki"));
+    pki.init(&["127.0.0.1".into()], &endpoint).map_err(err)?;
+    let mut files = Vec::new();
+    for s in 0..sessions {
+        let file = dir.join(format!("load-{s}.json5"));
+        pki.enroll(&format!("bench-load-{s}"), &endpoint, &file).map_err(err)?;
+        files.push(Some(file));
+    }
+    let text = std::fs::read_to_string(pki.server_config()).map_err(err)?;
+    let mut config: serde_json::Value = serde_json::from_str(&text).map_err(err)?;
+    for rule in config["access_control"]["rules"].as_array_mut().into_iter().flatten() {
+        if rule["id"].as_str().is_some_and(|id| id.starts_with("own-bench-load-")) {
+            rule["key_exprs"] = serde_json::json!(["fleet/*/**", "fleet/*/*/@adv/**"]);
+        }
+    }
+    let server_file = dir.join("bench-server.json5");
+    std::fs::write(&server_file, config.to_string()).map_err(err)?;
+    Ok((endpoint, ZenohOptions { config_file: Some(server_file), ..ZenohOptions::default() }, files))
 }
 
 pub(crate) fn err(e: impl std::fmt::Display) -> BenchError {
@@ -170,24 +204,28 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
 
     let url = format!("sqlite://{}?mode=rwc", dir.join("bench.db").display());
     let db = Db::open(&url).await.map_err(err)?;
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
-    let mut server =
-        Bus::open(&ZenohOptions { listen: vec![endpoint.clone()], mode: cfg.server_mode, ..ZenohOptions::default() })
-            .await
-            .map_err(err)?;
+    let sessions = cfg.publisher_sessions.clamp(1, cfg.robots.max(1));
+    let (endpoint, server_opts, load_files) = if cfg.tls {
+        tls_fleet(dir, sessions)?
+    } else {
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+        let opts = ZenohOptions { listen: vec![endpoint.clone()], ..ZenohOptions::default() };
+        (endpoint, opts, vec![None; sessions])
+    };
+    let mut server = Bus::open(&ZenohOptions { mode: cfg.server_mode, ..server_opts }).await.map_err(err)?;
     let (ingest, sink) = Ingest::start(db.clone(), IngestOptions::default()).await.map_err(err)?;
     server.subscribe(sink).await.map_err(err)?;
     let stats = ingest.stats();
 
     let published = Arc::new(AtomicU64::new(0));
     let blocked = Arc::new(AtomicU64::new(0));
-    let sessions = cfg.publisher_sessions.clamp(1, cfg.robots.max(1));
     let period = Duration::from_secs_f64(1.0 / cfg.rate_hz.max(0.001));
     let period_ms = period.as_millis().max(1) as u32;
     let mut groups = Vec::new();
-    for s in 0..sessions {
+    for (s, identity) in load_files.into_iter().enumerate() {
         let mine: Vec<String> = (0..cfg.robots).filter(|i| i % sessions == s).map(|i| format!("bench-{i}")).collect();
-        groups.push(Arc::new(LoadSession::connect(&endpoint, &mine, cfg.plain, cfg.mode).await.map_err(err)?));
+        let joins = ZenohOptions { connect: vec![endpoint.clone()], config_file: identity, ..ZenohOptions::default() };
+        groups.push(Arc::new(LoadSession::connect(joins, &mine, cfg.plain, cfg.mode).await.map_err(err)?));
     }
     // Warm-up: every robot publishes its first sample and the server has stored them all, so that
     // joining (discovery, the history queries to each new robot's cache) is not measured as load.
@@ -306,6 +344,7 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
         plain: cfg.plain,
         mode: cfg.mode.map_or("peer", |m| m.as_str()).into(),
         server_mode: cfg.server_mode.map_or("router", |m| m.as_str()).into(),
+        transport: if cfg.tls { "tls" } else { "tcp" }.into(),
         published: total,
         received: snap.received - received_before,
         stored: stored_n,

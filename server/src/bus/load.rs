@@ -26,16 +26,16 @@ impl std::fmt::Debug for LoadSession {
 }
 
 impl LoadSession {
-    /// Connects to `endpoint` and declares a telemetry publisher for each robot. Publishers block
-    /// when the network is congested (as the agents' do), so a slow server slows them down.
+    /// Joins as `joins` says (the server's endpoint, a TLS identity) and declares a telemetry
+    /// publisher for each robot. Publishers block when the network is congested (as the agents'
+    /// do), so a slow server slows them down.
     pub async fn connect(
-        endpoint: &str,
+        joins: ZenohOptions,
         robots: &[String],
         plain: bool,
         mode: Option<ZenohMode>,
     ) -> Result<LoadSession, BusError> {
-        let session =
-            ZenohOptions { connect: vec![endpoint.to_owned()], mode, ..ZenohOptions::default() }.open().await?;
+        let session = ZenohOptions { mode, ..joins }.open().await?;
         let mut out = Vec::with_capacity(robots.len());
         for robot in robots {
             let builder =

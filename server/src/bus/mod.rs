@@ -10,9 +10,10 @@ use crate::service::{FleetLink, LinkError};
 use futures::future::BoxFuture;
 use proto::wire::{self, Command, CommandKind, CommandReply, ConfigProposal, ConfigReply, SCHEMA_VERSION};
 use proto::zenoh_options::{BusError, ZenohMode, ZenohOptions, zerr};
+use std::sync::{Arc, PoisonError, RwLock};
 use std::time::Duration;
-use zenoh::Session;
 use zenoh::sample::SampleKind;
+use zenoh::{Config, Session};
 use zenoh_ext::{AdvancedSubscriberBuilderExt, RecoveryConfig};
 
 /// How long a push or a survey command waits for the robot.
@@ -22,16 +23,38 @@ const INFO_QUERY_TIMEOUT: Duration = Duration::from_secs(5);
 /// How long the server waits for the endpoints it connects to before subscribing.
 const PEER_WAIT: Duration = Duration::from_secs(5);
 
+/// The session in force: [`Bus::reload`] replaces it under the links that use it.
+type SharedSession = Arc<RwLock<Session>>;
+
+fn current(session: &SharedSession) -> Session {
+    session.read().unwrap_or_else(PoisonError::into_inner).clone()
+}
+
 /// The server's Zenoh session and its subscriptions.
 pub struct Bus {
-    session: Session,
+    session: SharedSession,
+    opts: ZenohOptions,
+    /// The configuration the session in force was opened with, and the file's bytes it came from.
+    config: Config,
+    file_bytes: Option<Vec<u8>>,
     subscribers: Vec<Box<dyn std::any::Any + Send>>,
+    /// What the subscriptions feed, kept to subscribe again after a reload.
+    sink: Option<Sink>,
 }
 
 impl std::fmt::Debug for Bus {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Bus").field("zid", &self.session.zid()).finish()
+        f.debug_struct("Bus").field("zid", &current(&self.session).zid()).finish()
     }
+}
+
+/// What a reload of the Zenoh configuration did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Reload {
+    /// The file is as it was: nothing done.
+    Unchanged,
+    /// The session was reopened with the file as it is now.
+    Reopened,
 }
 
 impl Bus {
@@ -43,22 +66,83 @@ impl Bus {
     /// transports against 18 ms; BENCHMARKS.md).
     pub async fn open(opts: &ZenohOptions) -> Result<Bus, BusError> {
         let opts = ZenohOptions { fallback_mode: opts.fallback_mode.or(Some(ZenohMode::Router)), ..opts.clone() };
-        let session = opts.open().await?;
-        if !opts.connect.is_empty() {
-            wait_for_a_peer(&session).await;
-        }
-        Ok(Bus { session, subscribers: Vec::new() })
+        let file_bytes = read_config_file(&opts)?;
+        let config = opts.to_config()?;
+        let session = open_config(&opts, config.clone()).await?;
+        Ok(Bus {
+            session: Arc::new(RwLock::new(session)),
+            opts,
+            config,
+            file_bytes,
+            subscribers: Vec::new(),
+            sink: None,
+        })
     }
 
-    /// The link that reaches robots through this session.
+    /// The configuration the session in force was opened with.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The link that reaches robots through this session (and through the next, after a reload).
     pub fn link(&self) -> ZenohLink {
         ZenohLink { session: self.session.clone() }
+    }
+
+    /// Reopens the session when the Zenoh configuration file changed (`force`: even if not), so
+    /// that its access control (the robots enrolled or revoked) and TLS files take effect without
+    /// a restart: Zenoh reads them only when a session opens. The new file is checked whole
+    /// first; if it is refused, or the session it describes cannot open, the session in force
+    /// stays (or is opened again as it was) and the error says why. The robots' links drop and
+    /// they connect again; what they published meanwhile comes back from their caches (replay).
+    /// Unless `insecure`, a file that opens a listener without TLS off loopback is refused.
+    pub async fn reload(&mut self, force: bool, insecure: bool) -> Result<Reload, BusError> {
+        let file_bytes = read_config_file(&self.opts)?;
+        if file_bytes == self.file_bytes && !force {
+            return Ok(Reload::Unchanged);
+        }
+        let config = self.opts.to_config()?;
+        let open = proto::zenoh_options::open_listeners(&config);
+        if !open.is_empty() && !insecure {
+            return Err(BusError::Config(format!(
+                "the new file listens without TLS on {} (give --insecure to allow it)",
+                open.join(", ")
+            )));
+        }
+        self.subscribers.clear();
+        close(&current(&self.session)).await;
+        let opened = match open_config(&self.opts, config.clone()).await {
+            Ok(session) => Ok((session, config)),
+            Err(refused) => match open_config(&self.opts, self.config.clone()).await {
+                Ok(session) => Err((session, refused)),
+                Err(again) => return Err(BusError::Config(format!("{refused}; and the previous one: {again}"))),
+            },
+        };
+        let (session, outcome) = match opened {
+            Ok((session, config)) => {
+                self.config = config;
+                self.file_bytes = file_bytes;
+                (session, Ok(Reload::Reopened))
+            }
+            Err((session, refused)) => (session, Err(refused)),
+        };
+        *self.session.write().unwrap_or_else(PoisonError::into_inner) = session;
+        if let Some(sink) = self.sink.clone() {
+            self.declare(sink).await?;
+        }
+        outcome
     }
 
     /// Subscribes to the fleet and hands everything to `sink`: telemetry, probes and events with
     /// recovery of gaps and a replay of each robot's cache when it (re)appears, info, liveliness (asking each robot that appears for its info), and
     /// once at start every running robot's info.
     pub async fn subscribe(&mut self, sink: Sink) -> Result<(), BusError> {
+        self.sink = Some(sink.clone());
+        self.declare(sink).await
+    }
+
+    async fn declare(&mut self, sink: Sink) -> Result<(), BusError> {
+        let session = current(&self.session);
         for kind in [Kind::Telemetry, Kind::Probe, Kind::Event] {
             // Samples of advanced publishers (the agents': sequence numbers, caches) go through an
             // advanced subscriber, which recovers what it missed. Samples without a sequence
@@ -66,8 +150,7 @@ impl Bus {
             // advanced one orders those by timestamp per clock and drops any that arrive behind
             // another from the same clock, which a router's clock makes every robot's.
             let s = sink.clone();
-            let advanced = self
-                .session
+            let advanced = session
                 .declare_subscriber(format!("fleet/*/{}", kind.segment()))
                 .recovery(RecoveryConfig::default().heartbeat())
                 .subscriber_detection()
@@ -80,8 +163,7 @@ impl Bus {
                 .map_err(zerr(format!("subscribing to {}", kind.segment())))?;
             self.subscribers.push(Box::new(advanced));
             let s = sink.clone();
-            let plain = self
-                .session
+            let plain = session
                 .declare_subscriber(format!("fleet/*/{}", kind.segment()))
                 .callback(move |sample| {
                     if sample.source_info().is_none() {
@@ -92,11 +174,10 @@ impl Bus {
                 .map_err(zerr(format!("subscribing to {} from plain publishers", kind.segment())))?;
             self.subscribers.push(Box::new(plain));
             // What a robot published while we could not hear it comes from its cache: see replay.
-            self.subscribers.push(Box::new(replay::Replayer::declare(&self.session, kind, sink.clone()).await?));
+            self.subscribers.push(Box::new(replay::Replayer::declare(&session, kind, sink.clone()).await?));
         }
         let s = sink.clone();
-        let info = self
-            .session
+        let info = session
             .declare_subscriber("fleet/*/info")
             .callback(move |sample| s.message(sample.key_expr().as_str(), Kind::Info, &sample.payload().to_bytes()))
             .await
@@ -104,9 +185,8 @@ impl Bus {
         self.subscribers.push(Box::new(info));
 
         let s = sink.clone();
-        let (asker, runtime) = (self.session.clone(), tokio::runtime::Handle::current());
-        let alive = self
-            .session
+        let (asker, runtime) = (session.clone(), tokio::runtime::Handle::current());
+        let alive = session
             .liveliness()
             .declare_subscriber("fleet/*/alive")
             .history(true)
@@ -125,17 +205,36 @@ impl Bus {
         self.subscribers.push(Box::new(alive));
 
         // Robots already running published their info before we listened: ask them all.
-        tokio::spawn(ask_info(self.session.clone(), "fleet/*/info".into(), sink));
+        tokio::spawn(ask_info(session.clone(), "fleet/*/info".into(), sink));
         Ok(())
     }
 
     /// Unsubscribes (the ingest's sinks go with the callbacks) and closes the session.
-    pub async fn close(mut self) {
+    pub async fn close(&mut self) {
         self.subscribers.clear();
-        if let Err(e) = self.session.close().await {
-            tracing::warn!(error = %e, "closing the zenoh session");
-        }
+        self.sink = None;
+        close(&current(&self.session)).await;
     }
+}
+
+async fn close(session: &Session) {
+    if let Err(e) = session.close().await {
+        tracing::warn!(error = %e, "closing the zenoh session");
+    }
+}
+
+/// Opens a session; when it connects somewhere, waits (bounded) for a peer first.
+async fn open_config(opts: &ZenohOptions, config: Config) -> Result<Session, BusError> {
+    let session = zenoh::open(config).await.map_err(zerr("opening the session"))?;
+    if !opts.connect.is_empty() {
+        wait_for_a_peer(&session).await;
+    }
+    Ok(session)
+}
+
+fn read_config_file(opts: &ZenohOptions) -> Result<Option<Vec<u8>>, BusError> {
+    let Some(path) = &opts.config_file else { return Ok(None) };
+    std::fs::read(path).map(Some).map_err(|e| BusError::Config(format!("cannot read {}: {e}", path.display())))
 }
 
 /// Asks `key` (one robot's info, or every robot's) and hands the answers to the ingest.
@@ -175,7 +274,7 @@ async fn wait_for_a_peer(session: &Session) {
 /// Reaches robots over Zenoh queries: `fleet/<robot>/config` and `fleet/<robot>/command`.
 #[derive(Debug, Clone)]
 pub struct ZenohLink {
-    session: Session,
+    session: SharedSession,
 }
 
 async fn query<T: for<'de> serde::Deserialize<'de> + wire::Versioned>(
@@ -211,11 +310,11 @@ impl FleetLink for ZenohLink {
         robot: &str,
         proposal: &ConfigProposal,
     ) -> BoxFuture<'static, Result<ConfigReply, LinkError>> {
-        Box::pin(query(self.session.clone(), wire::key(robot, "config"), wire::encode(proposal)))
+        Box::pin(query(current(&self.session), wire::key(robot, "config"), wire::encode(proposal)))
     }
 
     fn survey(&self, robot: &str, actor: &str) -> BoxFuture<'static, Result<CommandReply, LinkError>> {
         let c = Command { schema: SCHEMA_VERSION, command: CommandKind::Survey, actor: Some(actor.to_owned()) };
-        Box::pin(query(self.session.clone(), wire::key(robot, "command"), wire::encode(&c)))
+        Box::pin(query(current(&self.session), wire::key(robot, "command"), wire::encode(&c)))
     }
 }

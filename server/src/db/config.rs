@@ -21,6 +21,9 @@ pub enum AuditOutcome {
     PushFailed,
     /// New fleet defaults.
     FleetDefault,
+    /// The robot reported a change it applied, whoever asked for it (its `config_applied` or
+    /// `survey_started` event): the audit holds changes that did not come through this server too.
+    AppliedOnRobot,
 }
 
 impl AuditOutcome {
@@ -33,6 +36,7 @@ impl AuditOutcome {
             AuditOutcome::Pending => "pending",
             AuditOutcome::PushFailed => "push_failed",
             AuditOutcome::FleetDefault => "fleet_default",
+            AuditOutcome::AppliedOnRobot => "applied_on_robot",
         }
     }
 }

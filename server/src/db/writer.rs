@@ -5,6 +5,7 @@
 //! Whether a sample counts in the rollups is what SQLite says: `INSERT OR IGNORE` changes one row
 //! or none, and only the rows it stored are summed into the rollups, in the same transaction.
 
+use super::config::AuditOutcome;
 use super::rollup::{Inserted, ROLLUP_COLUMNS, Rollup, RollupKey, hours_of};
 use super::{Db, DbError};
 use proto::wire::{EventMsg, ProbeMsg, Telemetry};
@@ -216,13 +217,32 @@ impl WriteTx<'_> {
         Ok(())
     }
 
-    /// Inserts one event (a recovered duplicate is ignored).
+    /// Inserts one event (a recovered duplicate is ignored); a change the robot applied is also
+    /// recorded in the audit, once, in the same transaction.
     pub fn insert_event(&self, robot_id: i64, boot_id: i64, e: &EventMsg) -> Result<(), DbError> {
-        self.tx
+        let inserted = self
+            .tx
             .prepare_cached(
                 "INSERT OR IGNORE INTO events (robot_id, boot_id, seq, t_ms, kind, detail) VALUES (?, ?, ?, ?, ?, ?)",
             )?
             .execute(params![robot_id, boot_id, e.seq as i64, e.t_ms, e.kind.as_str(), e.detail])?;
+        if let (1, Some(change)) = (inserted, &e.change) {
+            let json = |c| serde_json::to_string(c).unwrap_or_default();
+            self.tx
+                .prepare_cached(
+                    "INSERT INTO config_audit (robot_id, t_ms, actor, old, new, outcome, detail) \
+                     VALUES (?, ?, ?, ?, ?, ?, ?)",
+                )?
+                .execute(params![
+                    robot_id,
+                    e.t_ms,
+                    change.actor,
+                    json(&change.old),
+                    json(&change.new),
+                    AuditOutcome::AppliedOnRobot.as_str(),
+                    format!("{} (event {} of boot {})", e.kind.as_str(), e.seq, e.boot),
+                ])?;
+        }
         Ok(())
     }
 

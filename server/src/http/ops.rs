@@ -38,13 +38,30 @@ pub async fn ready(State(s): State<AppState>) -> Response {
         ));
     }
     match tokio::time::timeout(READY_TIMEOUT, s.db.ping()).await {
-        Ok(Ok(())) => "ready".into_response(),
+        Ok(Ok(())) => ready_text(&s.stats.bus()).into_response(),
         Ok(Err(e)) => {
             tracing::error!(error = %e, "not ready");
             unavailable("the database does not answer".into())
         }
         Err(_) => unavailable(format!("the database did not answer within {} s", READY_TIMEOUT.as_secs())),
     }
+}
+
+/// `ready`, and what an operator must know while it is: listeners anyone can use, a Zenoh
+/// configuration file that was refused.
+fn ready_text(bus: &crate::ingest::BusStatus) -> String {
+    let mut text = String::from("ready");
+    if !bus.insecure_listeners.is_empty() {
+        text += &format!(
+            "\nwarning: --insecure: zenoh listens without TLS on {}; anyone who reaches it is trusted as any robot",
+            bus.insecure_listeners.join(", ")
+        );
+    }
+    if let Some(e) = &bus.reload_error {
+        text +=
+            &format!("\nwarning: the changed zenoh configuration was not taken (the previous one is in force): {e}");
+    }
+    text
 }
 
 /// The ingest's counters and what it set aside.
@@ -58,7 +75,8 @@ pub struct IngestView {
 }
 
 /// Ingest counters: received, stored, duplicates, rejected (and the newest refusals), back-pressure,
-/// latency, per robot; whether the writer commits; messages set aside.
+/// latency, per robot; whether the writer commits; messages set aside; the Zenoh session (`bus`:
+/// configuration reloads, a refused file, listeners open without TLS).
 #[utoipa::path(get, path = "/ingest", tag = "operations", responses(
     (status = 200, body = Object), (status = 401, body = ErrorBody)))]
 pub async fn ingest(State(s): State<AppState>, _r: Reader) -> Result<Json<IngestView>, ApiError> {

@@ -9,7 +9,9 @@ mod gaps;
 mod stats;
 mod writer;
 
-pub use stats::{RECENT_REFUSALS, Refusal, RobotCounters, Stats, StatsSnapshot, UNATTRIBUTED, WriterFailure};
+pub use stats::{
+    BusStatus, RECENT_REFUSALS, Refusal, RobotCounters, Stats, StatsSnapshot, UNATTRIBUTED, WriterFailure,
+};
 pub use writer::{BatchWriter, Committed};
 
 use crate::db::{Db, DbError};

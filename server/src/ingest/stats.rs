@@ -91,8 +91,23 @@ pub struct Stats {
     /// Messages the writer could not store because of what they hold, kept in `ingest_set_aside`.
     pub set_aside: AtomicU64,
     writer_failure: Mutex<Option<WriterFailure>>,
+    bus: Mutex<BusStatus>,
     recent_refusals: Mutex<std::collections::VecDeque<Refusal>>,
     last_log: Mutex<HashMap<String, Instant>>,
+}
+
+/// The Zenoh session that feeds the ingest: its configuration reloads and what it exposes.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct BusStatus {
+    /// Times the session was reopened with a changed configuration (robots enrolled or revoked).
+    pub reloads: u64,
+    /// When the configuration in force was loaded (ms since the epoch).
+    pub loaded_ms: Option<i64>,
+    /// Why the newest configuration file was not taken (the previous one stays in force).
+    pub reload_error: Option<String>,
+    /// Listeners without TLS off loopback, allowed by `--insecure`: anyone who reaches them is
+    /// trusted as any robot.
+    pub insecure_listeners: Vec<String>,
 }
 
 /// Why the writer cannot commit, while it cannot.
@@ -144,6 +159,7 @@ pub struct StatsSnapshot {
     pub writer_failure: Option<WriterFailure>,
     /// The newest refusals, newest last.
     pub recent_refusals: Vec<Refusal>,
+    pub bus: BusStatus,
 }
 
 impl Stats {
@@ -163,6 +179,7 @@ impl Stats {
             unattributed_rejected: AtomicU64::new(0),
             set_aside: AtomicU64::new(0),
             writer_failure: Mutex::new(None),
+            bus: Mutex::new(BusStatus::default()),
             recent_refusals: Mutex::new(std::collections::VecDeque::with_capacity(RECENT_REFUSALS)),
             last_log: Mutex::new(HashMap::new()),
         }
@@ -189,7 +206,27 @@ impl Stats {
             set_aside: self.set_aside.load(Ordering::Relaxed),
             writer_failure: self.writer_failure(),
             recent_refusals: lock(&self.recent_refusals).iter().cloned().collect(),
+            bus: self.bus(),
         }
+    }
+
+    /// The Zenoh session's state.
+    pub fn bus(&self) -> BusStatus {
+        lock(&self.bus).clone()
+    }
+
+    /// Records a configuration taken (at start: `reloaded` false) with the listeners it leaves open.
+    pub fn bus_loaded(&self, t_ms: i64, reloaded: bool, insecure_listeners: Vec<String>) {
+        let mut b = lock(&self.bus);
+        b.reloads += u64::from(reloaded);
+        b.loaded_ms = Some(t_ms);
+        b.reload_error = None;
+        b.insecure_listeners = insecure_listeners;
+    }
+
+    /// Records a configuration file that was refused.
+    pub fn bus_reload_failed(&self, error: String) {
+        lock(&self.bus).reload_error = Some(error);
     }
 
     /// Why the writer cannot commit, if it cannot.
