@@ -236,6 +236,10 @@ impl PkiDir {
                 "root_ca_certificate_base64": b64(&ca_pem),
                 "connect_certificate_base64": b64(&cert),
                 "connect_private_key_base64": b64(&key),
+                // Only used if the robot is also told to listen (a local tool, a robot-side
+                // router): its access control then still admits only the server's identity.
+                "listen_certificate_base64": b64(&cert),
+                "listen_private_key_base64": b64(&key),
                 "enable_mtls": true,
                 "close_link_on_expiration": true,
             } } },

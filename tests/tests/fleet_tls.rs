@@ -2,7 +2,9 @@
 //! configuration, `robot enroll` a robot's; an enrolled robot's telemetry is stored, and a peer
 //! without a certificate, with one from another CA, or on plain TCP cannot join; an enrolled
 //! robot's identity can neither publish as another robot nor query another robot's configuration
-//! (Zenoh's access control, made from the enrolled robots, refuses it where it enters).
+//! (Zenoh's access control, made from the enrolled robots, refuses it where it enters), and a robot
+//! reached directly admits only the server's identity; robots enrolled or revoked while the server
+//! runs are admitted or shut out without a restart; every change a robot applies is audited.
 
 use agent::bus::ZenohOptions;
 use fleet_tests::fleet::{db_url, eventually, fast, free_port, robot, seqs, server_zenoh, within};
@@ -401,6 +403,71 @@ async fn a_python_client_with_an_enrolled_file_reaches_only_its_own_keys() {
     // The forged samples were put before the client's last own one, so they had their chance.
     let forged = seqs(&srv.db, "r-other").await.into_iter().filter(|(boot, _)| boot == "python").count();
     assert_eq!(forged, 0, "samples the Python client forged as r-other were stored");
+    r.stop().await;
+    srv.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robot_reached_directly_admits_only_the_servers_identity() {
+    let dir = tempfile::tempdir().expect("dir");
+    let (pki, endpoint) = pki_in(dir.path());
+    let (direct, one) = (dir.path().join("r-direct.json5"), dir.path().join("r-one.json5"));
+    pki.enroll("r-direct", &endpoint, &direct).expect("enroll");
+    pki.enroll("r-one", &endpoint, &one).expect("enroll one");
+    let srv = server_zenoh(&db_url(dir.path()), joins(pki.server_config())).await;
+    // The robot also listens (its enrolled file carries a listening identity too), so a peer can
+    // reach it without going through the server: its own access control is all that guards it.
+    let robot_ep = format!("tls/127.0.0.1:{}", free_port());
+    let r = robot(fast("r-direct"), ZenohOptions { listen: vec![robot_ep.clone()], ..joins(&direct) }).await;
+    stored(&srv.db, "r-direct", 2).await;
+    // The robot's certificate names the robot, not 127.0.0.1.
+    let unverified = |mut c: zenoh::Config| {
+        c.insert_json5("transport/link/tls/verify_name_on_connect", "false").expect("verify");
+        c
+    };
+    let as_one = ZenohOptions {
+        connect: vec![robot_ep.clone()],
+        mode: Some(proto::zenoh_options::ZenohMode::Client),
+        ..joins(&one)
+    };
+    let mallory = within(
+        T,
+        "r-one's identity at the robot",
+        zenoh::open(unverified(as_one.to_config().expect("config"))).into_future(),
+    )
+    .await
+    .expect("r-one's identity completes the handshake (same CA)");
+    let refused = answers(
+        &mallory,
+        agent::wire::key("r-direct", "config"),
+        r#"{"schema":1,"actor":"mallory","controller":"paper"}"#,
+    )
+    .await;
+    assert_eq!(refused, 0, "the robot answered a configuration query from r-one's identity");
+    mallory.close().await.expect("close");
+    let server_identity = (pki.server_cert(), dir.path().join("pki").join("server.key"));
+    let ops = within(
+        T,
+        "the server's identity at the robot",
+        zenoh::open(unverified(client(&robot_ep, &pki.ca_cert(), Some((&server_identity.0, &server_identity.1)))))
+            .into_future(),
+    )
+    .await
+    .expect("the server's identity joins the robot");
+    let applied =
+        answers(&ops, agent::wire::key("r-direct", "config"), r#"{"schema":1,"actor":"ops-direct","settle_ms":650}"#)
+            .await;
+    assert_eq!(applied, 1, "the robot did not answer the server's identity");
+    ops.close().await.expect("close");
+    // That change did not come through the server, and the audit holds it; mallory's did not happen.
+    let rows = eventually(T, "the direct change in the audit", || async {
+        let rows = audit(&srv, "r-direct", "applied_on_robot").await;
+        if rows.iter().any(|a| a["actor"] == "ops-direct") { Ok(rows) } else { Err(rows) }
+    })
+    .await;
+    assert!(rows.iter().all(|a| a["actor"] != "mallory"), "{rows:?}");
+    let events = srv.db.event_kinds_of("r-direct").await.expect("events");
+    assert!(!events.iter().any(|(_, d)| d.contains("mallory")), "{events:?}");
     r.stop().await;
     srv.stop().await;
 }
