@@ -49,8 +49,10 @@ enum PkiCommand {
         /// A host name or IP address robots reach the server by (repeatable).
         #[arg(long = "name", default_values_t = ["localhost".to_owned(), "127.0.0.1".to_owned()])]
         names: Vec<String>,
-        /// The TLS endpoint the server listens on.
-        #[arg(long, default_value = "tls/127.0.0.1:7448")]
+        /// The endpoint the server listens on with mutual TLS: `quic/HOST:PORT` (the default's
+        /// protocol) or `tls/HOST:PORT` (TLS over TCP, unsound under load in Zenoh 1.10: see
+        /// BENCHMARKS.md).
+        #[arg(long, default_value = server::pki::DEFAULT_LISTEN)]
         listen: String,
     },
 }
@@ -203,8 +205,9 @@ struct DemoArgs {
     /// SQLite database URL.
     #[arg(long, default_value = "sqlite://fleet-demo.db?mode=rwc")]
     db: String,
-    /// Zenoh endpoint the server listens on (mutual TLS); the robots (and yours) connect to it.
-    #[arg(long, default_value = "tls/127.0.0.1:7448")]
+    /// Zenoh endpoint the server listens on (mutual TLS over QUIC, or `tls/`); the robots (and
+    /// yours) connect to it.
+    #[arg(long, default_value = server::pki::DEFAULT_LISTEN)]
     listen: String,
     /// Where the demo keeps its throwaway fleet PKI (`pki/`) and the robots' enrolled Zenoh
     /// files (`robots/`); made on the first run, reused after.
@@ -265,8 +268,11 @@ struct IngestArgs {
     server_peer: bool,
     /// Mutual TLS with a fleet PKI and its access control (made in the bench's directory), as
     /// `serve --zenoh-config` runs it, instead of plain TCP.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "quic")]
     tls: bool,
+    /// The same over QUIC (`quic/` endpoints) instead of TLS over TCP.
+    #[arg(long)]
+    quic: bool,
     /// Also write the figures as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -402,7 +408,7 @@ fn main() -> Result<()> {
                     plain: args.plain,
                     mode: args.client.then_some(proto::zenoh_options::ZenohMode::Client),
                     server_mode: args.server_peer.then_some(proto::zenoh_options::ZenohMode::Peer),
-                    tls: args.tls,
+                    secure: if args.quic { Some("quic") } else { args.tls.then_some("tls") },
                 };
                 let report = server::bench::run(&cfg, dir.path()).await?;
                 let text = serde_json::to_string_pretty(&report)?;

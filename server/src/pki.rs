@@ -13,6 +13,10 @@ use time::{Duration, OffsetDateTime};
 
 /// The common name of the server's certificate.
 pub const SERVER_NAME: &str = "fleet-server";
+/// Where the server listens unless told: mutual TLS over QUIC on loopback. QUIC, not `tls/`
+/// (TLS over TCP): Zenoh 1.10's TLS link reads and writes one rustls stream from two tasks at
+/// once (eclipse-zenoh/zenoh#2557), and under load that corrupted memory here (BENCHMARKS.md).
+pub const DEFAULT_LISTEN: &str = "quic/127.0.0.1:7448";
 /// How long the CA is valid.
 const CA_VALIDITY: Duration = Duration::days(10 * 365);
 /// How long the server's certificate is valid, and a robot's unless told: enrolling again renews.
@@ -27,7 +31,7 @@ pub enum PkiError {
     File { path: PathBuf, reason: String },
     #[error("robot id must match [a-z0-9-]{{1,64}}, got {0:?}")]
     RobotId(String),
-    #[error("endpoint must be tls/<host>:<port>, got {0:?}")]
+    #[error("endpoint must be tls/<host>:<port> or quic/<host>:<port>, got {0:?}")]
     Endpoint(String),
     #[error("certificate: {0}")]
     Certificate(#[from] rcgen::Error),
@@ -362,6 +366,7 @@ fn write_ids(path: &Path, ids: &[String]) -> Result<(), PkiError> {
 fn check_endpoint(endpoint: &str) -> Result<(), PkiError> {
     let ok = endpoint
         .strip_prefix("tls/")
+        .or_else(|| endpoint.strip_prefix("quic/"))
         .and_then(|a| a.rsplit_once(':'))
         .is_some_and(|(host, port)| !host.is_empty() && port.parse::<u16>().is_ok());
     if ok { Ok(()) } else { Err(PkiError::Endpoint(endpoint.to_owned())) }

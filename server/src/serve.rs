@@ -84,6 +84,7 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
         }
         tracing::warn!(listeners = ?open, "--insecure: zenoh listens without TLS off loopback; anyone who reaches it is trusted");
     }
+    warn_of_tls_over_tcp(bus.config());
     let (ingest, sink) = Ingest::start(db.clone(), opts.ingest.clone()).await?;
     ingest.stats().bus_loaded(proto::clock::now_ms(), false, open);
     bus.subscribe(sink).await?;
@@ -168,6 +169,17 @@ async fn watch_zenoh_config(bus: Arc<tokio::sync::Mutex<Bus>>, stats: Arc<crate:
                 stats.bus_reload_failed(e.to_string());
             }
         }
+    }
+}
+
+/// Zenoh 1.10's TLS link (TLS over TCP) is unsound under concurrent reading and writing
+/// (eclipse-zenoh/zenoh#2557): under load it corrupted memory here. QUIC carries the same mutual
+/// TLS without that flaw.
+fn warn_of_tls_over_tcp(config: &zenoh::Config) {
+    let tls: Vec<String> =
+        proto::zenoh_options::listen_endpoints(config).into_iter().filter(|e| e.starts_with("tls/")).collect();
+    if !tls.is_empty() {
+        tracing::warn!(listeners = ?tls, "zenoh's tls/ link is unsound under load (eclipse-zenoh/zenoh#2557): prefer quic/ with the same certificates");
     }
 }
 

@@ -136,13 +136,13 @@ fn until(port: u16, path: &str, what: &str, done: impl Fn(u16, &str) -> bool) ->
 }
 
 #[test]
-fn the_demo_runs_over_tls_and_an_agent_with_its_enrolled_file_joins() {
+fn the_demo_runs_over_mutual_tls_and_an_agent_with_its_enrolled_file_joins() {
     let dir = tempfile::tempdir().expect("dir");
     let (http, zenoh) = (free_port(), free_port());
     let demo_dir = dir.path().join("demo");
     let demo = server_cmd()
         .args(["demo", "--robots", "2", "--http", &format!("127.0.0.1:{http}")])
-        .args(["--listen", &format!("tls/127.0.0.1:{zenoh}")])
+        .args(["--listen", &format!("quic/127.0.0.1:{zenoh}")])
         .arg("--db")
         .arg(format!("sqlite://{}?mode=rwc", dir.path().join("demo.db").display()))
         .arg("--dir")
@@ -160,14 +160,15 @@ fn the_demo_runs_over_tls_and_an_agent_with_its_enrolled_file_joins() {
     let ingest = until(http, "/api/v1/ingest", "the ingest's counters", |s, _| s == 200);
     let ingest: serde_json::Value = serde_json::from_str(&ingest).expect("json");
     assert_eq!(ingest["bus"]["insecure_listeners"], serde_json::json!([]), "{ingest}");
-    // Mutual TLS: a plain TCP client cannot join the demo's listener.
-    let mut tcp = zenoh::Config::default();
-    tcp.insert_json5("mode", "\"client\"").expect("mode");
-    tcp.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{zenoh}\"]")).expect("endpoint");
-    tcp.insert_json5("connect/timeout_ms", "3000").expect("timeout");
+    // Mutual TLS: a client that trusts the demo's CA but shows no certificate cannot join.
+    let mut stranger = zenoh::Config::default();
+    stranger.insert_json5("mode", "\"client\"").expect("mode");
+    stranger.insert_json5("connect/endpoints", &format!("[\"quic/127.0.0.1:{zenoh}\"]")).expect("endpoint");
+    let ca = demo_dir.join("pki").join("ca.pem").display().to_string();
+    stranger.insert_json5("transport/link/tls/root_ca_certificate", &format!("{ca:?}")).expect("ca");
     let rt = tokio::runtime::Runtime::new().expect("runtime");
-    assert!(rt.block_on(async { zenoh::open(tcp).await }).is_err(), "a plain TCP client joined the demo");
-
+    let joined = rt.block_on(async { tokio::time::timeout(T, zenoh::open(stranger).into_future()).await });
+    assert!(matches!(joined, Ok(Err(_))), "a client without a certificate joined the demo (or hung)");
     // The robot the demo enrolled for its user, as the demo's start line says.
     let agent = std::path::Path::new(env!("CARGO_BIN_EXE_fleet-server")).with_file_name("fleet-agent");
     assert!(agent.exists(), "{} is not built: cargo build -p agent", agent.display());

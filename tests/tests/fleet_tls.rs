@@ -36,9 +36,18 @@ fn client(
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn an_enrolled_robot_joins_over_mutual_tls_and_strangers_cannot() {
+async fn an_enrolled_robot_joins_over_quic_and_strangers_cannot() {
+    enrolled_robot_joins_and_strangers_cannot("quic").await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_enrolled_robot_joins_over_tls_and_strangers_cannot() {
+    enrolled_robot_joins_and_strangers_cannot("tls").await;
+}
+
+async fn enrolled_robot_joins_and_strangers_cannot(protocol: &str) {
     let dir = tempfile::tempdir().expect("dir");
-    let (pki, endpoint) = pki_in(dir.path());
+    let (pki, endpoint) = pki_on(dir.path(), protocol);
     let port = endpoint.rsplit(':').next().expect("port").to_owned();
     let enrolled = dir.path().join("r-tls.json5");
     pki.enroll("r-tls", &pki.server_endpoint().expect("endpoint"), &enrolled).expect("enroll");
@@ -91,12 +100,12 @@ async fn an_enrolled_robot_joins_over_mutual_tls_and_strangers_cannot() {
     let expired_open = within(T, "a client with an expired certificate", as_client(expired).open()).await;
     assert!(expired_open.is_err(), "a client with an expired certificate joined");
 
-    // Plain TCP on the TLS port.
+    // Plain TCP on the port (for QUIC, a UDP port: nothing listens for TCP there at all).
     let mut tcp = zenoh::Config::default();
     tcp.insert_json5("mode", "\"client\"").expect("mode");
     tcp.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]")).expect("endpoint");
     let plain = within(T, "a plain TCP client", zenoh::open(tcp).into_future()).await;
-    assert!(plain.is_err(), "a plain TCP client joined the TLS listener");
+    assert!(plain.is_err(), "a plain TCP client joined the {protocol} listener");
 
     // The enrolled robot kept flowing throughout.
     let before = seqs(&srv.db, "r-tls").await.len();
@@ -228,9 +237,15 @@ async fn answers(session: &zenoh::Session, key: String, payload: &str) -> usize 
     .await
 }
 
-/// A fleet PKI in `dir/pki` whose server listens on a free loopback TLS port.
+/// A fleet PKI in `dir/pki` whose server listens with mutual TLS over QUIC (the default) on a
+/// free loopback port.
 fn pki_in(dir: &std::path::Path) -> (PkiDir, String) {
-    let endpoint = format!("tls/127.0.0.1:{}", free_port());
+    pki_on(dir, "quic")
+}
+
+/// [`pki_in`] on `protocol` (`quic`, `tls`).
+fn pki_on(dir: &std::path::Path, protocol: &str) -> (PkiDir, String) {
+    let endpoint = format!("{protocol}/127.0.0.1:{}", free_port());
     let pki = PkiDir::new(dir.join("pki"));
     pki.init(&["localhost".into(), "127.0.0.1".into()], &endpoint).expect("pki init");
     (pki, endpoint)
@@ -259,7 +274,7 @@ async fn audit(srv: &server::serve::Running, robot: &str, outcome: &str) -> Vec<
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn enrolment_revocation_changes_and_restarts_over_tls_without_restarting_the_fleet() {
+async fn enrolment_revocation_changes_and_restarts_over_quic_without_restarting_the_fleet() {
     let dir = tempfile::tempdir().expect("dir");
     let (pki, endpoint) = pki_in(dir.path());
     let file = |r: &str| dir.path().join(format!("{r}.json5"));
@@ -417,7 +432,7 @@ async fn a_robot_reached_directly_admits_only_the_servers_identity() {
     let srv = server_zenoh(&db_url(dir.path()), joins(pki.server_config())).await;
     // The robot also listens (its enrolled file carries a listening identity too), so a peer can
     // reach it without going through the server: its own access control is all that guards it.
-    let robot_ep = format!("tls/127.0.0.1:{}", free_port());
+    let robot_ep = format!("quic/127.0.0.1:{}", free_port());
     let r = robot(fast("r-direct"), ZenohOptions { listen: vec![robot_ep.clone()], ..joins(&direct) }).await;
     stored(&srv.db, "r-direct", 2).await;
     // The robot's certificate names the robot, not 127.0.0.1.

@@ -32,8 +32,9 @@ pub struct IngestBench {
     pub mode: Option<proto::zenoh_options::ZenohMode>,
     /// The server's Zenoh mode (`None`: router, `serve`'s default).
     pub server_mode: Option<proto::zenoh_options::ZenohMode>,
-    /// Mutual TLS with the fleet's PKI and access control, as `serve --zenoh-config` runs it.
-    pub tls: bool,
+    /// Mutual TLS with the fleet's PKI and access control, as `serve --zenoh-config` runs it:
+    /// `Some("tls")` over TCP, `Some("quic")` over QUIC; `None` is plain TCP.
+    pub secure: Option<&'static str>,
 }
 
 /// Latency quantiles, publish to committed.
@@ -54,7 +55,7 @@ pub struct IngestReport {
     pub mode: String,
     /// The server's Zenoh mode.
     pub server_mode: String,
-    /// `tls` (mutual TLS, access control) or `tcp`.
+    /// `tls` or `quic` (mutual TLS, access control), or `tcp`.
     pub transport: String,
     pub published: u64,
     /// Telemetry messages the server's subscriber handed to the ingest.
@@ -107,8 +108,9 @@ pub enum BenchError {
 fn tls_fleet(
     dir: &Path,
     sessions: usize,
+    protocol: &str,
 ) -> Result<(String, ZenohOptions, Vec<Option<std::path::PathBuf>>), BenchError> {
-    let endpoint = format!("tls/127.0.0.1:{}", free_port()?);
+    let endpoint = format!("{protocol}/127.0.0.1:{}", free_port()?);
     let pki = crate::pki::PkiDir::new(dir.join("pki"));
     pki.init(&["127.0.0.1".into()], &endpoint).map_err(err)?;
     let mut files = Vec::new();
@@ -205,8 +207,8 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     let url = format!("sqlite://{}?mode=rwc", dir.join("bench.db").display());
     let db = Db::open(&url).await.map_err(err)?;
     let sessions = cfg.publisher_sessions.clamp(1, cfg.robots.max(1));
-    let (endpoint, server_opts, load_files) = if cfg.tls {
-        tls_fleet(dir, sessions)?
+    let (endpoint, server_opts, load_files) = if let Some(protocol) = cfg.secure {
+        tls_fleet(dir, sessions, protocol)?
     } else {
         let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
         let opts = ZenohOptions { listen: vec![endpoint.clone()], ..ZenohOptions::default() };
@@ -344,7 +346,7 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
         plain: cfg.plain,
         mode: cfg.mode.map_or("peer", |m| m.as_str()).into(),
         server_mode: cfg.server_mode.map_or("router", |m| m.as_str()).into(),
-        transport: if cfg.tls { "tls" } else { "tcp" }.into(),
+        transport: cfg.secure.unwrap_or("tcp").into(),
         published: total,
         received: snap.received - received_before,
         stored: stored_n,

@@ -223,9 +223,27 @@ async fn close(session: &Session) {
     }
 }
 
+/// How long opening a session retries a listening port still held by the session just closed.
+const PORT_RELEASE_WAIT: Duration = Duration::from_secs(5);
+
 /// Opens a session; when it connects somewhere, waits (bounded) for a peer first.
+///
+/// A QUIC listener's UDP socket outlives its closed session for a moment (its connections
+/// drain), so reopening on the same port (a reload, a restart in-process) retries while the
+/// port is in use, for at most [`PORT_RELEASE_WAIT`]. Zenoh's error is opaque text: the one
+/// case told apart is the system's own message.
 async fn open_config(opts: &ZenohOptions, config: Config) -> Result<Session, BusError> {
-    let session = zenoh::open(config).await.map_err(zerr("opening the session"))?;
+    let deadline = tokio::time::Instant::now() + PORT_RELEASE_WAIT;
+    let session = loop {
+        match zenoh::open(config.clone()).await {
+            Ok(session) => break session,
+            Err(e) if e.to_string().contains("Address already in use") && tokio::time::Instant::now() < deadline => {
+                tracing::debug!(error = %e, "a listening port is still held; retrying");
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            Err(e) => return Err(zerr("opening the session")(e)),
+        }
+    };
     if !opts.connect.is_empty() {
         wait_for_a_peer(&session).await;
     }
