@@ -256,6 +256,15 @@ fn joins(file: impl Into<std::path::PathBuf>) -> ZenohOptions {
     ZenohOptions { config_file: Some(file.into()), ..ZenohOptions::default() }
 }
 
+/// Waits until `robot` has at least `n` rows and they are its seqs from 0 on, each once.
+async fn contiguous(db: &server::db::Db, robot: &str, n: usize) {
+    eventually(T, &format!("{n} rows of {robot}, every seq from 0 once"), || async {
+        let s = seqs(db, robot).await;
+        if s.len() >= n && s.iter().map(|(_, q)| *q).eq(0..s.len() as i64) { Ok(()) } else { Err(s) }
+    })
+    .await;
+}
+
 /// Waits for five more of `robot`'s rows than it has now.
 async fn five_more(db: &server::db::Db, robot: &str) {
     let from = seqs(db, robot).await.len();
@@ -297,8 +306,8 @@ async fn enrolment_revocation_changes_and_restarts_over_quic_without_restarting_
         reload.as_millis(),
         enrolled_at.elapsed().as_millis()
     );
-    let s = seqs(&srv.db, "r-late").await;
-    assert!(s.iter().map(|(_, q)| *q).eq(0..s.len() as i64), "r-late's rows from its first on: {s:?}");
+    // Live samples may be stored before the cache's replay of the earlier ones: wait for it.
+    contiguous(&srv.db, "r-late", 3).await;
 
     // Changes over TLS: the server's own (audited as asked and as applied on the robot) and a
     // survey command. A second process holding the server's key is not the server: the
@@ -365,12 +374,7 @@ async fn enrolment_revocation_changes_and_restarts_over_quic_without_restarting_
     srv.stop().await;
     let srv = server_zenoh(&url, server_opts).await;
     let before = seqs(&srv.db, "r-late").await.len();
-    eventually(T, "r-late stored after the restart, every seq once", || async {
-        let s = seqs(&srv.db, "r-late").await;
-        let contiguous = s.iter().map(|(_, q)| *q).eq(0..s.len() as i64);
-        if s.len() >= before + 5 && contiguous { Ok(()) } else { Err(s.len()) }
-    })
-    .await;
+    contiguous(&srv.db, "r-late", before + 5).await;
     late.stop().await;
     srv.stop().await;
 }
