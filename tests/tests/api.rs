@@ -464,6 +464,12 @@ async fn report_figures_match_a_hand_computed_fixture_and_robot_refusals_are_409
         };
         probe.put(wire::encode(&p)).await.expect("probe");
     }
+    // Both probes stored before the report is read: the baseline is their mean.
+    eventually(T, "both HS probes stored", || async {
+        let n = srv.db.probe_count_of("fx").await.expect("probes");
+        if n >= 2 { Ok(()) } else { Err(n) }
+    })
+    .await;
     let from = now - 120_000;
     let report = eventually(T, "the fixture in the report", || async {
         let r = get(addr, &format!("/api/v1/reports/energy?group_by=robot&from={from}"), &keys.viewer).await.json();
