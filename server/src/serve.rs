@@ -67,6 +67,14 @@ pub struct Running {
 
 /// Starts everything; returns once the ingest is subscribed and the HTTP port is bound.
 pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
+    // Checked before anything is opened: a refused configuration creates no file, opens no port.
+    let open = proto::zenoh_options::open_listeners(&Bus::config_for(&opts.zenoh)?);
+    if !open.is_empty() {
+        if !opts.insecure {
+            return Err(ServeError::Insecure(open));
+        }
+        tracing::warn!(listeners = ?open, "--insecure: zenoh listens without TLS off loopback; anyone who reaches it is trusted");
+    }
     let db = Db::open(&opts.db_url).await?;
     // The full scan runs here, once: `/readyz` stays cheap.
     let checked = std::time::Instant::now();
@@ -76,14 +84,6 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
     }
     tracing::info!(ms = checked.elapsed().as_millis() as u64, "database integrity check passed");
     let mut bus = Bus::open(&opts.zenoh).await?;
-    let open = proto::zenoh_options::open_listeners(bus.config());
-    if !open.is_empty() {
-        if !opts.insecure {
-            bus.close().await;
-            return Err(ServeError::Insecure(open));
-        }
-        tracing::warn!(listeners = ?open, "--insecure: zenoh listens without TLS off loopback; anyone who reaches it is trusted");
-    }
     warn_of_tls_over_tcp(bus.config());
     let (ingest, sink) = Ingest::start(db.clone(), opts.ingest.clone()).await?;
     ingest.stats().bus_loaded(proto::clock::now_ms(), false, open);

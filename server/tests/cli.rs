@@ -205,6 +205,7 @@ fn serve_refuses_a_plain_listener_off_loopback_unless_insecure() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains(&format!("refusing to listen without TLS on tcp/0.0.0.0:{zenoh}")), "{stderr}");
     assert!(stderr.contains("--insecure"), "{stderr}");
+    assert!(!dir.path().join("fleet.db").exists(), "a refused start created the database");
     let child = serve(&["--insecure"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().expect("serve starts");
     let _serve = Killed(child);
     let ready = until(http, "/readyz", "readiness", |s, _| s == 200);

@@ -65,7 +65,7 @@ impl Bus {
     /// sample's route among a thousand robots' declarations (p99 commit 600-800 ms and closed
     /// transports against 18 ms; BENCHMARKS.md).
     pub async fn open(opts: &ZenohOptions) -> Result<Bus, BusError> {
-        let opts = ZenohOptions { fallback_mode: opts.fallback_mode.or(Some(ZenohMode::Router)), ..opts.clone() };
+        let opts = server_options(opts);
         let file_bytes = read_config_file(&opts)?;
         let config = opts.to_config()?;
         let session = open_config(&opts, config.clone()).await?;
@@ -77,6 +77,11 @@ impl Bus {
             subscribers: Vec::new(),
             sink: None,
         })
+    }
+
+    /// The configuration [`Bus::open`] would open with `opts`, to check before anything listens.
+    pub fn config_for(opts: &ZenohOptions) -> Result<Config, BusError> {
+        server_options(opts).to_config()
     }
 
     /// The configuration the session in force was opened with.
@@ -215,6 +220,11 @@ impl Bus {
         self.sink = None;
         close(&current(&self.session)).await;
     }
+}
+
+/// The server's session is a router unless the options or the file say otherwise.
+fn server_options(opts: &ZenohOptions) -> ZenohOptions {
+    ZenohOptions { fallback_mode: opts.fallback_mode.or(Some(ZenohMode::Router)), ..opts.clone() }
 }
 
 async fn close(session: &Session) {
