@@ -153,6 +153,21 @@ async fn the_dashboard_works_in_a_real_browser() {
     assert!(c.find(Locator::Id("survey")).await.is_err());
     no_page_errors(&c, "surface").await;
     screenshot(&c, "surface").await;
+    // Choosing an entropy bin reloads the page with it (a listener in app.js: the CSP forbids
+    // inline handlers, and an inline one would show as a console error above).
+    c.execute(
+        "const s = document.getElementById('entropy'); s.selectedIndex = s.options.length - 1; \
+         s.dispatchEvent(new Event('change'));",
+        vec![],
+    )
+    .await
+    .expect("choose a bin");
+    eventually(T, "the surface reloaded for the chosen bin", || async {
+        let url = c.current_url().await.map(|u| u.to_string()).unwrap_or_default();
+        if url.contains("entropy=") { Ok(()) } else { Err(url) }
+    })
+    .await;
+    no_page_errors(&c, "surface, bin chosen").await;
 
     // A viewer cannot submit the configuration.
     c.goto(&format!("{base}/robots/r-ui/config")).await.expect("config page");

@@ -10,6 +10,12 @@ document.querySelectorAll(".time[data-ms]").forEach((el) => {
   el.textContent = new Date(Number(el.dataset.ms)).toLocaleString();
 });
 
+// A select that submits its form when it changes: here, not in an inline handler, which the
+// pages' Content-Security-Policy forbids.
+document.querySelectorAll("select[data-autosubmit]").forEach((el) => {
+  el.addEventListener("change", () => el.form.submit());
+});
+
 async function api(method, path, body) {
   const opts = { method, credentials: "same-origin", headers: {} };
   if (body !== undefined) {
