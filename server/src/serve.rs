@@ -68,7 +68,7 @@ pub struct Running {
 /// Starts everything; returns once the ingest is subscribed and the HTTP port is bound.
 pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
     // Checked before anything is opened: a refused configuration creates no file, opens no port.
-    let open = proto::zenoh_options::open_listeners(&Bus::config_for(&opts.zenoh)?);
+    let open = Bus::open_listeners_for(&opts.zenoh)?;
     if !open.is_empty() {
         if !opts.insecure {
             return Err(ServeError::Insecure(open));
@@ -84,7 +84,6 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
     }
     tracing::info!(ms = checked.elapsed().as_millis() as u64, "database integrity check passed");
     let mut bus = Bus::open(&opts.zenoh).await?;
-    warn_of_tls_over_tcp(bus.config());
     let (ingest, sink) = Ingest::start(db.clone(), opts.ingest.clone()).await?;
     ingest.stats().bus_loaded(proto::clock::now_ms(), false, open);
     bus.subscribe(sink).await?;
@@ -157,7 +156,7 @@ async fn watch_zenoh_config(bus: Arc<tokio::sync::Mutex<Bus>>, stats: Arc<crate:
         match bus.reload(force, insecure).await {
             Ok(Reload::Unchanged) => {}
             Ok(Reload::Reopened) => {
-                let open = proto::zenoh_options::open_listeners(bus.config());
+                let open = bus.open_listeners();
                 stats.bus_loaded(proto::clock::now_ms(), true, open);
                 tracing::info!(
                     ms = started.elapsed().as_millis() as u64,
@@ -169,17 +168,6 @@ async fn watch_zenoh_config(bus: Arc<tokio::sync::Mutex<Bus>>, stats: Arc<crate:
                 stats.bus_reload_failed(e.to_string());
             }
         }
-    }
-}
-
-/// Zenoh 1.10's TLS link (TLS over TCP) is unsound under concurrent reading and writing
-/// (eclipse-zenoh/zenoh#2557): under load it corrupted memory here. QUIC carries the same mutual
-/// TLS without that flaw.
-fn warn_of_tls_over_tcp(config: &zenoh::Config) {
-    let tls: Vec<String> =
-        proto::zenoh_options::listen_endpoints(config).into_iter().filter(|e| e.starts_with("tls/")).collect();
-    if !tls.is_empty() {
-        tracing::warn!(listeners = ?tls, "zenoh's tls/ link is unsound under load (eclipse-zenoh/zenoh#2557): prefer quic/ with the same certificates");
     }
 }
 

@@ -69,6 +69,7 @@ impl Bus {
         let file_bytes = read_config_file(&opts)?;
         let config = opts.to_config()?;
         let session = open_config(&opts, config.clone()).await?;
+        warn_of_tls_over_tcp(&config);
         Ok(Bus {
             session: Arc::new(RwLock::new(session)),
             opts,
@@ -79,14 +80,15 @@ impl Bus {
         })
     }
 
-    /// The configuration [`Bus::open`] would open with `opts`, to check before anything listens.
-    pub fn config_for(opts: &ZenohOptions) -> Result<Config, BusError> {
-        server_options(opts).to_config()
+    /// The listeners without TLS off loopback that [`Bus::open`] would open with `opts`, to
+    /// check before anything listens.
+    pub fn open_listeners_for(opts: &ZenohOptions) -> Result<Vec<String>, BusError> {
+        Ok(proto::zenoh_options::open_listeners(&server_options(opts).to_config()?))
     }
 
-    /// The configuration the session in force was opened with.
-    pub fn config(&self) -> &Config {
-        &self.config
+    /// The listeners without TLS off loopback of the session in force.
+    pub fn open_listeners(&self) -> Vec<String> {
+        proto::zenoh_options::open_listeners(&self.config)
     }
 
     /// The link that reaches robots through this session (and through the next, after a reload).
@@ -125,6 +127,7 @@ impl Bus {
         };
         let (session, outcome) = match opened {
             Ok((session, config)) => {
+                warn_of_tls_over_tcp(&config);
                 self.config = config;
                 self.file_bytes = file_bytes;
                 (session, Ok(Reload::Reopened))
@@ -219,6 +222,17 @@ impl Bus {
         self.subscribers.clear();
         self.sink = None;
         close(&current(&self.session)).await;
+    }
+}
+
+/// Zenoh 1.10's TLS link (TLS over TCP) is unsound under concurrent reading and writing
+/// (eclipse-zenoh/zenoh#2557): under load it corrupted memory here. QUIC carries the same mutual
+/// TLS without that flaw.
+fn warn_of_tls_over_tcp(config: &Config) {
+    let tls: Vec<String> =
+        proto::zenoh_options::listen_endpoints(config).into_iter().filter(|e| e.starts_with("tls/")).collect();
+    if !tls.is_empty() {
+        tracing::warn!(listeners = ?tls, "zenoh's tls/ link is unsound under load (eclipse-zenoh/zenoh#2557): prefer quic/ with the same certificates");
     }
 }
 
