@@ -104,6 +104,11 @@ impl Bus {
     /// they connect again; what they published meanwhile comes back from their caches (replay).
     /// Unless `insecure`, a file that opens a listener without TLS off loopback is refused.
     pub async fn reload(&mut self, force: bool, insecure: bool) -> Result<Reload, BusError> {
+        // Without a file there is nothing to take: a SIGHUP (for the tokens) must not drop every
+        // robot's link for nothing.
+        if self.opts.config_file.is_none() {
+            return Ok(Reload::Unchanged);
+        }
         let file_bytes = read_config_file(&self.opts)?;
         if file_bytes == self.file_bytes && !force {
             return Ok(Reload::Unchanged);
