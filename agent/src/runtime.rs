@@ -253,6 +253,37 @@ mod tests {
     }
 
     #[test]
+    fn every_probe_measures_its_configuration_not_the_way_there() {
+        // A slow speed loop (0.25 s) and the deferred frequency drops: a settle clock started at the
+        // choice measured the way there (the optimum read 61.3 J/m against 54.4 true, and lost).
+        for controller in [ControllerKind::Frontier, ControllerKind::Paper] {
+            let mut p = Profile::tx2();
+            p.motor.lag_s = 0.25;
+            let app = p.app("corners").expect("app").clone();
+            let env = builtin_environments()[1].clone();
+            let params = ControlParams::defaults(&p.grid, controller);
+            let c = crate::control::build(&params, &p.grid).expect("built");
+            let robot = SimRobot::new(p.clone(), app.clone(), env.clone(), 1, false);
+            let mut a = Agent::new(robot, c, Duration::from_millis(100)).expect("applies");
+            let mut checked = 0;
+            for _ in 0..3000 {
+                let r = a.step();
+                let Some(probe) = r.probe().filter(|p| p.feasible) else { continue };
+                let epm = env.segments[0].events_per_metre;
+                let (_, truth) = crate::plant::sim::physics::steady(&p, &app, probe.cell, epm);
+                let measured = probe.measurement.j_per_m.0;
+                assert!(
+                    (measured / truth - 1.0).abs() < 0.01,
+                    "{controller}: {:?} measured {measured:.3} J/m, true {truth:.3}",
+                    probe.cell
+                );
+                checked += 1;
+            }
+            assert!(checked >= 3, "{controller}: {checked} feasible probes");
+        }
+    }
+
+    #[test]
     fn raising_both_applies_both_at_once() {
         let mut a = agent(Cell::new(6, 4), Cell::new(11, 8));
         let changes: Vec<_> = (0..40).map(|_| a.step()).filter(|r| r.changed).map(|r| r.applied).collect();

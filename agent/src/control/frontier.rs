@@ -164,8 +164,8 @@ impl Frontier {
     pub fn new(grid: Grid, params: ControlParams) -> Self {
         let watch = EntropyWatch::new(params.measure, params.settle, Bits(0.0));
         let capacity = CapacityModel::new(&grid);
-        let meter = Meter::new(params.settle, params.measure);
         let safe = params.safe;
+        let meter = Meter::new(safe, grid.speed(safe), params.settle, params.measure);
         Self {
             grid,
             params,
@@ -182,13 +182,13 @@ impl Frontier {
         }
     }
 
+    /// A meter for a probe: it stops at the first lossy tick.
     fn meter_for(&self, cell: Cell) -> Meter {
-        Meter::new(self.params.settle, self.params.measure)
-            .abort_below(self.params.throughput_min, self.grid.speed(cell).0)
+        self.meter(cell).abort_below(self.params.throughput_min)
     }
 
-    fn meter(&self) -> Meter {
-        Meter::new(self.params.settle, self.params.measure)
+    fn meter(&self, cell: Cell) -> Meter {
+        Meter::new(cell, self.grid.speed(cell), self.params.settle, self.params.measure)
     }
 
     fn feasible(&self, m: &Measurement) -> bool {
@@ -428,7 +428,7 @@ impl Controller for Frontier {
                 self.search = None;
                 self.applied = self.params.safe;
                 self.phase = Phase::Fallback;
-                self.state = State::Starting(self.meter());
+                self.state = State::Starting(self.meter(self.params.safe));
                 target = self.applied;
             }
             State::Measuring { cell, meter } => {
@@ -456,7 +456,7 @@ impl Controller for Frontier {
                     events.push(ControlEvent::SafetyFallback { trigger });
                     self.applied = self.params.safe;
                     self.phase = Phase::Fallback;
-                    self.state = State::Starting(self.meter());
+                    self.state = State::Starting(self.meter(self.params.safe));
                     target = self.applied;
                 } else if let Some((from, to)) = shift {
                     target = self.start_search(Trigger::EntropyShift { from, to }, &mut events);

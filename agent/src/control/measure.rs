@@ -1,6 +1,6 @@
 //! Measuring one configuration: wait for the settle delay, then average over a window.
 
-use super::Reading;
+use super::{Cell, Reading};
 use crate::units::{EventsPerSecond, JoulesPerMetre, MetresPerSecond, Watts};
 use std::time::Duration;
 
@@ -25,11 +25,30 @@ pub struct Measurement {
     pub utilisation: Option<f64>,
 }
 
+/// Longest a meter waits for the robot to reach its configuration before it settles anyway: a
+/// speed reading that never comes within the band (a loaded robot, a biased encoder) must not stall
+/// the search.
+pub const MAX_ARRIVAL: Duration = Duration::from_secs(3);
+/// A speed reading this close to the target (relative) counts as arrived.
+const ARRIVAL_BAND: f64 = 0.02;
+
 /// Accumulates readings for one configuration; ticks with missing values are skipped.
+///
+/// The settle delay starts when the robot is on the configuration, not when it was chosen: the
+/// runtime applies a lower frequency only once the motors have slowed, and the motors lag the
+/// command, so a clock started at the choice would measure the way there. Arrived means the
+/// configuration in force is the target and the measured speed is within 2 % of the target speed
+/// (or has crossed it, as a noisy reading does), or [`MAX_ARRIVAL`] has passed.
 #[derive(Debug, Clone, Default)]
 pub struct Meter {
+    target: Cell,
+    target_speed: f64,
     settle: Duration,
     window: Duration,
+    waited: Duration,
+    first_gap: Option<f64>,
+    arrived: bool,
+    on_target_ticks: u32,
     elapsed: Duration,
     measured: Duration,
     n: u32,
@@ -41,31 +60,57 @@ pub struct Meter {
     thr_min: f64,
     rate: (f64, u32),
     util: (f64, u32),
-    abort_below: Option<(f64, f64)>,
+    abort_below: Option<f64>,
 }
 
 impl Meter {
-    /// A meter that settles for `settle`, then averages `window` of valid readings.
-    pub fn new(settle: Duration, window: Duration) -> Self {
-        Self { settle, window, thr_min: 1.0, ..Self::default() }
+    /// A meter for `target` (whose steady speed is `speed`) that settles for `settle` once the robot
+    /// is there, then averages `window` of valid readings.
+    pub fn new(target: Cell, speed: MetresPerSecond, settle: Duration, window: Duration) -> Self {
+        Self { target, target_speed: speed.0, settle, window, thr_min: 1.0, ..Self::default() }
     }
 
-    /// Ends the measurement at the first tick whose throughput is below `min` once the robot has
-    /// come down to `speed` (m/s): the configuration is infeasible, and every further tick on it
-    /// would lose events. Lossy ticks while the robot is still faster than the new speed say nothing
-    /// of the new configuration (the motors lag), so they do not abort.
-    pub fn abort_below(mut self, min: f64, speed: f64) -> Self {
-        self.abort_below = Some((min, speed));
+    /// Ends the measurement at the first tick whose throughput is below `min` once the robot is on
+    /// the configuration and has come down to its speed: the configuration is infeasible, and every
+    /// further tick on it would lose events. Lossy ticks while the robot is still faster than the new
+    /// speed say nothing of the new configuration (the motors lag), so they do not abort.
+    pub fn abort_below(mut self, min: f64) -> Self {
+        self.abort_below = Some(min);
         self
+    }
+
+    /// Whether this tick finds the robot on the target (see the type's documentation).
+    fn arrival(&mut self, r: &Reading) -> bool {
+        if r.cell != self.target {
+            return self.waited >= MAX_ARRIVAL;
+        }
+        let Some(v) = r.speed else { return true };
+        let gap = v.0 - self.target_speed;
+        let crossed = self.first_gap.is_some_and(|first| first * gap <= 0.0);
+        self.first_gap.get_or_insert(gap);
+        gap.abs() <= ARRIVAL_BAND * self.target_speed || crossed || self.waited >= MAX_ARRIVAL
     }
 
     /// Feeds one tick; returns the measurement when the window is full (or the probe was aborted).
     pub fn feed(&mut self, r: &Reading, dt: Duration) -> Option<Measurement> {
-        self.elapsed += dt;
+        self.waited += dt;
+        if r.cell == self.target {
+            self.on_target_ticks += 1;
+        }
+        if !self.arrived {
+            self.arrived = self.arrival(r);
+        }
+        // The first tick on the configuration may still carry the previous one's readings.
         let lossy = match (self.abort_below, r.throughput, r.speed) {
-            (Some((min, speed)), Some(t), Some(v)) => t < min - 1e-9 && self.elapsed > dt && v.0 <= speed * 1.02,
+            (Some(min), Some(t), Some(v)) => {
+                t < min - 1e-9 && self.on_target_ticks >= 2 && v.0 <= self.target_speed * (1.0 + ARRIVAL_BAND)
+            }
             _ => false,
         };
+        if !self.arrived && !lossy {
+            return None;
+        }
+        self.elapsed += dt;
         if self.elapsed <= self.settle && !lossy {
             return None;
         }
@@ -76,7 +121,10 @@ impl Meter {
         };
         if lossy {
             // Keep only this tick: it alone is known to be on the new configuration.
-            *self = Meter { settle: self.settle, window: self.window, thr_min: 1.0, ..Meter::default() };
+            *self = Meter {
+                abort_below: None,
+                ..Meter::new(self.target, MetresPerSecond(self.target_speed), self.settle, self.window)
+            };
         }
         self.n += 1;
         self.measured += dt;
@@ -119,8 +167,12 @@ impl Meter {
 mod tests {
     use super::*;
 
+    const TICK: Duration = Duration::from_millis(100);
+    const ON: Cell = Cell { freq: 3, level: 2 };
+
     fn reading(p_cpu: f64, p_motor: f64, v: f64, thr: f64) -> Reading {
         Reading {
+            cell: ON,
             cpu_power: Some(Watts(p_cpu)),
             motor_power: Some(Watts(p_motor)),
             speed: Some(MetresPerSecond(v)),
@@ -129,17 +181,20 @@ mod tests {
         }
     }
 
+    fn meter(settle_ms: u64, window_ms: u64, speed: f64) -> Meter {
+        Meter::new(ON, MetresPerSecond(speed), Duration::from_millis(settle_ms), Duration::from_millis(window_ms))
+    }
+
     #[test]
     fn settle_ticks_are_ignored_and_the_window_is_averaged() {
-        let tick = Duration::from_millis(100);
-        let mut m = Meter::new(Duration::from_millis(300), Duration::from_millis(400));
+        let mut m = meter(300, 400, 0.5);
         // Settle ticks carry wild values that must not show in the result.
         for _ in 0..3 {
-            assert!(m.feed(&reading(100.0, 100.0, 0.01, 0.0), tick).is_none());
+            assert!(m.feed(&reading(100.0, 100.0, 0.5, 0.0), TICK).is_none());
         }
         let mut out = None;
         for thr in [1.0, 0.9, 1.0, 1.0] {
-            out = m.feed(&reading(2.0, 2.0, 0.5, thr), tick);
+            out = m.feed(&reading(2.0, 2.0, 0.5, thr), TICK);
         }
         let out = out.expect("window full after 4 valid ticks");
         assert!((out.j_per_m.0 - 8.0).abs() < 1e-9);
@@ -148,27 +203,63 @@ mod tests {
     }
 
     #[test]
+    fn the_settle_clock_starts_when_the_robot_is_on_the_configuration() {
+        // (ticks before arrival: configuration in force and measured speed, then ticks until a result)
+        let other = Cell::new(9, 2);
+        let table: [(&[(Cell, f64)], usize); 3] = [
+            // Already there: settle (3 ticks) and the window (2 ticks).
+            (&[], 5),
+            // The runtime has not lowered the frequency yet: those ticks do not count.
+            (&[(other, 0.5), (other, 0.5), (other, 0.5), (other, 0.5)], 5),
+            // Slowing down from 1.0 m/s towards 0.5: the lag does not count.
+            (&[(ON, 0.9), (ON, 0.7), (ON, 0.6), (ON, 0.52)], 5),
+        ];
+        for (before, after) in table {
+            let mut m = meter(300, 200, 0.5);
+            for &(cell, v) in before {
+                let r = Reading { cell, ..reading(100.0, 100.0, v, 1.0) };
+                assert!(m.feed(&r, TICK).is_none(), "{before:?}: still on the way");
+            }
+            let ticks = (1..=20).find(|_| m.feed(&reading(2.0, 2.0, 0.5, 1.0), TICK).is_some());
+            assert_eq!(ticks, Some(after), "{before:?}");
+        }
+        // The crossing: the first reading above the target, the next below it.
+        let mut m = meter(300, 200, 0.5);
+        assert!(m.feed(&reading(1.0, 1.0, 0.6, 1.0), TICK).is_none());
+        let crossed: usize = (1..=20).find(|_| m.feed(&reading(2.0, 2.0, 0.45, 1.0), TICK).is_some()).expect("done");
+        assert_eq!(crossed, 5, "settled from the crossing tick");
+        // Never in the band: the meter settles anyway after MAX_ARRIVAL (30 ticks), then 5 more.
+        let mut m = meter(300, 200, 0.5);
+        let stuck: usize = (1..=60).find(|_| m.feed(&reading(2.0, 2.0, 0.7, 1.0), TICK).is_some()).expect("done");
+        assert_eq!(stuck, 34);
+    }
+
+    #[test]
     fn an_aborting_meter_stops_at_the_first_lossy_tick() {
-        let tick = Duration::from_millis(100);
-        let mut m = Meter::new(Duration::from_millis(500), Duration::from_millis(1000)).abort_below(1.0, 0.3);
+        let mut m = meter(500, 1000, 0.3).abort_below(1.0);
         // The first tick may still carry the previous configuration: ignored.
-        assert!(m.feed(&reading(1.0, 1.0, 0.3, 0.5), tick).is_none());
-        assert!(m.feed(&reading(1.0, 1.0, 0.3, 1.0), tick).is_none());
+        assert!(m.feed(&reading(1.0, 1.0, 0.3, 0.5), TICK).is_none());
+        assert!(m.feed(&reading(1.0, 1.0, 0.3, 1.0), TICK).is_none());
         // Still decelerating towards 0.3 m/s: the loss is the old speed's.
-        assert!(m.feed(&reading(1.0, 1.0, 0.4, 0.7), tick).is_none());
-        let out = m.feed(&reading(2.0, 1.0, 0.3, 0.8), tick).expect("aborted");
+        assert!(m.feed(&reading(1.0, 1.0, 0.4, 0.7), TICK).is_none());
+        let out = m.feed(&reading(2.0, 1.0, 0.3, 0.8), TICK).expect("aborted");
         assert_eq!(out.throughput, 0.8);
         assert!((out.j_per_m.0 - 10.0).abs() < 1e-9);
+        // A loss before the runtime applied the configuration is the old configuration's.
+        let mut m = meter(500, 1000, 0.3).abort_below(1.0);
+        for _ in 0..5 {
+            let r = Reading { cell: Cell::new(9, 2), ..reading(1.0, 1.0, 0.3, 0.5) };
+            assert!(m.feed(&r, TICK).is_none());
+        }
     }
 
     #[test]
     fn missing_readings_do_not_count_and_zero_speed_gives_infinite_cost() {
-        let tick = Duration::from_millis(100);
-        let mut m = Meter::new(Duration::ZERO, Duration::from_millis(200));
-        assert!(m.feed(&Reading::default(), tick).is_none());
-        assert!(m.feed(&Reading::default(), tick).is_none());
-        assert!(m.feed(&reading(1.0, 1.0, 0.0, 1.0), tick).is_none());
-        let out = m.feed(&reading(1.0, 1.0, 0.0, 1.0), tick).expect("two valid ticks");
+        let mut m = meter(0, 200, 0.0);
+        assert!(m.feed(&Reading { cell: ON, ..Reading::default() }, TICK).is_none());
+        assert!(m.feed(&Reading { cell: ON, ..Reading::default() }, TICK).is_none());
+        assert!(m.feed(&reading(1.0, 1.0, 0.0, 1.0), TICK).is_none());
+        let out = m.feed(&reading(1.0, 1.0, 0.0, 1.0), TICK).expect("two valid ticks");
         assert!(out.j_per_m.0.is_infinite());
     }
 }

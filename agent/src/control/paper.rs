@@ -20,8 +20,8 @@ enum State {
     Holding,
     /// Measuring `current` to initialise E.
     MeasureCurrent(Meter),
-    /// Trying `neighbours[next]`.
-    Neighbour { neighbours: Vec<Cell>, next: usize, meter: Meter },
+    /// Trying `neighbours[next]`; `uphill` is the neighbour of highest throughput measured so far.
+    Neighbour { neighbours: Vec<Cell>, next: usize, meter: Meter, uphill: Option<(Cell, f64)> },
 }
 
 /// The paper's hill-climbing controller.
@@ -34,6 +34,8 @@ pub struct Paper {
     state: State,
     current: Cell,
     best: (Cell, JoulesPerMetre),
+    /// Measured throughput of `current`.
+    current_throughput: f64,
     phase: Phase,
     probes: u32,
 }
@@ -51,13 +53,17 @@ impl Paper {
             state: State::Holding,
             current: safe,
             best: (safe, JoulesPerMetre(f64::INFINITY)),
+            current_throughput: 0.0,
             phase: Phase::Starting,
             probes: 0,
         }
     }
 
-    fn meter(&self) -> Meter {
-        Meter::new(self.params.settle, self.params.measure)
+    /// A probe's meter. It stops at the first lossy tick: the listing measures each neighbour for the
+    /// whole delay, losing events all along on an infeasible one, to learn only that it is infeasible.
+    fn meter(&self, cell: Cell) -> Meter {
+        Meter::new(cell, self.grid.speed(cell), self.params.settle, self.params.measure)
+            .abort_below(self.params.throughput_min)
     }
 
     fn feasible(&self, m: &Measurement) -> bool {
@@ -69,14 +75,37 @@ impl Paper {
         self.watch.rebase();
         self.probes = 0;
         self.phase = Phase::Searching;
-        self.state = State::MeasureCurrent(self.meter());
+        self.state = State::MeasureCurrent(self.meter(self.current));
     }
 
     fn begin_neighbours(&mut self) -> Cell {
         let neighbours = self.grid.neighbours(self.current);
         let first = neighbours[0];
-        self.state = State::Neighbour { neighbours, next: 0, meter: self.meter() };
+        self.state = State::Neighbour { neighbours, next: 0, meter: self.meter(first), uphill: None };
         first
+    }
+
+    /// Nothing here or around is feasible: there is no energy to compare, so climb the throughput
+    /// instead (towards the plateau) while it rises, and fall back to the safe values when it does
+    /// not. The listing would stop here and hold a cell that loses events.
+    fn off_the_slope(&mut self, uphill: Option<(Cell, f64)>, events: &mut Vec<ControlEvent>) -> Cell {
+        match uphill {
+            Some((cell, throughput)) if throughput > self.current_throughput + 1e-6 => {
+                self.current = cell;
+                self.best = (cell, JoulesPerMetre(f64::INFINITY));
+                self.current_throughput = throughput;
+                self.begin_neighbours()
+            }
+            _ => {
+                let trigger = Trigger::ThroughputLoss { throughput: self.current_throughput };
+                events.push(ControlEvent::SafetyFallback { trigger });
+                self.current = self.params.safe;
+                self.phase = Phase::Fallback;
+                self.state = State::Holding;
+                self.guard.reset();
+                self.current
+            }
+        }
     }
 }
 
@@ -121,11 +150,12 @@ impl Controller for Paper {
                     let feasible = self.feasible(&m);
                     let e = if feasible { m.j_per_m } else { JoulesPerMetre(f64::INFINITY) };
                     self.best = (self.current, e);
+                    self.current_throughput = m.throughput;
                     probe = Some(Probe { cell: self.current, measurement: m, feasible, accepted: feasible });
                     target = self.begin_neighbours();
                 }
             }
-            State::Neighbour { neighbours, next, meter } => {
+            State::Neighbour { neighbours, next, meter, uphill } => {
                 target = neighbours[*next];
                 if let Some(m) = meter.feed(&r, obs.dt) {
                     self.probes += 1;
@@ -134,13 +164,22 @@ impl Controller for Paper {
                     let accepted = feasible && m.j_per_m.0 < self.best.1.0 - self.params.energy_threshold.0;
                     if accepted {
                         self.best = (cell, m.j_per_m);
+                        self.current_throughput = m.throughput;
+                    }
+                    if uphill.is_none_or(|(_, t)| m.throughput > t) {
+                        *uphill = Some((cell, m.throughput));
                     }
                     probe = Some(Probe { cell, measurement: m, feasible, accepted });
                     *next += 1;
+                    let uphill = *uphill;
                     if *next < neighbours.len() {
                         target = neighbours[*next];
-                        *meter = Meter::new(self.params.settle, self.params.measure);
-                    } else if self.best.0 == self.current {
+                        *meter = Meter::new(target, self.grid.speed(target), self.params.settle, self.params.measure)
+                            .abort_below(self.params.throughput_min);
+                    } else if self.best.0 != self.current {
+                        self.current = self.best.0;
+                        target = self.begin_neighbours();
+                    } else if self.best.1.0.is_finite() {
                         target = self.current;
                         self.watch.rebase();
                         self.guard.reset();
@@ -152,8 +191,7 @@ impl Controller for Paper {
                             probes: self.probes,
                         });
                     } else {
-                        self.current = self.best.0;
-                        target = self.begin_neighbours();
+                        target = self.off_the_slope(uphill, &mut events);
                     }
                 }
             }
@@ -185,5 +223,24 @@ mod tests {
         let run = drive(&mut c, &s, 6000);
         assert!(run.accepted.iter().all(|&cell| s.feasible(cell)), "{run:?}");
         assert!(s.feasible(run.final_cell), "{run:?}");
+        // An infeasible neighbour costs the tick that may carry the last cell and the lossy one.
+        let infeasible_probes = run.probed.iter().filter(|&&c| !s.feasible(c)).count() as u32;
+        assert!(infeasible_probes > 0, "the frontier is in reach: {run:?}");
+        assert!(run.applied_infeasible_ticks <= 2 * infeasible_probes, "{run:?}");
+    }
+
+    #[test]
+    fn starting_off_the_plateau_climbs_the_throughput_and_never_holds_a_lossy_cell() {
+        // (load, safe cell): low frequency and high speed lose events, and so does every neighbour.
+        for (load, safe) in [(1.0, Cell::new(2, 12)), (1.6, Cell::new(0, 9)), (0.7, Cell::new(1, 11))] {
+            let s = Surface::frontier(load);
+            let grid = s.grid();
+            assert!(!s.feasible(safe) && grid.neighbours(safe).iter().all(|&c| !s.feasible(c)), "{load}");
+            let p = ControlParams { safe, ..params(&grid, ControllerKind::Paper) };
+            let mut c = Paper::new(grid.clone(), p);
+            let run = drive(&mut c, &s, 8000);
+            assert!(run.converged, "load {load}: {run:?}");
+            assert!(s.feasible(run.final_cell), "load {load}: {run:?}");
+        }
     }
 }

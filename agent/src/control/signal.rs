@@ -1,12 +1,14 @@
 //! Cleaning of raw observations: bad readings become "not measured", entropy is filtered.
 
-use super::{ControlEvent, Observation};
+use super::{Cell, ControlEvent, Observation};
 use crate::units::{Bits, EventsPerSecond, MetresPerSecond, Watts};
 use std::time::Duration;
 
 /// An observation whose every present value is finite and inside its physical range.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Reading {
+    /// The configuration in force during the tick.
+    pub cell: Cell,
     pub cpu_power: Option<Watts>,
     pub motor_power: Option<Watts>,
     pub base_power: Option<Watts>,
@@ -36,6 +38,7 @@ impl Reading {
             }
         };
         Reading {
+            cell: obs.cell,
             cpu_power: check("cpu_power", obs.cpu_power.map(|w| w.0), 0.0, f64::MAX).map(Watts),
             motor_power: check("motor_power", obs.motor_power.map(|w| w.0), 0.0, f64::MAX).map(Watts),
             base_power: check("base_power", obs.base_power.map(|w| w.0), 0.0, f64::MAX).map(Watts),

@@ -10,6 +10,7 @@ use std::time::Duration;
 /// Sweeps the grid, then holds the safe cell and reports `Phase::Converged`.
 #[derive(Debug)]
 pub struct Survey {
+    grid: Grid,
     order: Vec<Cell>,
     next: usize,
     meter: Meter,
@@ -29,7 +30,9 @@ impl Survey {
                 if row % 2 == 0 { (0..grid.speeds.len()).collect() } else { (0..grid.speeds.len()).rev().collect() };
             order.extend(levels.into_iter().map(|l| Cell::new(freq, l)));
         }
-        Self { order, next: 0, meter: Meter::new(settle, window), settle, window, throughput_min, done_at: safe }
+        let first = order.first().copied().unwrap_or(safe);
+        let meter = Meter::new(first, grid.speed(first), settle, window);
+        Self { grid: grid.clone(), order, next: 0, meter, settle, window, throughput_min, done_at: safe }
     }
 
     /// Cells measured so far and in all.
@@ -59,9 +62,9 @@ impl Controller for Survey {
             let feasible = m.throughput >= self.throughput_min - 1e-9 && m.j_per_m.0.is_finite();
             probe = Some(Probe { cell, measurement: m, feasible, accepted: false });
             self.next += 1;
-            self.meter = Meter::new(self.settle, self.window);
             events.push(ControlEvent::SurveyProgress { measured: self.next, total: self.order.len() });
             target = self.order.get(self.next).copied().unwrap_or(self.done_at);
+            self.meter = Meter::new(target, self.grid.speed(target), self.settle, self.window);
         }
         let phase = if self.next >= self.order.len() { Phase::Converged } else { Phase::Searching };
         Decision { target, phase, probe, events }
