@@ -19,17 +19,46 @@ pub fn fixture_profile(name: &str) -> Profile {
 
 /// Runs the bench on `profile` over every built-in environment and app.
 pub fn bench_all(profile: Profile, controllers: &[ControllerKind], noise: Option<f64>, seed: u64) -> BenchReport {
+    bench_on(profile, sim::builtin_environments(), controllers, noise, seed)
+}
+
+/// Runs the bench on `profile` over `environments` and every app of the profile.
+pub fn bench_on(
+    profile: Profile,
+    environments: Vec<sim::Environment>,
+    controllers: &[ControllerKind],
+    noise: Option<f64>,
+    seed: u64,
+) -> BenchReport {
     let apps = profile.apps.iter().map(|a| a.name.clone()).collect();
-    let opts = BenchOptions {
-        profile,
-        environments: sim::builtin_environments(),
-        apps,
-        controllers: controllers.to_vec(),
-        seed,
-        noise,
-        trace: false,
-    };
+    let opts =
+        BenchOptions { profile, environments, apps, controllers: controllers.to_vec(), seed, noise, trace: false };
     bench::run(&opts).expect("bench runs")
+}
+
+/// The environments of a fixture file under `tests/fixtures/environments/`.
+pub fn fixture_environments(name: &str) -> Vec<sim::Environment> {
+    let path = repo_root().join("tests/fixtures/environments").join(name);
+    sim::load_environments(path.to_str().expect("utf-8 path")).unwrap_or_else(|e| panic!("fixture {name}: {e}"))
+}
+
+/// Checks that `frontier` has a lower mission J/m than `paper` on every environment and app.
+pub fn check_frontier_beats_paper(report: &BenchReport, what: &str) {
+    let bad: Vec<String> = report
+        .runs
+        .iter()
+        .filter(|r| r.controller == "frontier")
+        .filter_map(|ours| {
+            let theirs = find(report, "paper", &ours.environment, &ours.app);
+            (ours.ratio_to_oracle >= theirs.ratio_to_oracle).then(|| {
+                format!(
+                    "{} {}: frontier {:.4} x oracle, paper {:.4}",
+                    ours.environment, ours.app, ours.ratio_to_oracle, theirs.ratio_to_oracle
+                )
+            })
+        })
+        .collect();
+    assert!(bad.is_empty(), "{what}: frontier does not beat paper on\n{}\n\n{}", bad.join("\n"), bench::table(report));
 }
 
 /// The run of `controller` on `environment` x `app`.

@@ -69,29 +69,43 @@ impl CapacityModel {
         }
     }
 
-    /// Predicted capacity (events/s) at frequency index `i`: exact where measured, linear
-    /// interpolation of the per-Hz capacity between measured frequencies, flat beyond them; never
-    /// below a lower bound seen at that frequency. `None` when nothing is known.
+    /// Predicted capacity (events/s) at frequency index `i`: exact where measured; elsewhere from
+    /// the time an event takes, `t = c / f + s` (cycles, and a stall that does not shrink with the
+    /// clock), which is linear in `1 / f`: interpolated between measured frequencies, extrapolated
+    /// below them along the line through the two lowest (when it has `c > 0` and `s >= 0`), and
+    /// proportional to frequency otherwise; never below a lower bound seen at that frequency.
+    /// `None` when nothing is known.
     pub fn capacity(&self, i: usize) -> Option<f64> {
-        let below = (0..=i).rev().find_map(|j| self.exact(j).map(|k| (j, k)));
-        let above = (i..self.known.len()).find_map(|j| self.exact(j).map(|k| (j, k)));
-        let per_hz = match (below, above) {
-            (Some((a, ka)), Some((b, kb))) if a != b => {
-                let t = (i - a) as f64 / (b - a) as f64;
-                Some(ka + t * (kb - ka))
+        let point = |j: usize| self.exact(j).map(|k| (1.0 / self.freqs_hz[j], 1.0 / (k * self.freqs_hz[j])));
+        let x = 1.0 / self.freqs_hz[i];
+        let below = (0..=i).rev().find_map(|j| point(j).map(|p| (j, p)));
+        let above = (i..self.known.len()).find_map(|j| point(j).map(|p| (j, p)));
+        let proportional = |(xa, ta): (f64, f64)| ta * x / xa;
+        let seconds = match (below, above) {
+            (Some((a, pa)), Some((b, pb))) if a != b => Some(pa.1 + (x - pa.0) / (pb.0 - pa.0) * (pb.1 - pa.1)),
+            (Some((_, p)), _) => Some(proportional(p)),
+            (None, Some((a, pa))) => {
+                let next = (a + 1..self.known.len()).find_map(point);
+                Some(match next {
+                    Some(pb) => {
+                        let c = (pa.1 - pb.1) / (pa.0 - pb.0);
+                        let stall = pa.1 - c * pa.0;
+                        if c > 0.0 && stall >= 0.0 { c * x + stall } else { proportional(pa) }
+                    }
+                    None => proportional(pa),
+                })
             }
-            (Some((_, k)), _) | (None, Some((_, k))) => Some(k),
             (None, None) => None,
         };
+        let from_exact = seconds.filter(|t| *t > 0.0).map(|t| 1.0 / t);
         let lower = match self.known[i] {
-            Some(Known::AtLeast(k)) => Some(k),
+            Some(Known::AtLeast(k)) => Some(k * self.freqs_hz[i]),
             _ => None,
         };
-        let per_hz = match (per_hz, lower) {
+        match (from_exact, lower) {
             (Some(p), Some(l)) => Some(p.max(l)),
             (p, l) => p.or(l),
-        }?;
-        Some(per_hz * self.freqs_hz[i])
+        }
     }
 
     /// Predicted throughput of `cell` given the path's events per metre, or `None` if unknown.
@@ -120,6 +134,8 @@ mod tests {
             motor_power: Watts(1.0),
             event_rate: Some(EventsPerSecond(rate)),
             utilisation,
+            samples: 10,
+            density_error: None,
         }
     }
 
@@ -152,6 +168,26 @@ mod tests {
         assert!((c.capacity(2).expect("known") - 5000.0).abs() < 1e-6);
         assert_eq!(c.throughput(&g, Cell::new(3, 3), 1000.0), Some(1.0)); // 400 ev/s needed, 800 possible
         assert_eq!(c.throughput(&g, Cell::new(0, 3), 1000.0), Some(0.5));
+    }
+
+    #[test]
+    fn a_stall_per_event_is_learned_from_two_frequencies_and_extrapolated_down() {
+        let g = grid_4x4(); // 1..4 MHz
+        // An event takes 1000 cycles plus a 0.25 ms stall: 800, 1142.9, 1333.3, 1454.5 ev/s.
+        let truth = |i: usize| 1.0 / (1000.0 / (1e6 * (i + 1) as f64) + 0.25e-3);
+        let mut c = CapacityModel::new(&g);
+        for i in [2, 3] {
+            c.learn(i, &m(0.5 * truth(i), 1.0, Some(0.5)));
+        }
+        for i in 0..4 {
+            let got = c.capacity(i).expect("known");
+            assert!((got / truth(i) - 1.0).abs() < 1e-9, "index {i}: {got} vs {}", truth(i));
+        }
+        // A capacity that grows faster than the clock (s < 0) is not extrapolated down that way.
+        let mut c = CapacityModel::new(&g);
+        c.learn(2, &m(0.5 * 300.0, 1.0, Some(0.5)));
+        c.learn(3, &m(0.5 * 800.0, 1.0, Some(0.5)));
+        assert!((c.capacity(0).expect("known") - 100.0).abs() < 1e-9, "proportional to the lowest measured");
     }
 
     #[test]

@@ -18,9 +18,10 @@ use super::{
     Measurement, Meter, Observation, Phase, Probe, Reading, Trigger,
 };
 use crate::units::{Bits, JoulesPerMetre};
+use std::time::Duration;
 
 /// Least headroom kept above the predicted event rate.
-const MARGIN_FLOOR: f64 = 0.005;
+const MARGIN_FLOOR: f64 = 0.002;
 /// Most headroom, however noisy the readings.
 const MARGIN_CAP: f64 = 0.10;
 /// A cell one frequency step under the frontier is worth one probe if predicted this close to feasible.
@@ -28,9 +29,11 @@ const REFINE_WINDOW: f64 = 0.10;
 /// A warm start is kept if it measures within this fraction of its remembered J/m.
 const WARM_TOLERANCE: f64 = 0.03;
 /// Consecutive lossy ticks that make a held configuration retune.
-const LOSS_TICKS: u32 = 2;
+const LOSS_TICKS: u32 = 1;
 /// Remembered optima.
 const MEMORY: usize = 16;
+/// Events per metre within this fraction are the same scene, however quiet the readings.
+const SAME_SCENE: f64 = 0.05;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Direction {
@@ -44,7 +47,7 @@ struct Search {
     measured: Vec<(Cell, Measurement, bool)>,
     position: Option<usize>,
     direction: Option<Direction>,
-    warm: Option<(Cell, JoulesPerMetre)>,
+    warm: Option<(Cell, Measurement)>,
     refined: bool,
     probes: u32,
 }
@@ -68,14 +71,25 @@ enum State {
         cell: Cell,
         meter: Meter,
     },
-    Holding,
+    /// Holding a configuration; until `arriving` reports, the robot is still on its way there.
+    Holding {
+        arriving: Option<Meter>,
+    },
+    /// The entropy moved while holding: measuring the held configuration again, to tell a new scene
+    /// (its events per metre moved) from noise or an entropy that does not track the load.
+    Verifying {
+        meter: Meter,
+        from: Bits,
+        to: Bits,
+    },
 }
 
 #[derive(Debug, Clone, Copy)]
 struct Memory {
     entropy: Bits,
     cell: Cell,
-    j_per_m: JoulesPerMetre,
+    /// What the optimum measured: its J/m and the scene's events per metre.
+    measurement: Measurement,
 }
 
 /// Events per metre of the current path: the last measurement's, or the mean of the last ticks right
@@ -89,6 +103,8 @@ struct EventDensity {
     /// and a scene change (one big difference) does not move it.
     diffs: [f64; 20],
     last: Option<f64>,
+    /// Ticks behind `value`.
+    samples: u32,
 }
 
 impl EventDensity {
@@ -115,6 +131,7 @@ impl EventDensity {
             let len = self.recent.len();
             let sum: f64 = (1..=n).map(|k| self.recent[(self.seen - k) % len]).sum();
             self.value = Some(sum / n as f64);
+            self.samples = n as u32;
         }
     }
 
@@ -123,22 +140,47 @@ impl EventDensity {
             && m.speed.0 > 0.02
         {
             self.value = Some(rate.0 / m.speed.0);
+            self.samples = m.samples;
         }
     }
 
-    /// Relative headroom kept above the predicted rate: a floor for rounding, plus twice the
-    /// standard error of a one-second mean of the per-tick estimate.
-    fn margin(&self) -> f64 {
+    /// Whether two measurements saw the same events per metre, within what their noise allows
+    /// (four standard errors of the difference, correlated noise included) and at least within
+    /// [`SAME_SCENE`].
+    fn same_scene(&self, a: &Measurement, b: &Measurement) -> bool {
+        let density = |m: &Measurement| m.event_rate.filter(|_| m.speed.0 > 0.02).map(|r| r.0 / m.speed.0);
+        let (Some(da), Some(db)) = (density(a), density(b)) else { return false };
+        if da <= 0.0 {
+            return false;
+        }
+        // Without the window's own error, the per-tick noise over the samples (white noise).
+        let error =
+            |m: &Measurement| m.density_error.unwrap_or_else(|| self.rel_sd() / f64::from(m.samples.max(1)).sqrt());
+        let tolerance = SAME_SCENE.max(4.0 * error(a).hypot(error(b)));
+        (db / da - 1.0).abs() <= tolerance
+    }
+
+    /// Relative standard deviation of one tick's estimate (0 until three ticks are seen).
+    fn rel_sd(&self) -> f64 {
         let n = self.seen.saturating_sub(1).min(self.diffs.len());
         if n < 3 {
-            return MARGIN_CAP;
+            return 0.0;
         }
         let mut d = self.diffs;
         let d = &mut d[..n];
         d.sort_unstable_by(f64::total_cmp);
         // For Gaussian noise the median |x_t - x_{t-1}| is 0.954 sigma.
-        let rel_sd = d[n / 2] / 0.954;
-        (MARGIN_FLOOR + 2.0 * rel_sd / 10f64.sqrt()).min(MARGIN_CAP)
+        d[n / 2] / 0.954
+    }
+
+    /// Relative headroom kept above the predicted rate: a floor for rounding, plus twice the
+    /// standard error of the estimate (a mean of `samples` noisy ticks).
+    fn margin(&self) -> f64 {
+        if self.seen.saturating_sub(1).min(self.diffs.len()) < 3 {
+            return MARGIN_CAP;
+        }
+        let rel_sd = self.rel_sd();
+        (MARGIN_FLOOR + 2.0 * rel_sd / f64::from(self.samples.max(1)).sqrt()).min(MARGIN_CAP)
     }
 }
 
@@ -157,6 +199,8 @@ pub struct Frontier {
     applied: Cell,
     phase: Phase,
     lossy_ticks: u32,
+    /// The configuration converged on and its last measurement.
+    held: Option<(Cell, Measurement)>,
 }
 
 impl Frontier {
@@ -179,6 +223,7 @@ impl Frontier {
             applied: safe,
             phase: Phase::Starting,
             lossy_ticks: 0,
+            held: None,
         }
     }
 
@@ -245,17 +290,13 @@ impl Frontier {
                 .iter()
                 .filter(|m| (m.entropy.0 - h.0).abs() <= self.params.entropy_threshold.0)
                 .min_by(|a, b| (a.entropy.0 - h.0).abs().total_cmp(&(b.entropy.0 - h.0).abs()))
-                .map(|m| (m.cell, m.j_per_m))
+                .map(|m| (m.cell, m.measurement))
         });
-        self.search = Some(Search {
-            trigger,
-            measured: Vec::new(),
-            position: None,
-            direction: None,
-            warm,
-            refined: false,
-            probes: 0,
-        });
+        // After a loss the walk starts at the current speed (or the fastest feasible below it):
+        // raising the frequency takes effect at once, slowing down only as fast as the motors do.
+        let position = matches!(trigger, Trigger::ThroughputLoss { .. }).then_some(self.applied.level);
+        self.search =
+            Some(Search { trigger, measured: Vec::new(), position, direction: None, warm, refined: false, probes: 0 });
         self.phase = Phase::Searching;
     }
 
@@ -272,14 +313,16 @@ impl Frontier {
                 match s.best() {
                     Some((cell, j)) => {
                         events.push(ControlEvent::Converged { cell, j_per_m: j, probes: s.probes });
-                        if let Some(h) = self.watch.recent() {
-                            self.remember(Memory { entropy: h, cell, j_per_m: j });
+                        self.held = s.measured.iter().rev().find(|(c, _, _)| *c == cell).map(|(c, m, _)| (*c, *m));
+                        if let (Some(entropy), Some((_, measurement))) = (self.watch.recent(), self.held) {
+                            self.remember(Memory { entropy, cell, measurement });
                         }
                         self.watch.rebase();
                         self.guard.reset();
                         self.lossy_ticks = 0;
                         self.phase = Phase::Converged;
-                        self.state = State::Holding;
+                        let arriving = Meter::new(cell, self.grid.speed(cell), self.params.settle, Duration::ZERO);
+                        self.state = State::Holding { arriving: Some(arriving) };
                         cell
                     }
                     None => {
@@ -287,7 +330,7 @@ impl Frontier {
                         let trigger = s.trigger;
                         events.push(ControlEvent::SafetyFallback { trigger });
                         self.phase = Phase::Fallback;
-                        self.state = State::Holding;
+                        self.state = State::Holding { arriving: None };
                         self.params.safe
                     }
                 }
@@ -299,9 +342,14 @@ impl Frontier {
 
     fn plan(&self, s: &mut Search, events: &mut Vec<ControlEvent>) -> Option<Cell> {
         if let Some((cell, remembered)) = s.warm {
+            let now = s.measured.iter().find(|(c, _, feasible)| *c == cell && *feasible).map(|(_, m, _)| m);
             match Self::measured_j(s, cell) {
                 None if self.predicted_feasible(cell).unwrap_or(true) => return Some(cell),
-                Some(Some(j)) if j.0 <= remembered.0 * (1.0 + WARM_TOLERANCE) + self.params.energy_threshold.0 => {
+                // The same cost in the same scene: entropy alone may match another scene.
+                Some(Some(j))
+                    if j.0 <= remembered.j_per_m.0 * (1.0 + WARM_TOLERANCE) + self.params.energy_threshold.0
+                        && now.is_some_and(|m| self.density.same_scene(&remembered, m)) =>
+                {
                     return None;
                 }
                 _ => {
@@ -364,7 +412,11 @@ impl Frontier {
             if here.freq > 0 {
                 let below = Cell::new(here.freq - 1, here.level);
                 let close = match (self.density.value, self.capacity.capacity(below.freq)) {
-                    (Some(epm), Some(cap)) if !self.capacity.is_bracketed(below.freq) => {
+                    // Interpolated capacity is exact for noiseless readings; under noise the
+                    // margin may hide a feasible cell, and a lossy probe ends at once.
+                    (Some(epm), Some(cap))
+                        if !self.capacity.is_bracketed(below.freq) || self.density.margin() > 2.0 * MARGIN_FLOOR =>
+                    {
                         cap >= self.need(below, epm) * (1.0 - REFINE_WINDOW)
                     }
                     _ => false,
@@ -449,8 +501,46 @@ impl Controller for Frontier {
                     probe = Some(Probe { cell, measurement: m, feasible, accepted });
                 }
             }
-            State::Holding => {
-                let lossy = r.throughput.is_some_and(|t| t < self.params.throughput_min - 1e-9);
+            State::Verifying { .. } if self.guard.check_blind(&r, obs.dt, self.params.grace).is_some() => {
+                let trigger = Trigger::SensorFault { field: "sensors" };
+                events.push(ControlEvent::SafetyFallback { trigger });
+                self.applied = self.params.safe;
+                self.phase = Phase::Fallback;
+                self.state = State::Starting(self.meter(self.params.safe));
+                target = self.applied;
+            }
+            State::Verifying { meter, from, to } => {
+                let (from, to) = (*from, *to);
+                if let Some(m) = meter.feed(&r, obs.dt) {
+                    let cell = self.applied;
+                    let feasible = self.feasible(&m);
+                    let same_scene = self.held.is_some_and(|(_, before)| self.density.same_scene(&before, &m));
+                    self.capacity.learn(cell.freq, &m);
+                    if feasible && same_scene {
+                        // Same load: the entropy moved without the scene; tuned for the new reading.
+                        self.watch.rebase();
+                        self.held = Some((cell, m));
+                        self.state = State::Holding { arriving: None };
+                    } else {
+                        self.open_search(Trigger::EntropyShift { from, to }, &mut events);
+                        self.density.set(&m);
+                        if let Some(s) = &mut self.search {
+                            s.measured.push((cell, m, feasible));
+                            s.probes += 1;
+                        }
+                        target = self.next_step(&mut events);
+                    }
+                    probe = Some(Probe { cell, measurement: m, feasible, accepted: feasible && same_scene });
+                }
+            }
+            State::Holding { arriving } => {
+                // Events lost on the way to the configuration (the motors lag, the frequency drops
+                // when the speed is within 2 %) are not the configuration's: they do not retune.
+                if arriving.as_mut().is_some_and(|m| m.feed(&r, obs.dt).is_some()) {
+                    *arriving = None;
+                }
+                let settled = arriving.is_none();
+                let lossy = settled && r.throughput.is_some_and(|t| t < self.params.throughput_min - 1e-9);
                 self.lossy_ticks = if lossy { self.lossy_ticks + 1 } else { 0 };
                 if let Some(trigger) = self.guard.check(&r, obs.dt, self.params.throughput_min, self.params.grace) {
                     events.push(ControlEvent::SafetyFallback { trigger });
@@ -459,7 +549,11 @@ impl Controller for Frontier {
                     self.state = State::Starting(self.meter(self.params.safe));
                     target = self.applied;
                 } else if let Some((from, to)) = shift {
-                    target = self.start_search(Trigger::EntropyShift { from, to }, &mut events);
+                    if self.held.is_some_and(|(cell, _)| cell == self.applied) && self.phase == Phase::Converged {
+                        self.state = State::Verifying { meter: self.meter_for(self.applied), from, to };
+                    } else {
+                        target = self.start_search(Trigger::EntropyShift { from, to }, &mut events);
+                    }
                 } else if self.lossy_ticks >= LOSS_TICKS && self.phase == Phase::Converged {
                     let throughput = r.throughput.unwrap_or(0.0);
                     target = self.start_search(Trigger::ThroughputLoss { throughput }, &mut events);
@@ -506,18 +600,34 @@ mod tests {
     }
 
     #[test]
-    fn retunes_when_entropy_moves_more_than_the_threshold_and_not_when_less() {
-        // (entropy step, expect a retune)
-        for (step, expect) in [(0.1, false), (0.2, false), (0.4, true), (-0.6, true)] {
+    fn retunes_when_entropy_moves_more_than_the_threshold_and_the_load_moved_with_it() {
+        // (entropy step, events per metre factor, probes after the step, expect a retune)
+        let table = [
+            (0.1, 1.0, 0, false),
+            (0.2, 1.0, 0, false),
+            // The entropy moved but the load did not: one measurement of the held cell says so.
+            (0.4, 1.0, 1, false),
+            (-0.6, 1.0, 1, false),
+            (0.4, 0.8, 2, true),
+            (-0.6, 0.6, 2, true),
+        ];
+        for (step, factor, probes, expect) in table {
             let mut s = Surface::frontier(1.0);
             let grid = s.grid();
             let mut c = Frontier::new(grid.clone(), params(&grid, ControllerKind::Frontier));
             let mut run = drive(&mut c, &s, 2000);
             assert_eq!(run.retunes, 1);
+            let (held, before) = (run.final_cell, run.probed.len());
             s.entropy += step;
+            s.epm *= factor;
             drive_more(&mut c, &s, 500, &mut run);
-            assert_eq!(run.retunes == 2, expect, "step {step}: {run:?}");
+            assert_eq!(run.retunes == 2, expect, "step {step} x{factor}: {run:?}");
             assert!(run.converged);
+            assert_eq!(run.final_cell == held, !expect, "step {step} x{factor}: {run:?}");
+            assert!(run.probed.len() - before >= probes, "step {step} x{factor}: {run:?}");
+            if !expect {
+                assert_eq!(run.probed.len() - before, probes, "step {step} x{factor}: {run:?}");
+            }
         }
     }
 
@@ -536,7 +646,8 @@ mod tests {
         let before = run.probed.len();
         drive_more(&mut c, &s, 2000, &mut run);
         assert_eq!(run.final_cell, first);
-        assert_eq!(run.probed.len() - before, 1, "warm start costs one probe, the first search {first_probes}");
+        // The held cell's check (the load moved), then the warm start.
+        assert_eq!(run.probed.len() - before, 2, "a return costs two probes, the first search {first_probes}");
     }
 
     #[test]

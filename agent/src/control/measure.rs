@@ -23,6 +23,11 @@ pub struct Measurement {
     pub event_rate: Option<EventsPerSecond>,
     /// Mean utilisation, where reported.
     pub utilisation: Option<f64>,
+    /// Valid ticks averaged.
+    pub samples: u32,
+    /// Relative standard error of the window's events per metre (event rate over speed), allowing
+    /// for correlated noise; `None` without event-rate readings.
+    pub density_error: Option<f64>,
 }
 
 /// Longest a meter waits for the robot to reach its configuration before it settles anyway: a
@@ -31,6 +36,12 @@ pub struct Measurement {
 pub const MAX_ARRIVAL: Duration = Duration::from_secs(3);
 /// A speed reading this close to the target (relative) counts as arrived.
 const ARRIVAL_BAND: f64 = 0.02;
+/// A loss this large at a speed this close to the target (relative) is the configuration's own.
+const LOSS_BAND: f64 = 0.005;
+/// A window is extended until the standard error of its J/m is this fraction of the mean...
+const TARGET_RELATIVE_ERROR: f64 = 0.01;
+/// ...or it has lasted this many windows. Noiseless readings end at one window.
+const MAX_WINDOWS: u32 = 8;
 
 /// Accumulates readings for one configuration; ticks with missing values are skipped.
 ///
@@ -60,6 +71,9 @@ pub struct Meter {
     thr_min: f64,
     rate: (f64, u32),
     util: (f64, u32),
+    /// Each valid tick's J/m and events per metre, for the window's standard errors.
+    per_tick: Vec<f64>,
+    per_tick_density: Vec<f64>,
     abort_below: Option<f64>,
 }
 
@@ -100,10 +114,16 @@ impl Meter {
         if !self.arrived {
             self.arrived = self.arrival(r);
         }
-        // The first tick on the configuration may still carry the previous one's readings.
+        // The first tick on the configuration may still carry the previous one's readings, and a
+        // robot still 1 % too fast loses events on a cell with less headroom than that: before the
+        // settle delay has passed only a clear loss (over LOSS_BAND, at a speed within LOSS_BAND)
+        // condemns the configuration; after it, any loss does.
+        let settled = self.arrived && self.elapsed + dt > self.settle;
         let lossy = match (self.abort_below, r.throughput, r.speed) {
             (Some(min), Some(t), Some(v)) => {
-                t < min - 1e-9 && self.on_target_ticks >= 2 && v.0 <= self.target_speed * (1.0 + ARRIVAL_BAND)
+                t < min - 1e-9
+                    && self.on_target_ticks >= 2
+                    && (settled || (v.0 <= self.target_speed * (1.0 + LOSS_BAND) && t < min - LOSS_BAND))
             }
             _ => false,
         };
@@ -142,7 +162,15 @@ impl Meter {
             self.util.0 += u;
             self.util.1 += 1;
         }
-        (self.measured >= self.window || lossy).then(|| self.result())
+        if v.0 > 1e-3 {
+            self.per_tick.push(total.0 / v.0);
+            if let Some(rate) = r.event_rate {
+                self.per_tick_density.push(rate.0 / v.0);
+            }
+        }
+        let full = self.measured >= self.window
+            && (relative_error(&self.per_tick) <= TARGET_RELATIVE_ERROR || self.measured >= self.window * MAX_WINDOWS);
+        (full || lossy).then(|| self.result())
     }
 
     fn result(&self) -> Measurement {
@@ -159,8 +187,29 @@ impl Meter {
             motor_power: Watts(self.motor / n),
             event_rate: mean(self.rate).map(EventsPerSecond),
             utilisation: mean(self.util),
+            samples: self.n,
+            density_error: (!self.per_tick_density.is_empty()).then(|| relative_error(&self.per_tick_density)),
         }
     }
+}
+
+/// Standard error of the mean of `x` over the mean; the lag-1 autocorrelation of `x` shrinks the
+/// effective sample (correlated noise averages out slower). 0 with fewer than three values.
+fn relative_error(x: &[f64]) -> f64 {
+    let n = x.len() as f64;
+    if x.len() < 3 {
+        // Nothing to estimate from (the robot stands, or the window is short): do not extend.
+        return 0.0;
+    }
+    let mean = x.iter().sum::<f64>() / n;
+    let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>();
+    if var <= 0.0 || mean <= 0.0 {
+        return 0.0;
+    }
+    let lag1 = x.windows(2).map(|w| (w[0] - mean) * (w[1] - mean)).sum::<f64>() / var;
+    let rho = lag1.clamp(0.0, 0.95);
+    let effective = n * (1.0 - rho) / (1.0 + rho);
+    (var / (n - 1.0)).sqrt() / effective.sqrt() / mean
 }
 
 #[cfg(test)]
@@ -250,6 +299,26 @@ mod tests {
         for _ in 0..5 {
             let r = Reading { cell: Cell::new(9, 2), ..reading(1.0, 1.0, 0.3, 0.5) };
             assert!(m.feed(&r, TICK).is_none());
+        }
+    }
+
+    #[test]
+    fn noisy_readings_extend_the_window_until_the_mean_is_known_to_one_percent() {
+        // (relative noise of the power reading, ticks until a result: settle 0, window 10 ticks, cap 80)
+        use rand::SeedableRng;
+        use rand_distr::Distribution;
+        let table = [(0.0, 10..=10), (0.02, 10..=12), (0.05, 18..=40), (0.5, 80..=80)];
+        for (swing, ticks) in table {
+            let mut m = meter(0, 1000, 0.5);
+            let mut rng = rand::rngs::SmallRng::seed_from_u64(1);
+            let normal = rand_distr::Normal::new(0.0, swing).expect("finite");
+            let done = (0..200).find_map(|i| {
+                let p = 2.0 * (1.0 + normal.sample(&mut rng));
+                m.feed(&reading(p, p, 0.5, 1.0), TICK).map(|out| (i + 1, out))
+            });
+            let (n, out) = done.expect("a result within 20 windows");
+            assert!(ticks.contains(&n), "swing {swing}: {n} ticks");
+            assert_eq!(out.samples as usize, n);
         }
     }
 

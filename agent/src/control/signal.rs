@@ -71,15 +71,28 @@ pub struct EntropyWatch {
     outside_for: Duration,
     recent: [f64; RECENT],
     seen: usize,
-    diffs: [f64; DIFFS],
+    /// The last readings, for differences `LAG` ticks apart.
+    history: [f64; LAG + 1],
+    /// The last absolute differences one and `LAG` ticks apart (rings of [`DIFFS`]).
+    short: Vec<f64>,
+    long: Vec<f64>,
+    /// The smoothing constant in force, and the threshold it was chosen for.
+    smoothing: Duration,
+    tau_threshold: f64,
 }
 
 /// Raw readings kept for [`EntropyWatch::recent`].
 const RECENT: usize = 5;
-/// Consecutive differences kept for the noise estimate.
-const DIFFS: usize = 20;
+/// Differences kept for the noise estimate: medians over half a minute of ticks are robust to a
+/// change of scene (a few large differences) and see enough of a slowly correlated noise.
+const DIFFS: usize = 300;
+/// Readings between two estimates of the noise.
+const RETAU: usize = 10;
+/// Ticks between the readings of a long difference: correlated noise shows as long differences
+/// much larger than consecutive ones.
+const LAG: usize = 10;
 /// Longest smoothing time constant.
-pub const MAX_TAU: Duration = Duration::from_secs(8);
+pub const MAX_TAU: Duration = Duration::from_secs(20);
 
 impl EntropyWatch {
     /// A watch whose reference is `reference` (the paper starts from zero entropy).
@@ -92,7 +105,11 @@ impl EntropyWatch {
             outside_for: Duration::ZERO,
             recent: [0.0; RECENT],
             seen: 0,
-            diffs: [0.0; DIFFS],
+            history: [0.0; LAG + 1],
+            short: Vec::new(),
+            long: Vec::new(),
+            smoothing: tau,
+            tau_threshold: f64::NAN,
         }
     }
 
@@ -121,19 +138,54 @@ impl EntropyWatch {
         self.outside_for = Duration::ZERO;
     }
 
+    /// The noise seen so far: sqrt 2 times its standard deviation, and its tick-to-tick (AR(1))
+    /// correlation.
+    ///
+    /// The median |difference| of Gaussian noise is 0.954 of its standard deviation; one tick apart
+    /// an AR(1) noise shows sqrt(2 (1 - rho)) sigma, `LAG` ticks apart sqrt(2 (1 - rho^LAG)) sigma:
+    /// correlated noise hides from the first, and the ratio of the two gives rho.
+    fn noise(&self) -> Option<(f64, f64)> {
+        let median = |values: &[f64]| {
+            let mut d = values.to_vec();
+            let mid = d.len() / 2;
+            *d.select_nth_unstable_by(mid, f64::total_cmp).1
+        };
+        if self.short.len() < 3 {
+            return None;
+        }
+        // In the units the smoothing rule was set in: the spread of a difference of two
+        // independent readings (sqrt 2 sigma).
+        let near = median(&self.short) / 0.954;
+        if self.long.len() < 3 {
+            return Some((near, 0.0));
+        }
+        let far = median(&self.long) / 0.954;
+        // (near / far)^2 = (1 - rho) / (1 - rho^LAG), which falls from 1 (white) as rho grows.
+        let ratio = (near / far).powi(2);
+        let at = |rho: f64| (1.0 - rho) / (1.0 - rho.powi(LAG as i32));
+        let rho = if !ratio.is_finite() || ratio >= 1.0 {
+            0.0
+        } else {
+            let (mut lo, mut hi) = (0.0, 0.99);
+            for _ in 0..40 {
+                let mid = 0.5 * (lo + hi);
+                if at(mid) > ratio { lo = mid } else { hi = mid }
+            }
+            0.5 * (lo + hi)
+        };
+        Some((far / (1.0 - rho.powi(LAG as i32)).sqrt(), rho))
+    }
+
     /// The smoothing time constant for the noise seen so far.
     fn tau_for(&self, dt: Duration, threshold: Bits) -> Duration {
-        let n = self.seen.saturating_sub(1).min(DIFFS);
-        if n < 3 || threshold.0 <= 0.0 {
+        let Some((sigma, rho)) = self.noise() else { return self.tau };
+        if threshold.0 <= 0.0 {
             return self.tau;
         }
-        let mut d = self.diffs;
-        let d = &mut d[..n];
-        d.sort_unstable_by(f64::total_cmp);
-        // Median |x_t - x_{t-1}| of Gaussian noise is 0.954 sigma.
-        let sigma = d[n / 2] / 0.954;
-        // An exponential filter leaves sigma^2 dt / (2 tau) of variance: solve for sigma_f = threshold / 7.
-        let needed = dt.as_secs_f64() / 2.0 * (7.0 * sigma / threshold.0).powi(2);
+        // An exponential filter leaves sigma^2 dt / (2 tau) (1 + rho) / (1 - rho) of variance:
+        // solve for sigma_f = threshold / 7.
+        let correlation = (1.0 + rho) / (1.0 - rho);
+        let needed = dt.as_secs_f64() / 2.0 * (7.0 * sigma / threshold.0).powi(2) * correlation;
         // A configured window longer than MAX_TAU is itself the ceiling: never smooth less than
         // asked. An unknowable noise (NaN) keeps the configured constant.
         let ceiling = MAX_TAU.max(self.tau);
@@ -145,13 +197,26 @@ impl EntropyWatch {
     pub fn update(&mut self, entropy: Option<Bits>, dt: Duration, threshold: Bits) -> Option<(Bits, Bits)> {
         // A reading that is not a number says nothing about the scene and would poison the filter.
         let e = entropy.map(|b| b.0).filter(|e| e.is_finite())?;
+        let keep = |ring: &mut Vec<f64>, at: usize, x: f64| {
+            if ring.len() < DIFFS { ring.push(x) } else { ring[at % DIFFS] = x }
+        };
         if self.seen > 0 {
             let prev = self.recent[(self.seen - 1) % RECENT];
-            self.diffs[(self.seen - 1) % DIFFS] = (e - prev).abs();
+            keep(&mut self.short, self.seen - 1, (e - prev).abs());
         }
+        if self.seen >= LAG {
+            let then = self.history[(self.seen - LAG) % (LAG + 1)];
+            keep(&mut self.long, self.seen - LAG, (e - then).abs());
+        }
+        self.history[self.seen % (LAG + 1)] = e;
         self.recent[self.seen % RECENT] = e;
         self.seen += 1;
-        let tau = self.tau_for(dt, threshold);
+        // The noise changes slowly: its medians are refreshed every RETAU readings.
+        if self.seen % RETAU == 1 || self.seen < RETAU || self.tau_threshold != threshold.0 {
+            self.smoothing = self.tau_for(dt, threshold);
+            self.tau_threshold = threshold.0;
+        }
+        let tau = self.smoothing;
         let f = match self.filtered {
             None => e,
             Some(prev) => {
@@ -203,21 +268,34 @@ mod tests {
     fn noise_alone_does_not_trigger_but_a_real_shift_still_does() {
         use rand::SeedableRng;
         use rand_distr::{Distribution, Normal};
-        let mut rng = rand::rngs::SmallRng::seed_from_u64(3);
-        let noise = Normal::new(0.0, 0.37).expect("finite");
-        let mut w = EntropyWatch::new(Duration::from_secs(1), Duration::from_millis(500), Bits(0.0));
-        for _ in 0..100 {
-            w.update(Some(Bits(7.4 + noise.sample(&mut rng))), TICK, Bits(0.25));
+        // (relative noise on 7.4 bits, AR(1) coefficient): white, and correlated from tick to tick
+        // (consecutive differences see only sqrt(1 - rho) of such noise).
+        for (relative, rho) in [(0.05, 0.0), (0.03, 0.8), (0.02, 0.9)] {
+            let mut rng = rand::rngs::SmallRng::seed_from_u64(3);
+            let white = Normal::new(0.0, 7.4 * relative).expect("finite");
+            let mut drift = 0.0;
+            let mut noise = move || {
+                drift = rho * drift + (1.0f64 - rho * rho).sqrt() * white.sample(&mut rng);
+                drift
+            };
+            let mut w = EntropyWatch::new(Duration::from_secs(1), Duration::from_millis(500), Bits(0.0));
+            for _ in 0..100 {
+                w.update(Some(Bits(7.4 + noise())), TICK, Bits(0.25));
+            }
+            w.rebase();
+            // Ten minutes of noise: no trigger.
+            for i in 0..6000 {
+                let t = w.update(Some(Bits(7.4 + noise())), TICK, Bits(0.25));
+                assert!(
+                    t.is_none(),
+                    "noise {relative} rho {rho}, tick {i}: {t:?}, tau {:?}",
+                    w.tau_for(TICK, Bits(0.25))
+                );
+            }
+            // The scene changes by 0.8 bits: a trigger within twenty seconds.
+            let fired = (0..200).any(|_| w.update(Some(Bits(6.6 + noise())), TICK, Bits(0.25)).is_some());
+            assert!(fired, "noise {relative} rho {rho}");
         }
-        w.rebase();
-        // Ten minutes of 5 % noise on 7.4 bits: no trigger.
-        for i in 0..6000 {
-            let t = w.update(Some(Bits(7.4 + noise.sample(&mut rng))), TICK, Bits(0.25));
-            assert!(t.is_none(), "tick {i}: {t:?}, tau {:?}", w.tau_for(TICK, Bits(0.25)));
-        }
-        // The scene changes by 0.8 bits: a trigger within ten seconds.
-        let fired = (0..100).any(|_| w.update(Some(Bits(6.6 + noise.sample(&mut rng))), TICK, Bits(0.25)).is_some());
-        assert!(fired);
     }
 
     #[test]

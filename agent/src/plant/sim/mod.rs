@@ -1,4 +1,4 @@
-//! The simulated robot of DESIGN.md section 4: profiles, environments, physics, the oracle.
+//! The simulated robot: profiles, environments, physics, the oracle.
 
 mod oracle;
 pub mod physics;
@@ -7,6 +7,7 @@ mod robot;
 
 pub use oracle::{Oracle, optimum};
 pub use profile::{
-    App, CpuModel, Environment, MotorModel, Profile, ProfileError, Segment, builtin_environments, load_environments,
+    App, CameraModel, CpuModel, Environment, MotorModel, Profile, ProfileError, Segment, SensorModel,
+    UtilisationReading, builtin_environments, load_environments,
 };
 pub use robot::{SimRobot, Truth};

@@ -24,12 +24,29 @@ impl State {
 
 /// Events per second the app can process at frequency index `freq`.
 pub fn capacity(p: &Profile, app: &App, freq: usize) -> f64 {
-    p.grid.freqs[freq].hz() * p.cpu.ipc[freq] / app.cycles_per_event
+    let seconds_per_event = app.cycles_per_event / (p.grid.freqs[freq].hz() * p.cpu.ipc[freq]) + p.cpu.stall_s;
+    1.0 / seconds_per_event
+}
+
+/// Events per second arriving from the camera at speed `v` (m/s) on a path of `events_per_metre`.
+pub fn event_rate(p: &Profile, v: f64, events_per_metre: f64) -> f64 {
+    let v = v.max(0.0);
+    let exp = p.camera.speed_exponent;
+    let raw = events_per_metre * if exp == 1.0 { v } else { v.powf(exp) };
+    match p.camera.max_rate {
+        Some(max) => raw / (1.0 + raw / max),
+        None => raw,
+    }
+}
+
+/// Kinetic energy the motors spend to go from `v0` to `v1` (m/s); slowing down costs nothing.
+pub fn acceleration_energy(p: &Profile, v0: f64, v1: f64) -> f64 {
+    (0.5 * p.motor.mass_kg * (v1 * v1 - v0 * v0)).max(0.0)
 }
 
 /// The model at frequency index `freq`, actual speed `v` (m/s) and `events_per_metre`.
 pub fn state(p: &Profile, app: &App, freq: usize, v: f64, events_per_metre: f64) -> State {
-    let rate = events_per_metre * v.max(0.0);
+    let rate = event_rate(p, v, events_per_metre);
     let cap = capacity(p, app, freq);
     let (throughput, utilisation) =
         if rate <= 0.0 { (1.0, 0.0) } else { ((cap / rate).min(1.0), (rate / cap).min(1.0)) };

@@ -37,7 +37,40 @@ struct ProfileFile {
     noise: f64,
     cpu: CpuFile,
     motor: MotorFile,
+    #[serde(default)]
+    camera: CameraFile,
+    #[serde(default)]
+    sensors: SensorsFile,
     apps: Vec<AppFile>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CameraFile {
+    #[serde(default = "one")]
+    speed_exponent: f64,
+    max_events_per_s: Option<f64>,
+}
+
+impl Default for CameraFile {
+    fn default() -> Self {
+        Self { speed_exponent: 1.0, max_events_per_s: None }
+    }
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SensorsFile {
+    #[serde(default)]
+    utilisation: UtilisationReading,
+    #[serde(default)]
+    noise_correlation: f64,
+    #[serde(default)]
+    entropy_scatter_bits: f64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 #[derive(Debug, Deserialize)]
@@ -49,6 +82,8 @@ struct CpuFile {
     capacitance_f: f64,
     leakage_w_per_v3: f64,
     ipc: Option<Vec<f64>>,
+    #[serde(default)]
+    stall_us_per_event: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -59,6 +94,8 @@ struct MotorFile {
     a_w_per_mps: f64,
     b_w_per_mps2: f64,
     lag_s: f64,
+    #[serde(default)]
+    mass_kg: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -89,7 +126,9 @@ struct SegmentFile {
     events: f64,
 }
 
-/// CPU power and capacity model: P = idle + C V^2 f u + k V^3, capacity = f x ipc / cycles.
+/// CPU power and capacity model: P = idle + C V^2 f u + k V^3. An event takes
+/// `cycles / (f x ipc) + stall_s` seconds: the stall (memory) does not shrink with the clock, so
+/// capacity saturates with frequency when it is not zero.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CpuModel {
     pub volts: Vec<f64>,
@@ -97,15 +136,51 @@ pub struct CpuModel {
     pub idle: Watts,
     pub capacitance_f: f64,
     pub leakage_w_per_v3: f64,
+    pub stall_s: f64,
 }
 
-/// Motor power P = p0 + a v + b v^2 with a first-order speed lag.
+/// Motor power P = p0 + a v + b v^2 with a first-order speed lag; speeding up also pays the kinetic
+/// energy of `mass_kg` (braking gives nothing back).
 #[derive(Debug, Clone, PartialEq)]
 pub struct MotorModel {
     pub p0: Watts,
     pub a: f64,
     pub b: f64,
     pub lag_s: f64,
+    pub mass_kg: f64,
+}
+
+/// Events arriving per second at speed v: `events_per_metre x v^speed_exponent` (v in m/s, so
+/// events per metre is the density at 1 m/s), then limited by the camera's bus as
+/// `r / (1 + r / max_rate)`. The defaults (1, no limit) make the rate proportional to speed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraModel {
+    pub speed_exponent: f64,
+    pub max_rate: Option<f64>,
+}
+
+/// How the robot reports its vision app's CPU load.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum UtilisationReading {
+    /// The true busy fraction (the simple model).
+    #[default]
+    Exact,
+    /// With the profile's reading noise, like every other reading.
+    Noisy,
+    /// Not reported (the Linux plant has no per-app busy fraction).
+    Absent,
+}
+
+/// How the sensors depart from the truth beyond white noise.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SensorModel {
+    pub utilisation: UtilisationReading,
+    /// AR(1) coefficient of every reading's noise, in [0, 1): 0 is white noise.
+    pub noise_correlation: f64,
+    /// Standard deviation of a per-segment offset of the entropy reading, so that entropy maps to
+    /// event density with scatter: equal entropies may hide different densities.
+    pub entropy_scatter: Bits,
 }
 
 /// A vision app by its cost per event.
@@ -125,6 +200,8 @@ pub struct Profile {
     pub grid: Grid,
     pub cpu: CpuModel,
     pub motor: MotorModel,
+    pub camera: CameraModel,
+    pub sensors: SensorModel,
     pub apps: Vec<App>,
 }
 
@@ -151,15 +228,20 @@ impl Environment {
 
     /// The segment at distance `d` from the start (the last one past the end), and where it ends.
     pub fn segment_at(&self, d: Metres) -> (&Segment, Metres) {
+        let (i, end) = self.index_at(d);
+        (&self.segments[i], end)
+    }
+
+    /// The index of the segment at distance `d` (the last one past the end), and where it ends.
+    pub fn index_at(&self, d: Metres) -> (usize, Metres) {
         let mut end = 0.0;
-        for s in &self.segments {
+        for (i, s) in self.segments.iter().enumerate() {
             end += s.length.0;
             if d.0 < end {
-                return (s, Metres(end));
+                return (i, Metres(end));
             }
         }
-        let last = self.segments.last().expect("validated: at least one segment");
-        (last, Metres(end))
+        (self.segments.len().saturating_sub(1), Metres(end))
     }
 }
 
@@ -245,6 +327,11 @@ impl Profile {
             c.positive(&format!("apps[{i}].cycles_per_event"), a.cycles_per_event)?;
         }
         let noise = c.non_negative("noise", f.noise)?;
+        let correlation = c.non_negative("sensors.noise_correlation", f.sensors.noise_correlation)?;
+        if correlation >= 1.0 {
+            return Err(c.fail("sensors.noise_correlation", format!("must be below 1, got {correlation}")));
+        }
+        let max_rate = f.camera.max_events_per_s.map(|r| c.positive("camera.max_events_per_s", r)).transpose()?;
         if noise > 0.5 {
             return Err(c.fail("noise", format!("must be at most 0.5, got {noise}")));
         }
@@ -263,12 +350,23 @@ impl Profile {
                 idle: Watts(c.non_negative("cpu.idle_w", f.cpu.idle_w)?),
                 capacitance_f: c.positive("cpu.capacitance_f", f.cpu.capacitance_f)?,
                 leakage_w_per_v3: c.non_negative("cpu.leakage_w_per_v3", f.cpu.leakage_w_per_v3)?,
+                stall_s: c.non_negative("cpu.stall_us_per_event", f.cpu.stall_us_per_event)? * 1e-6,
             },
             motor: MotorModel {
                 p0: Watts(c.non_negative("motor.p0_w", f.motor.p0_w)?),
                 a: c.non_negative("motor.a_w_per_mps", f.motor.a_w_per_mps)?,
                 b: c.non_negative("motor.b_w_per_mps2", f.motor.b_w_per_mps2)?,
                 lag_s: c.positive("motor.lag_s", f.motor.lag_s)?,
+                mass_kg: c.non_negative("motor.mass_kg", f.motor.mass_kg)?,
+            },
+            camera: CameraModel {
+                speed_exponent: c.positive("camera.speed_exponent", f.camera.speed_exponent)?,
+                max_rate,
+            },
+            sensors: SensorModel {
+                utilisation: f.sensors.utilisation,
+                noise_correlation: correlation,
+                entropy_scatter: Bits(c.non_negative("sensors.entropy_scatter_bits", f.sensors.entropy_scatter_bits)?),
             },
             apps: f.apps.into_iter().map(|a| App { name: a.name, cycles_per_event: a.cycles_per_event }).collect(),
         })
@@ -381,6 +479,42 @@ mod tests {
         }
         let err = Profile::from_toml("name = 3", "x.toml").expect_err("not a profile").to_string();
         assert!(err.starts_with("x.toml"), "{err}");
+    }
+
+    #[test]
+    fn the_departures_from_the_simple_model_parse_and_bad_ones_name_the_field() {
+        let extra = "\n[camera]\nspeed_exponent = 0.9\nmax_events_per_s = 3e6\n\n[sensors]\nutilisation = \"absent\"\nnoise_correlation = 0.8\nentropy_scatter_bits = 0.3\n";
+        let text = TX2_TOML.replacen("[cpu]", "[cpu]\nstall_us_per_event = 2.0", 1).replacen(
+            "lag_s = 0.12",
+            "lag_s = 0.12\nmass_kg = 5.0",
+            1,
+        ) + extra;
+        let p = Profile::from_toml(&text, "test").expect("valid");
+        assert_eq!(p.cpu.stall_s, 2e-6);
+        assert_eq!(p.motor.mass_kg, 5.0);
+        assert_eq!(p.camera, CameraModel { speed_exponent: 0.9, max_rate: Some(3e6) });
+        assert_eq!(p.sensors.utilisation, UtilisationReading::Absent);
+        assert_eq!((p.sensors.noise_correlation, p.sensors.entropy_scatter), (0.8, Bits(0.3)));
+        // The defaults are the simple model.
+        let simple = Profile::tx2();
+        assert_eq!((simple.cpu.stall_s, simple.motor.mass_kg, simple.camera.max_rate), (0.0, 0.0, None));
+        assert_eq!(simple.sensors.utilisation, UtilisationReading::Exact);
+        // (edit, field named in the error)
+        let table = [
+            ("noise_correlation = 0.8", "noise_correlation = 1.0", "sensors.noise_correlation"),
+            ("speed_exponent = 0.9", "speed_exponent = 0.0", "camera.speed_exponent"),
+            ("max_events_per_s = 3e6", "max_events_per_s = -1.0", "camera.max_events_per_s"),
+            ("entropy_scatter_bits = 0.3", "entropy_scatter_bits = nan", "sensors.entropy_scatter_bits"),
+            ("stall_us_per_event = 2.0", "stall_us_per_event = -2.0", "cpu.stall_us_per_event"),
+            ("mass_kg = 5.0", "mass_kg = inf", "motor.mass_kg"),
+            ("utilisation = \"absent\"", "utilisation = \"sometimes\"", "utilisation"),
+        ];
+        for (from, to, field) in table {
+            let bad = text.replacen(from, to, 1);
+            assert_ne!(bad, text, "edit {from} applies");
+            let err = Profile::from_toml(&bad, "test").expect_err(field).to_string();
+            assert!(err.contains(field), "{field}: {err}");
+        }
     }
 
     #[test]

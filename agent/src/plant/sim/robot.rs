@@ -1,6 +1,6 @@
 //! The simulated robot: drives a path, turns knob settings into readings, keeps the ground truth.
 
-use super::{App, Environment, Profile, physics};
+use super::{App, Environment, Profile, UtilisationReading, physics};
 use crate::control::{Cell, Grid, Observation};
 use crate::plant::{FrequencyKnob, MotorDrive, Plant, PlantError, Sensors};
 use crate::units::{Bits, EventsPerSecond, Joules, Metres, MetresPerSecond, Watts};
@@ -32,14 +32,37 @@ pub struct SimRobot {
     odometer: f64,
     noise: f64,
     rng: SmallRng,
+    /// The AR(1) state of each reading's noise, by [`Channel`].
+    drift: [f64; CHANNELS],
+    /// Per segment: how far the entropy reading sits from the segment's entropy.
+    entropy_offsets: Vec<f64>,
     last: Truth,
     total_energy: Joules,
 }
+
+/// The readings that carry noise, each with its own (possibly correlated) noise process.
+#[derive(Debug, Clone, Copy)]
+enum Channel {
+    Cpu,
+    Motor,
+    Base,
+    Speed,
+    Entropy,
+    EventRate,
+    Utilisation,
+}
+const CHANNELS: usize = 7;
 
 impl SimRobot {
     /// A robot at rest at the start of `env`. With `looping` the path repeats forever (the demo).
     pub fn new(profile: Profile, app: App, env: Environment, seed: u64, looping: bool) -> Self {
         let noise = profile.noise;
+        // The scene's offsets come from their own stream, so that they do not depend on the noise.
+        let scatter = profile.sensors.entropy_scatter.0;
+        let mut scene = SmallRng::seed_from_u64(seed ^ 0x5eed_e7a0_5ca7_7e25);
+        let normal = Normal::new(0.0, scatter.max(0.0)).expect("validated: finite and >= 0");
+        let entropy_offsets =
+            env.segments.iter().map(|_| if scatter > 0.0 { normal.sample(&mut scene) } else { 0.0 }).collect();
         Self {
             cell: Cell::new(profile.grid.max_freq(), 0),
             profile,
@@ -50,6 +73,8 @@ impl SimRobot {
             odometer: 0.0,
             noise,
             rng: SmallRng::seed_from_u64(seed),
+            drift: [0.0; CHANNELS],
+            entropy_offsets,
             last: Truth::default(),
             total_energy: Joules::ZERO,
         }
@@ -96,12 +121,17 @@ impl SimRobot {
         if self.looping && len > 0.0 { Metres(self.odometer % len) } else { Metres(self.odometer) }
     }
 
-    fn noisy(&mut self, x: f64) -> f64 {
+    /// `x` read with relative noise: white by default, AR(1) with the profile's correlation (the
+    /// stationary standard deviation stays the profile's noise).
+    fn noisy(&mut self, channel: Channel, x: f64) -> f64 {
         if self.noise == 0.0 {
             return x;
         }
+        let rho = self.profile.sensors.noise_correlation;
         let n = Normal::new(0.0, self.noise).expect("noise is finite and >= 0");
-        (x * (1.0 + n.sample(&mut self.rng))).max(0.0)
+        let e = &mut self.drift[channel as usize];
+        *e = rho * *e + (1.0 - rho * rho).sqrt() * n.sample(&mut self.rng);
+        (x * (1.0 + *e)).max(0.0)
     }
 }
 
@@ -139,17 +169,24 @@ impl Sensors for SimRobot {
         let Some(s) = t.state else {
             return Observation { dt, cell: self.cell, odometer: self.odometer(), ..Observation::default() };
         };
+        let utilisation = match self.profile.sensors.utilisation {
+            UtilisationReading::Exact => Some(s.utilisation),
+            UtilisationReading::Noisy => Some(self.noisy(Channel::Utilisation, s.utilisation).min(1.0)),
+            UtilisationReading::Absent => None,
+        };
+        let (segment, _) = self.env.index_at(self.position());
+        let entropy = (t.entropy.0 + self.entropy_offsets.get(segment).copied().unwrap_or(0.0)).max(0.0);
         Observation {
             dt,
             cell: self.cell,
-            cpu_power: Some(Watts(self.noisy(s.cpu_w))),
-            motor_power: Some(Watts(self.noisy(s.motor_w))),
-            base_power: Some(Watts(self.noisy(s.base_w))),
-            speed: Some(MetresPerSecond(self.noisy(t.speed.0))),
+            cpu_power: Some(Watts(self.noisy(Channel::Cpu, s.cpu_w))),
+            motor_power: Some(Watts(self.noisy(Channel::Motor, s.motor_w))),
+            base_power: Some(Watts(self.noisy(Channel::Base, s.base_w))),
+            speed: Some(MetresPerSecond(self.noisy(Channel::Speed, t.speed.0))),
             throughput: Some(s.throughput),
-            entropy: Some(Bits(self.noisy(t.entropy.0))),
-            event_rate: Some(EventsPerSecond(self.noisy(s.event_rate))),
-            utilisation: Some(s.utilisation),
+            entropy: Some(Bits(self.noisy(Channel::Entropy, entropy))),
+            event_rate: Some(EventsPerSecond(self.noisy(Channel::EventRate, s.event_rate))),
+            utilisation,
             odometer: self.odometer(),
         }
     }
@@ -171,7 +208,10 @@ impl Plant for SimRobot {
         let v_mean = if h > 0.0 { target + (v0 - target) * lag / h * (1.0 - decay) } else { v0 };
         let (segment, _) = self.env.segment_at(self.position());
         let (epm, entropy) = (segment.events_per_metre, segment.entropy);
-        let s = physics::state(&self.profile, &self.app, self.cell.freq, v_mean, epm);
+        let mut s = physics::state(&self.profile, &self.app, self.cell.freq, v_mean, epm);
+        if h > 0.0 {
+            s.motor_w += physics::acceleration_energy(&self.profile, v0, self.speed) / h;
+        }
         let energy = Joules(s.total_w() * h);
         let distance = Metres(v_mean * h);
         self.odometer += distance.0;
@@ -240,6 +280,48 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn the_departures_from_the_simple_model_show_in_the_readings_and_the_truth() {
+        let tick = Duration::from_millis(100);
+        let drive = |p: Profile, cell: Cell, ticks: usize| {
+            let app = p.app("corners").expect("app").clone();
+            let mut r = SimRobot::new(p, app, builtin_environments()[1].clone(), 1, false);
+            r.apply(cell).expect("in grid");
+            let mut last = Observation::default();
+            for _ in 0..ticks {
+                r.advance(tick);
+                last = r.observe(tick);
+            }
+            (r, last)
+        };
+        // Kinetic energy: a heavier robot pays it once, on the way up to speed.
+        let mut heavy = Profile::tx2();
+        heavy.motor.mass_kg = 10.0;
+        let cell = Cell::new(11, 12);
+        let (light, _) = drive(Profile::tx2(), cell, 50);
+        let (heavy_robot, obs) = drive(heavy, cell, 50);
+        let extra = heavy_robot.total_energy().0 - light.total_energy().0;
+        assert!((extra - 0.5 * 10.0 * 1.5 * 1.5).abs() < 0.05, "{extra} J");
+        assert_eq!(obs.motor_power, light.truth().state.map(|s| Watts(s.motor_w)), "steady again");
+        // No utilisation reading; a camera bus that saturates.
+        let mut p = Profile::tx2();
+        p.sensors.utilisation = UtilisationReading::Absent;
+        p.camera.max_rate = Some(1e5);
+        let (_, obs) = drive(p, Cell::new(11, 6), 30);
+        assert_eq!(obs.utilisation, None);
+        let rate = obs.event_rate.expect("read").0;
+        let raw = 173_000.0 * 0.5;
+        assert!((rate - raw / (1.0 + raw / 1e5)).abs() < 1.0, "{rate}");
+        // Entropy off its segment's value by a seeded offset, the same for every policy.
+        let mut p = Profile::tx2();
+        p.sensors.entropy_scatter = Bits(0.3);
+        let (_, a) = drive(p.clone(), Cell::new(11, 6), 5);
+        let (_, b) = drive(p, Cell::new(3, 2), 5);
+        let offset = a.entropy.expect("read").0 - 6.54;
+        assert!(offset.abs() > 1e-6 && offset.abs() < 1.5, "{offset}");
+        assert_eq!(a.entropy, b.entropy);
     }
 
     #[test]
