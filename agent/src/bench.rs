@@ -52,6 +52,8 @@ pub struct RunReport {
     pub converge_s: f64,
     /// Fraction of ticks whose true throughput was below the minimum.
     pub below_throughput_fraction: f64,
+    /// Mean true throughput over the mission's ticks (1: no event lost).
+    pub throughput_mean: f64,
     /// Configuration changes after the first convergence.
     pub config_changes_after_converge: u32,
     pub savings_vs: Savings,
@@ -83,6 +85,7 @@ struct Mission {
     probes: u32,
     search_s: f64,
     below_fraction: f64,
+    throughput_mean: f64,
     changes_after_converge: u32,
     decide_ns: Vec<u64>,
     planning_ns: Vec<u64>,
@@ -99,7 +102,8 @@ pub enum BenchError {
     Plant(#[from] crate::plant::PlantError),
 }
 
-fn controller_for(
+/// The controller `kind` with its default parameters, the oracle built for `env` with `app`.
+pub fn controller(
     kind: ControllerKind,
     profile: &Profile,
     app: &crate::plant::sim::App,
@@ -116,7 +120,7 @@ fn mission(opts: &BenchOptions, env: &Environment, app: &str, kind: ControllerKi
     let profile = &opts.profile;
     let app_name = app;
     let app = profile.app(app)?.clone();
-    let controller = controller_for(kind, profile, &app, env)?;
+    let controller = controller(kind, profile, &app, env)?;
     let mut robot = SimRobot::new(profile.clone(), app, env.clone(), opts.seed, false);
     if let Some(n) = opts.noise {
         robot = robot.with_noise(n);
@@ -128,6 +132,7 @@ fn mission(opts: &BenchOptions, env: &Environment, app: &str, kind: ControllerKi
     // Generous cap: the whole path at the slowest level, ten times over.
     let max_ticks = (10.0 * length / profile.grid.speeds[0].0 / profile.tick_s) as u64;
     let (mut ticks, mut below, mut probes, mut searching) = (0u64, 0u64, 0u32, 0u64);
+    let mut throughput_sum = 0.0;
     let (mut converged_once, mut changes) = (false, 0u32);
     let mut decide_ns = Vec::new();
     let mut planning_ns = Vec::new();
@@ -135,6 +140,7 @@ fn mission(opts: &BenchOptions, env: &Environment, app: &str, kind: ControllerKi
         let r = agent.step();
         ticks += 1;
         decide_ns.push(r.decide_time.as_nanos() as u64);
+        throughput_sum += agent.plant().truth().throughput;
         if agent.plant().truth().throughput < throughput_min - 1e-9 {
             below += 1;
         }
@@ -175,6 +181,7 @@ fn mission(opts: &BenchOptions, env: &Environment, app: &str, kind: ControllerKi
         probes,
         search_s: searching as f64 * profile.tick_s,
         below_fraction: below as f64 / ticks.max(1) as f64,
+        throughput_mean: throughput_sum / ticks.max(1) as f64,
         changes_after_converge: changes,
         decide_ns,
         planning_ns,
@@ -225,6 +232,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
                     probes: m.probes,
                     converge_s: m.search_s,
                     below_throughput_fraction: m.below_fraction,
+                    throughput_mean: m.throughput_mean,
                     config_changes_after_converge: m.changes_after_converge,
                     savings_vs: Savings {
                         hs: saving(ControllerKind::Hs),

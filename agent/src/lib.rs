@@ -7,6 +7,7 @@
 pub mod bench;
 pub mod bus;
 pub mod control;
+pub mod figures;
 pub mod peripherals;
 pub mod plant;
 pub mod runtime;

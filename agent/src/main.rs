@@ -24,6 +24,8 @@ struct Cli {
 enum Command {
     /// Run controllers x environments x apps in simulated time and print a table.
     Bench(BenchArgs),
+    /// Regenerate the paper's figures (SVG) and the savings table from simulated missions.
+    Figures(FiguresArgs),
     /// Run one robot's control loop in real time (or faster).
     Run(RunArgs),
     /// Show what this machine offers: cpufreq policies and power rails. Run it first on a new robot.
@@ -54,6 +56,16 @@ struct SimPeripheralsArgs {
     events_per_metre: f64,
     #[command(flatten)]
     zenoh: ZenohArgs,
+}
+
+#[derive(Debug, clap::Args)]
+struct FiguresArgs {
+    /// Directory to write the figures into (created if missing); the repository's are in docs/figures.
+    #[arg(long)]
+    out: PathBuf,
+    /// Profile: `tx2` or a TOML file.
+    #[arg(long, default_value = "tx2")]
+    profile: String,
 }
 
 #[derive(Debug, clap::Args)]
@@ -161,10 +173,23 @@ fn main() -> Result<()> {
         .init();
     match Cli::parse().command {
         Command::Bench(args) => bench_command(args),
+        Command::Figures(args) => figures_command(args),
         Command::Run(args) => run_command(args),
         Command::ProbeHw(args) => probe_hw(args),
         Command::SimPeripherals(args) => sim_peripherals(args),
     }
+}
+
+fn figures_command(args: FiguresArgs) -> Result<()> {
+    let profile = Profile::load(&args.profile)?;
+    let files = agent::figures::render_all(&profile)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    for (name, contents) in &files {
+        let path = args.out.join(name);
+        std::fs::write(&path, contents).with_context(|| format!("cannot write {}", path.display()))?;
+        println!("{}", path.display());
+    }
+    Ok(())
 }
 
 fn bench_command(args: BenchArgs) -> Result<()> {

@@ -6,6 +6,7 @@
 
 mod baselines;
 mod capacity;
+mod density;
 mod frontier;
 mod guard;
 mod measure;
