@@ -6,6 +6,7 @@
 
 pub mod bench;
 pub mod bus;
+pub mod calibrate;
 pub mod control;
 pub mod figures;
 pub mod peripherals;

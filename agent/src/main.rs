@@ -26,6 +26,8 @@ enum Command {
     Bench(BenchArgs),
     /// Regenerate the paper's figures (SVG) and the savings table from simulated missions.
     Figures(FiguresArgs),
+    /// Fit a simulator profile to a robot's energy surface as the server serves it.
+    Calibrate(CalibrateArgs),
     /// Run one robot's control loop in real time (or faster).
     Run(RunArgs),
     /// Show what this machine offers: cpufreq policies and power rails. Run it first on a new robot.
@@ -56,6 +58,19 @@ struct SimPeripheralsArgs {
     events_per_metre: f64,
     #[command(flatten)]
     zenoh: ZenohArgs,
+}
+
+#[derive(Debug, clap::Args)]
+struct CalibrateArgs {
+    /// The surface as JSON: `GET /api/v1/robots/{id}/surface?app=APP&entropy=BITS` on the server.
+    #[arg(long)]
+    surface: PathBuf,
+    /// Profile whose frequency table, voltages and motor levels the robot shares: `tx2` or a TOML file.
+    #[arg(long, default_value = "tx2")]
+    base: String,
+    /// Directory for `profile.toml` and `environment.toml` (created if missing).
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Debug, clap::Args)]
@@ -174,10 +189,56 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Bench(args) => bench_command(args),
         Command::Figures(args) => figures_command(args),
+        Command::Calibrate(args) => calibrate_command(args),
         Command::Run(args) => run_command(args),
         Command::ProbeHw(args) => probe_hw(args),
         Command::SimPeripherals(args) => sim_peripherals(args),
     }
+}
+
+fn calibrate_command(args: CalibrateArgs) -> Result<()> {
+    let base = Profile::load(&args.base)?;
+    let text =
+        std::fs::read_to_string(&args.surface).with_context(|| format!("cannot read {}", args.surface.display()))?;
+    let surface: agent::calibrate::MeasuredSurface =
+        serde_json::from_str(&text).with_context(|| format!("{} is not a surface", args.surface.display()))?;
+    let fit = agent::calibrate::fit_surface(&base, &surface)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let header = format!(
+        "# Fitted by `fleet-agent calibrate` to {} ({} on {}).\n",
+        args.surface.display(),
+        surface.app,
+        base.name
+    );
+    for (name, body) in [
+        ("profile.toml", fit.profile.to_toml()),
+        ("environment.toml", sim::environments_to_toml(std::slice::from_ref(&fit.environment))),
+    ] {
+        let path = args.out.join(name);
+        std::fs::write(&path, format!("{header}{body}")).with_context(|| format!("cannot write {}", path.display()))?;
+        println!("{}", path.display());
+    }
+    let r = &fit.residuals;
+    println!(
+        "residuals: J/m rms {:.2} %, max {:.2} % over {} cells that lost no event; throughput rms {:.4} over {} that lost events",
+        100.0 * r.j_per_m_rms,
+        100.0 * r.j_per_m_max,
+        r.cells.0,
+        r.throughput_rms,
+        r.cells.1
+    );
+    let p = &fit.profile;
+    println!(
+        "fitted: constant draw {:.2} W, motor {:.2} W/(m/s) + {:.2} W/(m/s)^2, CPU leakage {:.3} W/V^3, dynamic {:.3e} F, {:.0} events/m at {:.0} cycles/event",
+        p.motor.p0.0,
+        p.motor.a,
+        p.motor.b,
+        p.cpu.leakage_w_per_v3,
+        p.cpu.capacitance_f,
+        fit.environment.segments[0].events_per_metre,
+        p.apps[0].cycles_per_event
+    );
+    Ok(())
 }
 
 fn figures_command(args: FiguresArgs) -> Result<()> {

@@ -150,3 +150,54 @@ fn probe_hw_reports_policies_and_rails_of_a_fake_tree() {
     assert_eq!(v["power_rails"][0]["source"], "iio-ina3221");
     assert_eq!(v["power_rails"][0]["power_w"], 1.25);
 }
+
+#[test]
+fn calibrate_fits_a_surface_file_and_refuses_a_broken_one_without_writing() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    // A surface in the server's shape, from a survey of the built-in robot.
+    let p = agent::plant::sim::Profile::tx2();
+    let env = &agent::plant::sim::builtin_environments()[1];
+    let space = agent::figures::survey(&p, "corners", env, 0.0).expect("surveyed");
+    let cells: Vec<serde_json::Value> = space
+        .cells
+        .iter()
+        .map(|c| {
+            serde_json::json!({
+                "freq_khz": p.grid.freqs[c.cell.freq].0, "speed_mps": p.grid.speeds[c.cell.level].0,
+                "j_per_m": c.j_per_m, "throughput": c.throughput, "samples": 1, "feasible": c.feasible,
+                "frontier": false, "optimum": false,
+            })
+        })
+        .collect();
+    let surface = serde_json::json!({
+        "robot": "r1", "app": "corners", "entropy_from": 6.5, "entropy_to": 7.0, "throughput_min": 1.0,
+        "freqs_khz": p.grid.freqs.iter().map(|f| f.0).collect::<Vec<_>>(),
+        "speeds_mps": p.grid.speeds.iter().map(|v| v.0).collect::<Vec<_>>(),
+        "cells": cells, "optimum": null, "bins": [6.5],
+    });
+    let file = dir.path().join("surface.json");
+    std::fs::write(&file, surface.to_string()).expect("written");
+    let out_dir = dir.path().join("fitted");
+    let out =
+        agent_cmd().args(["calibrate", "--surface"]).arg(&file).arg("--out").arg(&out_dir).output().expect("runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("residuals: J/m rms 0.00 %"), "{stdout}");
+    let fitted =
+        agent::plant::sim::Profile::load(out_dir.join("profile.toml").to_str().expect("utf-8")).expect("loads");
+    assert!((fitted.motor.b - 6.0).abs() < 0.01, "the motor's b comes back: {}", fitted.motor.b);
+    let envs =
+        agent::plant::sim::load_environments(out_dir.join("environment.toml").to_str().expect("utf-8")).expect("loads");
+    assert_eq!(envs.len(), 1);
+    // A frequency table the base profile does not have: refused by name, nothing written.
+    let mut other = surface.clone();
+    other["freqs_khz"] = serde_json::json!([100, 200]);
+    std::fs::write(&file, other.to_string()).expect("written");
+    let refused = dir.path().join("refused");
+    let out =
+        agent_cmd().args(["calibrate", "--surface"]).arg(&file).arg("--out").arg(&refused).output().expect("runs");
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("frequencies"), "{stderr}");
+    assert!(!refused.exists(), "nothing written for a refused surface");
+}

@@ -86,15 +86,15 @@ pub struct TracePoint {
     pub speed_mps: f64,
 }
 
-/// Surveys `app` on the first segment of `env`: every cell measured once, as an operator's survey
-/// does on a robot.
-pub fn survey(profile: &Profile, app: &str, env: &Environment) -> Result<Space, FiguresError> {
+/// Surveys `app` on the first segment of `env` with readings of relative noise `noise`: every cell
+/// measured once, as an operator's survey does on a robot.
+pub fn survey(profile: &Profile, app: &str, env: &Environment, noise: f64) -> Result<Space, FiguresError> {
     let a = profile.app(app).map_err(bench::BenchError::from)?.clone();
     let params = ControlParams::defaults(&profile.grid, ControllerKind::Survey);
     let survey = Survey::new(&profile.grid, params.settle, params.measure, params.throughput_min, params.safe);
     let total = profile.grid.freqs.len() * profile.grid.speeds.len();
     let first = Environment { name: env.name.clone(), segments: vec![env.segments[0].clone()] };
-    let robot = SimRobot::new(profile.clone(), a, first, 1, true).with_noise(0.0);
+    let robot = SimRobot::new(profile.clone(), a, first, 1, true).with_noise(noise);
     let mut agent = Agent::new(robot, Box::new(survey), Duration::from_secs_f64(profile.tick_s))?;
     let mut cells = Vec::with_capacity(total);
     // A generous bound: every cell's arrival, settle and window, ten times over.
@@ -227,7 +227,7 @@ pub fn render_all(profile: &Profile) -> Result<Vec<(String, String)>, FiguresErr
     let mut spaces = Vec::new();
     for env in &envs {
         for app in &profile.apps {
-            let space = survey(profile, &app.name, env)?;
+            let space = survey(profile, &app.name, env, 0.0)?;
             files.push((format!("space-{}-{}.svg", env.name, app.name), draw::space(profile, &space)?));
             spaces.push(space);
         }
@@ -255,7 +255,7 @@ mod tests {
     fn a_survey_measures_every_cell_and_its_frontier_holds_the_optimum() {
         let p = Profile::tx2();
         let env = &builtin_environments()[1];
-        let space = survey(&p, "corners", env).expect("surveyed");
+        let space = survey(&p, "corners", env, 0.0).expect("surveyed");
         assert_eq!(space.cells.len(), 12 * 13);
         let opt = space.optimum().expect("something is feasible");
         let frontier = space.frontier();

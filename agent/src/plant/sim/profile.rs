@@ -2,7 +2,7 @@
 
 use crate::control::Grid;
 use crate::units::{Bits, Khz, Metres, MetresPerSecond, Watts};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// The built-in profile's TOML text.
@@ -27,7 +27,7 @@ pub enum ProfileError {
     Unknown { what: &'static str, name: String, known: String },
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct ProfileFile {
     name: String,
@@ -44,7 +44,7 @@ struct ProfileFile {
     apps: Vec<AppFile>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct CameraFile {
     #[serde(default = "one")]
@@ -58,7 +58,7 @@ impl Default for CameraFile {
     }
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct SensorsFile {
     #[serde(default)]
@@ -73,7 +73,7 @@ fn one() -> f64 {
     1.0
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct CpuFile {
     freqs_khz: Vec<u32>,
@@ -86,7 +86,7 @@ struct CpuFile {
     stall_us_per_event: f64,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct MotorFile {
     speeds_mps: Vec<f64>,
@@ -98,27 +98,27 @@ struct MotorFile {
     mass_kg: f64,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct AppFile {
     name: String,
     cycles_per_event: f64,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct EnvironmentsFile {
     environments: Vec<EnvironmentFile>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct EnvironmentFile {
     name: String,
     segments: Vec<SegmentFile>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 struct SegmentFile {
     length_m: f64,
@@ -160,7 +160,7 @@ pub struct CameraModel {
 }
 
 /// How the robot reports its vision app's CPU load.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum UtilisationReading {
     /// The true busy fraction (the simple model).
@@ -372,6 +372,45 @@ impl Profile {
         })
     }
 
+    /// The profile as TOML that [`Profile::from_toml`] reads back to the same profile.
+    pub fn to_toml(&self) -> String {
+        let file = ProfileFile {
+            name: self.name.clone(),
+            tick_s: self.tick_s,
+            base_power_w: self.base_power.0,
+            noise: self.noise,
+            cpu: CpuFile {
+                freqs_khz: self.grid.freqs.iter().map(|f| f.0).collect(),
+                volts: self.cpu.volts.clone(),
+                idle_w: self.cpu.idle.0,
+                capacitance_f: self.cpu.capacitance_f,
+                leakage_w_per_v3: self.cpu.leakage_w_per_v3,
+                ipc: Some(self.cpu.ipc.clone()),
+                stall_us_per_event: self.cpu.stall_s * 1e6,
+            },
+            motor: MotorFile {
+                speeds_mps: self.grid.speeds.iter().map(|v| v.0).collect(),
+                p0_w: self.motor.p0.0,
+                a_w_per_mps: self.motor.a,
+                b_w_per_mps2: self.motor.b,
+                lag_s: self.motor.lag_s,
+                mass_kg: self.motor.mass_kg,
+            },
+            camera: CameraFile { speed_exponent: self.camera.speed_exponent, max_events_per_s: self.camera.max_rate },
+            sensors: SensorsFile {
+                utilisation: self.sensors.utilisation,
+                noise_correlation: self.sensors.noise_correlation,
+                entropy_scatter_bits: self.sensors.entropy_scatter.0,
+            },
+            apps: self
+                .apps
+                .iter()
+                .map(|a| AppFile { name: a.name.clone(), cycles_per_event: a.cycles_per_event })
+                .collect(),
+        };
+        toml::to_string(&file).expect("a profile is plain numbers and strings")
+    }
+
     /// The app called `name`.
     pub fn app(&self, name: &str) -> Result<&App, ProfileError> {
         self.apps.iter().find(|a| a.name == name).ok_or_else(|| ProfileError::Unknown {
@@ -413,6 +452,28 @@ fn environments_from_toml(text: &str, origin: &str) -> Result<Vec<Environment>, 
             Ok(Environment { name: e.name, segments })
         })
         .collect()
+}
+
+/// Environments as TOML in the format [`load_environments`] reads.
+pub fn environments_to_toml(environments: &[Environment]) -> String {
+    let file = EnvironmentsFile {
+        environments: environments
+            .iter()
+            .map(|e| EnvironmentFile {
+                name: e.name.clone(),
+                segments: e
+                    .segments
+                    .iter()
+                    .map(|s| SegmentFile {
+                        length_m: s.length.0,
+                        entropy_bits: s.entropy.0,
+                        events: s.events_per_metre * s.length.0,
+                    })
+                    .collect(),
+            })
+            .collect(),
+    };
+    toml::to_string(&file).expect("environments are plain numbers and strings")
 }
 
 /// The built-in environments: `low`, `medium`, `high`, `mixed`.
@@ -514,6 +575,21 @@ mod tests {
             assert_ne!(bad, text, "edit {from} applies");
             let err = Profile::from_toml(&bad, "test").expect_err(field).to_string();
             assert!(err.contains(field), "{field}: {err}");
+        }
+    }
+
+    #[test]
+    fn profiles_and_environments_written_as_toml_read_back_the_same() {
+        let p = Profile::tx2();
+        assert_eq!(Profile::from_toml(&p.to_toml(), "written").expect("reads back"), p);
+        let envs = builtin_environments();
+        let back = environments_from_toml(&environments_to_toml(&envs), "written").expect("reads back");
+        assert_eq!(back.len(), envs.len());
+        for (a, b) in back.iter().zip(&envs) {
+            assert_eq!(a.name, b.name);
+            for (x, y) in a.segments.iter().zip(&b.segments) {
+                assert!((x.events_per_metre / y.events_per_metre - 1.0).abs() < 1e-12);
+            }
         }
     }
 
