@@ -61,14 +61,19 @@ struct SimPeripheralsArgs {
 }
 
 #[derive(Debug, clap::Args)]
+#[command(group(clap::ArgGroup::new("target").required(true).args(["surface", "to_paper"])))]
 struct CalibrateArgs {
     /// The surface as JSON: `GET /api/v1/robots/{id}/surface?app=APP&entropy=BITS` on the server.
     #[arg(long)]
-    surface: PathBuf,
+    surface: Option<PathBuf>,
+    /// Fit the base profile's cycles per event and motor `b` to the paper's published numbers instead
+    /// (writes `paper-fit.toml`).
+    #[arg(long)]
+    to_paper: bool,
     /// Profile whose frequency table, voltages and motor levels the robot shares: `tx2` or a TOML file.
     #[arg(long, default_value = "tx2")]
     base: String,
-    /// Directory for `profile.toml` and `environment.toml` (created if missing).
+    /// Directory for `profile.toml` and `environment.toml`, or `paper-fit.toml` (created if missing).
     #[arg(long)]
     out: PathBuf,
 }
@@ -78,7 +83,7 @@ struct FiguresArgs {
     /// Directory to write the figures into (created if missing); the repository's are in docs/figures.
     #[arg(long)]
     out: PathBuf,
-    /// Profile: `tx2` or a TOML file.
+    /// Profile: `tx2`, `paper-fit` or a TOML file.
     #[arg(long, default_value = "tx2")]
     profile: String,
 }
@@ -95,7 +100,7 @@ struct ProbeHwArgs {
 
 #[derive(Debug, clap::Args)]
 struct BenchArgs {
-    /// Profile: `tx2` or a TOML file.
+    /// Profile: `tx2`, `paper-fit` or a TOML file.
     #[arg(long, default_value = "tx2")]
     profile: String,
     /// Environment: a built-in name (low, medium, high, mixed) or a TOML file; repeatable. Default: all built-ins.
@@ -198,15 +203,25 @@ fn main() -> Result<()> {
 
 fn calibrate_command(args: CalibrateArgs) -> Result<()> {
     let base = Profile::load(&args.base)?;
+    let Some(surface_path) = args.surface else {
+        let fit = agent::calibrate::paper::fit(&base);
+        std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+        let path = args.out.join("paper-fit.toml");
+        std::fs::write(&path, agent::calibrate::paper::profile_file(&base, &fit))
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        println!("{}", path.display());
+        print!("{}", agent::calibrate::paper::report(&base, &fit));
+        return Ok(());
+    };
     let text =
-        std::fs::read_to_string(&args.surface).with_context(|| format!("cannot read {}", args.surface.display()))?;
+        std::fs::read_to_string(&surface_path).with_context(|| format!("cannot read {}", surface_path.display()))?;
     let surface: agent::calibrate::MeasuredSurface =
-        serde_json::from_str(&text).with_context(|| format!("{} is not a surface", args.surface.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("{} is not a surface", surface_path.display()))?;
     let fit = agent::calibrate::fit_surface(&base, &surface)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     let header = format!(
         "# Fitted by `fleet-agent calibrate` to {} ({} on {}).\n",
-        args.surface.display(),
+        surface_path.display(),
         surface.app,
         base.name
     );

@@ -31,6 +31,22 @@ fn the_committed_figures_are_current() {
 }
 
 #[test]
+fn the_shipped_paper_fit_profile_is_what_calibrate_makes() {
+    let base = Profile::tx2();
+    let fit = agent::calibrate::paper::fit(&base);
+    let made = agent::calibrate::paper::profile_file(&base, &fit);
+    let path = repo_root().join("agent/profiles/paper-fit.toml");
+    let committed = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert!(
+        committed == made,
+        "agent/profiles/paper-fit.toml is stale; regenerate with \
+         `cargo run --release -p agent --bin fleet-agent -- calibrate --to-paper --out agent/profiles`"
+    );
+    let loaded = Profile::load("paper-fit").expect("built in");
+    assert_eq!(loaded.motor.b, fit.profile.motor.b);
+}
+
+#[test]
 fn every_figure_is_well_formed_svg_with_its_parts() {
     let files = agent::figures::render_all(&Profile::tx2()).expect("the figures render");
     // (file, text it must contain)
@@ -42,6 +58,7 @@ fn every_figure_is_well_formed_svg_with_its_parts() {
         ("energy.svg", "frontier saves"),
         ("mission.svg", "motor"),
         ("savings.md", "| the paper's reported result | 50.5 % | 41.0 % | 31.0 % |"),
+        ("paper-fit.md", "| low: energy saved | 50.5 % |"),
     ];
     for (name, needle) in table {
         let (_, contents) = files.iter().find(|(n, _)| n == name).unwrap_or_else(|| panic!("{name} is made"));

@@ -244,6 +244,8 @@ pub fn render_all(profile: &Profile) -> Result<Vec<(String, String)>, FiguresErr
     let points = trace(profile, &app, &mixed, ControllerKind::Frontier)?;
     files.push(("mission.svg".to_owned(), draw::mission(&points, &app, &mixed.name)?));
     files.push(("savings.md".to_owned(), savings_table(profile, &report)));
+    let fit = crate::calibrate::paper::fit(profile);
+    files.push(("paper-fit.md".to_owned(), crate::calibrate::paper::report(profile, &fit)));
     Ok(files)
 }
 

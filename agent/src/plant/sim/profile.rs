@@ -7,6 +7,8 @@ use std::path::Path;
 
 /// The built-in profile's TOML text.
 pub const TX2_TOML: &str = include_str!("../../../profiles/tx2.toml");
+/// The `paper-fit` profile's TOML text (`fleet-agent calibrate --to-paper` writes it).
+pub const PAPER_FIT_TOML: &str = include_str!("../../../profiles/paper-fit.toml");
 /// The built-in environments' TOML text.
 pub const ENVIRONMENTS_TOML: &str = include_str!("../../../profiles/environments.toml");
 
@@ -283,10 +285,12 @@ impl Profile {
         Self::from_toml(TX2_TOML, "built-in tx2").expect("the built-in profile is valid")
     }
 
-    /// `tx2` or a profile file.
+    /// `tx2`, `paper-fit` or a profile file.
     pub fn load(name_or_path: &str) -> Result<Profile, ProfileError> {
-        if name_or_path == "tx2" {
-            return Ok(Self::tx2());
+        match name_or_path {
+            "tx2" => return Ok(Self::tx2()),
+            "paper-fit" => return Self::from_toml(PAPER_FIT_TOML, "built-in paper-fit"),
+            _ => {}
         }
         let text = read(Path::new(name_or_path))?;
         Self::from_toml(&text, name_or_path)

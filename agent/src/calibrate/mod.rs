@@ -17,6 +17,8 @@
 //! segment, so that the product E is split as the base profile's cycles per event and the density
 //! that makes it.
 
+pub mod paper;
+
 use crate::plant::sim::{App, Environment, Profile, Segment};
 use crate::units::{Bits, Metres, Watts};
 use serde::Deserialize;
