@@ -42,6 +42,27 @@ pub fn fixture_environments(name: &str) -> Vec<sim::Environment> {
     sim::load_environments(path.to_str().expect("utf-8 path")).unwrap_or_else(|e| panic!("fixture {name}: {e}"))
 }
 
+/// Prints `controller`'s worst figures over `report` (stationary environments only for below-throughput
+/// ticks and changes), for the record: `cargo test -p fleet-tests --test controller_bench -- --nocapture`.
+pub fn print_worst(report: &BenchReport, controller: &str, case: &str) {
+    let runs: Vec<&RunReport> = report.runs.iter().filter(|r| r.controller == controller).collect();
+    let stationary = |r: &&&RunReport| ["low", "medium", "high"].contains(&r.environment.as_str());
+    let worst = runs.iter().max_by(|a, b| a.ratio_to_oracle.total_cmp(&b.ratio_to_oracle));
+    let below = runs.iter().map(|r| r.below_throughput_fraction).fold(0.0, f64::max);
+    let below_stationary = runs.iter().filter(stationary).map(|r| r.below_throughput_fraction).fold(0.0, f64::max);
+    let changes = runs.iter().filter(stationary).map(|r| r.config_changes_after_converge).max().unwrap_or(0);
+    if let Some(w) = worst {
+        println!(
+            "{case}: {controller} worst ratio {:.4} ({} {}), below-throughput ticks {:.2} % ({:.2} % stationary), changes after converging {changes} (stationary)",
+            w.ratio_to_oracle,
+            w.environment,
+            w.app,
+            100.0 * below,
+            100.0 * below_stationary
+        );
+    }
+}
+
 /// Checks that `frontier` has a lower mission J/m than `paper` on every environment and app.
 pub fn check_frontier_beats_paper(report: &BenchReport, what: &str) {
     let bad: Vec<String> = report
