@@ -126,7 +126,9 @@ impl<P: Plant> Agent<P> {
 
     /// Moves towards the target. Lowering both frequency and speed at once would leave the robot
     /// fast on a slow CPU while the motors lag, so then the speed goes first and the frequency
-    /// follows once the measured speed has come down (or after [`MAX_DEFER`]).
+    /// follows once the measured speed has come down (or after [`MAX_DEFER`]). Raising the
+    /// frequency while slowing down (a busier scene) goes through the maximum frequency for the same
+    /// reason.
     fn actuate(&mut self, obs: &Observation) -> Result<(), PlantError> {
         let t = self.target;
         if t == self.applied {
@@ -140,6 +142,16 @@ impl<P: Plant> Agent<P> {
         if t.freq != self.applied.freq {
             let slowing = t.freq < self.applied.freq;
             let target_speed = self.plant.grid().speed(t).0;
+            // A higher frequency chosen for a lower speed is too low for the speed the robot still
+            // has: the maximum carries it until it has slowed, then the drop below waits as usual.
+            let decelerating = obs.speed.is_some_and(|v| v.0 > target_speed * 1.02);
+            let max = self.plant.grid().max_freq();
+            if !slowing && decelerating && self.deferred_for < MAX_DEFER && self.applied.freq != max {
+                self.plant.set_frequency(max)?;
+                self.applied.freq = max;
+                self.deferred_for += self.tick;
+                return Ok(());
+            }
             let slow_enough = obs.speed.is_none_or(|v| v.0.is_nan() || v.0 <= target_speed * 1.02);
             if slowing && !slow_enough && self.deferred_for < MAX_DEFER {
                 self.deferred_for += self.tick;
@@ -281,6 +293,24 @@ mod tests {
             }
             assert!(checked >= 3, "{controller}: {checked} feasible probes");
         }
+    }
+
+    #[test]
+    fn raising_the_frequency_while_slowing_down_goes_through_the_maximum() {
+        // Frequency 8 keeps up at 0.2 m/s on the corners app but not at 0.6 m/s, where the robot
+        // was (on frequency 3, which loses events there: a busier scene).
+        let mut a = agent(Cell::new(3, 7), Cell::new(8, 2));
+        let mut order = Vec::new();
+        for tick in 0..40 {
+            let r = a.step();
+            if r.changed {
+                order.push(r.applied);
+            }
+            if tick > 21 {
+                assert!(a.plant().truth().throughput >= 1.0, "tick {tick}: no event lost once switched: {r:?}");
+            }
+        }
+        assert_eq!(order, [Cell::new(11, 2), Cell::new(8, 2)]);
     }
 
     #[test]
