@@ -169,6 +169,21 @@ pub fn report(base: &Profile, fit: &PaperFit) -> String {
         "| one interior minimum along the frontier | every app | {} of {} | {} of {} |\n",
         ours.interior_minima, ours.pairs, fit.figures.interior_minima, fit.figures.pairs
     );
+    let rms = |f: &PaperFigures| {
+        let thr: Vec<f64> = PAPER
+            .iter()
+            .zip(&f.throughputs)
+            .flat_map(|((_, paper, _), got)| paper.iter().zip(got).map(|(p, g)| g - p))
+            .collect();
+        let saved: Vec<f64> = PAPER.iter().zip(&f.savings).map(|((_, _, p), g)| g - p).collect();
+        let root = |x: &[f64]| (x.iter().map(|v| v * v).sum::<f64>() / x.len().max(1) as f64).sqrt();
+        (root(&thr), root(&saved))
+    };
+    let (base_thr, base_saved) = rms(&ours);
+    let (fit_thr, fit_saved) = rms(&fit.figures);
+    out += &format!(
+        "| residual, rms: throughput; savings | - | {base_thr:.2}; {base_saved:.1} points | {fit_thr:.2}; {fit_saved:.1} points |\n"
+    );
     let top = base.grid.speeds.last().map_or(0.0, |v| v.0);
     let motor = |p: &Profile| p.motor.p0.0 + p.motor.a * top + p.motor.b * top * top;
     out += &format!(
@@ -202,6 +217,7 @@ mod tests {
         let table = report(&base, &fit);
         assert!(table.contains("| low: energy saved | 50.5 % |"), "{table}");
         assert!(table.contains("motor power at 1.5 m/s"), "{table}");
+        assert!(table.contains("| residual, rms: throughput; savings |"), "{table}");
         // AS* can never beat AS here: capacity does not fall with frequency.
         for thr in &fit.figures.throughputs {
             assert!(thr[2] <= thr[1] + 1e-12, "{thr:?}");
