@@ -45,6 +45,8 @@ pub struct Agent<P: Plant> {
     applied: Cell,
     target: Cell,
     deferred_for: Duration,
+    /// Slowing down for a busier scene: the slowest level is commanded until the speed is down.
+    braking: bool,
 }
 
 impl<P: Plant> std::fmt::Debug for Agent<P> {
@@ -65,7 +67,15 @@ impl<P: Plant> Agent<P> {
     pub fn new(mut plant: P, controller: Box<dyn Controller>, tick: Duration) -> Result<Self, PlantError> {
         let initial = controller.initial();
         plant.apply(initial)?;
-        Ok(Self { plant, controller, tick, applied: initial, target: initial, deferred_for: Duration::ZERO })
+        Ok(Self {
+            plant,
+            controller,
+            tick,
+            applied: initial,
+            target: initial,
+            deferred_for: Duration::ZERO,
+            braking: false,
+        })
     }
 
     /// The robot.
@@ -135,16 +145,23 @@ impl<P: Plant> Agent<P> {
             self.deferred_for = Duration::ZERO;
             return Ok(());
         }
-        if t.level != self.applied.level {
-            self.plant.set_level(t.level)?;
-            self.applied.level = t.level;
+        let target_speed = self.plant.grid().speed(t).0;
+        let decelerating = obs.speed.is_some_and(|v| v.0 > target_speed * 1.02);
+        // A busier scene (a higher frequency for a lower speed): every tick still too fast loses
+        // events, so the slowest level is commanded until the speed is down, then the target's.
+        if t.freq > self.applied.freq && decelerating {
+            self.braking = true;
+        }
+        self.braking &= decelerating && self.deferred_for < MAX_DEFER;
+        let level = if self.braking { 0 } else { t.level };
+        if level != self.applied.level {
+            self.plant.set_level(level)?;
+            self.applied.level = level;
         }
         if t.freq != self.applied.freq {
             let slowing = t.freq < self.applied.freq;
-            let target_speed = self.plant.grid().speed(t).0;
             // A higher frequency chosen for a lower speed is too low for the speed the robot still
             // has: the maximum carries it until it has slowed, then the drop below waits as usual.
-            let decelerating = obs.speed.is_some_and(|v| v.0 > target_speed * 1.02);
             let max = self.plant.grid().max_freq();
             if !slowing && decelerating && self.deferred_for < MAX_DEFER && self.applied.freq != max {
                 self.plant.set_frequency(max)?;
@@ -296,7 +313,7 @@ mod tests {
     }
 
     #[test]
-    fn raising_the_frequency_while_slowing_down_goes_through_the_maximum() {
+    fn raising_the_frequency_while_slowing_down_brakes_on_the_maximum_frequency() {
         // Frequency 8 keeps up at 0.2 m/s on the corners app but not at 0.6 m/s, where the robot
         // was (on frequency 3, which loses events there: a busier scene).
         let mut a = agent(Cell::new(3, 7), Cell::new(8, 2));
@@ -310,7 +327,10 @@ mod tests {
                 assert!(a.plant().truth().throughput >= 1.0, "tick {tick}: no event lost once switched: {r:?}");
             }
         }
-        assert_eq!(order, [Cell::new(11, 2), Cell::new(8, 2)]);
+        // Braking on the slowest level and the maximum frequency, then the target.
+        assert_eq!(order.first(), Some(&Cell::new(11, 0)), "{order:?}");
+        assert_eq!(order.last(), Some(&Cell::new(8, 2)), "{order:?}");
+        assert!(order.iter().all(|c| c.freq == 11 || *c == Cell::new(8, 2)), "{order:?}");
     }
 
     #[test]

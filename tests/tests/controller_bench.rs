@@ -135,11 +135,9 @@ fn frontier_holds_on_short_paths_and_on_a_path_that_changes_every_5_m() {
     let report = bench_on(Profile::tx2(), environments.clone(), &[Frontier, Paper], Some(0.0), 1);
     print_worst(&report, "frontier", "10 m paths and every 5 m, noiseless");
     check_runs(&report, "frontier", "noiseless: ratio <= 1.05", |r| r.ratio_to_oracle <= 1.05);
-    // Every change to a busier scene loses events until it is seen (a tick) and the motors have
-    // slowed: on a path that changes every 5 m that is more than 0.5 % of the ticks.
-    check_runs(&report, "frontier", "noiseless: below <= 0.005 on 10 m, 0.01 every 5 m", |r| {
-        r.below_throughput_fraction <= if r.environment == "every-5m" { 0.01 } else { 0.005 }
-    });
+    // Every change to a busier scene loses events until it is seen (a tick) and the robot has
+    // slowed (braking on the slowest level and the maximum frequency).
+    check_runs(&report, "frontier", "noiseless: below <= 0.005", |r| r.below_throughput_fraction <= 0.005);
     check_frontier_beats_paper(&report, "short and changing paths, noiseless");
     // Noisy readings need longer measurements (the window grows until J/m is known to 1 %), and on
     // 10 m the search is a large part of the mission.
