@@ -137,8 +137,8 @@ impl<P: Plant> Agent<P> {
     /// Moves towards the target. Lowering both frequency and speed at once would leave the robot
     /// fast on a slow CPU while the motors lag, so then the speed goes first and the frequency
     /// follows once the measured speed has come down (or after [`MAX_DEFER`]). Raising the
-    /// frequency while slowing down (a busier scene) goes through the maximum frequency for the same
-    /// reason.
+    /// frequency while slowing down (a busier scene) brakes, for the same reason: the slowest level
+    /// on the maximum frequency until the speed is down.
     fn actuate(&mut self, obs: &Observation) -> Result<(), PlantError> {
         let t = self.target;
         if t == self.applied {

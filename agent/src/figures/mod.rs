@@ -164,10 +164,14 @@ pub fn trace(
     Ok(points)
 }
 
+/// The built-in environments the paper reports on (low, medium, high), in its order.
+fn paper_environments() -> Vec<Environment> {
+    builtin_environments().into_iter().filter(|e| PAPER_SAVINGS.iter().any(|(n, _)| *n == e.name)).collect()
+}
+
 /// Every policy on every stationary environment and app of `profile`, noiseless.
 pub fn missions(profile: &Profile) -> Result<BenchReport, FiguresError> {
-    let environments: Vec<Environment> =
-        builtin_environments().into_iter().filter(|e| PAPER_SAVINGS.iter().any(|(n, _)| *n == e.name)).collect();
+    let environments = paper_environments();
     let opts = BenchOptions {
         profile: profile.clone(),
         environments,
@@ -222,8 +226,7 @@ pub fn savings_table(profile: &Profile, report: &BenchReport) -> String {
 /// Every figure of `profile`: (file name, contents).
 pub fn render_all(profile: &Profile) -> Result<Vec<(String, String)>, FiguresError> {
     let mut files = Vec::new();
-    let envs: Vec<Environment> =
-        builtin_environments().into_iter().filter(|e| PAPER_SAVINGS.iter().any(|(n, _)| *n == e.name)).collect();
+    let envs = paper_environments();
     let mut spaces = Vec::new();
     for env in &envs {
         for app in &profile.apps {
