@@ -305,7 +305,9 @@ impl<P: Plant> Online<P> {
         self.ticks += 1;
         let r = self.agent.step();
         self.clock += r.observation.dt;
-        self.phase = r.decision.phase;
+        // A survey's periods are tagged as such, whatever phase the survey controller is in, so the
+        // server can keep them out of operational reports.
+        self.phase = if self.surveying { Phase::Surveying } else { r.decision.phase };
         self.window.add(&r);
         for e in r.events() {
             let msg = match e {

@@ -18,9 +18,15 @@ pub enum Phase {
     Fallback,
     /// Holding a configuration by design (baselines) or by operator pin.
     Fixed,
+    /// Sweeping the grid for an operator's survey: not operation, so reports keep it apart.
+    Surveying,
 }
 
 impl Phase {
+    /// Every phase.
+    pub const ALL: [Phase; 6] =
+        [Phase::Starting, Phase::Searching, Phase::Converged, Phase::Fallback, Phase::Fixed, Phase::Surveying];
+
     /// Stable lower-case name, used in logs and on the wire.
     pub fn as_str(self) -> &'static str {
         match self {
@@ -29,6 +35,7 @@ impl Phase {
             Phase::Converged => "converged",
             Phase::Fallback => "fallback",
             Phase::Fixed => "fixed",
+            Phase::Surveying => "surveying",
         }
     }
 }
@@ -112,7 +119,7 @@ mod tests {
         for k in EventKind::ALL {
             assert_eq!(serde_json::to_string(&k).expect("json"), format!("\"{}\"", k.as_str()));
         }
-        for p in [Phase::Starting, Phase::Searching, Phase::Converged, Phase::Fallback, Phase::Fixed] {
+        for p in Phase::ALL {
             assert_eq!(serde_json::to_string(&p).expect("json"), format!("\"{}\"", p.as_str()));
         }
         assert!(serde_json::from_str::<EventKind>("\"retuned\"").is_err(), "an unknown kind is refused");

@@ -1,16 +1,63 @@
 //! The numbers the API serves that are more than a query: the energy surface with its frontier and
 //! optimum, mission estimates, and report savings against the HS baseline. Pure functions.
 
-use crate::db::queries::{CellRow, ReportRow};
+use crate::db::queries::{CellRow, ReportPart, ReportRow};
 
-/// Width of an entropy bin of the surface (bits): between the paper's environments' spacing
-/// (0.8 bits) and the default retune threshold (0.25 bits).
-pub const ENTROPY_BIN: f64 = 0.5;
+/// Probes of one scene: entropies closer than this to their neighbours (bits) are the same
+/// scene; the paper's environments are 0.8 bits apart, a scene's own scatter a few hundredths.
+pub const SCENE_GAP: f64 = 0.3;
+/// Widest a scene may grow (bits): entropy that drifts on without a gap is cut into scenes this wide.
+pub const SCENE_MAX_WIDTH: f64 = 0.6;
+/// How far outside a scene's entropies (bits) a query still belongs to it.
+pub const SCENE_MARGIN: f64 = 0.15;
 
-/// The bin `[lo, hi)` that holds `entropy`.
-pub fn entropy_bin(entropy: f64) -> (f64, f64) {
-    let lo = (entropy / ENTROPY_BIN).floor() * ENTROPY_BIN;
-    (lo, lo + ENTROPY_BIN)
+/// A range of entropies a robot saw, from its probes.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, utoipa::ToSchema)]
+pub struct Scene {
+    /// Lowest and highest probe entropy in it, bits.
+    pub from: f64,
+    pub to: f64,
+    pub probes: usize,
+}
+
+impl Scene {
+    /// Whether `entropy` belongs to this scene (within [`SCENE_MARGIN`] of its entropies).
+    pub fn holds(&self, entropy: f64) -> bool {
+        entropy >= self.from - SCENE_MARGIN && entropy <= self.to + SCENE_MARGIN
+    }
+
+    /// The entropy range to read its probes with (`[lo, hi)`).
+    pub fn range(&self) -> (f64, f64) {
+        (self.from, self.to + 1e-9)
+    }
+
+    /// How far `entropy` is from the scene's entropies.
+    fn distance(&self, entropy: f64) -> f64 {
+        (self.from - entropy).max(entropy - self.to).max(0.0)
+    }
+}
+
+/// The scenes of a robot's probe entropies: sorted, cut where two neighbours are more than
+/// [`SCENE_GAP`] apart or the scene would grow wider than [`SCENE_MAX_WIDTH`].
+pub fn scenes(entropies: &[f64]) -> Vec<Scene> {
+    let mut sorted: Vec<f64> = entropies.iter().copied().filter(|e| e.is_finite()).collect();
+    sorted.sort_by(f64::total_cmp);
+    let mut out: Vec<Scene> = Vec::new();
+    for e in sorted {
+        match out.last_mut() {
+            Some(s) if e - s.to <= SCENE_GAP && e - s.from <= SCENE_MAX_WIDTH => {
+                s.to = e;
+                s.probes += 1;
+            }
+            _ => out.push(Scene { from: e, to: e, probes: 1 }),
+        }
+    }
+    out
+}
+
+/// The scene `entropy` belongs to (the nearest when two do).
+pub fn scene_of(scenes: &[Scene], entropy: f64) -> Option<Scene> {
+    scenes.iter().filter(|s| s.holds(entropy)).min_by(|a, b| a.distance(entropy).total_cmp(&b.distance(entropy))).copied()
 }
 
 /// A cell of the surface as served.
@@ -26,8 +73,10 @@ pub struct SurfaceCell {
     pub optimum: bool,
 }
 
-/// The whole grid with what was measured, the frontier (per speed, the lowest feasible measured
-/// frequency) and the optimum (the cheapest feasible measured cell).
+/// The whole grid with what was measured, the frontier and the optimum (the cheapest feasible
+/// measured cell). A speed's frontier cell is its lowest feasible measured frequency, and only where
+/// the row was searched down to it: the next lower frequency was measured losing events, or there is
+/// none. A row measured only higher up has no frontier (its edge is not known).
 pub fn surface(freqs: &[u32], speeds: &[f64], rows: &[CellRow], throughput_min: f64) -> Vec<SurfaceCell> {
     let find = |f: u32, s: f64| rows.iter().find(|r| r.freq_khz == i64::from(f) && (r.speed_mps - s).abs() < 1e-6);
     let mut cells: Vec<SurfaceCell> = Vec::with_capacity(freqs.len() * speeds.len());
@@ -46,13 +95,12 @@ pub fn surface(freqs: &[u32], speeds: &[f64], rows: &[CellRow], throughput_min: 
             });
         }
     }
-    for &s in speeds {
-        if let Some(c) = cells
-            .iter_mut()
-            .filter(|c| (c.speed_mps - s).abs() < 1e-9 && c.feasible == Some(true))
-            .min_by_key(|c| c.freq_khz)
+    for (row, _) in speeds.iter().enumerate() {
+        let row = &mut cells[row * freqs.len()..(row + 1) * freqs.len()];
+        if let Some(k) = row.iter().position(|c| c.feasible == Some(true))
+            && (k == 0 || row[k - 1].feasible == Some(false))
         {
-            c.frontier = true;
+            row[k].frontier = true;
         }
     }
     if let Some(best) = cells
@@ -69,53 +117,99 @@ pub fn surface(freqs: &[u32], speeds: &[f64], rows: &[CellRow], throughput_min: 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum EstimateSource {
-    /// The optimum measured in the entropy bin asked for.
-    MeasuredCell,
-    /// Linear in entropy between the optima of the nearest measured bins on either side.
-    Interpolated,
-    /// No probe near: the robot's recent telemetry J/m.
-    Model,
+    /// The cheapest configuration measured without loss in the same app and scene.
+    MeasuredOptimum,
+}
+
+/// How far an estimate can be trusted, from its samples and their scatter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Confidence {
+    /// At least 3 probes of the cell, J/m known to 2 %.
+    High,
+    /// At least 2 probes, J/m known to 5 %.
+    Medium,
+    /// One probe, or more scatter.
+    Low,
 }
 
 /// A mission-leg estimate.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct Estimate {
-    pub freq_khz: Option<u32>,
+    pub freq_khz: u32,
     pub speed_mps: f64,
     pub j_per_m: f64,
     pub energy_j: f64,
     pub duration_s: f64,
     pub source: EstimateSource,
+    /// The scene (entropy range of the probes) it comes from.
+    pub entropy_from: f64,
+    pub entropy_to: f64,
+    /// Probes of the chosen cell, of the whole scene, and the standard error of the cell's J/m.
+    pub samples: i64,
+    pub scene_probes: usize,
+    pub j_per_m_stderr: Option<f64>,
+    pub confidence: Confidence,
 }
 
-/// The optimum of one bin: (entropy centre, freq, speed, J/m).
-pub type BinOptimum = (f64, u32, f64, f64);
-
-/// Estimates a leg of `distance_m` at `entropy` from per-bin optima, else from `recent`
-/// (J/m, speed) of telemetry.
-pub fn estimate(entropy: f64, distance_m: f64, optima: &[BinOptimum], recent: Option<(f64, f64)>) -> Option<Estimate> {
-    let (lo, hi) = entropy_bin(entropy);
-    let leg = |freq: Option<u32>, speed: f64, jpm: f64, source| Estimate {
-        freq_khz: freq,
-        speed_mps: speed,
-        j_per_m: jpm,
-        energy_j: jpm * distance_m,
-        duration_s: if speed > 0.0 { distance_m / speed } else { f64::INFINITY },
-        source,
+/// Estimates a leg of `distance_m` from the cells measured in one scene: the cheapest feasible one.
+pub fn estimate(distance_m: f64, scene: Scene, rows: &[CellRow], throughput_min: f64) -> Option<Estimate> {
+    let best = rows
+        .iter()
+        .filter(|c| c.throughput >= throughput_min - 1e-9 && c.speed_mps > 0.0 && c.j_per_m.is_finite())
+        .min_by(|a, b| a.j_per_m.total_cmp(&b.j_per_m))?;
+    let n = best.samples as f64;
+    let stderr = (best.samples > 1).then(|| {
+        let var = (best.j_per_m_sq - best.j_per_m * best.j_per_m).max(0.0) * n / (n - 1.0);
+        (var / n).sqrt()
+    });
+    let rel = stderr.map_or(f64::INFINITY, |se| se / best.j_per_m.abs().max(1e-12));
+    let confidence = match best.samples {
+        s if s >= 3 && rel <= 0.02 => Confidence::High,
+        s if s >= 2 && rel <= 0.05 => Confidence::Medium,
+        _ => Confidence::Low,
     };
-    if let Some(&(_, f, s, j)) = optima.iter().find(|(c, ..)| *c >= lo && *c < hi) {
-        return Some(leg(Some(f), s, j, EstimateSource::MeasuredCell));
-    }
-    let below = optima.iter().filter(|(c, ..)| *c < entropy).max_by(|a, b| a.0.total_cmp(&b.0));
-    let above = optima.iter().filter(|(c, ..)| *c > entropy).min_by(|a, b| a.0.total_cmp(&b.0));
-    if let (Some(a), Some(b)) = (below, above) {
-        let t = (entropy - a.0) / (b.0 - a.0);
-        let j = a.3 + t * (b.3 - a.3);
-        let s = a.2 + t * (b.2 - a.2);
-        let f = if t < 0.5 { a.1 } else { b.1 };
-        return Some(leg(Some(f), s, j, EstimateSource::Interpolated));
-    }
-    recent.map(|(j, s)| leg(None, s, j, EstimateSource::Model))
+    Some(Estimate {
+        freq_khz: u32::try_from(best.freq_khz).unwrap_or(0),
+        speed_mps: best.speed_mps,
+        j_per_m: best.j_per_m,
+        energy_j: best.j_per_m * distance_m,
+        duration_s: distance_m / best.speed_mps,
+        source: EstimateSource::MeasuredOptimum,
+        entropy_from: scene.from,
+        entropy_to: scene.to,
+        samples: best.samples,
+        scene_probes: scene.probes,
+        j_per_m_stderr: stderr,
+        confidence,
+    })
+}
+
+/// A robot's own HS measurement (max frequency, max speed) for one app and environment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Baseline {
+    pub j_per_m: f64,
+    pub throughput: f64,
+    pub probes: i64,
+}
+
+/// Baselines by (robot, app, environment).
+pub type Baselines = std::collections::HashMap<(String, String, String), Baseline>;
+
+/// What the HS baseline would have done on a group's distance, from each robot's own HS
+/// measurements in the same app and environment.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
+pub struct BaselineFigures {
+    /// Energy over the distance whose energy was measured, and per metre.
+    pub energy_j: f64,
+    pub j_per_m: f64,
+    /// HS's measured throughput (distance-weighted): below 1 it drops events, which is what makes
+    /// it cheap.
+    pub throughput: f64,
+    /// Events HS would process per metre: the group's captured events per metre x HS's throughput.
+    pub events_processed_per_m: Option<f64>,
+    /// HS probes behind it.
+    pub probes: i64,
 }
 
 /// A report group as served.
@@ -124,29 +218,84 @@ pub struct ReportGroup {
     pub key: String,
     pub energy_j: f64,
     pub distance_m: f64,
+    pub duration_s: f64,
     pub j_per_m: Option<f64>,
     pub mean_throughput: Option<f64>,
     pub time_below_throughput_s: f64,
-    /// What the HS baseline (max speed, max frequency) would spend on the same distance.
-    pub baseline_hs_energy_j: Option<f64>,
+    /// The work done: events the camera produced and the app processed, per metre (over the
+    /// periods that measured both the event rate and the throughput).
+    pub events_captured_per_m: Option<f64>,
+    pub events_processed_per_m: Option<f64>,
+    /// Seconds per activity (`searching`, `converged`, `fallback`, `fixed`, `starting`,
+    /// `surveying`; `unrecorded` before activities were stored).
+    pub activity_s: std::collections::BTreeMap<String, f64>,
+    /// HS on the same distance; absent unless every robot, app and environment in the group has
+    /// its own HS measurement.
+    pub baseline_hs: Option<BaselineFigures>,
     pub savings_pct: Option<f64>,
+    /// Without a baseline, why: "no baseline: survey ..." naming what lacks one.
+    pub no_baseline: Option<String>,
 }
 
-/// A report row with its baseline J/m (if one was measured for the group).
-/// J/m, the baseline and the savings are over the distance whose energy was measured; the mean
-/// throughput over the samples that measured it (an unmeasured reading is unknown, never 0).
-pub fn report_group(row: &ReportRow, baseline_j_per_m: Option<f64>) -> ReportGroup {
-    let jpm = (row.energy_distance_m > 0.0).then(|| row.energy_j / row.energy_distance_m);
-    let baseline = baseline_j_per_m.map(|b| b * row.energy_distance_m);
+/// Slices named in a "no baseline" reason before "and N more".
+const MISSING_NAMED: usize = 5;
+
+/// A report group of `parts` under `key`, with the HS baseline from `baselines`. J/m, the baseline
+/// and the savings are over the distance whose energy was measured; the mean throughput over the
+/// samples that measured it (an unmeasured reading is unknown, never 0).
+pub fn report_group(key: &str, parts: &[&ReportPart], baselines: &Baselines) -> ReportGroup {
+    let sums = ReportRow::total(key, &parts.iter().map(|p| p.sums.clone()).collect::<Vec<_>>());
+    let mut activity = std::collections::BTreeMap::new();
+    for p in parts {
+        *activity.entry(p.phase.clone()).or_insert(0.0) += p.sums.duration_ms as f64 / 1000.0;
+    }
+    let (mut energy, mut thr_distance, mut processed, mut events_distance, mut probes) = (0.0, 0.0, 0.0, 0.0, 0);
+    let mut missing: Vec<String> = Vec::new();
+    for p in parts.iter().filter(|p| p.sums.energy_distance_m > 0.0) {
+        match baselines.get(&(p.robot.clone(), p.app.clone(), p.environment.clone())) {
+            Some(b) => {
+                energy += b.j_per_m * p.sums.energy_distance_m;
+                thr_distance += b.throughput * p.sums.energy_distance_m;
+                processed += b.throughput * p.sums.events_captured;
+                events_distance += p.sums.events_distance_m;
+                probes += b.probes;
+            }
+            None => {
+                let name = format!("{} ({}, {})", p.robot, p.app, p.environment);
+                if !missing.contains(&name) {
+                    missing.push(name);
+                }
+            }
+        }
+    }
+    let measured = sums.energy_distance_m;
+    let baseline = (missing.is_empty() && measured > 0.0).then(|| BaselineFigures {
+        energy_j: energy,
+        j_per_m: energy / measured,
+        throughput: thr_distance / measured,
+        events_processed_per_m: (events_distance > 0.0).then(|| processed / events_distance),
+        probes,
+    });
+    let no_baseline = (!missing.is_empty()).then(|| {
+        let more = missing.len().saturating_sub(MISSING_NAMED);
+        let named = missing.iter().take(MISSING_NAMED).cloned().collect::<Vec<_>>().join(", ");
+        if more > 0 { format!("no baseline: survey {named} and {more} more") } else { format!("no baseline: survey {named}") }
+    });
+    let per_m = |x: f64, d: f64| (d > 0.0).then(|| x / d);
     ReportGroup {
-        key: row.key.clone(),
-        energy_j: row.energy_j,
-        distance_m: row.distance_m,
-        j_per_m: jpm,
-        mean_throughput: (row.throughput_samples > 0).then(|| row.throughput_sum / row.throughput_samples as f64),
-        time_below_throughput_s: row.below_ms as f64 / 1000.0,
-        baseline_hs_energy_j: baseline,
-        savings_pct: baseline.filter(|b| *b > 0.0).map(|b| 100.0 * (1.0 - row.energy_j / b)),
+        key: key.to_owned(),
+        energy_j: sums.energy_j,
+        distance_m: sums.distance_m,
+        duration_s: sums.duration_ms as f64 / 1000.0,
+        j_per_m: per_m(sums.energy_j, measured),
+        mean_throughput: (sums.throughput_samples > 0).then(|| sums.throughput_sum / sums.throughput_samples as f64),
+        time_below_throughput_s: sums.below_ms as f64 / 1000.0,
+        events_captured_per_m: per_m(sums.events_captured, sums.events_distance_m),
+        events_processed_per_m: per_m(sums.events_processed, sums.events_distance_m),
+        activity_s: activity,
+        savings_pct: baseline.as_ref().filter(|b| b.energy_j > 0.0).map(|b| 100.0 * (1.0 - sums.energy_j / b.energy_j)),
+        baseline_hs: baseline,
+        no_baseline,
     }
 }
 
@@ -155,45 +304,84 @@ mod tests {
     use super::*;
 
     fn cell(f: i64, s: f64, j: f64, thr: f64) -> CellRow {
-        CellRow { freq_khz: f, speed_mps: s, j_per_m: j, throughput: thr, samples: 2 }
+        CellRow { freq_khz: f, speed_mps: s, j_per_m: j, j_per_m_sq: j * j, throughput: thr, samples: 2 }
     }
 
     #[test]
-    fn the_surface_marks_the_frontier_and_the_optimum() {
+    fn the_surface_marks_the_frontier_only_on_searched_rows_and_the_optimum() {
         let rows = [
             cell(100, 0.1, 30.0, 1.0),
             cell(200, 0.1, 32.0, 1.0),
             cell(100, 0.2, 20.0, 0.8),
             cell(200, 0.2, 22.0, 1.0),
+            // Speed 0.3: only the top frequency measured, the row's edge is unknown.
+            cell(300, 0.3, 25.0, 1.0),
         ];
-        let s = surface(&[100, 200], &[0.1, 0.2], &rows, 1.0);
-        assert_eq!(s.len(), 4);
+        let s = surface(&[100, 200, 300], &[0.1, 0.2, 0.3], &rows, 1.0);
+        assert_eq!(s.len(), 9);
         let get = |f: u32, v: f64| s.iter().find(|c| c.freq_khz == f && c.speed_mps == v).expect("cell");
-        assert!(get(100, 0.1).frontier && !get(200, 0.1).frontier);
+        assert!(get(100, 0.1).frontier && !get(200, 0.1).frontier, "the lowest frequency needs no lossy neighbour");
         assert!(get(200, 0.2).frontier && get(100, 0.2).feasible == Some(false));
+        assert!(!get(300, 0.3).frontier, "unsearched row: no frontier");
         assert!(get(200, 0.2).optimum, "cheapest feasible");
         assert!(!get(100, 0.2).optimum, "cheaper but loses events");
     }
 
+    /// (entropies, scenes as (from, to, probes))
     #[test]
-    fn estimates_prefer_measured_then_interpolated_then_model() {
-        let optima = [(5.75, 600, 0.5, 8.0), (7.25, 1200, 0.2, 14.0)];
-        let e = estimate(5.8, 100.0, &optima, None).expect("measured");
-        assert_eq!(e.source, EstimateSource::MeasuredCell);
-        assert_eq!(e.energy_j, 800.0);
-        assert_eq!(e.duration_s, 200.0);
-        let e = estimate(6.5, 100.0, &optima, None).expect("interpolated");
-        assert_eq!(e.source, EstimateSource::Interpolated);
-        assert!((e.j_per_m - 11.0).abs() < 1e-9);
-        let e = estimate(9.0, 10.0, &[], Some((12.0, 0.3))).expect("model");
-        assert_eq!(e.source, EstimateSource::Model);
-        assert!(estimate(9.0, 10.0, &[], None).is_none());
+    fn scenes_follow_the_entropies_seen() {
+        let cases: [(&[f64], &[(f64, f64, usize)]); 4] = [
+            (&[], &[]),
+            // One environment that a fixed 0.5-bit grid would split at 6.5.
+            (&[6.48, 6.55, 6.61, 6.52], &[(6.48, 6.61, 4)]),
+            (&[5.73, 6.54, 7.39, 5.70], &[(5.70, 5.73, 2), (6.54, 6.54, 1), (7.39, 7.39, 1)]),
+            // Drifting without a gap: cut at the widest scene.
+            (&[5.0, 5.2, 5.4, 5.6, 5.8], &[(5.0, 5.6, 4), (5.8, 5.8, 1)]),
+        ];
+        for (entropies, want) in cases {
+            let got: Vec<(f64, f64, usize)> = scenes(entropies).iter().map(|s| (s.from, s.to, s.probes)).collect();
+            assert_eq!(got, want, "{entropies:?}");
+        }
+        let seen = scenes(&[5.73, 5.75, 6.54, 6.56]);
+        assert_eq!(scene_of(&seen, 6.5).map(|s| s.from), Some(6.54));
+        assert_eq!(scene_of(&seen, 5.9).map(|s| s.from), Some(5.73), "within the margin");
+        assert_eq!(scene_of(&seen, 6.1), None, "between scenes: neither");
     }
 
     #[test]
-    fn savings_follow_from_the_baseline() {
-        let row = ReportRow {
-            key: "r".into(),
+    fn estimates_are_the_scenes_measured_optimum_with_a_confidence() {
+        let scene = Scene { from: 5.7, to: 5.8, probes: 9 };
+        let rows = [
+            CellRow { freq_khz: 600, speed_mps: 0.5, j_per_m: 8.0, j_per_m_sq: 64.0 + 0.01, throughput: 1.0, samples: 4 },
+            cell(400, 0.5, 6.0, 0.9),
+        ];
+        let e = estimate(100.0, scene, &rows, 1.0).expect("measured");
+        assert_eq!((e.freq_khz, e.energy_j, e.duration_s), (600, 800.0, 200.0));
+        assert_eq!(e.source, EstimateSource::MeasuredOptimum);
+        let se = e.j_per_m_stderr.expect("four samples");
+        assert!((se - (0.01f64 * 4.0 / 3.0 / 4.0).sqrt()).abs() < 1e-9, "{se}");
+        assert_eq!(e.confidence, Confidence::High);
+        let one = [CellRow { samples: 1, ..rows[0].clone() }];
+        assert_eq!(estimate(1.0, scene, &one, 1.0).expect("one").confidence, Confidence::Low);
+        assert!(estimate(1.0, scene, &rows[1..], 1.0).is_none(), "only a lossy cell: nothing to estimate from");
+    }
+
+    fn part(robot: &str, env: &str, phase: &str, sums: ReportRow) -> ReportPart {
+        ReportPart {
+            robot: robot.into(),
+            app: "corners".into(),
+            environment: env.into(),
+            controller: "frontier".into(),
+            phase: phase.into(),
+            day: "2026-12-16".into(),
+            sums,
+        }
+    }
+
+    #[test]
+    fn savings_follow_from_each_robots_own_baseline() {
+        let sums = ReportRow {
+            key: String::new(),
             energy_j: 600.0,
             distance_m: 60.0,
             energy_distance_m: 50.0,
@@ -203,13 +391,31 @@ mod tests {
             below_ms: 1000,
             throughput_ms: 4000,
             duration_ms: 5000,
+            events_captured: 10_000.0,
+            events_processed: 9_500.0,
+            events_distance_m: 40.0,
         };
+        let a = part("a", "low", "converged", sums.clone());
+        let b = part("b", "medium", "searching", sums);
+        let mut baselines = Baselines::new();
+        baselines.insert(("a".into(), "corners".into(), "low".into()), Baseline { j_per_m: 20.0, throughput: 0.5, probes: 2 });
         // One sample measured neither energy nor throughput: J/m and the mean leave it out.
-        let g = report_group(&row, Some(20.0));
+        let g = report_group("a", &[&a], &baselines);
         assert_eq!(g.j_per_m, Some(12.0));
-        assert_eq!(g.baseline_hs_energy_j, Some(1000.0));
+        let hs = g.baseline_hs.clone().expect("a's own baseline");
+        assert_eq!((hs.energy_j, hs.j_per_m, hs.throughput, hs.probes), (1000.0, 20.0, 0.5, 2));
+        assert_eq!(hs.events_processed_per_m, Some(125.0), "10,000 events over 40 m, half processed");
+        assert_eq!(g.events_processed_per_m, Some(237.5));
         assert!((g.savings_pct.expect("savings") - 40.0).abs() < 1e-9);
         assert_eq!(g.time_below_throughput_s, 1.0);
         assert!((g.mean_throughput.expect("mean") - 0.95).abs() < 1e-9);
+        assert_eq!(g.no_baseline, None);
+        // b has no HS of its own: it borrows none, and a group with it has none either.
+        let g = report_group("b", &[&b], &baselines);
+        assert_eq!((g.baseline_hs, g.savings_pct), (None, None));
+        assert_eq!(g.no_baseline.as_deref(), Some("no baseline: survey b (corners, medium)"));
+        let g = report_group("all", &[&a, &b], &baselines);
+        assert!(g.baseline_hs.is_none() && g.no_baseline.is_some_and(|n| n.contains("b (corners, medium)")));
+        assert_eq!(g.activity_s.get("searching"), Some(&5.0));
     }
 }

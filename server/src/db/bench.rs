@@ -2,7 +2,7 @@
 //! is compared with, and a generated fleet's history for the API bench (its rollups summed with
 //! the ingest's own formula, [`Rollup::add`]).
 
-use super::rollup::{Inserted, ROLLUP_COLUMNS, Rollup, RollupKey, hours_of};
+use super::rollup::{Inserted, ROLLUP_COLUMNS, ROLLUP_KEY, Rollup, RollupKey, hours_of};
 use std::collections::HashMap;
 use std::path::Path;
 use std::time::Instant;
@@ -65,6 +65,9 @@ impl GeneratedFleet {
                             throughput_mean: Some(1.0),
                             throughput_min: Some(1.0),
                             entropy_bits: Some(5.5 + (s % 400) as f64 * 0.005),
+                            event_rate: Some(84_000.0),
+                            controller: "frontier".into(),
+                            phase: "converged".into(),
                         };
                         st.execute(rusqlite::params![
                             row.robot_id,
@@ -77,10 +80,7 @@ impl GeneratedFleet {
                             e * s as f64,
                             0.49 * s as f64
                         ])?;
-                        minutes
-                            .entry((row.t_ms.div_euclid(60_000), row.robot_id, "corners".into()))
-                            .or_default()
-                            .add(&row);
+                        minutes.entry(RollupKey::minute_of(&row, "corners")).or_default().add(&row);
                     }
                     s += 1;
                 }
@@ -90,9 +90,12 @@ impl GeneratedFleet {
         let hours = hours_of(&minutes);
         let tx = conn.transaction()?;
         for (table, key, rows) in [("rollup_minute", "minute", &minutes), ("rollup_hour", "hour", &hours)] {
-            let marks = vec!["?"; ROLLUP_COLUMNS.len() + 3].join(", ");
-            let sql =
-                format!("INSERT INTO {table} ({key}, robot_id, app, {}) VALUES ({marks})", ROLLUP_COLUMNS.join(", "));
+            let marks = vec!["?"; 1 + ROLLUP_KEY.len() + ROLLUP_COLUMNS.len()].join(", ");
+            let sql = format!(
+                "INSERT INTO {table} ({key}, {}, {}) VALUES ({marks})",
+                ROLLUP_KEY.join(", "),
+                ROLLUP_COLUMNS.join(", ")
+            );
             let mut st = tx.prepare(&sql)?;
             for (row_key, r) in rows {
                 st.execute(rusqlite::params_from_iter(r.row(row_key)))?;

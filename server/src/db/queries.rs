@@ -1,7 +1,7 @@
 //! Reads and writes of the REST API: robot state, series, the surface, configuration and audit,
 //! reports over the rollups.
 
-use super::rollup::ROLLUP_COLUMNS;
+use super::rollup::{ROLLUP_COLUMNS, ROLLUP_KEY};
 use super::{Db, DbError};
 use sqlx::FromRow;
 
@@ -82,6 +82,8 @@ pub struct CellRow {
     pub freq_khz: i64,
     pub speed_mps: f64,
     pub j_per_m: f64,
+    /// Mean of the squared J/m (their scatter).
+    pub j_per_m_sq: f64,
     pub throughput: f64,
     pub samples: i64,
 }
@@ -107,7 +109,7 @@ pub struct Desired {
     pub pending: bool,
 }
 
-/// One group of an energy report.
+/// The sums of an energy report's group (a part, a group of parts, or the total).
 #[derive(Debug, Clone, Default, PartialEq, FromRow)]
 pub struct ReportRow {
     pub key: String,
@@ -122,25 +124,53 @@ pub struct ReportRow {
     /// Time below the minimum throughput, out of the time that measured throughput.
     pub below_ms: i64,
     pub throughput_ms: i64,
+    /// Events captured and processed in the samples that measured both, and their distance.
+    pub events_captured: f64,
+    pub events_processed: f64,
+    pub events_distance_m: f64,
 }
 
 impl ReportRow {
+    /// Adds another row's sums.
+    pub fn add(&mut self, r: &ReportRow) {
+        self.samples += r.samples;
+        self.distance_m += r.distance_m;
+        self.duration_ms += r.duration_ms;
+        self.energy_j += r.energy_j;
+        self.energy_distance_m += r.energy_distance_m;
+        self.throughput_sum += r.throughput_sum;
+        self.throughput_samples += r.throughput_samples;
+        self.below_ms += r.below_ms;
+        self.throughput_ms += r.throughput_ms;
+        self.events_captured += r.events_captured;
+        self.events_processed += r.events_processed;
+        self.events_distance_m += r.events_distance_m;
+    }
+
     /// The sums of `rows` under `key` (a report's total).
     pub fn total(key: &str, rows: &[ReportRow]) -> ReportRow {
         let mut t = ReportRow { key: key.to_owned(), ..ReportRow::default() };
         for r in rows {
-            t.samples += r.samples;
-            t.distance_m += r.distance_m;
-            t.duration_ms += r.duration_ms;
-            t.energy_j += r.energy_j;
-            t.energy_distance_m += r.energy_distance_m;
-            t.throughput_sum += r.throughput_sum;
-            t.throughput_samples += r.throughput_samples;
-            t.below_ms += r.below_ms;
-            t.throughput_ms += r.throughput_ms;
+            t.add(r);
         }
         t
     }
+}
+
+/// The finest slice of a report: one robot, app, environment, controller, phase and day. Every
+/// grouping, the baselines and the split of surveys from operation are made of these.
+#[derive(Debug, Clone, Default, PartialEq, FromRow)]
+pub struct ReportPart {
+    pub robot: String,
+    pub app: String,
+    /// `low`, `medium`, `high` (see [`ENV_BOUNDS`]) or `unknown` (no entropy measured).
+    pub environment: String,
+    pub controller: String,
+    pub phase: String,
+    /// `YYYY-MM-DD`, UTC.
+    pub day: String,
+    #[sqlx(flatten)]
+    pub sums: ReportRow,
 }
 
 /// How a report groups.
@@ -149,7 +179,50 @@ pub enum GroupBy {
     Robot,
     App,
     Environment,
+    Controller,
+    /// What the robot was doing: the controller's phase, or `surveying`.
+    Activity,
     Day,
+}
+
+impl GroupBy {
+    /// Every grouping.
+    pub const ALL: [GroupBy; 6] =
+        [GroupBy::Robot, GroupBy::App, GroupBy::Environment, GroupBy::Controller, GroupBy::Activity, GroupBy::Day];
+
+    /// The name in queries and CSV headers.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            GroupBy::Robot => "robot",
+            GroupBy::App => "app",
+            GroupBy::Environment => "environment",
+            GroupBy::Controller => "controller",
+            GroupBy::Activity => "activity",
+            GroupBy::Day => "day",
+        }
+    }
+
+    /// The key of `part` under this grouping.
+    pub fn key_of(self, part: &ReportPart) -> &str {
+        match self {
+            GroupBy::Robot => &part.robot,
+            GroupBy::App => &part.app,
+            GroupBy::Environment => &part.environment,
+            GroupBy::Controller => &part.controller,
+            GroupBy::Activity => &part.phase,
+            GroupBy::Day => &part.day,
+        }
+    }
+}
+
+/// `parts` summed by `group`, in key order.
+pub fn group_parts<'a>(parts: impl IntoIterator<Item = &'a ReportPart>, group: GroupBy) -> Vec<ReportRow> {
+    let mut groups: std::collections::BTreeMap<&str, ReportRow> = std::collections::BTreeMap::new();
+    for p in parts {
+        let key = group.key_of(p);
+        groups.entry(key).or_insert_with(|| ReportRow { key: key.to_owned(), ..ReportRow::default() }).add(&p.sums);
+    }
+    groups.into_values().collect()
 }
 
 /// Entropy bounds between the paper's environments (midpoints of 5.73, 6.54, 7.39 bits).
@@ -255,7 +328,8 @@ impl Db {
         since_ms: i64,
     ) -> Result<Vec<CellRow>, DbError> {
         Ok(sqlx::query_as(
-            "SELECT freq_khz, speed_mps, AVG(j_per_m) AS j_per_m, AVG(throughput) AS throughput, COUNT(*) AS samples \
+            "SELECT freq_khz, speed_mps, AVG(j_per_m) AS j_per_m, AVG(j_per_m * j_per_m) AS j_per_m_sq, \
+             AVG(throughput) AS throughput, COUNT(*) AS samples \
              FROM probes WHERE robot_id = ? AND app = ? AND entropy_bits >= ? AND entropy_bits < ? AND t_ms >= ? \
              GROUP BY freq_khz, speed_mps ORDER BY freq_khz, speed_mps",
         )
@@ -333,9 +407,15 @@ impl Db {
         .await?)
     }
 
-    /// Sums of the rollups in `[from, to)` (rounded out to whole minutes), grouped. Whole hours
-    /// come from the hourly rollups, the partial hours at either end from the minute rollups.
+    /// Sums of the rollups in `[from, to)` (rounded out to whole minutes), grouped.
     pub async fn report(&self, from: i64, to: i64, group: GroupBy) -> Result<Vec<ReportRow>, DbError> {
+        Ok(group_parts(&self.report_parts(from, to).await?, group))
+    }
+
+    /// The rollups in `[from, to)` (rounded out to whole minutes) summed per robot, app,
+    /// environment, controller, phase and day. Whole hours come from the hourly rollups, the
+    /// partial hours at either end from the minute rollups.
+    pub async fn report_parts(&self, from: i64, to: i64) -> Result<Vec<ReportPart>, DbError> {
         let (lo, hi) = ENV_BOUNDS;
         let m0 = from.div_euclid(60_000);
         let m1 = (to + 59_999).div_euclid(60_000);
@@ -343,44 +423,46 @@ impl Db {
         // Minute ranges [a, b) and [c, d); hours [h0, h1) when there is a whole hour inside.
         let (hours, a, b, c, d) = if h0 < h1 { ((h0, h1), m0, h0 * 60, h1 * 60, m1) } else { ((0, 0), m0, m1, 0, 0) };
         let columns = ROLLUP_COLUMNS.join(", ");
-        let union = format!(
-            "WITH u AS (SELECT hour * 60 AS minute, robot_id, app, {columns} FROM rollup_hour WHERE hour >= ? AND hour < ? \
-             UNION ALL SELECT minute, robot_id, app, {columns} FROM rollup_minute \
-             WHERE (minute >= ? AND minute < ?) OR (minute >= ? AND minute < ?)) "
-        );
+        let keys = ROLLUP_KEY.join(", ");
         let sums = ROLLUP_COLUMNS.iter().map(|c| format!("SUM(u.{c}) AS {c}")).collect::<Vec<_>>().join(", ");
-        let (union, sums) = (union.as_str(), sums.as_str());
-        let sql = match group {
-            GroupBy::Robot => format!(
-                "{union}SELECT r.name AS key, {sums} FROM u JOIN robots r ON r.id = u.robot_id GROUP BY r.name ORDER BY key"
-            ),
-            GroupBy::App => format!("{union}SELECT u.app AS key, {sums} FROM u GROUP BY u.app ORDER BY key"),
-            // The bin of a rollup is the mean of its measured entropies; none measured: unknown.
-            GroupBy::Environment => format!(
-                "{union}SELECT CASE WHEN u.entropy_samples = 0 THEN 'unknown' \
-                 WHEN u.entropy_sum / u.entropy_samples < ? THEN 'low' \
-                 WHEN u.entropy_sum / u.entropy_samples < ? THEN 'medium' ELSE 'high' END AS key, {sums} \
-                 FROM u GROUP BY 1 ORDER BY key"
-            ),
-            GroupBy::Day => format!(
-                "{union}SELECT strftime('%Y-%m-%d', u.minute * 60, 'unixepoch') AS key, {sums} FROM u GROUP BY 1 ORDER BY key"
-            ),
-        };
+        // The environment of a rollup row is the mean of its measured entropies; none measured:
+        // unknown.
+        let sql = format!(
+            "WITH u AS (SELECT hour * 60 AS minute, {keys}, {columns} FROM rollup_hour WHERE hour >= ? AND hour < ? \
+             UNION ALL SELECT minute, {keys}, {columns} FROM rollup_minute \
+             WHERE (minute >= ? AND minute < ?) OR (minute >= ? AND minute < ?)) \
+             SELECT r.name AS robot, u.app AS app, \
+             CASE WHEN u.entropy_samples = 0 THEN 'unknown' \
+             WHEN u.entropy_sum / u.entropy_samples < ? THEN 'low' \
+             WHEN u.entropy_sum / u.entropy_samples < ? THEN 'medium' ELSE 'high' END AS environment, \
+             u.controller AS controller, u.phase AS phase, \
+             strftime('%Y-%m-%d', u.minute * 60, 'unixepoch') AS day, '' AS key, {sums} \
+             FROM u JOIN robots r ON r.id = u.robot_id GROUP BY 1, 2, 3, 4, 5, 6 ORDER BY 1, 2, 3, 4, 5, 6"
+        );
         let q = sqlx::query_as(sqlx::AssertSqlSafe(sql)).bind(hours.0).bind(hours.1).bind(a).bind(b).bind(c).bind(d);
-        let q = if group == GroupBy::Environment { q.bind(lo).bind(hi) } else { q };
-        Ok(q.fetch_all(&self.pool).await?)
+        Ok(q.bind(lo).bind(hi).fetch_all(&self.pool).await?)
     }
 
-    /// Mean J/m of the probes of a robot at one configuration (the HS baseline: max frequency,
-    /// max speed), if any was measured.
-    pub async fn probe_j_per_m_at(&self, robot_id: i64, freq_khz: u32, speed_mps: f64) -> Result<Option<f64>, DbError> {
-        Ok(sqlx::query_scalar(
-            "SELECT AVG(j_per_m) FROM probes WHERE robot_id = ? AND freq_khz = ? AND ABS(speed_mps - ?) < 1e-6",
+    /// A robot's probes at one configuration (the HS baseline: max frequency, max speed) per app
+    /// and environment: mean J/m, mean throughput, count.
+    pub async fn probes_at_by_scene(
+        &self,
+        robot_id: i64,
+        freq_khz: u32,
+        speed_mps: f64,
+    ) -> Result<Vec<(String, String, f64, f64, i64)>, DbError> {
+        let (lo, hi) = ENV_BOUNDS;
+        Ok(sqlx::query_as(
+            "SELECT app, CASE WHEN entropy_bits < ? THEN 'low' WHEN entropy_bits < ? THEN 'medium' ELSE 'high' END, \
+             AVG(j_per_m), AVG(throughput), COUNT(*) FROM probes \
+             WHERE robot_id = ? AND freq_khz = ? AND ABS(speed_mps - ?) < 1e-6 GROUP BY 1, 2 ORDER BY 1, 2",
         )
+        .bind(lo)
+        .bind(hi)
         .bind(robot_id)
         .bind(i64::from(freq_khz))
         .bind(speed_mps)
-        .fetch_one(&self.pool)
+        .fetch_all(&self.pool)
         .await?)
     }
 }

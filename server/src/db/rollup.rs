@@ -17,6 +17,10 @@ pub struct Inserted {
     pub throughput_mean: Option<f64>,
     pub throughput_min: Option<f64>,
     pub entropy_bits: Option<f64>,
+    /// Events per second the camera produced in the period.
+    pub event_rate: Option<f64>,
+    pub controller: String,
+    pub phase: String,
 }
 
 /// The sums of one (minute or hour, robot, app) of the rollup tables. A reading a row did not
@@ -36,6 +40,11 @@ pub struct Rollup {
     pub throughput_ms: i64,
     pub entropy_sum: f64,
     pub entropy_samples: i64,
+    /// Events captured and processed (captured x mean throughput) in the rows that measured both
+    /// the event rate and the throughput, and those rows' distance: the work done per metre.
+    pub events_captured: f64,
+    pub events_processed: f64,
+    pub events_distance_m: f64,
 }
 
 impl Rollup {
@@ -63,6 +72,12 @@ impl Rollup {
             self.entropy_sum += h;
             self.entropy_samples += 1;
         }
+        if let (Some(rate), Some(t)) = (row.event_rate, row.throughput_mean) {
+            let captured = rate * row.period_ms as f64 / 1000.0;
+            self.events_captured += captured;
+            self.events_processed += captured * t;
+            self.events_distance_m += row.distance_m;
+        }
     }
 
     /// Adds another rollup's sums.
@@ -78,11 +93,14 @@ impl Rollup {
         self.throughput_ms += o.throughput_ms;
         self.entropy_sum += o.entropy_sum;
         self.entropy_samples += o.entropy_samples;
+        self.events_captured += o.events_captured;
+        self.events_processed += o.events_processed;
+        self.events_distance_m += o.events_distance_m;
     }
 }
 
 /// The rollup tables' sum columns, in the order [`Rollup::row`] gives them (after the key).
-pub const ROLLUP_COLUMNS: [&str; 11] = [
+pub const ROLLUP_COLUMNS: [&str; 14] = [
     "samples",
     "distance_m",
     "duration_ms",
@@ -94,16 +112,25 @@ pub const ROLLUP_COLUMNS: [&str; 11] = [
     "throughput_ms",
     "entropy_sum",
     "entropy_samples",
+    "events_captured",
+    "events_processed",
+    "events_distance_m",
 ];
 
+/// The rollup tables' key columns after the time bucket, in the order [`Rollup::row`] gives them.
+pub const ROLLUP_KEY: [&str; 4] = ["robot_id", "app", "controller", "phase"];
+
 impl Rollup {
-    /// One row of a rollup table: the key (minute or hour, robot, app), then [`ROLLUP_COLUMNS`].
-    pub fn row(&self, (k, robot, app): &RollupKey) -> [rusqlite::types::Value; 14] {
+    /// One row of a rollup table: the key (minute or hour, then [`ROLLUP_KEY`]), then
+    /// [`ROLLUP_COLUMNS`].
+    pub fn row(&self, k: &RollupKey) -> [rusqlite::types::Value; 19] {
         use rusqlite::types::Value::{Integer, Real, Text};
         [
-            Integer(*k),
-            Integer(*robot),
-            Text(app.clone()),
+            Integer(k.bucket),
+            Integer(k.robot_id),
+            Text(k.app.clone()),
+            Text(k.controller.clone()),
+            Text(k.phase.clone()),
             Integer(self.samples),
             Real(self.distance_m),
             Integer(self.duration_ms),
@@ -115,18 +142,42 @@ impl Rollup {
             Integer(self.throughput_ms),
             Real(self.entropy_sum),
             Integer(self.entropy_samples),
+            Real(self.events_captured),
+            Real(self.events_processed),
+            Real(self.events_distance_m),
         ]
     }
 }
 
-/// (minute or hour, robot id, app).
-pub type RollupKey = (i64, i64, String);
+/// What one rollup row sums: a time bucket (minute or hour), a robot, the app it ran, and what it
+/// was doing (its configured controller and the phase: a survey's periods are `surveying`).
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct RollupKey {
+    pub bucket: i64,
+    pub robot_id: i64,
+    pub app: String,
+    pub controller: String,
+    pub phase: String,
+}
+
+impl RollupKey {
+    /// The minute key of a stored row run under `app`.
+    pub fn minute_of(row: &Inserted, app: &str) -> RollupKey {
+        RollupKey {
+            bucket: row.t_ms.div_euclid(60_000),
+            robot_id: row.robot_id,
+            app: app.to_owned(),
+            controller: row.controller.clone(),
+            phase: row.phase.clone(),
+        }
+    }
+}
 
 /// The hourly rollups of per-minute ones.
 pub fn hours_of(minutes: &HashMap<RollupKey, Rollup>) -> HashMap<RollupKey, Rollup> {
     let mut hours: HashMap<RollupKey, Rollup> = HashMap::new();
-    for ((minute, robot, app), r) in minutes {
-        hours.entry((minute.div_euclid(60), *robot, app.clone())).or_default().merge(r);
+    for (k, r) in minutes {
+        hours.entry(RollupKey { bucket: k.bucket.div_euclid(60), ..k.clone() }).or_default().merge(r);
     }
     hours
 }

@@ -6,7 +6,7 @@
 //! or none, and only the rows it stored are summed into the rollups, in the same transaction.
 
 use super::config::AuditOutcome;
-use super::rollup::{Inserted, ROLLUP_COLUMNS, Rollup, RollupKey, hours_of};
+use super::rollup::{Inserted, ROLLUP_COLUMNS, ROLLUP_KEY, Rollup, RollupKey, hours_of};
 use super::{Db, DbError};
 use proto::wire::{EventMsg, ProbeMsg, Telemetry};
 use rusqlite::{OptionalExtension, params};
@@ -38,12 +38,13 @@ impl WriteConn {
         conn.pragma_update(None, "cache_size", "-65536")?;
         conn.set_prepared_statement_cache_capacity(STATEMENT_CACHE);
         let columns = ROLLUP_COLUMNS.join(", ");
-        let marks = vec!["?"; ROLLUP_COLUMNS.len()].join(", ");
+        let keys = ROLLUP_KEY.join(", ");
+        let marks = vec!["?"; 1 + ROLLUP_KEY.len() + ROLLUP_COLUMNS.len()].join(", ");
         let updates = ROLLUP_COLUMNS.map(|c| format!("{c} = {c} + excluded.{c}")).join(", ");
         let sql = |table: &str, key: &str| {
             format!(
-                "INSERT INTO {table} ({key}, robot_id, app, {columns}) VALUES (?, ?, ?, {marks}) \
-                 ON CONFLICT ({key}, robot_id, app) DO UPDATE SET {updates}"
+                "INSERT INTO {table} ({key}, {keys}, {columns}) VALUES ({marks}) \
+                 ON CONFLICT ({key}, {keys}) DO UPDATE SET {updates}"
             )
         };
         Ok(WriteConn { conn, rollup_sql: [sql("rollup_minute", "minute"), sql("rollup_hour", "hour")] })
@@ -168,6 +169,9 @@ impl WriteTx<'_> {
                     throughput_mean: t.throughput_mean,
                     throughput_min: t.throughput_min,
                     entropy_bits: t.entropy_bits,
+                    event_rate: t.event_rate,
+                    controller: t.controller.clone(),
+                    phase: t.phase.as_str().to_owned(),
                 });
             }
         }
@@ -175,13 +179,13 @@ impl WriteTx<'_> {
         let mut apps: HashMap<i64, String> = HashMap::new();
         for row in &inserted {
             let app = apps.entry(row.robot_id).or_insert_with(|| app_of(row.robot_id)).clone();
-            minutes.entry((row.t_ms.div_euclid(60_000), row.robot_id, app)).or_default().add(row);
+            minutes.entry(RollupKey::minute_of(row, &app)).or_default().add(row);
         }
         self.upsert_rollups(&minutes)?;
         Ok(inserted)
     }
 
-    /// Adds sums to the per-minute rollups, `(minute, robot_id, app) -> sums`, and to the hourly ones.
+    /// Adds sums to the per-minute rollups, key -> sums, and to the hourly ones.
     fn upsert_rollups(&self, minutes: &HashMap<RollupKey, Rollup>) -> Result<(), DbError> {
         let hours = hours_of(minutes);
         for (sql, rows) in self.rollup_sql.iter().zip([minutes, &hours]) {

@@ -1,5 +1,6 @@
 //! Remote configuration: desired, reported and pending per robot, fleet defaults, the audit.
 
+use super::time_arg::{TimeArg, ms};
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
 use super::extract::{ApiJson, ApiQuery, Operator, Reader};
@@ -168,12 +169,12 @@ pub struct AuditQuery {
     /// Only this robot's rows.
     #[param(max_length = 64)]
     pub robot: Option<String>,
-    /// Start (inclusive), Unix ms; default 0.
-    #[param(minimum = 0, maximum = 4_102_444_800_000_i64)]
-    pub from: Option<i64>,
-    /// End (exclusive), Unix ms; default no end.
-    #[param(minimum = 0, maximum = 4_102_444_800_000_i64)]
-    pub to: Option<i64>,
+    /// Start (inclusive), Unix ms or RFC 3339; default 0.
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    pub from: Option<TimeArg>,
+    /// End (exclusive), Unix ms or RFC 3339; default no end.
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    pub to: Option<TimeArg>,
 }
 
 /// One configuration change or rejection.
@@ -199,11 +200,11 @@ pub async fn audit(
 ) -> Result<Json<Vec<AuditEntry>>, ApiError> {
     super::bounds::Check::default()
         .text("robot", q.robot.as_deref(), proto::wire::MAX_ID_LEN)
-        .time("from", q.from)
-        .time("to", q.to)
+        .time("from", ms(q.from))
+        .time("to", ms(q.to))
         .done()?;
-    let to = q.to.unwrap_or(i64::MAX);
-    let rows = s.db.audit_rows(q.robot.as_deref(), q.from.unwrap_or(0), to, 10_000).await?;
+    let to = ms(q.to).unwrap_or(i64::MAX);
+    let rows = s.db.audit_rows(q.robot.as_deref(), ms(q.from).unwrap_or(0), to, 10_000).await?;
     Ok(Json(
         rows.into_iter()
             .map(|a| AuditEntry {

@@ -14,6 +14,7 @@ mod page;
 mod reports;
 mod robots;
 pub mod throttle;
+mod time_arg;
 
 use crate::auth::Tokens;
 use crate::db::Db;

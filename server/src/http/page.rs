@@ -7,6 +7,7 @@ use super::extract::COOKIE;
 use super::robots::info;
 use crate::analysis;
 use crate::auth::{Principal, Role};
+use crate::analysis::ReportGroup;
 use crate::db::queries::GroupBy;
 use askama::Template;
 use askama_web::WebTemplate;
@@ -229,7 +230,7 @@ async fn robot(State(s): State<AppState>, v: Visitor, Path(id): Path<String>) ->
     })
 }
 
-struct Bin {
+struct SceneChoice {
     value: String,
     label: String,
     selected: bool,
@@ -240,6 +241,9 @@ struct GridCell {
     style: String,
     title: String,
     text: String,
+    freq_khz: u32,
+    speed: f64,
+    pinnable: bool,
 }
 
 struct GridRow {
@@ -255,17 +259,63 @@ struct SurfacePage {
     operator: bool,
     id: String,
     app: String,
-    entropy_from: String,
-    entropy_to: String,
-    bins: Vec<Bin>,
+    range: String,
+    custom_from: String,
+    custom_to: String,
+    scenes: Vec<SceneChoice>,
     freqs_mhz: Vec<u32>,
     rows: Vec<GridRow>,
     frontier_json: String,
+    scale_low: String,
+    scale_high: String,
+    measured: usize,
+    cells_total: usize,
+    progress: String,
+    pinned: String,
 }
 
 #[derive(serde::Deserialize)]
 struct SurfaceParams {
-    entropy: Option<f64>,
+    entropy: Option<String>,
+    entropy_from: Option<String>,
+    entropy_to: Option<String>,
+}
+
+/// A colour from a sequential scale, `t` in [0, 1]: dark violet (cheapest) to yellow (dearest),
+/// as viridis runs; readable text on both ends.
+fn viridis(t: f64) -> (String, &'static str) {
+    const STOPS: [(f64, f64, f64); 5] =
+        [(68.0, 1.0, 84.0), (59.0, 82.0, 139.0), (33.0, 145.0, 140.0), (94.0, 201.0, 98.0), (253.0, 231.0, 37.0)];
+    let t = t.clamp(0.0, 1.0) * (STOPS.len() - 1) as f64;
+    let i = (t.floor() as usize).min(STOPS.len() - 2);
+    let f = t - i as f64;
+    let mix = |a: f64, b: f64| (a + (b - a) * f).round() as u8;
+    let (a, b) = (STOPS[i], STOPS[i + 1]);
+    let text = if t > 2.2 { "#111" } else { "#fff" };
+    (format!("rgb({}, {}, {})", mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2)), text)
+}
+
+/// A lossy cell's colour: the more events lost, the deeper the red.
+fn loss_colour(throughput: f64) -> String {
+    let lost = (1.0 - throughput).clamp(0.0, 1.0);
+    // 1 % lost is pale, half or more lost is deep red.
+    let depth = (lost / 0.5).sqrt().min(1.0);
+    format!("hsl(4, 75%, {}%)", (88.0 - 50.0 * depth).round())
+}
+
+/// A throughput below 1 as a percentage that never rounds up to 100 %.
+fn lossy_pct(t: f64) -> String {
+    format!("{:.1}%", (t * 1000.0).floor() / 10.0)
+}
+
+fn number_param(v: &Option<String>, field: &str) -> Result<Option<f64>, ApiError> {
+    match v.as_deref().map(str::trim).filter(|v| !v.is_empty()) {
+        None => Ok(None),
+        Some(v) => match v.parse::<f64>() {
+            Ok(x) if x.is_finite() && (0.0..=64.0).contains(&x) => Ok(Some(x)),
+            _ => Err(ApiError::invalid(field, format!("must be a number of bits from 0 to 64, got {v:?}"))),
+        },
+    }
 }
 
 async fn surface(
@@ -277,46 +327,57 @@ async fn surface(
     let r = super::robots::find(&s, &id).await?;
     let inf = info(&r).ok_or_else(|| ApiError::NotFound(format!("robot {id:?} has not reported its grid yet")))?;
     let latest = s.db.latest(r.id).await?;
-    let entropy = q.entropy.filter(|e| e.is_finite()).or(latest.as_ref().and_then(|l| l.entropy_bits)).unwrap_or(0.0);
-    let bin = analysis::entropy_bin(entropy);
-    let rows = s.db.surface(r.id, &inf.app, bin, 0).await?;
+    let (custom_from, custom_to) = (number_param(&q.entropy_from, "entropy_from")?, number_param(&q.entropy_to, "entropy_to")?);
+    let current_entropy = latest.as_ref().and_then(|l| l.entropy_bits);
+    let entropy = number_param(&q.entropy, "entropy")?.or(current_entropy).unwrap_or(0.0);
+    let scenes = analysis::scenes(&s.db.probe_entropies(r.id, &inf.app).await?);
+    let custom = match (custom_from, custom_to) {
+        (Some(a), Some(b)) if a <= b => Some((a, b)),
+        _ => None,
+    };
+    let range = super::robots::surface_range(&scenes, entropy, custom.map(|c| c.0), custom.map(|c| c.1));
+    let rows = s.db.surface(r.id, &inf.app, range, 0).await?;
     let tmin = inf.config.throughput_min;
     let cells = analysis::surface(&inf.freqs_khz, &inf.speeds_mps, &rows, tmin);
-    let mut bins: Vec<f64> =
-        s.db.probe_entropies(r.id, &inf.app).await?.into_iter().map(|e| analysis::entropy_bin(e).0).collect();
-    bins.push(bin.0);
-    bins.sort_by(f64::total_cmp);
-    bins.dedup();
-    let current = latest.as_ref().map(|l| (l.freq_khz as u32, l.speed_target_mps));
+    // The current configuration is marked only where it was measured in the scene shown, and only
+    // when the robot is in that scene now.
+    let here = current_entropy.is_some_and(|e| e >= range.0 - analysis::SCENE_MARGIN && e <= range.1 + analysis::SCENE_MARGIN);
+    let current = latest.as_ref().filter(|_| here).map(|l| (l.freq_khz as u32, l.speed_target_mps));
+    let feasible: Vec<f64> = cells.iter().filter(|c| c.feasible == Some(true)).filter_map(|c| c.j_per_m).collect();
+    let (lo, hi) = feasible.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &j| (a.min(j), b.max(j)));
     let mut grid_rows = Vec::new();
     for &speed in inf.speeds_mps.iter().rev() {
         let row = cells
             .iter()
             .filter(|c| (c.speed_mps - speed).abs() < 1e-9)
             .map(|c| {
-                let is_current = current.is_some_and(|(f, v)| f == c.freq_khz && (v - speed).abs() < 1e-9);
-                let (style, text) = match (c.throughput, c.j_per_m) {
-                    (Some(t), Some(j)) if t >= tmin - 1e-9 => {
-                        ("background:#5b2c6f;color:#fff".to_owned(), format!("{j:.1}"))
+                let is_current =
+                    c.samples > 0 && current.is_some_and(|(f, v)| f == c.freq_khz && (v - speed).abs() < 1e-9);
+                let (style, text) = match (c.throughput, c.j_per_m, c.feasible) {
+                    (Some(_), Some(j), Some(true)) => {
+                        let t = if hi > lo { (j - lo) / (hi - lo) } else { 0.0 };
+                        let (bg, fg) = viridis(t);
+                        (format!("background:{bg};color:{fg}"), format!("{j:.1}"))
                     }
-                    (Some(t), _) => {
-                        // Lighter the more events are lost.
-                        let light = 55 + (40.0 * (1.0 - t)).round() as i32;
-                        (format!("background:hsl(6,70%,{light}%)"), format!("{:.0}%", t * 100.0))
-                    }
+                    (Some(t), _, _) => (format!("background:{};color:#111", loss_colour(t)), lossy_pct(t)),
                     _ => (String::new(), String::new()),
                 };
                 let marks = format!("{}{}", if c.optimum { "★" } else { "" }, if is_current { "●" } else { "" });
+                let thr = c.throughput.map(|t| format!(", throughput {t:.4}")).unwrap_or_default();
                 GridCell {
                     class: format!(
-                        "{}{}{}",
+                        "{}{}{}{}",
                         if c.frontier { "frontier " } else { "" },
                         if c.optimum { "optimum " } else { "" },
+                        if is_current { "current " } else { "" },
                         if c.samples > 0 { "measured" } else { "" }
                     ),
                     style,
-                    title: format!("{} MHz, {speed} m/s, {} samples", c.freq_khz / 1000, c.samples),
+                    title: format!("{} MHz, {speed} m/s, {} samples{thr}", c.freq_khz / 1000, c.samples),
                     text: format!("{text}{marks}"),
+                    freq_khz: c.freq_khz,
+                    speed,
+                    pinnable: c.feasible == Some(true),
                 }
             })
             .collect();
@@ -330,25 +391,48 @@ async fn surface(
         frontier.iter().map(|p| p.1).collect(),
     ])
     .unwrap_or_default();
+    let progress = s
+        .db
+        .events(r.id, now_ms() - 3_600_000, i64::MAX, 10_000)
+        .await?
+        .into_iter()
+        .rev()
+        .find(|e| e.kind.starts_with("survey_"))
+        .map(|e| format!("{}: {}", e.kind.replace('_', " "), e.detail))
+        .unwrap_or_default();
+    let pinned = inf
+        .config
+        .pinned
+        .as_ref()
+        .map(|p| format!("pinned at {} MHz, {} m/s", p.freq_khz / 1000, p.speed_mps))
+        .unwrap_or_default();
+    let selected = analysis::scene_of(&scenes, entropy).filter(|_| custom.is_none());
     Ok(SurfacePage {
         signed_in: v.0.is_some(),
         user: v.name(),
         operator: v.operator(),
         id: r.name.clone(),
         app: inf.app.clone(),
-        entropy_from: format!("{:.1}", bin.0),
-        entropy_to: format!("{:.1}", bin.1),
-        bins: bins
-            .into_iter()
-            .map(|b| Bin {
-                value: format!("{:.2}", b + analysis::ENTROPY_BIN / 2.0),
-                label: format!("{:.1}–{:.1} bits", b, b + analysis::ENTROPY_BIN),
-                selected: (b - bin.0).abs() < 1e-9,
+        range: format!("{:.2}–{:.2} bits", range.0, range.1 - 1e-9),
+        custom_from: custom.map(|c| format!("{:.2}", c.0)).unwrap_or_default(),
+        custom_to: custom.map(|c| format!("{:.2}", c.1)).unwrap_or_default(),
+        scenes: scenes
+            .iter()
+            .map(|c| SceneChoice {
+                value: format!("{:.3}", 0.5 * (c.from + c.to)),
+                label: format!("{:.2}–{:.2} bits ({} probes)", c.from, c.to, c.probes),
+                selected: selected.is_some_and(|x| x == *c),
             })
             .collect(),
         freqs_mhz: inf.freqs_khz.iter().map(|f| f / 1000).collect(),
+        measured: cells.iter().filter(|c| c.samples > 0).count(),
+        cells_total: cells.len(),
         rows: grid_rows,
         frontier_json,
+        scale_low: if feasible.is_empty() { "–".into() } else { format!("{lo:.1}") },
+        scale_high: if feasible.is_empty() { "–".into() } else { format!("{hi:.1}") },
+        progress,
+        pinned,
     })
 }
 
@@ -444,6 +528,7 @@ async fn config(State(s): State<AppState>, v: Visitor, Path(id): Path<String>) -
 
 struct ReportRowView {
     key: String,
+    total: bool,
     energy_kj: String,
     distance: String,
     j_per_m: String,
@@ -452,12 +537,22 @@ struct ReportRowView {
     ours_pct: u32,
     hs_pct: u32,
     throughput: String,
+    hs_throughput: String,
+    work: String,
+    hs_work: String,
     savings: String,
+    no_baseline: String,
 }
 
 struct ReportTable {
-    by: &'static str,
+    id: &'static str,
+    title: &'static str,
     groups: Vec<ReportRowView>,
+}
+
+struct Choice {
+    value: &'static str,
+    selected: bool,
 }
 
 #[derive(Template, WebTemplate)]
@@ -469,6 +564,8 @@ struct ReportsPage {
     to: String,
     from_ms: i64,
     to_ms: i64,
+    group_by: &'static str,
+    groupings: Vec<Choice>,
     tables: Vec<ReportTable>,
 }
 
@@ -476,32 +573,44 @@ struct ReportsPage {
 struct ReportParams {
     from: Option<String>,
     to: Option<String>,
+    group_by: Option<String>,
 }
 
-fn day_ms(date: &str) -> Option<i64> {
-    let mut it = date.split('-').map(|p| p.parse::<i64>().ok());
-    let (y, m, d) = (it.next()??, it.next()??, it.next()??);
-    // Days from the civil date (Howard Hinnant's algorithm).
-    let y = if m <= 2 { y - 1 } else { y };
-    let era = y.div_euclid(400);
-    let yoe = y - era * 400;
-    let doy = (153 * (m + if m > 2 { -3 } else { 9 }) + 2) / 5 + d - 1;
-    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    Some((era * 146_097 + doe - 719_468) * 86_400_000)
-}
-
+/// The UTC day of a Unix time in ms, `YYYY-MM-DD`.
 fn date_of(ms: i64) -> String {
-    let days = ms.div_euclid(86_400_000);
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + if m <= 2 { 1 } else { 0 };
-    format!("{y:04}-{m:02}-{d:02}")
+    time::OffsetDateTime::from_unix_timestamp(ms.div_euclid(1000)).map(|t| t.date().to_string()).unwrap_or_default()
+}
+
+fn report_rows(groups: &[ReportGroup], total: &ReportGroup) -> Vec<ReportRowView> {
+    let mut all: Vec<&ReportGroup> = groups.iter().collect();
+    if !groups.is_empty() {
+        all.push(total);
+    }
+    let max = all.iter().flat_map(|g| [g.j_per_m, g.baseline_hs.as_ref().map(|b| b.j_per_m)]).flatten().fold(0.0, f64::max);
+    let pct = |x: Option<f64>| x.map_or(0, |x| if max > 0.0 { (100.0 * x / max).round() as u32 } else { 0 });
+    let events = |x: Option<f64>| or_dash(x.map(|e| format!("{:.0}", e)));
+    all.iter()
+        .map(|g| {
+            let hs = g.baseline_hs.as_ref();
+            ReportRowView {
+                key: g.key.clone(),
+                total: std::ptr::eq(*g, total),
+                energy_kj: format!("{:.2}", g.energy_j / 1000.0),
+                distance: format!("{:.1}", g.distance_m),
+                j_per_m: or_dash(g.j_per_m.map(|j| format!("{j:.2} J/m"))),
+                hs_j_per_m: or_dash(hs.map(|b| format!("{:.2} J/m", b.j_per_m))),
+                has_baseline: hs.is_some(),
+                ours_pct: pct(g.j_per_m).max(8),
+                hs_pct: pct(hs.map(|b| b.j_per_m)).max(8),
+                throughput: or_dash(g.mean_throughput.map(|t| format!("{t:.3}"))),
+                hs_throughput: or_dash(hs.map(|b| format!("{:.3}", b.throughput))),
+                work: events(g.events_processed_per_m),
+                hs_work: events(hs.and_then(|b| b.events_processed_per_m)),
+                savings: or_dash(g.savings_pct.map(|p| format!("{p:.1} %"))),
+                no_baseline: g.no_baseline.clone().unwrap_or_default(),
+            }
+        })
+        .collect()
 }
 
 async fn reports(
@@ -510,41 +619,29 @@ async fn reports(
     Query(q): Query<ReportParams>,
 ) -> Result<ReportsPage, ApiError> {
     let today = now_ms() - now_ms().rem_euclid(86_400_000);
-    let from_ms = q.from.as_deref().and_then(day_ms).unwrap_or(today - 6 * 86_400_000);
-    let to_ms = q.to.as_deref().and_then(day_ms).unwrap_or(today) + 86_400_000;
-    let mut tables = Vec::new();
-    for (by, group) in [("robot", GroupBy::Robot), ("environment", GroupBy::Environment)] {
-        let report = s.fleet.energy_report(from_ms, to_ms, group).await?;
-        let mut groups = report.groups;
-        if !groups.is_empty() {
-            groups.push(report.total);
+    let day = |v: &Option<String>, field: &str| -> Result<Option<i64>, ApiError> {
+        match v.as_deref().filter(|v| !v.is_empty()) {
+            None => Ok(None),
+            Some(v) => super::time_arg::TimeArg::parse(v).map(|t| Some(t.0)).map_err(|e| ApiError::invalid(field, e)),
         }
-        let max = groups
-            .iter()
-            .flat_map(|g| [g.j_per_m, g.baseline_hs_energy_j.map(|b| b / g.distance_m.max(1e-9))])
-            .flatten()
-            .fold(0.0, f64::max);
-        let pct = |x: Option<f64>| x.map_or(0, |x| if max > 0.0 { (100.0 * x / max).round() as u32 } else { 0 });
+    };
+    let from_ms = day(&q.from, "from")?.unwrap_or(today - 6 * 86_400_000);
+    let to_ms = day(&q.to, "to")?.unwrap_or(today) + 86_400_000;
+    let group = GroupBy::ALL
+        .into_iter()
+        .find(|g| Some(g.as_str()) == q.group_by.as_deref())
+        .unwrap_or(GroupBy::Robot);
+    let report = s.fleet.energy_report(from_ms, to_ms, group).await?;
+    let mut tables = vec![ReportTable {
+        id: "report-operation",
+        title: "Operation (surveys excluded)",
+        groups: report_rows(&report.groups, &report.total),
+    }];
+    if !report.surveys.is_empty() {
         tables.push(ReportTable {
-            by,
-            groups: groups
-                .iter()
-                .map(|g| {
-                    let hs = g.baseline_hs_energy_j.map(|b| b / g.distance_m.max(1e-9));
-                    ReportRowView {
-                        key: g.key.clone(),
-                        energy_kj: format!("{:.2}", g.energy_j / 1000.0),
-                        distance: format!("{:.1}", g.distance_m),
-                        j_per_m: or_dash(g.j_per_m.map(|j| format!("{j:.2} J/m"))),
-                        hs_j_per_m: or_dash(hs.map(|j| format!("{j:.2}"))),
-                        has_baseline: hs.is_some(),
-                        ours_pct: pct(g.j_per_m).max(8),
-                        hs_pct: pct(hs).max(8),
-                        throughput: or_dash(g.mean_throughput.map(|t| format!("{t:.3}"))),
-                        savings: or_dash(g.savings_pct.map(|p| format!("{p:.1} %"))),
-                    }
-                })
-                .collect(),
+            id: "report-surveys",
+            title: "Surveys",
+            groups: report_rows(&report.surveys, &report.surveys_total),
         });
     }
     Ok(ReportsPage {
@@ -554,6 +651,8 @@ async fn reports(
         to: date_of(to_ms - 86_400_000),
         from_ms,
         to_ms,
+        group_by: group.as_str(),
+        groupings: GroupBy::ALL.iter().map(|g| Choice { value: g.as_str(), selected: *g == group }).collect(),
         tables,
     })
 }
@@ -563,12 +662,9 @@ mod tests {
     use super::*;
 
     #[test]
-    fn dates_round_trip() {
-        for ms in [0, 86_400_000 * 365, 1_797_176_307_551 - 1_797_176_307_551 % 86_400_000] {
-            assert_eq!(day_ms(&date_of(ms)), Some(ms), "{}", date_of(ms));
-        }
+    fn days_are_utc_dates() {
         assert_eq!(date_of(0), "1970-01-01");
-        assert_eq!(day_ms("2026-12-13"), Some(1_797_120_000_000));
-        assert_eq!(day_ms("soon"), None);
+        assert_eq!(date_of(1_797_120_000_000), "2026-12-13");
+        assert_eq!(date_of(1_797_120_000_000 - 1), "2026-12-12");
     }
 }

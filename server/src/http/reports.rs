@@ -1,5 +1,6 @@
 //! Fleet energy reports from the per-minute rollups, as JSON or CSV.
 
+use super::time_arg::{TimeArg, ms};
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
 use super::extract::{ApiQuery, Reader};
@@ -17,14 +18,14 @@ use utoipa::{IntoParams, ToSchema};
 #[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct ReportQuery {
-    /// Start, Unix ms (rounded down to the minute); default a day before `to`.
-    #[param(minimum = 0, maximum = 4_102_444_800_000_i64)]
-    pub from: Option<i64>,
-    /// End, Unix ms (rounded up to the minute); default now.
-    #[param(minimum = 0, maximum = 4_102_444_800_000_i64)]
-    pub to: Option<i64>,
+    /// Start, Unix ms or RFC 3339 (rounded down to the minute); default a day before `to`.
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    pub from: Option<TimeArg>,
+    /// End, Unix ms or RFC 3339 (rounded up to the minute); default now.
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    pub to: Option<TimeArg>,
     /// `robot` (default), `app`, `environment` (entropy bins: low < 6.135 <= medium < 6.965 <=
-    /// high) or `day`.
+    /// high), `controller`, `activity` (the phase: searching, converged, fallback, ...) or `day`.
     #[param(inline)]
     pub group_by: Option<ReportGrouping>,
     /// `json` (default) or `csv`.
@@ -40,7 +41,22 @@ pub enum ReportGrouping {
     Robot,
     App,
     Environment,
+    Controller,
+    Activity,
     Day,
+}
+
+impl From<ReportGrouping> for GroupBy {
+    fn from(g: ReportGrouping) -> GroupBy {
+        match g {
+            ReportGrouping::Robot => GroupBy::Robot,
+            ReportGrouping::App => GroupBy::App,
+            ReportGrouping::Environment => GroupBy::Environment,
+            ReportGrouping::Controller => GroupBy::Controller,
+            ReportGrouping::Activity => GroupBy::Activity,
+            ReportGrouping::Day => GroupBy::Day,
+        }
+    }
 }
 
 /// What a report is written as.
@@ -60,7 +76,8 @@ pub fn csv_cell(v: &str) -> String {
     if v.contains([',', '"', '\n', '\r']) { format!("\"{}\"", v.replace('"', "\"\"")) } else { v }
 }
 
-/// A report.
+/// A report: operation grouped with its total, and surveys apart (their energy is real, but it
+/// is not what the configured controller spends).
 #[derive(Debug, Serialize, ToSchema)]
 pub struct Report {
     pub from_ms: i64,
@@ -68,11 +85,51 @@ pub struct Report {
     pub group_by: String,
     pub groups: Vec<ReportGroup>,
     pub total: ReportGroup,
+    pub surveys: Vec<ReportGroup>,
+    pub surveys_total: ReportGroup,
 }
 
-/// Energy J, distance m, J/m, mean throughput, time below throughput, the HS baseline for the same
-/// distance and the savings. The baseline is the robot's measured J/m at maximum speed and
-/// frequency (a survey measures it); groups other than `robot` use the mean over robots that have it.
+/// The CSV header of a report.
+pub const CSV_HEADER: &str = "section,group,energy_j,distance_m,duration_s,j_per_m,mean_throughput,\
+time_below_throughput_s,events_captured_per_m,events_processed_per_m,baseline_hs_j_per_m,baseline_hs_energy_j,\
+baseline_hs_throughput,baseline_hs_events_processed_per_m,savings_pct,no_baseline\n";
+
+/// A report as CSV: one line per group, operation then surveys, each section with its total.
+pub fn report_csv(report: &Report) -> String {
+    let opt = |v: Option<f64>| v.map(|x| format!("{x:.6}")).unwrap_or_default();
+    let mut out = String::from(CSV_HEADER);
+    let operation = report.groups.iter().chain(std::iter::once(&report.total)).map(|g| ("operation", g));
+    let surveys = report.surveys.iter().chain(std::iter::once(&report.surveys_total)).map(|g| ("survey", g));
+    for (section, g) in operation.chain(surveys) {
+        let b = g.baseline_hs.as_ref();
+        out.push_str(&format!(
+            "{section},{},{:.6},{:.6},{:.3},{},{},{:.3},{},{},{},{},{},{},{},{}\n",
+            csv_cell(&g.key),
+            g.energy_j,
+            g.distance_m,
+            g.duration_s,
+            opt(g.j_per_m),
+            opt(g.mean_throughput),
+            g.time_below_throughput_s,
+            opt(g.events_captured_per_m),
+            opt(g.events_processed_per_m),
+            opt(b.map(|b| b.j_per_m)),
+            opt(b.map(|b| b.energy_j)),
+            opt(b.map(|b| b.throughput)),
+            opt(b.and_then(|b| b.events_processed_per_m)),
+            opt(g.savings_pct),
+            csv_cell(g.no_baseline.as_deref().unwrap_or_default()),
+        ));
+    }
+    out
+}
+
+/// Energy J, distance m, J/m, mean throughput, time below throughput, the work done (events
+/// captured and processed per metre), the HS baseline for the same distance and the savings, with
+/// surveys apart. Each robot is compared with its own HS measurement (maximum speed and
+/// frequency, as a survey measures it) in the same app and environment; a group with a robot that
+/// has none has no baseline, and `no_baseline` says which to survey. `from` and `to` are Unix ms
+/// or RFC 3339.
 #[utoipa::path(get, path = "/reports/energy", tag = "reports", params(ReportQuery), responses(
     (status = 200, description = "the report (CSV with format=csv)", content((Report = "application/json"), (String = "text/csv"))),
     (status = 401, body = ErrorBody), (status = 422, body = ErrorBody)))]
@@ -81,46 +138,23 @@ pub async fn energy(
     _r: Reader,
     ApiQuery(q): ApiQuery<ReportQuery>,
 ) -> Result<Response, ApiError> {
-    let (from, to) = super::bounds::time_range(q.from, q.to, 86_400_000)?;
-    let (group, group_name) = match q.group_by.unwrap_or_default() {
-        ReportGrouping::Robot => (GroupBy::Robot, "robot"),
-        ReportGrouping::App => (GroupBy::App, "app"),
-        ReportGrouping::Environment => (GroupBy::Environment, "environment"),
-        ReportGrouping::Day => (GroupBy::Day, "day"),
-    };
+    let (from, to) = super::bounds::time_range(ms(q.from), ms(q.to), 86_400_000)?;
+    let group: GroupBy = q.group_by.unwrap_or_default().into();
     let csv = q.format.unwrap_or_default() == ReportFormat::Csv;
-    let crate::service::reports::EnergyReport { groups, total } = s.fleet.energy_report(from, to, group).await?;
-    let report = Report { from_ms: from, to_ms: to, group_by: group_name.to_owned(), groups, total };
+    let crate::service::reports::EnergyReport { groups, total, surveys, surveys_total } =
+        s.fleet.energy_report(from, to, group).await?;
+    let report =
+        Report { from_ms: from, to_ms: to, group_by: group.as_str().to_owned(), groups, total, surveys, surveys_total };
     if !csv {
         return Ok(Json(report).into_response());
     }
-    let opt = |v: Option<f64>| v.map(|x| format!("{x:.6}")).unwrap_or_default();
-    let mut out = String::from(
-        "group,energy_j,distance_m,j_per_m,mean_throughput,time_below_throughput_s,baseline_hs_energy_j,savings_pct\n",
-    );
-    for g in report.groups.iter().chain(std::iter::once(&report.total)) {
-        let key = csv_cell(&g.key);
-        out.push_str(&format!(
-            "{key},{:.6},{:.6},{},{},{:.3},{},{}\n",
-            g.energy_j,
-            g.distance_m,
-            opt(g.j_per_m),
-            opt(g.mean_throughput),
-            g.time_below_throughput_s,
-            opt(g.baseline_hs_energy_j),
-            opt(g.savings_pct)
-        ));
-    }
+    let name = format!("attachment; filename=\"energy-report-by-{}.csv\"", group.as_str());
     Ok((
-        [
-            (header::CONTENT_TYPE, "text/csv; charset=utf-8"),
-            (header::CONTENT_DISPOSITION, "attachment; filename=\"energy-report.csv\""),
-        ],
-        out,
+        [(header::CONTENT_TYPE, "text/csv; charset=utf-8".to_owned()), (header::CONTENT_DISPOSITION, name)],
+        report_csv(&report),
     )
         .into_response())
 }
-
 #[cfg(test)]
 mod tests {
     use super::csv_cell;

@@ -1,10 +1,11 @@
 //! Fleet state: robots, their series, probes, events, the energy surface, surveys, estimates.
 
+use super::time_arg::{TimeArg, ms};
 use super::AppState;
 use super::bounds;
 use super::error::{ApiError, ErrorBody};
 use super::extract::{ApiQuery, Operator, Reader};
-use crate::analysis::{self, BinOptimum, Estimate, SurfaceCell};
+use crate::analysis::{self, Estimate, Scene, SurfaceCell};
 use crate::db::overview::OverviewRow;
 use crate::db::queries::Robot;
 use axum::Json;
@@ -107,12 +108,12 @@ pub async fn one(State(s): State<AppState>, _r: Reader, Path(id): Path<String>) 
 #[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct Range {
-    /// Start (inclusive), Unix ms; default an hour before `to`.
-    #[param(minimum = 0, maximum = 4_102_444_800_000_i64)]
-    pub from: Option<i64>,
-    /// End (exclusive), Unix ms; default now.
-    #[param(minimum = 0, maximum = 4_102_444_800_000_i64)]
-    pub to: Option<i64>,
+    /// Start (inclusive), Unix ms or RFC 3339; default an hour before `to`.
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    pub from: Option<TimeArg>,
+    /// End (exclusive), Unix ms or RFC 3339; default now.
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    pub to: Option<TimeArg>,
     /// Bucket width in ms (telemetry only); default so that at most 500 points come back.
     #[param(minimum = 1, maximum = 4_102_444_800_000_i64)]
     pub step: Option<i64>,
@@ -123,12 +124,12 @@ pub struct Range {
 #[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct Span {
-    /// Start (inclusive), Unix ms; default an hour before `to`.
-    #[param(minimum = 0, maximum = 4_102_444_800_000_i64)]
-    pub from: Option<i64>,
-    /// End (exclusive), Unix ms; default now.
-    #[param(minimum = 0, maximum = 4_102_444_800_000_i64)]
-    pub to: Option<i64>,
+    /// Start (inclusive), Unix ms or RFC 3339; default an hour before `to`.
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    pub from: Option<TimeArg>,
+    /// End (exclusive), Unix ms or RFC 3339; default now.
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    pub to: Option<TimeArg>,
 }
 
 fn span(q: &Span) -> Result<(i64, i64), ApiError> {
@@ -136,8 +137,8 @@ fn span(q: &Span) -> Result<(i64, i64), ApiError> {
 }
 
 fn range(q: &Range) -> Result<(i64, i64), ApiError> {
-    let to = q.to.unwrap_or_else(|| (now_ms() + 1).min(bounds::MAX_UNIX_MS));
-    bounds::time_range(q.from, Some(to), 3_600_000)
+    let to = ms(q.to).unwrap_or_else(|| (now_ms() + 1).min(bounds::MAX_UNIX_MS));
+    bounds::time_range(ms(q.from), Some(to), 3_600_000)
 }
 
 /// A downsampled telemetry point.
@@ -270,9 +271,15 @@ pub async fn events(
 #[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct SurfaceQuery {
-    /// Entropy in bits; its 0.5-bit bin is served. Default: the robot's current entropy.
+    /// Entropy in bits: the scene (the range of probe entropies the robot saw) that holds it is
+    /// served. Default: the robot's current entropy.
     #[param(minimum = 0, maximum = 64)]
     pub entropy: Option<f64>,
+    /// Or an entropy range of your own, bits (both ends, inclusive).
+    #[param(minimum = 0, maximum = 64)]
+    pub entropy_from: Option<f64>,
+    #[param(minimum = 0, maximum = 64)]
+    pub entropy_to: Option<f64>,
     /// App; default the robot's.
     #[param(max_length = 64)]
     pub app: Option<String>,
@@ -281,7 +288,7 @@ pub struct SurfaceQuery {
     pub since: Option<i64>,
 }
 
-/// The measured energy surface of one entropy bin.
+/// The measured energy surface of one scene (or entropy range).
 #[derive(Debug, Serialize, ToSchema)]
 pub struct Surface {
     pub robot: String,
@@ -293,42 +300,64 @@ pub struct Surface {
     pub speeds_mps: Vec<f64>,
     pub cells: Vec<SurfaceCell>,
     pub optimum: Option<SurfaceCell>,
-    /// Entropy bins with probes, for a selector.
-    pub bins: Vec<f64>,
+    /// The scenes the robot's probes of this app saw, for a selector.
+    pub scenes: Vec<Scene>,
+}
+
+/// The entropy range a surface query asks for: a range of the user's, the scene holding the
+/// entropy asked (or the current one), or, in no scene, an empty range around it.
+pub(super) fn surface_range(scenes: &[Scene], entropy: f64, from: Option<f64>, to: Option<f64>) -> (f64, f64) {
+    match (from, to) {
+        (Some(a), Some(b)) => (a, b + 1e-9),
+        _ => analysis::scene_of(scenes, entropy).map_or((entropy, entropy), |s| s.range()),
+    }
 }
 
 async fn surface_of(s: &AppState, r: &Robot, q: &SurfaceQuery) -> Result<Surface, ApiError> {
     let info =
         info(r).ok_or_else(|| ApiError::NotFound(format!("robot {:?} has not reported its grid yet", r.name)))?;
-    bounds::Check::default()
-        .number("entropy", q.entropy, 0.0, bounds::MAX_ENTROPY_BITS, false, "bits")
+    let max = bounds::MAX_ENTROPY_BITS;
+    let mut check = bounds::Check::default();
+    check
+        .number("entropy", q.entropy, 0.0, max, false, "bits")
+        .number("entropy_from", q.entropy_from, 0.0, max, false, "bits")
+        .number("entropy_to", q.entropy_to, 0.0, max, false, "bits")
         .text("app", q.app.as_deref(), proto::wire::MAX_NAME_LEN)
-        .time("since", q.since)
-        .done()?;
+        .time("since", q.since);
+    match (q.entropy_from, q.entropy_to) {
+        (Some(a), Some(b)) if a > b => {
+            check.fail("entropy_from", format!("must not be above entropy_to ({a} > {b})"));
+        }
+        (Some(_), None) => {
+            check.fail("entropy_to", "must be given with entropy_from".into());
+        }
+        (None, Some(_)) => {
+            check.fail("entropy_from", "must be given with entropy_to".into());
+        }
+        _ => {}
+    }
+    check.done()?;
     let entropy = match q.entropy {
         Some(e) => e,
         None => s.db.latest(r.id).await?.and_then(|l| l.entropy_bits).unwrap_or(0.0),
     };
     let app = q.app.clone().unwrap_or(info.app.clone());
-    let bin = analysis::entropy_bin(entropy);
-    let rows = s.db.surface(r.id, &app, bin, q.since.unwrap_or(0)).await?;
+    let scenes = analysis::scenes(&s.db.probe_entropies(r.id, &app).await?);
+    let range = surface_range(&scenes, entropy, q.entropy_from, q.entropy_to);
+    let rows = s.db.surface(r.id, &app, range, q.since.unwrap_or(0)).await?;
     let tmin = info.config.throughput_min;
     let cells = analysis::surface(&info.freqs_khz, &info.speeds_mps, &rows, tmin);
-    let mut bins: Vec<f64> =
-        s.db.probe_entropies(r.id, &app).await?.into_iter().map(|e| analysis::entropy_bin(e).0).collect();
-    bins.sort_by(f64::total_cmp);
-    bins.dedup();
     Ok(Surface {
         robot: r.name.clone(),
         app,
-        entropy_from: bin.0,
-        entropy_to: bin.1,
+        entropy_from: range.0,
+        entropy_to: range.1 - 1e-9,
         throughput_min: tmin,
         freqs_khz: info.freqs_khz.clone(),
         speeds_mps: info.speeds_mps.clone(),
         optimum: cells.iter().find(|c| c.optimum).cloned(),
         cells,
-        bins,
+        scenes,
     })
 }
 
@@ -371,15 +400,17 @@ pub async fn survey(
 #[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct LegQuery {
-    /// Expected entropy of the leg (bits).
+    /// Expected entropy of the leg (bits): only probes of the scene that holds it count.
     #[param(minimum = 0, maximum = 64)]
     pub entropy: f64,
     /// Length of the leg (m).
     #[param(exclusive_minimum = 0, maximum = 10_000_000)]
     pub distance_m: f64,
-    /// App the robot will run; default its current one.
+    /// App the robot will run; default its current one. Only probes of this app count.
     #[param(max_length = 64)]
     pub app: Option<String>,
+    /// Rank offline robots too (fleet estimate); default false.
+    pub include_offline: Option<bool>,
 }
 
 fn check_leg(q: &LegQuery) -> Result<(), ApiError> {
@@ -396,43 +427,54 @@ pub struct RobotEstimate {
     pub robot: String,
     pub app: String,
     pub online: bool,
-    pub estimate: Option<Estimate>,
+    pub estimate: Estimate,
 }
 
-async fn estimate_for(s: &AppState, r: &Robot, q: &LegQuery) -> Result<RobotEstimate, ApiError> {
-    let info = info(r);
-    let app = q.app.clone().or(info.as_ref().map(|i| i.app.clone())).unwrap_or_default();
-    let tmin = info.as_ref().map_or(1.0, |i| i.config.throughput_min);
-    let mut optima: Vec<BinOptimum> = Vec::new();
-    let mut bins: Vec<f64> =
-        s.db.probe_entropies(r.id, &app).await?.into_iter().map(|e| analysis::entropy_bin(e).0).collect();
-    bins.sort_by(f64::total_cmp);
-    bins.dedup();
-    for lo in bins {
-        let rows = s.db.surface(r.id, &app, (lo, lo + analysis::ENTROPY_BIN), 0).await?;
-        if let Some(best) = rows
-            .iter()
-            .filter(|c| c.throughput >= tmin - 1e-9 && c.speed_mps > 0.0)
-            .min_by(|a, b| a.j_per_m.total_cmp(&b.j_per_m))
-        {
-            optima.push((lo + analysis::ENTROPY_BIN / 2.0, best.freq_khz as u32, best.speed_mps, best.j_per_m));
-        }
-    }
-    let recent = {
-        let (e, d) = s.db.energy_since(r.id, now_ms() - 600_000).await?;
-        let speed = s.db.latest(r.id).await?.and_then(|l| l.speed_mps);
-        speed.filter(|_| d > 0.0).map(|v| (e / d, v))
+/// A robot without an estimate, and why.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct NoEstimate {
+    pub robot: String,
+    pub reason: String,
+}
+
+/// Robots ranked for a leg, and those left out with the reason.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct FleetEstimate {
+    /// Cheapest first.
+    pub ranked: Vec<RobotEstimate>,
+    pub unavailable: Vec<NoEstimate>,
+}
+
+/// A robot's estimate from its own probes of the same app and scene, or why there is none.
+async fn estimate_for(s: &AppState, r: &Robot, q: &LegQuery) -> Result<Result<RobotEstimate, String>, ApiError> {
+    let Some(info) = info(r) else { return Ok(Err("has not reported its grid yet".into())) };
+    let app = q.app.clone().unwrap_or_else(|| info.app.clone());
+    let scenes = analysis::scenes(&s.db.probe_entropies(r.id, &app).await?);
+    let seen = || {
+        let list: Vec<String> = scenes.iter().map(|c| format!("{:.2}-{:.2}", c.from, c.to)).collect();
+        if list.is_empty() { "none".to_owned() } else { list.join(", ") }
     };
-    Ok(RobotEstimate {
-        robot: r.name.clone(),
-        app,
-        online: r.online,
-        estimate: analysis::estimate(q.entropy, q.distance_m, &optima, recent),
-    })
+    let Some(scene) = analysis::scene_of(&scenes, q.entropy) else {
+        return Ok(Err(format!(
+            "no probes of app {app:?} within {} bits of {} bits (scenes measured: {})",
+            analysis::SCENE_MARGIN,
+            q.entropy,
+            seen()
+        )));
+    };
+    let rows = s.db.surface(r.id, &app, scene.range(), 0).await?;
+    match analysis::estimate(q.distance_m, scene, &rows, info.config.throughput_min) {
+        Some(estimate) => Ok(Ok(RobotEstimate { robot: r.name.clone(), app, online: r.online, estimate })),
+        None => Ok(Err(format!(
+            "no configuration of app {app:?} measured without loss in the scene {:.2}-{:.2} bits",
+            scene.from, scene.to
+        ))),
+    }
 }
 
-/// The mission planner's estimate for one robot: best known configuration, J/m, energy and time
-/// for the leg, and where the estimate comes from.
+/// The mission planner's estimate for one robot: the cheapest configuration it measured without
+/// loss in the same app and scene, J/m, energy and time for the leg, the source, samples and a
+/// confidence. 422 with the reason when it measured nothing that applies.
 #[utoipa::path(get, path = "/robots/{id}/estimate", tag = "planning", params(("id" = String, Path), LegQuery), responses(
     (status = 200, body = RobotEstimate), (status = 422, body = ErrorBody), (status = 404, body = ErrorBody)))]
 pub async fn estimate(
@@ -443,25 +485,39 @@ pub async fn estimate(
 ) -> Result<Json<RobotEstimate>, ApiError> {
     check_leg(&q)?;
     let r = find(&s, &id).await?;
-    Ok(Json(estimate_for(&s, &r, &q).await?))
+    match estimate_for(&s, &r, &q).await? {
+        Ok(e) => Ok(Json(e)),
+        Err(reason) => Err(ApiError::invalid("entropy", format!("robot {id}: {reason}"))),
+    }
 }
 
-/// Robots ranked for a leg, cheapest first (robots without an estimate last).
+/// Robots ranked for a leg, cheapest first, from each one's own measurements of the same app and
+/// scene; offline robots only with `include_offline=true`. Robots without an estimate are listed
+/// apart with the reason; 422 when no robot has one.
 #[utoipa::path(get, path = "/fleet/estimate", tag = "planning", params(LegQuery), responses(
-    (status = 200, body = [RobotEstimate]), (status = 422, body = ErrorBody)))]
+    (status = 200, body = FleetEstimate), (status = 422, body = ErrorBody)))]
 pub async fn fleet_estimate(
     State(s): State<AppState>,
     _r: Reader,
     ApiQuery(q): ApiQuery<LegQuery>,
-) -> Result<Json<Vec<RobotEstimate>>, ApiError> {
+) -> Result<Json<FleetEstimate>, ApiError> {
     check_leg(&q)?;
-    let mut out = Vec::new();
+    let (mut ranked, mut unavailable) = (Vec::new(), Vec::new());
     for r in s.db.robots_full().await? {
-        out.push(estimate_for(&s, &r, &q).await?);
+        if !r.online && q.include_offline != Some(true) {
+            unavailable.push(NoEstimate { robot: r.name.clone(), reason: "offline (include_offline=true ranks it)".into() });
+            continue;
+        }
+        match estimate_for(&s, &r, &q).await? {
+            Ok(e) => ranked.push(e),
+            Err(reason) => unavailable.push(NoEstimate { robot: r.name.clone(), reason }),
+        }
     }
-    out.sort_by(|a, b| {
-        let e = |x: &RobotEstimate| x.estimate.as_ref().map_or(f64::INFINITY, |e| e.energy_j);
-        e(a).total_cmp(&e(b))
-    });
-    Ok(Json(out))
+    if ranked.is_empty() {
+        let why: Vec<String> = unavailable.iter().take(5).map(|u| format!("{}: {}", u.robot, u.reason)).collect();
+        let why = if why.is_empty() { "no robot has reported".to_owned() } else { why.join("; ") };
+        return Err(ApiError::invalid("entropy", format!("no robot has an estimate for this leg ({why})")));
+    }
+    ranked.sort_by(|a, b| a.estimate.energy_j.total_cmp(&b.estimate.energy_j));
+    Ok(Json(FleetEstimate { ranked, unavailable }))
 }

@@ -1,57 +1,66 @@
 //! Energy reports: the one query REST (JSON, CSV) and the dashboard page are views of. Every figure
-//! is summed from the rollups, which equal the stored rows.
+//! is summed from the rollups, which equal the stored rows. Operation and surveys are reported
+//! apart, and each robot is compared with its own HS measurement in the same app and environment.
 
 use super::Fleet;
-use crate::analysis::{self, ReportGroup};
+use crate::analysis::{self, Baseline, Baselines, ReportGroup};
 use crate::db::DbError;
-use crate::db::queries::{GroupBy, ReportRow};
-use std::collections::HashMap;
+use crate::db::queries::{GroupBy, ReportPart};
 
-/// A report: one group per key and the total.
+/// The phase of a survey's periods.
+pub const SURVEYING: &str = "surveying";
+
+/// A report: one group per key and the total, of operation; and the same of surveys.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EnergyReport {
     pub groups: Vec<ReportGroup>,
     pub total: ReportGroup,
+    pub surveys: Vec<ReportGroup>,
+    pub surveys_total: ReportGroup,
+}
+
+/// `parts` grouped by `group` with the total.
+fn grouped(parts: &[&ReportPart], group: GroupBy, baselines: &Baselines) -> (Vec<ReportGroup>, ReportGroup) {
+    let mut keys: Vec<&str> = parts.iter().map(|p| group.key_of(p)).collect();
+    keys.sort_unstable();
+    keys.dedup();
+    let groups = keys
+        .iter()
+        .map(|k| {
+            let of: Vec<&ReportPart> = parts.iter().copied().filter(|p| group.key_of(p) == *k).collect();
+            analysis::report_group(k, &of, baselines)
+        })
+        .collect();
+    (groups, analysis::report_group("total", parts, baselines))
 }
 
 impl Fleet {
-    /// Each robot's measured HS J/m (max frequency, max speed), and their mean.
-    pub async fn hs_baselines(&self) -> Result<(HashMap<String, f64>, Option<f64>), DbError> {
-        let mut baselines = HashMap::new();
+    /// Each robot's own HS measurements (max frequency, max speed of its grid) per app and
+    /// environment.
+    pub async fn hs_baselines(&self) -> Result<Baselines, DbError> {
+        let mut baselines = Baselines::new();
         for r in self.db.robots_full().await? {
             let info: Option<proto::wire::Info> = r.info_json.as_deref().and_then(|j| serde_json::from_str(j).ok());
             if let Some(i) = info
                 && let (Some(&f), Some(&v)) = (i.freqs_khz.last(), i.speeds_mps.last())
-                && let Some(j) = self.db.probe_j_per_m_at(r.id, f, v).await?
             {
-                baselines.insert(r.name.clone(), j);
+                for (app, env, j_per_m, throughput, probes) in self.db.probes_at_by_scene(r.id, f, v).await? {
+                    baselines.insert((r.name.clone(), app, env), Baseline { j_per_m, throughput, probes });
+                }
             }
         }
-        let fleet = (!baselines.is_empty()).then(|| baselines.values().sum::<f64>() / baselines.len() as f64);
-        Ok((baselines, fleet))
+        Ok(baselines)
     }
 
-    /// Energy, distance, J/m, mean throughput, time below throughput, the HS baseline for the same
-    /// distance and the savings over `[from, to)`, grouped, with the total.
+    /// Energy, distance, J/m, mean throughput, time below throughput, the work done, the HS
+    /// baseline for the same distance and the savings over `[from, to)`, grouped, with the total;
+    /// operation apart from surveys.
     pub async fn energy_report(&self, from: i64, to: i64, group: GroupBy) -> Result<EnergyReport, DbError> {
-        let (baselines, fleet_baseline) = self.hs_baselines().await?;
-        let rows = self.db.report(from, to, group).await?;
-        let groups: Vec<ReportGroup> = rows
-            .iter()
-            .map(|row| {
-                let b = match group {
-                    GroupBy::Robot => baselines.get(&row.key).copied(),
-                    _ => fleet_baseline,
-                };
-                analysis::report_group(row, b)
-            })
-            .collect();
-        let mut total = analysis::report_group(&ReportRow::total("total", &rows), None);
-        // The total's baseline exists only when every group has one (and there is a group: an
-        // empty sum of floats is -0.0, not "no baseline").
-        total.baseline_hs_energy_j =
-            if groups.is_empty() { None } else { groups.iter().map(|g| g.baseline_hs_energy_j).sum() };
-        total.savings_pct = total.baseline_hs_energy_j.filter(|b| *b > 0.0).map(|b| 100.0 * (1.0 - total.energy_j / b));
-        Ok(EnergyReport { groups, total })
+        let baselines = self.hs_baselines().await?;
+        let parts = self.db.report_parts(from, to).await?;
+        let (surveys, operation): (Vec<&ReportPart>, Vec<&ReportPart>) = parts.iter().partition(|p| p.phase == SURVEYING);
+        let (groups, total) = grouped(&operation, group, &baselines);
+        let (surveys, surveys_total) = grouped(&surveys, group, &baselines);
+        Ok(EnergyReport { groups, total, surveys, surveys_total })
     }
 }
