@@ -58,6 +58,8 @@ pub struct Running {
     pub fleet: Fleet,
     bus: Arc<tokio::sync::Mutex<Bus>>,
     ingest: Ingest,
+    /// The live streams, ended first on a stop (a graceful stop would wait on them).
+    streams: Arc<http::live::Streams>,
     http_stop: oneshot::Sender<()>,
     http_task: tokio::task::JoinHandle<()>,
     reconciler: tokio::task::JoinHandle<()>,
@@ -92,13 +94,15 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
         .map_err(|source| ServeError::Http { addr: opts.http, source })?;
     let http_addr = listener.local_addr().map_err(|source| ServeError::Http { addr: opts.http, source })?;
     let fleet = Fleet::new(db.clone(), Arc::new(bus.link()), Arc::new(SystemClock));
+    let web = http::WebSettings { secure_cookie: opts.secure_cookie, ..Default::default() };
+    let streams = web.streams.clone();
     let app = http::app(AppState {
         db: db.clone(),
         stats: ingest.stats(),
         fleet: fleet.clone(),
         tokens: opts.tokens.clone(),
         public_read: opts.public_read,
-        web: http::WebSettings { secure_cookie: opts.secure_cookie, ..Default::default() },
+        web,
     });
     let reconciler = tokio::spawn(fleet.clone().reconcile());
     let token_watch = tokio::spawn(opts.tokens.clone().watch());
@@ -109,7 +113,7 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
         let _ = stopped.await;
     }));
     tracing::info!(%http_addr, db = %opts.db_url, "fleet-server serving");
-    Ok(Running { db, http_addr, fleet, bus, ingest, http_stop, http_task, reconciler, token_watch, bus_watch })
+    Ok(Running { db, http_addr, fleet, bus, ingest, streams, http_stop, http_task, reconciler, token_watch, bus_watch })
 }
 
 impl Running {
@@ -120,6 +124,7 @@ impl Running {
 
     /// Stops taking requests and messages, writes what is queued, closes the database.
     pub async fn stop(self) {
+        self.streams.close();
         let _ = self.http_stop.send(());
         let _ = self.http_task.await;
         self.reconciler.abort();

@@ -18,6 +18,7 @@ pub struct OverviewRow {
     pub speed_mps: Option<f64>,
     pub cpu_w: Option<f64>,
     pub motor_w: Option<f64>,
+    pub base_w: Option<f64>,
     pub throughput_mean: Option<f64>,
     pub entropy_bits: Option<f64>,
     pub controller: Option<String>,
@@ -44,7 +45,7 @@ impl Db {
     ) -> Result<Vec<OverviewRow>, DbError> {
         Ok(sqlx::query_as(
             "SELECT r.id, r.name, r.online, r.last_seen_ms, r.app, r.profile, r.info_json, \
-             l.t_ms, l.freq_khz, l.speed_target_mps, l.speed_mps, l.cpu_w, l.motor_w, l.throughput_mean, \
+             l.t_ms, l.freq_khz, l.speed_target_mps, l.speed_mps, l.cpu_w, l.motor_w, l.base_w, l.throughput_mean, \
              l.entropy_bits, l.controller, l.phase, l.energy_total_j, l.distance_total_m, \
              (SELECT SUM(energy_j) FROM telemetry WHERE robot_id = r.id AND t_ms >= ?1) AS minute_energy_j, \
              (SELECT SUM(distance_m) FROM telemetry WHERE robot_id = r.id AND t_ms >= ?1 AND energy_j IS NOT NULL) \

@@ -44,14 +44,25 @@ pub struct SeriesPoint {
     /// Means of the samples that measured them; `None` when none of the bucket did.
     pub cpu_w: Option<f64>,
     pub motor_w: Option<f64>,
+    pub base_w: Option<f64>,
     pub speed_mps: Option<f64>,
     pub throughput: Option<f64>,
     pub throughput_min: Option<f64>,
     pub entropy_bits: Option<f64>,
     pub freq_khz: f64,
-    /// Energy of the samples that measured it.
+    /// Energy of the samples that measured it, and their distance.
     pub energy_j: Option<f64>,
+    pub energy_distance_m: Option<f64>,
     pub distance_m: f64,
+}
+
+/// A stored event with its row id (the live stream's cursor).
+#[derive(Debug, Clone, PartialEq, FromRow)]
+pub struct EventAfter {
+    pub id: i64,
+    pub t_ms: i64,
+    pub kind: String,
+    pub detail: String,
 }
 
 /// A stored probe.
@@ -273,9 +284,10 @@ impl Db {
     pub async fn series(&self, robot_id: i64, from: i64, to: i64, step_ms: i64) -> Result<Vec<SeriesPoint>, DbError> {
         Ok(sqlx::query_as(
             "SELECT ? + ((t_ms - ?) / ?) * ? AS t_ms, COUNT(*) AS samples, AVG(cpu_w) AS cpu_w, \
-             AVG(motor_w) AS motor_w, AVG(speed_mps) AS speed_mps, AVG(throughput_mean) AS throughput, \
-             MIN(throughput_min) AS throughput_min, AVG(entropy_bits) AS entropy_bits, \
-             AVG(freq_khz) AS freq_khz, SUM(energy_j) AS energy_j, SUM(distance_m) AS distance_m \
+             AVG(motor_w) AS motor_w, AVG(base_w) AS base_w, AVG(speed_mps) AS speed_mps, \
+             AVG(throughput_mean) AS throughput, MIN(throughput_min) AS throughput_min, \
+             AVG(entropy_bits) AS entropy_bits, AVG(freq_khz) AS freq_khz, SUM(energy_j) AS energy_j, \
+             SUM(CASE WHEN energy_j IS NOT NULL THEN distance_m END) AS energy_distance_m, SUM(distance_m) AS distance_m \
              FROM telemetry WHERE robot_id = ? AND t_ms >= ? AND t_ms < ? GROUP BY (t_ms - ?) / ? ORDER BY 1",
         )
         .bind(from)
@@ -289,6 +301,43 @@ impl Db {
         .bind(step_ms)
         .fetch_all(&self.pool)
         .await?)
+    }
+
+    /// A robot's samples after `after_ms`, oldest first, at most `limit`, as one-sample points.
+    pub async fn telemetry_after(&self, robot_id: i64, after_ms: i64, limit: i64) -> Result<Vec<SeriesPoint>, DbError> {
+        Ok(sqlx::query_as(
+            "SELECT t_ms, 1 AS samples, cpu_w, motor_w, base_w, speed_mps, throughput_mean AS throughput, \
+             throughput_min, entropy_bits, CAST(freq_khz AS REAL) AS freq_khz, energy_j, \
+             CASE WHEN energy_j IS NOT NULL THEN distance_m END AS energy_distance_m, distance_m \
+             FROM telemetry WHERE robot_id = ? AND t_ms > ? ORDER BY t_ms LIMIT ?",
+        )
+        .bind(robot_id)
+        .bind(after_ms)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// A robot's events after row `after_id`, oldest first, at most `limit`; `after_id` None: the
+    /// newest row's id only (where a live stream starts).
+    pub async fn events_after(&self, robot_id: i64, after_id: i64, limit: i64) -> Result<Vec<EventAfter>, DbError> {
+        Ok(sqlx::query_as(
+            "SELECT id, t_ms, kind, detail FROM events WHERE robot_id = ? AND id > ? ORDER BY id LIMIT ?",
+        )
+        .bind(robot_id)
+        .bind(after_id)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// The id of a robot's newest event (0 when none).
+    pub async fn last_event_id(&self, robot_id: i64) -> Result<i64, DbError> {
+        let id: Option<i64> = sqlx::query_scalar("SELECT MAX(id) FROM events WHERE robot_id = ?")
+            .bind(robot_id)
+            .fetch_one(&self.pool)
+            .await?;
+        Ok(id.unwrap_or(0))
     }
 
     /// A robot's probes in `[from, to)`, newest last, at most `limit`.

@@ -26,6 +26,8 @@ pub enum ApiError {
     Unsupported(String),
     /// 422: invalid values, one entry per field.
     Invalid(Vec<FieldError>),
+    /// 503: too busy for this now (a bounded resource is full).
+    Unavailable(String),
     /// 504: the robot did not answer.
     Timeout(String),
     /// 500: logged here, hidden from the client.
@@ -94,9 +96,11 @@ impl From<crate::service::SurveyError> for ApiError {
     }
 }
 
-impl IntoResponse for ApiError {
-    fn into_response(self) -> Response {
-        let (status, error, detail, fields) = match self {
+impl ApiError {
+    /// The status, the machine-readable kind, the human detail and the fields' problems (a 5xx
+    /// detail is logged here and replaced by a pointer to the log).
+    pub fn parts(self) -> (StatusCode, &'static str, String, Vec<FieldError>) {
+        match self {
             ApiError::BadRequest(d) => (StatusCode::BAD_REQUEST, "bad_request", d, vec![]),
             ApiError::Unauthorized => {
                 (StatusCode::UNAUTHORIZED, "unauthorized", "a valid bearer token is required".into(), vec![])
@@ -119,12 +123,19 @@ impl IntoResponse for ApiError {
                     fields.iter().map(|f| format!("{}: {}", f.field, f.message)).collect::<Vec<_>>().join("; ");
                 (StatusCode::UNPROCESSABLE_ENTITY, "invalid", detail, fields)
             }
+            ApiError::Unavailable(d) => (StatusCode::SERVICE_UNAVAILABLE, "busy", d, vec![]),
             ApiError::Timeout(d) => (StatusCode::GATEWAY_TIMEOUT, "robot_timeout", d, vec![]),
             ApiError::Internal(d) => {
                 tracing::error!(detail = %d, "internal error");
                 (StatusCode::INTERNAL_SERVER_ERROR, "internal", "see the server log".into(), vec![])
             }
-        };
+        }
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let (status, error, detail, fields) = self.parts();
         let unauthorized = status == StatusCode::UNAUTHORIZED;
         let mut response = (status, Json(ErrorBody { error: error.into(), detail, fields })).into_response();
         if unauthorized {

@@ -8,6 +8,7 @@ mod bounds;
 mod config;
 pub mod error;
 pub mod extract;
+pub mod live;
 mod openapi;
 mod ops;
 mod page;
@@ -51,6 +52,8 @@ pub struct WebSettings {
     /// Mark the login cookie `Secure` (served over HTTPS).
     pub secure_cookie: bool,
     pub login_throttle: Arc<throttle::LoginThrottle>,
+    /// The live pages' server-push streams.
+    pub streams: Arc<live::Streams>,
 }
 
 /// Largest request body.
@@ -70,10 +73,13 @@ pub fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(robots::survey))
         .routes(routes!(robots::estimate))
         .routes(routes!(robots::fleet_estimate))
+        .routes(routes!(live::fleet_stream))
+        .routes(routes!(live::robot_stream))
         .routes(routes!(config::get_robot, config::put_robot))
         .routes(routes!(config::get_fleet, config::put_fleet))
         .routes(routes!(config::audit))
         .routes(routes!(reports::energy))
+        .routes(routes!(reports::policies))
         .routes(routes!(ops::ingest));
     let ops =
         OpenApiRouter::new().routes(routes!(ops::health)).routes(routes!(ops::ready)).routes(routes!(ops::metrics));
@@ -88,6 +94,7 @@ pub fn app(state: AppState) -> Router {
     let (api, doc) = api();
     api.merge(page::routes())
         .merge(SwaggerUi::new("/api/v1/docs").url("/api/v1/openapi.json", doc))
+        .fallback(page::not_found)
         .layer(DefaultBodyLimit::max(BODY_LIMIT))
         .layer(SetResponseHeaderLayer::if_not_present(header::X_FRAME_OPTIONS, HeaderValue::from_static("DENY")))
         .layer(SetResponseHeaderLayer::if_not_present(

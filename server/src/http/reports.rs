@@ -155,6 +155,32 @@ pub async fn energy(
     )
         .into_response())
 }
+/// Which range to compare policies over.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyQuery {
+    /// Start, Unix ms or RFC 3339; default a week before `to`.
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    pub from: Option<TimeArg>,
+    /// End, Unix ms or RFC 3339; default now.
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    pub to: Option<TimeArg>,
+}
+
+/// The paper's policy comparison from the fleet's own operation (surveys excluded): mean
+/// throughput, J/m and events processed per metre per controller x app x environment.
+#[utoipa::path(get, path = "/reports/policies", tag = "reports", params(PolicyQuery), responses(
+    (status = 200, body = [crate::service::reports::PolicyRow]), (status = 401, body = ErrorBody), (status = 422, body = ErrorBody)))]
+pub async fn policies(
+    State(s): State<AppState>,
+    _r: Reader,
+    ApiQuery(q): ApiQuery<PolicyQuery>,
+) -> Result<Json<Vec<crate::service::reports::PolicyRow>>, ApiError> {
+    let (from, to) = super::bounds::time_range(ms(q.from), ms(q.to), 7 * 86_400_000)?;
+    Ok(Json(s.fleet.policy_comparison(from, to).await?))
+}
+
 #[cfg(test)]
 mod tests {
     use super::csv_cell;

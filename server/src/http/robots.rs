@@ -36,8 +36,15 @@ pub struct RobotView {
     pub throughput: Option<f64>,
     pub cpu_w: Option<f64>,
     pub motor_w: Option<f64>,
+    pub base_w: Option<f64>,
+    /// Time of the newest sample.
+    pub t_ms: Option<i64>,
     /// Energy over distance of the last minute of telemetry.
     pub j_per_m_last_minute: Option<f64>,
+    /// Energy since midnight UTC, the distance of the samples that measured it, and all distance.
+    pub energy_today_j: f64,
+    pub energy_distance_today_m: f64,
+    pub distance_today_m: f64,
     pub energy_total_j: Option<f64>,
     pub distance_total_m: Option<f64>,
     /// Reported thresholds and safe values.
@@ -55,7 +62,7 @@ pub(super) async fn find(state: &AppState, id: &str) -> Result<Robot, ApiError> 
     state.db.robot(id).await?.ok_or_else(|| ApiError::NotFound(format!("no robot {id:?}")))
 }
 
-fn view(o: OverviewRow) -> RobotView {
+pub(super) fn view(o: OverviewRow) -> RobotView {
     let info = info(&o.robot);
     let r = o.robot;
     let (e, d) = (o.minute_energy_j.unwrap_or(0.0), o.minute_energy_distance_m.unwrap_or(0.0));
@@ -73,7 +80,12 @@ fn view(o: OverviewRow) -> RobotView {
         throughput: o.throughput_mean,
         cpu_w: o.cpu_w,
         motor_w: o.motor_w,
+        base_w: o.base_w,
+        t_ms: o.t_ms,
         j_per_m_last_minute: (d > 0.0).then(|| e / d),
+        energy_today_j: o.day_energy_j.unwrap_or(0.0),
+        energy_distance_today_m: o.day_energy_distance_m.unwrap_or(0.0),
+        distance_today_m: o.day_distance_m.unwrap_or(0.0),
         energy_total_j: o.energy_total_j,
         distance_total_m: o.distance_total_m,
         config: info.as_ref().map(|i| i.config.clone()),
@@ -149,6 +161,7 @@ pub struct Point {
     /// Means of the bucket's samples that measured them; `null` when none did.
     pub cpu_w: Option<f64>,
     pub motor_w: Option<f64>,
+    pub base_w: Option<f64>,
     pub speed_mps: Option<f64>,
     pub throughput: Option<f64>,
     pub throughput_min: Option<f64>,
@@ -157,6 +170,31 @@ pub struct Point {
     /// Energy of the bucket's samples that measured it; `null` when none did.
     pub energy_j: Option<f64>,
     pub distance_m: f64,
+    /// Energy over the distance of the samples that measured it.
+    pub j_per_m: Option<f64>,
+}
+
+impl From<crate::db::queries::SeriesPoint> for Point {
+    fn from(p: crate::db::queries::SeriesPoint) -> Point {
+        Point {
+            t_ms: p.t_ms,
+            samples: p.samples,
+            cpu_w: p.cpu_w,
+            motor_w: p.motor_w,
+            base_w: p.base_w,
+            speed_mps: p.speed_mps,
+            throughput: p.throughput,
+            throughput_min: p.throughput_min,
+            entropy_bits: p.entropy_bits,
+            freq_khz: p.freq_khz,
+            energy_j: p.energy_j,
+            distance_m: p.distance_m,
+            j_per_m: match (p.energy_j, p.energy_distance_m) {
+                (Some(e), Some(d)) if d > 0.0 => Some(e / d),
+                _ => None,
+            },
+        }
+    }
 }
 
 /// Telemetry over a range, averaged by the server into at most 5000 buckets.
@@ -181,23 +219,7 @@ pub async fn telemetry(
     }
     let r = find(&s, &id).await?;
     let rows = s.db.series(r.id, from, to, step).await?;
-    Ok(Json(
-        rows.into_iter()
-            .map(|p| Point {
-                t_ms: p.t_ms,
-                samples: p.samples,
-                cpu_w: p.cpu_w,
-                motor_w: p.motor_w,
-                speed_mps: p.speed_mps,
-                throughput: p.throughput,
-                throughput_min: p.throughput_min,
-                entropy_bits: p.entropy_bits,
-                freq_khz: p.freq_khz,
-                energy_j: p.energy_j,
-                distance_m: p.distance_m,
-            })
-            .collect(),
-    ))
+    Ok(Json(rows.into_iter().map(Point::from).collect()))
 }
 
 /// A measured configuration.

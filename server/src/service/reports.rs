@@ -64,3 +64,57 @@ impl Fleet {
         Ok(EnergyReport { groups, total, surveys, surveys_total })
     }
 }
+
+/// One bar pair of the policy comparison: a controller's operation in one app and environment.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
+pub struct PolicyRow {
+    pub controller: String,
+    pub app: String,
+    pub environment: String,
+    /// The robots whose operation it sums.
+    pub robots: usize,
+    pub distance_m: f64,
+    pub duration_s: f64,
+    pub j_per_m: Option<f64>,
+    pub mean_throughput: Option<f64>,
+    pub events_processed_per_m: Option<f64>,
+}
+
+impl Fleet {
+    /// The paper's comparison from the fleet's own operation (surveys excluded): throughput and
+    /// J/m per controller x app x environment over `[from, to)`.
+    pub async fn policy_comparison(&self, from: i64, to: i64) -> Result<Vec<PolicyRow>, DbError> {
+        let parts = self.db.report_parts(from, to).await?;
+        let mut keys: Vec<(&str, &str, &str)> = parts
+            .iter()
+            .filter(|p| p.phase != SURVEYING)
+            .map(|p| (p.app.as_str(), p.environment.as_str(), p.controller.as_str()))
+            .collect();
+        keys.sort_unstable();
+        keys.dedup();
+        Ok(keys
+            .into_iter()
+            .map(|(app, env, controller)| {
+                let of: Vec<&ReportPart> = parts
+                    .iter()
+                    .filter(|p| p.phase != SURVEYING && p.app == app && p.environment == env && p.controller == controller)
+                    .collect();
+                let mut robots: Vec<&str> = of.iter().map(|p| p.robot.as_str()).collect();
+                robots.sort_unstable();
+                robots.dedup();
+                let g = analysis::report_group(controller, &of, &Baselines::new());
+                PolicyRow {
+                    controller: controller.to_owned(),
+                    app: app.to_owned(),
+                    environment: env.to_owned(),
+                    robots: robots.len(),
+                    distance_m: g.distance_m,
+                    duration_s: g.duration_s,
+                    j_per_m: g.j_per_m,
+                    mean_throughput: g.mean_throughput,
+                    events_processed_per_m: g.events_processed_per_m,
+                }
+            })
+            .collect())
+    }
+}

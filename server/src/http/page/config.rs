@@ -1,0 +1,182 @@
+//! The configuration page: the form of the protocol's parameters, the pin, and the history with
+//! what each change changed (old -> new).
+
+use super::{PageError, Visitor};
+use crate::http::AppState;
+use crate::http::error::ApiError;
+use crate::http::robots::{find, info};
+use askama::Template;
+use askama_web::WebTemplate;
+use axum::extract::{Path, State};
+
+/// One option of a select: the value sent, and what the operator reads.
+struct Choice {
+    value: String,
+    label: String,
+}
+
+struct FieldView {
+    name: &'static str,
+    label: &'static str,
+    value: String,
+    range: String,
+    choices: Vec<Choice>,
+    /// How the page's script sends the value: `text`, `integer` or `number`.
+    kind: &'static str,
+}
+
+struct AuditView {
+    t_ms: i64,
+    actor: String,
+    outcome: String,
+    changes: Vec<String>,
+    detail: String,
+}
+
+#[derive(Template, WebTemplate)]
+#[template(path = "config.html")]
+pub(super) struct ConfigPage {
+    signed_in: bool,
+    user: String,
+    operator: bool,
+    id: String,
+    state: String,
+    fields: Vec<FieldView>,
+    pin_freqs: Vec<Choice>,
+    pin_speeds: Vec<Choice>,
+    pinned_freq: String,
+    pinned_speed: String,
+    audit: Vec<AuditView>,
+}
+
+/// A frequency as the dashboard shows it.
+fn mhz(khz: u64) -> String {
+    if khz % 1000 == 0 { format!("{} MHz", khz / 1000) } else { format!("{:.1} MHz", khz as f64 / 1000.0) }
+}
+
+/// A configuration value as the history shows it (frequencies in MHz).
+fn shown(name: &str, v: Option<&serde_json::Value>) -> String {
+    match v {
+        None | Some(serde_json::Value::Null) => "none".into(),
+        Some(serde_json::Value::String(s)) => s.clone(),
+        Some(serde_json::Value::Number(n)) if name.ends_with("freq_khz") => n.as_u64().map_or(n.to_string(), mhz),
+        Some(serde_json::Value::Object(o)) if name == "pinned" => format!(
+            "{}, {} m/s",
+            o.get("freq_khz").and_then(|f| f.as_u64()).map_or("?".into(), mhz),
+            o.get("speed_mps").map_or("?".into(), |s| s.to_string())
+        ),
+        Some(other) => other.to_string(),
+    }
+}
+
+/// What changed between two configurations (JSON objects): `name: old -> new` per field.
+fn changes(old: Option<&str>, new: &str) -> Vec<String> {
+    let parse = |s: &str| serde_json::from_str::<serde_json::Map<String, serde_json::Value>>(s).ok();
+    let (Some(new), old) = (parse(new), old.and_then(parse)) else { return vec![] };
+    let old = old.unwrap_or_default();
+    let mut names: Vec<&String> = new.keys().chain(old.keys()).collect();
+    names.sort();
+    names.dedup();
+    names
+        .into_iter()
+        .filter(|n| n.as_str() != "schema" && old.get(*n) != new.get(*n))
+        .map(|n| format!("{n}: {} → {}", shown(n, old.get(n)), shown(n, new.get(n))))
+        .collect()
+}
+
+pub(super) async fn config(
+    State(s): State<AppState>,
+    v: Visitor,
+    Path(id): Path<String>,
+) -> Result<ConfigPage, PageError> {
+    use proto::params::{ControllerKind, FIELDS, FieldKind};
+    let r = find(&s, &id).await?;
+    let inf = info(&r).ok_or_else(|| ApiError::NotFound(format!("robot {id:?} has not reported its grid yet")))?;
+    let c = &inf.config;
+    let view = s.fleet.config_of(&r.name).await?;
+    let state = match (view.pending, view.desired.is_some()) {
+        (true, _) => "pending",
+        (false, true) => "applied",
+        (false, false) => "reported",
+    };
+    // The form is the parameter list of the protocol crate: a new parameter appears here by itself.
+    let reported = serde_json::to_value(c).unwrap_or_default();
+    let text = |v: &serde_json::Value| match v {
+        serde_json::Value::String(s) => s.clone(),
+        other => other.to_string(),
+    };
+    let same = |v: String| Choice { label: v.clone(), value: v };
+    let freqs = || inf.freqs_khz.iter().map(|k| Choice { value: k.to_string(), label: mhz(u64::from(*k)) });
+    let speeds = || inf.speeds_mps.iter().map(|v| Choice { value: v.to_string(), label: format!("{v} m/s") });
+    let fields = FIELDS
+        .iter()
+        .map(|f| {
+            let value = text(&reported[f.name]);
+            let (choices, kind): (Vec<Choice>, &'static str) = match f.kind {
+                FieldKind::Controller => (
+                    ControllerKind::ALL
+                        .iter()
+                        .filter(|k| **k != ControllerKind::Oracle)
+                        .map(|k| same(k.as_str().to_owned()))
+                        .collect(),
+                    "text",
+                ),
+                FieldKind::Frequency => (freqs().collect(), "integer"),
+                FieldKind::Speed => (speeds().collect(), "number"),
+                FieldKind::Integer => (vec![], "integer"),
+                FieldKind::Number => (vec![], "number"),
+            };
+            FieldView { name: f.name, label: f.label, value, range: f.range.into(), choices, kind }
+        })
+        .collect();
+    let none = || std::iter::once(Choice { value: String::new(), label: "not pinned".into() });
+    let audit = s
+        .db
+        .audit_rows(Some(&r.name), 0, i64::MAX, 10_000)
+        .await?
+        .into_iter()
+        .rev()
+        .take(50)
+        .map(|a| AuditView {
+            t_ms: a.t_ms,
+            actor: a.actor,
+            outcome: a.outcome.as_str().to_owned(),
+            changes: changes(a.old.as_deref(), &a.new),
+            detail: a.detail,
+        })
+        .collect();
+    Ok(ConfigPage {
+        signed_in: v.0.is_some(),
+        user: v.name(),
+        operator: v.operator(),
+        id: r.name.clone(),
+        state: state.into(),
+        fields,
+        pin_freqs: none().chain(freqs()).collect(),
+        pin_speeds: none().chain(speeds()).collect(),
+        pinned_freq: c.pinned.as_ref().map(|p| p.freq_khz.to_string()).unwrap_or_default(),
+        pinned_speed: c.pinned.as_ref().map(|p| p.speed_mps.to_string()).unwrap_or_default(),
+        audit,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn history_shows_what_changed_old_to_new() {
+        let old = r#"{"schema":2,"entropy_threshold":0.25,"safe_freq_khz":2035200,"pinned":null,"controller":"paper"}"#;
+        let new = r#"{"schema":2,"entropy_threshold":0.5,"safe_freq_khz":1267200,"pinned":{"freq_khz":345600,"speed_mps":0.2},"controller":"paper"}"#;
+        assert_eq!(
+            changes(Some(old), new),
+            [
+                "entropy_threshold: 0.25 → 0.5",
+                "pinned: none → 345.6 MHz, 0.2 m/s",
+                "safe_freq_khz: 2035.2 MHz → 1267.2 MHz",
+            ]
+        );
+        assert_eq!(changes(None, r#"{"controller":"hs"}"#), ["controller: none → hs"]);
+        assert!(changes(Some(old), "not json").is_empty());
+    }
+}
