@@ -173,7 +173,7 @@ fn calibrate_fits_a_surface_file_and_refuses_a_broken_one_without_writing() {
         "robot": "r1", "app": "corners", "entropy_from": 6.5, "entropy_to": 7.0, "throughput_min": 1.0,
         "freqs_khz": p.grid.freqs.iter().map(|f| f.0).collect::<Vec<_>>(),
         "speeds_mps": p.grid.speeds.iter().map(|v| v.0).collect::<Vec<_>>(),
-        "cells": cells, "optimum": null, "bins": [6.5],
+        "cells": cells, "optimum": null, "scenes": [{"from": 6.5, "to": 7.0, "probes": 1}],
     });
     let file = dir.path().join("surface.json");
     std::fs::write(&file, surface.to_string()).expect("written");

@@ -57,7 +57,11 @@ pub fn scenes(entropies: &[f64]) -> Vec<Scene> {
 
 /// The scene `entropy` belongs to (the nearest when two do).
 pub fn scene_of(scenes: &[Scene], entropy: f64) -> Option<Scene> {
-    scenes.iter().filter(|s| s.holds(entropy)).min_by(|a, b| a.distance(entropy).total_cmp(&b.distance(entropy))).copied()
+    scenes
+        .iter()
+        .filter(|s| s.holds(entropy))
+        .min_by(|a, b| a.distance(entropy).total_cmp(&b.distance(entropy)))
+        .copied()
 }
 
 /// A cell of the surface as served.
@@ -279,7 +283,11 @@ pub fn report_group(key: &str, parts: &[&ReportPart], baselines: &Baselines) -> 
     let no_baseline = (!missing.is_empty()).then(|| {
         let more = missing.len().saturating_sub(MISSING_NAMED);
         let named = missing.iter().take(MISSING_NAMED).cloned().collect::<Vec<_>>().join(", ");
-        if more > 0 { format!("no baseline: survey {named} and {more} more") } else { format!("no baseline: survey {named}") }
+        if more > 0 {
+            format!("no baseline: survey {named} and {more} more")
+        } else {
+            format!("no baseline: survey {named}")
+        }
     });
     let per_m = |x: f64, d: f64| (d > 0.0).then(|| x / d);
     ReportGroup {
@@ -352,7 +360,14 @@ mod tests {
     fn estimates_are_the_scenes_measured_optimum_with_a_confidence() {
         let scene = Scene { from: 5.7, to: 5.8, probes: 9 };
         let rows = [
-            CellRow { freq_khz: 600, speed_mps: 0.5, j_per_m: 8.0, j_per_m_sq: 64.0 + 0.01, throughput: 1.0, samples: 4 },
+            CellRow {
+                freq_khz: 600,
+                speed_mps: 0.5,
+                j_per_m: 8.0,
+                j_per_m_sq: 64.0 + 0.01,
+                throughput: 1.0,
+                samples: 4,
+            },
             cell(400, 0.5, 6.0, 0.9),
         ];
         let e = estimate(100.0, scene, &rows, 1.0).expect("measured");
@@ -398,7 +413,10 @@ mod tests {
         let a = part("a", "low", "converged", sums.clone());
         let b = part("b", "medium", "searching", sums);
         let mut baselines = Baselines::new();
-        baselines.insert(("a".into(), "corners".into(), "low".into()), Baseline { j_per_m: 20.0, throughput: 0.5, probes: 2 });
+        baselines.insert(
+            ("a".into(), "corners".into(), "low".into()),
+            Baseline { j_per_m: 20.0, throughput: 0.5, probes: 2 },
+        );
         // One sample measured neither energy nor throughput: J/m and the mean leave it out.
         let g = report_group("a", &[&a], &baselines);
         assert_eq!(g.j_per_m, Some(12.0));

@@ -55,13 +55,13 @@ async fn reports_are_honest_when_empty_and_safe_as_csv() {
     // An empty window: zero totals, no baseline (not -0.0).
     let empty = call(&state, "GET", "/api/v1/reports/energy?from=0&to=60000", None, None).await.json();
     assert_eq!(empty["groups"].as_array().map(Vec::len), Some(0), "{empty}");
-    assert!(empty["total"]["baseline_hs_energy_j"].is_null(), "{empty}");
+    assert!(empty["total"]["baseline_hs"].is_null() && empty["total"]["no_baseline"].is_null(), "{empty}");
     assert_eq!(empty["total"]["energy_j"].to_string(), "0.0", "{empty}");
     let csv = call(&state, "GET", "/api/v1/reports/energy?group_by=app&format=csv", None, None).await;
     assert_eq!(csv.status, 200, "{}", csv.body);
     let row = csv.body.lines().nth(1).expect("a group row");
-    assert!(row.starts_with("\"'=HYPERLINK("), "the formula is neutralised: {}", csv.body);
-    assert!(!csv.body.lines().any(|l| l.starts_with('=')), "{}", csv.body);
+    assert!(row.starts_with("operation,\"'=HYPERLINK("), "the formula is neutralised: {}", csv.body);
+    assert!(!csv.body.split([',', '\n']).any(|cell| cell.starts_with('=')), "{}", csv.body);
 }
 
 #[tokio::test]

@@ -54,8 +54,10 @@ fn sample(robot: usize, boot: usize, seq: u64, dt_ms: i64, energy_j: Option<f64>
         throughput_min: (!seq.is_multiple_of(7)).then_some(if seq.is_multiple_of(3) { 0.9 } else { 1.0 }),
         entropy_bits: (!seq.is_multiple_of(11)).then_some(5.0 + (seq % 5) as f64 * 0.6),
         event_rate: Some(50_000.0),
-        controller: "frontier".into(),
-        phase: proto::wire::Phase::Converged,
+        // Samples of several controllers and phases (a survey among them): every grouping, and
+        // the split of surveys from operation, still sums exactly the rows.
+        controller: if seq.is_multiple_of(4) { "paper".into() } else { "frontier".into() },
+        phase: proto::wire::Phase::ALL[seq as usize % proto::wire::Phase::ALL.len()],
         energy_j,
         distance_m,
         energy_total_j: 0.0,
@@ -109,7 +111,7 @@ async fn check(ops: Vec<Op>) -> Result<(), TestCaseError> {
         prop_assert!(close(ge, e), "{}: report energy {} vs rows {}", robot, ge, e);
         prop_assert!(close(gd, d), "{}: report distance {} vs rows {}", robot, gd, d);
     }
-    for group in [GroupBy::App, GroupBy::Environment, GroupBy::Day] {
+    for group in GroupBy::ALL {
         let rows = db.report(from, to, group).await.expect("report");
         let n: i64 = rows.iter().map(|g| g.samples).sum();
         let e: f64 = rows.iter().map(|g| g.energy_j).sum();
@@ -172,8 +174,9 @@ fn a_dropout_is_unknown_not_zero() {
         let rows = db.telemetry_of(ROBOTS[0]).await.expect("rows");
         assert_eq!((rows[1].entropy_bits, rows[1].throughput_min, rows[1].energy_j), (None, None, None), "{rows:?}");
         let (from, to) = (T0 - 3_600_000, T0 + 3_600_000);
-        let by_robot = db.report(from, to, GroupBy::Robot).await.expect("report");
-        let g = server::analysis::report_group(&by_robot[0], None);
+        let parts = db.report_parts(from, to).await.expect("report");
+        let parts: Vec<_> = parts.iter().collect();
+        let g = server::analysis::report_group(ROBOTS[0], &parts, &Default::default());
         assert_eq!(g.j_per_m, Some(2.0 / 0.5), "J/m over the distance whose energy was measured: {g:?}");
         assert_eq!(g.mean_throughput, Some(1.0), "the dropout is not a throughput of 0: {g:?}");
         assert_eq!(g.time_below_throughput_s, 0.0, "nor a period that lost events: {g:?}");

@@ -107,7 +107,8 @@ async fn every_route_answers_and_every_bad_request_is_refused_with_the_reason() 
             .iter()
             .any(|c| c["samples"].as_i64() > Some(0) && c["j_per_m"].is_number())
     );
-    assert!(s["optimum"]["frontier"] == true, "the optimum lies on the frontier: {}", s["optimum"]);
+    assert!(s["optimum"]["feasible"] == true, "the optimum loses no events: {}", s["optimum"]);
+    assert!(!s["scenes"].as_array().expect("scenes").is_empty(), "the scenes seen: {s}");
     assert_error(&get(addr, "/api/v1/robots/r-api/surface?entropy=abc", &keys.viewer).await, 422, Some("entropy"));
     assert_error(&get(addr, "/api/v1/robots/r-api/surface?entropy=-3", &keys.viewer).await, 422, Some("entropy"));
 
@@ -117,7 +118,8 @@ async fn every_route_answers_and_every_bad_request_is_refused_with_the_reason() 
     let est = &e.json()["estimate"];
     assert!(est["j_per_m"].as_f64() > Some(0.0), "{est}");
     assert!((est["energy_j"].as_f64().expect("energy") - 100.0 * est["j_per_m"].as_f64().expect("jpm")).abs() < 1e-6);
-    assert!(["measured_cell", "interpolated", "model"].contains(&est["source"].as_str().expect("source")));
+    assert_eq!(est["source"], "measured_optimum", "{est}");
+    assert!(est["samples"].as_i64() > Some(0) && est["confidence"].is_string(), "{est}");
     assert_error(
         &get(addr, "/api/v1/robots/r-api/estimate?entropy=5.7&distance_m=-1", &keys.viewer).await,
         422,
@@ -125,8 +127,8 @@ async fn every_route_answers_and_every_bad_request_is_refused_with_the_reason() 
     );
     assert_error(&get(addr, "/api/v1/robots/r-api/estimate?distance_m=10", &keys.viewer).await, 422, Some("entropy"));
     let ranked = get(addr, "/api/v1/fleet/estimate?entropy=5.73&distance_m=50", &keys.viewer).await;
-    assert_eq!(ranked.status, 200);
-    assert_eq!(ranked.json()[0]["robot"], "r-api");
+    assert_eq!(ranked.status, 200, "{}", ranked.body);
+    assert_eq!(ranked.json()["ranked"][0]["robot"], "r-api");
 
     // Configuration: invalid values are refused field by field and change nothing.
     let before = get(addr, "/api/v1/robots/r-api/config", &keys.viewer).await.json();
@@ -202,6 +204,20 @@ async fn every_route_answers_and_every_bad_request_is_refused_with_the_reason() 
         }
     })
     .await;
+    // The robot tags its survey's telemetry, and the report keeps it apart from operation.
+    eventually(T, "the survey apart in the report", || async {
+        let r = get(addr, "/api/v1/reports/energy?group_by=robot", &keys.viewer).await.json();
+        let surveyed = r["surveys"].as_array().and_then(|g| g.first()).cloned();
+        match surveyed {
+            Some(g) if g["key"] == "r-api" && g["activity_s"]["surveying"].as_f64() > Some(0.0) => Ok(()),
+            _ => Err(r["surveys"].clone()),
+        }
+    })
+    .await;
+    let operation = get(addr, "/api/v1/reports/energy?group_by=activity", &keys.viewer).await.json();
+    let activities: Vec<&str> =
+        operation["groups"].as_array().expect("groups").iter().filter_map(|g| g["key"].as_str()).collect();
+    assert!(!activities.contains(&"surveying"), "{operation}");
 
     // Fleet defaults.
     let fleet =
@@ -216,13 +232,13 @@ async fn every_route_answers_and_every_bad_request_is_refused_with_the_reason() 
     let report = get(addr, "/api/v1/reports/energy?group_by=robot", &keys.viewer).await;
     assert_eq!(report.status, 200, "{}", report.body);
     assert_eq!(report.json()["groups"][0]["key"], "r-api");
-    for g in ["app", "environment", "day"] {
+    for g in ["app", "environment", "controller", "activity", "day"] {
         assert_eq!(get(addr, &format!("/api/v1/reports/energy?group_by={g}"), &keys.viewer).await.status, 200, "{g}");
     }
     let csv = get(addr, "/api/v1/reports/energy?format=csv", &keys.viewer).await;
     assert_eq!(csv.status, 200);
     assert!(csv.header("content-type").is_some_and(|c| c.starts_with("text/csv")));
-    assert!(csv.body.starts_with("group,energy_j,distance_m,j_per_m"), "{}", csv.body);
+    assert!(csv.body.starts_with("section,group,energy_j,distance_m,duration_s,j_per_m"), "{}", csv.body);
     assert_error(&get(addr, "/api/v1/reports/energy?group_by=colour", &keys.viewer).await, 422, Some("group_by"));
     assert_error(&get(addr, "/api/v1/reports/energy?format=xml", &keys.viewer).await, 422, Some("format"));
     let metrics = get(addr, "/metrics", &keys.viewer).await;
@@ -266,6 +282,9 @@ async fn the_openapi_document_lists_every_route_and_the_docs_work_offline() {
         ("/api/v1/fleet/config", "get"),
         ("/api/v1/fleet/config", "put"),
         ("/api/v1/reports/energy", "get"),
+        ("/api/v1/reports/policies", "get"),
+        ("/api/v1/stream/fleet", "get"),
+        ("/api/v1/robots/{id}/stream", "get"),
         ("/api/v1/audit", "get"),
         ("/api/v1/ingest", "get"),
         ("/metrics", "get"),
@@ -276,7 +295,7 @@ async fn the_openapi_document_lists_every_route_and_the_docs_work_offline() {
         let op = &paths.get(path).unwrap_or_else(|| panic!("{path} missing from {:?}", paths.keys()))[method];
         assert!(op["responses"].as_object().is_some_and(|r| !r.is_empty()), "{method} {path} has responses");
     }
-    assert_eq!(paths.len(), 17, "no undocumented extra: {:?}", paths.keys());
+    assert_eq!(paths.len(), 20, "no undocumented extra: {:?}", paths.keys());
     // Every reference resolves.
     let text = v.to_string();
     for r in text.split("\"$ref\":\"#/components/schemas/").skip(1) {
@@ -475,7 +494,7 @@ async fn report_figures_match_a_hand_computed_fixture_and_robot_refusals_are_409
         let r = get(addr, &format!("/api/v1/reports/energy?group_by=robot&from={from}"), &keys.viewer).await.json();
         let g = r["groups"].as_array().and_then(|g| g.iter().find(|g| g["key"] == "fx").cloned());
         match g {
-            Some(g) if g["energy_j"] == 150.0 && g["baseline_hs_energy_j"].is_number() => Ok(g),
+            Some(g) if g["energy_j"] == 150.0 && g["baseline_hs"].is_object() => Ok(g),
             other => Err(other),
         }
     })
@@ -484,12 +503,13 @@ async fn report_figures_match_a_hand_computed_fixture_and_robot_refusals_are_409
     assert_eq!(report["energy_j"], 150.0);
     assert_eq!(report["distance_m"], 10.0);
     assert_eq!(report["j_per_m"], 15.0);
-    assert_eq!(report["baseline_hs_energy_j"], 500.0);
+    assert_eq!(report["baseline_hs"]["energy_j"], 500.0);
+    assert_eq!(report["baseline_hs"]["throughput"], 0.5, "HS drops half its events: {report}");
     assert!((report["savings_pct"].as_f64().expect("savings") - 70.0).abs() < 1e-9, "{report}");
     assert!((report["mean_throughput"].as_f64().expect("throughput") - 0.98).abs() < 1e-9);
     assert_eq!(report["time_below_throughput_s"], 1.0);
     let csv = get(addr, &format!("/api/v1/reports/energy?group_by=robot&from={from}&format=csv"), &keys.viewer).await;
-    assert!(csv.body.lines().any(|l| l.starts_with("fx,150.000000,10.000000,15.000000,")), "{}", csv.body);
+    assert!(csv.body.lines().any(|l| l.starts_with("operation,fx,150.000000,10.000000,")), "{}", csv.body);
 
     // The robot refuses: 409 with its reason, recorded in the audit.
     let refused =

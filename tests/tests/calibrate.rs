@@ -20,15 +20,16 @@ fn served(profile: &Profile, space: &agent::figures::Space, entropy: f64) -> Str
             freq_khz: i64::from(freqs[c.cell.freq]),
             speed_mps: speeds[c.cell.level],
             j_per_m: c.j_per_m,
+            j_per_m_sq: c.j_per_m * c.j_per_m,
             throughput: c.throughput,
             samples: 1,
         })
         .collect();
     let cells = analysis::surface(&freqs, &speeds, &rows, 1.0);
-    let (from, to) = analysis::entropy_bin(entropy);
+    let scene = analysis::Scene { from: entropy, to: entropy, probes: rows.len() };
     serde_json::json!({
-        "robot": "r1", "app": space.app, "entropy_from": from, "entropy_to": to, "throughput_min": 1.0,
-        "freqs_khz": freqs, "speeds_mps": speeds, "cells": cells, "optimum": null, "bins": [from],
+        "robot": "r1", "app": space.app, "entropy_from": scene.from, "entropy_to": scene.to, "throughput_min": 1.0,
+        "freqs_khz": freqs, "speeds_mps": speeds, "cells": cells, "optimum": null, "scenes": [scene],
     })
     .to_string()
 }

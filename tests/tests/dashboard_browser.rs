@@ -25,7 +25,7 @@ impl Drop for Driver {
     }
 }
 
-async fn browser(profile: &std::path::Path) -> Option<(Driver, Client)> {
+async fn browser(profile: &std::path::Path, dark: bool) -> Option<(Driver, Client)> {
     let present = std::path::Path::new(CHROMIUM).exists() && std::path::Path::new(CHROMEDRIVER).exists();
     if !present {
         assert!(
@@ -49,15 +49,25 @@ async fn browser(profile: &std::path::Path) -> Option<(Driver, Client)> {
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     let mut caps = serde_json::Map::new();
-    caps.insert(
-        "goog:chromeOptions".into(),
-        serde_json::json!({
-            "binary": CHROMIUM,
-            "args": ["--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--disable-quic",
-                     "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                     "--window-size=1280,1000", format!("--user-data-dir={}", profile.display())]
-        }),
-    );
+    let mut args = vec![
+        "--headless".to_owned(),
+        "--no-sandbox".into(),
+        "--disable-gpu".into(),
+        "--disable-dev-shm-usage".into(),
+        "--disable-quic".into(),
+        "--no-first-run".into(),
+        "--disable-background-networking".into(),
+        "--disable-component-update".into(),
+        "--disable-sync".into(),
+        "--hide-scrollbars".into(),
+        "--window-size=1400,1000".into(),
+        format!("--user-data-dir={}", profile.display()),
+    ];
+    // The operating system's dark scheme, so `prefers-color-scheme: dark` matches.
+    if dark {
+        args.push("--force-dark-mode".into());
+    }
+    caps.insert("goog:chromeOptions".into(), serde_json::json!({ "binary": CHROMIUM, "args": args }));
     let connector = hyper_util::client::legacy::connect::HttpConnector::new();
     let client = within(
         T,
@@ -108,7 +118,7 @@ async fn sign_in(c: &Client, base: &str, token: &str) {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_dashboard_works_in_a_real_browser() {
     let dir = tempfile::tempdir().expect("dir");
-    let Some((_driver, c)) = browser(&dir.path().join("chromium-profile")).await else { return };
+    let Some((_driver, c)) = browser(&dir.path().join("chromium-profile"), false).await else { return };
     let ep = endpoint();
     let mut store = Tokens::in_memory();
     let op = store.add("olivia", Role::Operator).expect("token");
@@ -128,13 +138,31 @@ async fn the_dashboard_works_in_a_real_browser() {
     no_page_errors(&c, "fleet").await;
     screenshot(&c, "fleet").await;
 
-    // The live trace grows without a reload.
+    // The live trace grows by server push, without a reload (a marker set on the page survives).
     c.goto(&format!("{base}/robots/r-ui")).await.expect("robot page");
-    let points =
-        || async { c.find(Locator::Id("traces")).await.ok()?.attr("data-points").await.ok()??.parse::<u64>().ok() };
-    let first = eventually(T, "the first points", || async { points().await.filter(|n| *n > 0).ok_or(()) }).await;
-    eventually(T, "the trace gains points", || async { points().await.filter(|n| *n > first).ok_or(first) }).await;
-    assert!(c.find(Locator::Css("#chart-power canvas")).await.is_ok(), "uPlot drew the chart");
+    let attr = |name: &'static str| {
+        let c = &c;
+        async move { c.find(Locator::Id("traces")).await.ok()?.attr(name).await.ok()??.parse::<u64>().ok() }
+    };
+    eventually(T, "the first points", || async { attr("data-points").await.filter(|n| *n > 0).ok_or(()) }).await;
+    c.execute("window.__sameDocument = true", vec![]).await.expect("mark the document");
+    let first = attr("data-pushed").await.unwrap_or(0);
+    eventually(T, "points pushed by the server", || async {
+        attr("data-pushed").await.filter(|n| *n > first + 2).ok_or(first)
+    })
+    .await;
+    let same = c.execute("return window.__sameDocument === true", vec![]).await.expect("script");
+    assert_eq!(same, serde_json::json!(true), "the page was not reloaded");
+    let connection = c.execute("return document.body.dataset.connection", vec![]).await.expect("script");
+    assert_eq!(connection, serde_json::json!("live"));
+    for chart in ["freq", "power", "jpm", "throughput", "entropy", "speed"] {
+        assert!(c.find(Locator::Css(&format!("#chart-{chart} canvas"))).await.is_ok(), "uPlot drew {chart}");
+    }
+    let legend = text(&c, "#chart-power .u-legend").await;
+    assert!(legend.contains("base W") && legend.contains("total W"), "CPU + motor + base = total: {legend}");
+    // A range picked: the history reloads from the server, downsampled.
+    c.find(Locator::Css("button[data-range=\"3600000\"]")).await.expect("1 h").click().await.expect("click");
+    eventually(T, "the 1 h range drawn", || async { attr("data-points").await.filter(|n| *n > 0).ok_or(()) }).await;
     no_page_errors(&c, "robot").await;
     screenshot(&c, "robot").await;
 
@@ -149,7 +177,8 @@ async fn the_dashboard_works_in_a_real_browser() {
         }
     }
     assert!(numbers >= 2, "{numbers} cells with J/m of {}", cells.len());
-    assert!(c.find(Locator::Css("td.frontier")).await.is_ok(), "the frontier is outlined");
+    let frontier = c.execute(FRONTIER_ONLY_ON_SEARCHED_ROWS, vec![]).await.expect("script");
+    assert_eq!(frontier["bad"], serde_json::json!([]), "frontier cells without a lossy cell below them: {frontier}");
     assert!(c.find(Locator::Id("survey")).await.is_err());
     no_page_errors(&c, "surface").await;
     screenshot(&c, "surface").await;
@@ -209,9 +238,33 @@ async fn the_dashboard_works_in_a_real_browser() {
     no_page_errors(&c, "config").await;
     screenshot(&c, "config-applied").await;
 
+    // The pin in the form: applied, and the robot reports it.
+    let pick = |id: &'static str, index: usize| {
+        format!(
+            "const s = document.getElementById('{id}'); s.selectedIndex = {index}; s.dispatchEvent(new Event('change'));"
+        )
+    };
+    c.execute(&pick("pinned_freq", 1), vec![]).await.expect("pin frequency");
+    c.execute(&pick("pinned_speed", 1), vec![]).await.expect("pin speed");
+    c.find(Locator::Id("apply")).await.expect("apply").click().await.expect("click");
+    eventually(T, "the pin applied", || async {
+        let reported = request(srv.http_addr, "GET", "/api/v1/robots/r-ui/config", Some(&viewer), None).await.json();
+        if reported["reported"]["pinned"].is_object() { Ok(()) } else { Err(reported) }
+    })
+    .await;
+    // Unpinned from the surface page's button.
+    c.goto(&format!("{base}/robots/r-ui/surface")).await.expect("surface page");
+    c.find(Locator::Id("unpin")).await.expect("unpin").click().await.expect("click");
+    eventually(T, "unpinned", || async {
+        let reported = request(srv.http_addr, "GET", "/api/v1/robots/r-ui/config", Some(&viewer), None).await.json();
+        if reported["reported"]["pinned"].is_null() { Ok(()) } else { Err(reported) }
+    })
+    .await;
+    no_page_errors(&c, "surface, unpinned").await;
+
     // Reports.
     c.goto(&format!("{base}/reports")).await.expect("reports page");
-    c.find(Locator::Id("report-robot")).await.expect("report table");
+    c.find(Locator::Id("report-operation")).await.expect("report table");
     assert!(
         c.find(Locator::Id("csv"))
             .await
@@ -224,7 +277,258 @@ async fn the_dashboard_works_in_a_real_browser() {
     no_page_errors(&c, "reports").await;
     screenshot(&c, "reports").await;
 
+    // The server stops: the live page says so within 10 s, and stops claiming "online".
+    c.goto(&format!("{base}/robots/r-ui")).await.expect("robot page");
+    eventually(T, "the stream connected", || async {
+        let state = c.execute("return document.body.dataset.connection", vec![]).await.ok();
+        if state == Some(serde_json::json!("live")) { Ok(()) } else { Err(state) }
+    })
+    .await;
+    srv.stop().await;
+    let stopped = Instant::now();
+    let banner = eventually(Duration::from_secs(10), "the stale banner within 10 s of the stop", || async {
+        let state = c.execute("return document.body.dataset.connection", vec![]).await.ok();
+        let shown = c.execute("return !document.getElementById('connection').hidden", vec![]).await.ok();
+        match (state, shown) {
+            (Some(s), Some(serde_json::Value::Bool(true))) if s == "lost" || s == "stale" => {
+                Ok(text(&c, "#connection").await)
+            }
+            other => Err(other),
+        }
+    })
+    .await;
+    eprintln!("stale banner {:?} after the stop: {banner}", stopped.elapsed());
+    assert!(banner.contains("stale"), "{banner}");
+    let badge = c.find(Locator::Id("online")).await.expect("badge").attr("class").await.expect("class");
+    assert!(badge.is_some_and(|b| !b.split(' ').any(|c| c == "on")), "no longer shown as online");
+    screenshot(&c, "robot-connection-lost").await;
+
     c.close().await.expect("close the browser");
+    r.stop().await;
+}
+
+/// Every frontier cell of the surface grid loses no events and has, to its left (the next lower
+/// frequency), a measured cell that does, or is the lowest frequency: the row was searched.
+const FRONTIER_ONLY_ON_SEARCHED_ROWS: &str = "
+    const bad = [];
+    let frontier = 0;
+    document.querySelectorAll('#surface tbody tr').forEach((tr) => {
+      const cells = [...tr.querySelectorAll('td.cell')];
+      cells.forEach((td, i) => {
+        if (!td.classList.contains('frontier')) return;
+        frontier += 1;
+        if (!td.hasAttribute('data-pinnable')) bad.push('infeasible ' + td.title);
+        const left = cells[i - 1];
+        if (left && !(left.classList.contains('measured') && !left.hasAttribute('data-pinnable'))) bad.push(td.title);
+      });
+    });
+    return { bad, frontier };";
+
+/// A robot with everything as long as the protocol allows: a 64-character id and app, a 1 KiB
+/// event detail without a space, a change by a 64-character actor; and a surface with one searched
+/// row (0.2 m/s, down to a lossy cell) and one that was not (0.5 m/s, top frequency only).
+fn long_robot(id: &str) -> Vec<server::ingest::Item> {
+    use agent::wire::{
+        AppliedChange, ConfigWire, EventKind, EventMsg, Info, Phase, ProbeMsg, SCHEMA_VERSION, Telemetry,
+    };
+    use proto::grid::Grid;
+    use proto::params::{ControlParams, ControllerKind};
+    use proto::units::{Khz, MetresPerSecond};
+    use server::ingest::Item;
+    let grid = Grid {
+        freqs: vec![Khz(345_600), Khz(1_267_200), Khz(2_035_200)],
+        speeds: vec![MetresPerSecond(0.2), MetresPerSecond(0.5)],
+    };
+    let params = ControlParams::defaults(&grid, ControllerKind::Frontier);
+    let app = "a".repeat(64);
+    let now = proto::clock::now_ms();
+    let info = Info {
+        schema: SCHEMA_VERSION,
+        robot: id.into(),
+        boot: "b1".into(),
+        t_ms: now,
+        agent_version: "test".into(),
+        plant: "sim".into(),
+        profile: "tx2".into(),
+        app: app.clone(),
+        freqs_khz: grid.freqs.iter().map(|f| f.0).collect(),
+        speeds_mps: grid.speeds.iter().map(|s| s.0).collect(),
+        telemetry_period_ms: 1000,
+        config: ConfigWire::from_params(&params, &grid),
+    };
+    let json = serde_json::to_string(&info).expect("json");
+    let mut items = vec![Item::Info(info, json), Item::Presence { robot: id.into(), online: true, t_ms: now }];
+    for seq in 0..5u64 {
+        items.push(Item::Telemetry(Telemetry {
+            schema: SCHEMA_VERSION,
+            robot: id.into(),
+            boot: "b1".into(),
+            seq,
+            t_ms: now - 5000 + seq as i64 * 1000,
+            period_ms: 1000,
+            freq_khz: 1_267_200,
+            speed_target_mps: 0.2,
+            cpu_w: Some(1.0),
+            motor_w: Some(2.0),
+            base_w: Some(0.5),
+            speed_mps: Some(0.2),
+            throughput_mean: Some(1.0),
+            throughput_min: Some(1.0),
+            entropy_bits: Some(6.5),
+            event_rate: Some(1e5),
+            controller: "c".repeat(64),
+            phase: Phase::Converged,
+            energy_j: Some(3.5),
+            distance_m: 0.2,
+            energy_total_j: 3.5 * (seq + 1) as f64,
+            distance_total_m: 0.2 * (seq + 1) as f64,
+        }));
+    }
+    let probe = |seq: u64, freq_khz: u32, speed_mps: f64, throughput: f64| {
+        Item::Probe(ProbeMsg {
+            schema: SCHEMA_VERSION,
+            robot: id.into(),
+            boot: "b1".into(),
+            seq,
+            t_ms: now - 4000,
+            app: app.clone(),
+            freq_khz,
+            speed_mps,
+            entropy_bits: 6.5,
+            j_per_m: 10.0 + seq as f64,
+            throughput,
+            feasible: throughput >= 1.0,
+            accepted: false,
+        })
+    };
+    items.extend([probe(0, 345_600, 0.2, 0.7), probe(1, 1_267_200, 0.2, 1.0), probe(2, 2_035_200, 0.5, 1.0)]);
+    let mut changed = params.clone();
+    changed.entropy_threshold = proto::units::Bits(0.5);
+    items.push(Item::Event(EventMsg {
+        schema: SCHEMA_VERSION,
+        robot: id.into(),
+        boot: "b1".into(),
+        seq: 0,
+        t_ms: now - 3000,
+        kind: EventKind::ConfigApplied,
+        detail: "d".repeat(proto::wire::MAX_DETAIL_LEN),
+        change: Some(AppliedChange {
+            actor: "x".repeat(64),
+            old: ConfigWire::from_params(&params, &grid),
+            new: ConfigWire::from_params(&changed, &grid),
+        }),
+    }));
+    items
+}
+
+/// Loads `path` and checks it: nothing wider than the window, no script error, the colour scheme
+/// asked for; then a screenshot named after the page, the width and the scheme.
+async fn check_page(c: &Client, base: &str, path: &str, name: &str, width: u32, dark: bool) {
+    c.goto(&format!("{base}{path}")).await.unwrap_or_else(|e| panic!("{path}: {e}"));
+    if path.starts_with("/robots/r-ui") && !path.ends_with("config") && !path.ends_with("surface") {
+        eventually(T, "the traces drawn", || async {
+            let n = c.execute("return Number(document.getElementById('traces').dataset.points)", vec![]).await.ok();
+            if n.as_ref().and_then(|n| n.as_u64()).is_some_and(|n| n > 0) { Ok(()) } else { Err(n) }
+        })
+        .await;
+    }
+    let fit = c
+        .execute(
+            "const d = document.documentElement; \
+             const wide = [...document.querySelectorAll('body *')].filter((e) => e.getBoundingClientRect().right > innerWidth + 1 \
+               && !e.closest('.scroll')).slice(0, 5).map((e) => e.tagName + '.' + e.className + ' ' + Math.round(e.getBoundingClientRect().right)); \
+             const bg = getComputedStyle(document.body).backgroundColor.match(/\\d+/g).map(Number); \
+             return { scroll: d.scrollWidth, inner: innerWidth, wide, dark: matchMedia('(prefers-color-scheme: dark)').matches, \
+               luminance: (0.2126 * bg[0] + 0.7152 * bg[1] + 0.0722 * bg[2]) / 255 };",
+            vec![],
+        )
+        .await
+        .expect("layout script");
+    eprintln!("{name} at {width} px{}: {fit}", if dark { ", dark" } else { "" });
+    let (scroll, inner) = (fit["scroll"].as_u64().unwrap_or(u64::MAX), fit["inner"].as_u64().unwrap_or(0));
+    assert!(scroll <= inner, "{path} at {width} px is {scroll} px wide (window {inner}): {fit}");
+    assert_eq!(fit["dark"], serde_json::json!(dark), "{path}: prefers-color-scheme");
+    let luminance = fit["luminance"].as_f64().unwrap_or(0.5);
+    assert!(
+        if dark { luminance < 0.25 } else { luminance > 0.75 },
+        "{path}: background luminance {luminance}, dark {dark}"
+    );
+    no_page_errors(c, path).await;
+    // The whole page in the screenshot: the window as tall as the document, then back.
+    let height = c.execute("return document.documentElement.scrollHeight", vec![]).await.expect("height");
+    let height = height.as_u64().unwrap_or(1000).clamp(600, 8000) as u32;
+    let normal = if width > 1000 { 1000 } else { 844 };
+    c.set_window_size(width, height).await.expect("tall window");
+    screenshot(c, &format!("{name}-{width}{}", if dark { "-dark" } else { "" })).await;
+    c.set_window_size(width, normal).await.expect("window back");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_page_fits_1400_and_390_px_with_long_strings_light_and_dark() {
+    let dir = tempfile::tempdir().expect("dir");
+    let ep = endpoint();
+    let mut store = Tokens::in_memory();
+    let op = store.add(&"o".repeat(64), Role::Operator).expect("token");
+    let srv = server_with(&db_url(dir.path()), &[], std::slice::from_ref(&ep), store, false).await;
+    let base = format!("http://{}", srv.http_addr);
+    let r = robot(fast("r-ui"), ZenohOptions { connect: vec![ep.clone()], ..ZenohOptions::default() }).await;
+    let long = format!("r-{}", "l".repeat(62));
+    let mut writer = server::ingest::BatchWriter::new(&srv.db).expect("writer");
+    writer.write(&long_robot(&long)).expect("the long robot written");
+    eventually(T, "probes to draw", || async {
+        let p = request(srv.http_addr, "GET", "/api/v1/robots/r-ui/probes", Some(&op), None).await;
+        if p.json().as_array().is_some_and(|a| a.len() >= 4) { Ok(()) } else { Err(p.body) }
+    })
+    .await;
+    let pages = [
+        ("/", "fleet".to_owned()),
+        ("/robots/r-ui", "robot".into()),
+        ("/robots/r-ui/surface", "surface".into()),
+        ("/robots/r-ui/config", "config".into()),
+        ("/reports", "reports".into()),
+        ("/reports?group_by=controller", "reports-by-controller".into()),
+        ("/policies", "policies".into()),
+        ("/no/such/page", "error-404".into()),
+    ];
+    let long_pages = [
+        (format!("/robots/{long}"), "long-robot"),
+        (format!("/robots/{long}/surface"), "long-surface"),
+        (format!("/robots/{long}/config"), "long-config"),
+    ];
+    for dark in [false, true] {
+        let profile = dir.path().join(format!("chromium-{dark}"));
+        let Some((_driver, c)) = browser(&profile, dark).await else {
+            r.stop().await;
+            srv.stop().await;
+            return;
+        };
+        sign_in(&c, &base, &op).await;
+        for width in [1400u32, 390] {
+            c.set_window_size(width, if width > 1000 { 1000 } else { 844 }).await.expect("window size");
+            for (path, name) in &pages {
+                check_page(&c, &base, path, name, width, dark).await;
+            }
+            for (path, name) in &long_pages {
+                check_page(&c, &base, path, name, width, dark).await;
+            }
+            // The long robot's surface: the frontier only on the searched row.
+            c.goto(&format!("{base}/robots/{long}/surface")).await.expect("surface");
+            let frontier = c.execute(FRONTIER_ONLY_ON_SEARCHED_ROWS, vec![]).await.expect("script");
+            assert_eq!(frontier, serde_json::json!({ "bad": [], "frontier": 1 }), "0.5 m/s was not searched");
+            // The fleet table keeps J/m at 390 px: a labelled cell per figure.
+            c.goto(&format!("{base}/")).await.expect("fleet");
+            let jpm = c
+                .execute(
+                    "const td = document.querySelector('#fleet td[data-label=\"J/m (1 min)\"]'); \
+                     const r = td && td.getBoundingClientRect(); return !!r && r.width > 0 && r.right <= innerWidth;",
+                    vec![],
+                )
+                .await
+                .expect("script");
+            assert_eq!(jpm, serde_json::json!(true), "J/m visible at {width} px");
+        }
+        c.close().await.expect("close the browser");
+    }
     r.stop().await;
     srv.stop().await;
 }

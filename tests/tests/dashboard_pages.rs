@@ -55,15 +55,40 @@ async fn pages_render_live_data_and_hide_operator_controls_from_viewers() {
     assert!(live.status == 200 && live.body.contains("id=\"traces\""), "{}", live.body);
     let surface = page("/robots/r-page/surface", None).await;
     assert_eq!(surface.status, 200, "{}", surface.body);
-    assert!(surface.body.contains("class=\"cell frontier"), "the frontier is outlined: {}", surface.body);
+    assert!(
+        surface.body.contains("row searched down to a lossy cell"),
+        "the frontier's rule in the legend: {}",
+        surface.body
+    );
     assert!(surface.body.contains('★'), "the optimum is marked");
     assert!(!surface.body.contains("id=\"survey\""), "viewers get no survey button");
     let config = page("/robots/r-page/config", None).await;
     assert_eq!(config.status, 200);
     assert!(config.body.contains("disabled") && !config.body.contains("id=\"apply\""), "viewers cannot submit");
-    assert!(config.body.contains("345600"), "frequencies from the robot's table: {}", config.body);
+    assert!(
+        config.body.contains("value=\"345600\" >345.6 MHz"),
+        "frequencies from the robot's table, in MHz: {}",
+        config.body
+    );
+    assert!(config.body.contains("id=\"pinned_freq\""), "the pin is in the form");
     let reports = page("/reports", None).await;
-    assert!(reports.status == 200 && reports.body.contains("report-robot"), "{}", reports.body);
+    assert!(reports.status == 200 && reports.body.contains("report-operation"), "{}", reports.body);
+    let policies = page("/policies", None).await;
+    assert!(policies.status == 200 && policies.body.contains("policy-table"), "{}", policies.body);
+    assert!(policies.body.contains("<td data-label=\"controller\" class=\"key\">frontier</td>"), "{}", policies.body);
+    // Errors on pages are pages; under the API they stay JSON.
+    for path in ["/robots/nobody", "/no/such/page"] {
+        let missing = page(path, None).await;
+        assert_eq!(missing.status, 404, "{path}");
+        assert!(missing.header("content-type").is_some_and(|c| c.starts_with("text/html")), "{path}: {missing:?}");
+        assert!(missing.body.contains("id=\"error-status\">404"), "{path}: {}", missing.body);
+    }
+    let bad_day = page("/reports?from=soon", None).await;
+    assert_eq!(bad_day.status, 422);
+    assert!(bad_day.body.contains("RFC 3339") && bad_day.body.contains("<html"), "{}", bad_day.body);
+    let api_missing = request(addr, "GET", "/api/v1/nothing", Some(&viewer), None).await;
+    assert_eq!(api_missing.status, 404);
+    assert_eq!(api_missing.json()["error"], "not_found", "{}", api_missing.body);
 
     // Operators see the controls.
     let config = page("/robots/r-page/config", Some(op.clone())).await;

@@ -474,19 +474,21 @@ impl Db {
         let columns = ROLLUP_COLUMNS.join(", ");
         let keys = ROLLUP_KEY.join(", ");
         let sums = ROLLUP_COLUMNS.iter().map(|c| format!("SUM(u.{c}) AS {c}")).collect::<Vec<_>>().join(", ");
-        // The environment of a rollup row is the mean of its measured entropies; none measured:
-        // unknown.
+        // The environment of a rollup row is the mean of the entropies measured in its minute (or
+        // hour) by that robot and app, whatever it was doing; none measured: unknown.
         let sql = format!(
             "WITH u AS (SELECT hour * 60 AS minute, {keys}, {columns} FROM rollup_hour WHERE hour >= ? AND hour < ? \
              UNION ALL SELECT minute, {keys}, {columns} FROM rollup_minute \
-             WHERE (minute >= ? AND minute < ?) OR (minute >= ? AND minute < ?)) \
+             WHERE (minute >= ? AND minute < ?) OR (minute >= ? AND minute < ?)), \
+             v AS (SELECT u.*, SUM(u.entropy_sum) OVER w AS scene_sum, SUM(u.entropy_samples) OVER w AS scene_n \
+             FROM u WINDOW w AS (PARTITION BY u.minute, u.robot_id, u.app)) \
              SELECT r.name AS robot, u.app AS app, \
-             CASE WHEN u.entropy_samples = 0 THEN 'unknown' \
-             WHEN u.entropy_sum / u.entropy_samples < ? THEN 'low' \
-             WHEN u.entropy_sum / u.entropy_samples < ? THEN 'medium' ELSE 'high' END AS environment, \
+             CASE WHEN u.scene_n = 0 THEN 'unknown' \
+             WHEN u.scene_sum / u.scene_n < ? THEN 'low' \
+             WHEN u.scene_sum / u.scene_n < ? THEN 'medium' ELSE 'high' END AS environment, \
              u.controller AS controller, u.phase AS phase, \
              strftime('%Y-%m-%d', u.minute * 60, 'unixepoch') AS day, '' AS key, {sums} \
-             FROM u JOIN robots r ON r.id = u.robot_id GROUP BY 1, 2, 3, 4, 5, 6 ORDER BY 1, 2, 3, 4, 5, 6"
+             FROM v u JOIN robots r ON r.id = u.robot_id GROUP BY 1, 2, 3, 4, 5, 6 ORDER BY 1, 2, 3, 4, 5, 6"
         );
         let q = sqlx::query_as(sqlx::AssertSqlSafe(sql)).bind(hours.0).bind(hours.1).bind(a).bind(b).bind(c).bind(d);
         Ok(q.bind(lo).bind(hi).fetch_all(&self.pool).await?)

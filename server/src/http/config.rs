@@ -1,9 +1,9 @@
 //! Remote configuration: desired, reported and pending per robot, fleet defaults, the audit.
 
-use super::time_arg::{TimeArg, ms};
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
 use super::extract::{ApiJson, ApiQuery, Operator, Reader};
+use super::time_arg::{TimeArg, ms};
 use crate::db::config::AuditOutcome;
 use crate::service::config::ChangeOutcome;
 use axum::Json;

@@ -46,9 +46,11 @@ impl Streams {
     }
 
     fn open(&self) -> Result<(OwnedSemaphorePermit, watch::Receiver<bool>), ApiError> {
-        let permit = self.permits.clone().try_acquire_owned().map_err(|_| {
-            ApiError::Unavailable(format!("{MAX_STREAMS} live streams are open; try again later"))
-        })?;
+        let permit = self
+            .permits
+            .clone()
+            .try_acquire_owned()
+            .map_err(|_| ApiError::Unavailable(format!("{MAX_STREAMS} live streams are open; try again later")))?;
         Ok((permit, self.closing.subscribe()))
     }
 }

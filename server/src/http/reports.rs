@@ -1,9 +1,9 @@
 //! Fleet energy reports from the per-minute rollups, as JSON or CSV.
 
-use super::time_arg::{TimeArg, ms};
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
 use super::extract::{ApiQuery, Reader};
+use super::time_arg::{TimeArg, ms};
 use crate::analysis::ReportGroup;
 use crate::db::queries::GroupBy;
 use axum::Json;

@@ -1,10 +1,10 @@
 //! Fleet state: robots, their series, probes, events, the energy surface, surveys, estimates.
 
-use super::time_arg::{TimeArg, ms};
 use super::AppState;
 use super::bounds;
 use super::error::{ApiError, ErrorBody};
 use super::extract::{ApiQuery, Operator, Reader};
+use super::time_arg::{TimeArg, ms};
 use crate::analysis::{self, Estimate, Scene, SurfaceCell};
 use crate::db::overview::OverviewRow;
 use crate::db::queries::Robot;
@@ -527,7 +527,8 @@ pub async fn fleet_estimate(
     let (mut ranked, mut unavailable) = (Vec::new(), Vec::new());
     for r in s.db.robots_full().await? {
         if !r.online && q.include_offline != Some(true) {
-            unavailable.push(NoEstimate { robot: r.name.clone(), reason: "offline (include_offline=true ranks it)".into() });
+            unavailable
+                .push(NoEstimate { robot: r.name.clone(), reason: "offline (include_offline=true ranks it)".into() });
             continue;
         }
         match estimate_for(&s, &r, &q).await? {

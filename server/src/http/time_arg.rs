@@ -23,7 +23,9 @@ impl TimeArg {
         let parsed = time::OffsetDateTime::parse(v, &Rfc3339)
             .or_else(|_| time::OffsetDateTime::parse(&day, &Rfc3339))
             .map_err(|_| format!("must be {EXPECTED}, got {v:?}"))?;
-        i64::try_from(parsed.unix_timestamp_nanos() / 1_000_000).map(TimeArg).map_err(|_| format!("out of range: {v:?}"))
+        i64::try_from(parsed.unix_timestamp_nanos() / 1_000_000)
+            .map(TimeArg)
+            .map_err(|_| format!("out of range: {v:?}"))
     }
 }
 

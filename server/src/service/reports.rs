@@ -58,7 +58,8 @@ impl Fleet {
     pub async fn energy_report(&self, from: i64, to: i64, group: GroupBy) -> Result<EnergyReport, DbError> {
         let baselines = self.hs_baselines().await?;
         let parts = self.db.report_parts(from, to).await?;
-        let (surveys, operation): (Vec<&ReportPart>, Vec<&ReportPart>) = parts.iter().partition(|p| p.phase == SURVEYING);
+        let (surveys, operation): (Vec<&ReportPart>, Vec<&ReportPart>) =
+            parts.iter().partition(|p| p.phase == SURVEYING);
         let (groups, total) = grouped(&operation, group, &baselines);
         let (surveys, surveys_total) = grouped(&surveys, group, &baselines);
         Ok(EnergyReport { groups, total, surveys, surveys_total })
@@ -97,7 +98,9 @@ impl Fleet {
             .map(|(app, env, controller)| {
                 let of: Vec<&ReportPart> = parts
                     .iter()
-                    .filter(|p| p.phase != SURVEYING && p.app == app && p.environment == env && p.controller == controller)
+                    .filter(|p| {
+                        p.phase != SURVEYING && p.app == app && p.environment == env && p.controller == controller
+                    })
                     .collect();
                 let mut robots: Vec<&str> = of.iter().map(|p| p.robot.as_str()).collect();
                 robots.sort_unstable();

@@ -130,21 +130,20 @@ pub(super) async fn config(
         })
         .collect();
     let none = || std::iter::once(Choice { value: String::new(), label: "not pinned".into() });
-    let audit = s
-        .db
-        .audit_rows(Some(&r.name), 0, i64::MAX, 10_000)
-        .await?
-        .into_iter()
-        .rev()
-        .take(50)
-        .map(|a| AuditView {
-            t_ms: a.t_ms,
-            actor: a.actor,
-            outcome: a.outcome.as_str().to_owned(),
-            changes: changes(a.old.as_deref(), &a.new),
-            detail: a.detail,
-        })
-        .collect();
+    let audit =
+        s.db.audit_rows(Some(&r.name), 0, i64::MAX, 10_000)
+            .await?
+            .into_iter()
+            .rev()
+            .take(50)
+            .map(|a| AuditView {
+                t_ms: a.t_ms,
+                actor: a.actor,
+                outcome: a.outcome.as_str().to_owned(),
+                changes: changes(a.old.as_deref(), &a.new),
+                detail: a.detail,
+            })
+            .collect();
     Ok(ConfigPage {
         signed_in: v.0.is_some(),
         user: v.name(),

@@ -82,7 +82,11 @@ pub(super) struct RobotPage {
     latest_ms: i64,
 }
 
-pub(super) async fn robot(State(s): State<AppState>, v: Visitor, Path(id): Path<String>) -> Result<RobotPage, PageError> {
+pub(super) async fn robot(
+    State(s): State<AppState>,
+    v: Visitor,
+    Path(id): Path<String>,
+) -> Result<RobotPage, PageError> {
     let r = crate::http::robots::find(&s, &id).await?;
     let latest = s.db.latest(r.id).await?;
     Ok(RobotPage {
@@ -97,4 +101,3 @@ pub(super) async fn robot(State(s): State<AppState>, v: Visitor, Path(id): Path<
         latest_ms: latest.as_ref().map_or(0, |l| l.t_ms),
     })
 }
-

@@ -185,7 +185,6 @@ async fn logout(State(s): State<AppState>) -> Response {
     ([(header::SET_COOKIE, cookie)], Redirect::to("/login")).into_response()
 }
 
-
 /// A reading, or a dash when there is none.
 fn or_dash(v: Option<String>) -> String {
     v.unwrap_or_else(|| "–".into())

@@ -71,7 +71,8 @@ fn report_rows(groups: &[ReportGroup], total: &ReportGroup) -> Vec<ReportRowView
     if !groups.is_empty() {
         all.push(total);
     }
-    let max = all.iter().flat_map(|g| [g.j_per_m, g.baseline_hs.as_ref().map(|b| b.j_per_m)]).flatten().fold(0.0, f64::max);
+    let max =
+        all.iter().flat_map(|g| [g.j_per_m, g.baseline_hs.as_ref().map(|b| b.j_per_m)]).flatten().fold(0.0, f64::max);
     let pct = |x: Option<f64>| x.map_or(0, |x| if max > 0.0 { (100.0 * x / max).round() as u32 } else { 0 });
     let events = |x: Option<f64>| or_dash(x.map(|e| format!("{:.0}", e)));
     all.iter()
@@ -121,10 +122,7 @@ pub(super) async fn reports(
     Query(q): Query<ReportParams>,
 ) -> Result<ReportsPage, PageError> {
     let (from_ms, to_ms) = days(&q.from, &q.to)?;
-    let group = GroupBy::ALL
-        .into_iter()
-        .find(|g| Some(g.as_str()) == q.group_by.as_deref())
-        .unwrap_or(GroupBy::Robot);
+    let group = GroupBy::ALL.into_iter().find(|g| Some(g.as_str()) == q.group_by.as_deref()).unwrap_or(GroupBy::Robot);
     let report = s.fleet.energy_report(from_ms, to_ms, group).await?;
     let mut tables = vec![ReportTable {
         id: "report-operation",
@@ -249,4 +247,3 @@ mod tests {
         assert_eq!(date_of(1_797_120_000_000 - 1), "2026-12-12");
     }
 }
-

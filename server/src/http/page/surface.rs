@@ -3,8 +3,8 @@
 use super::{PageError, Visitor};
 use crate::analysis;
 use crate::http::AppState;
-use crate::http::robots::info;
 use crate::http::error::ApiError;
+use crate::http::robots::info;
 use askama::Template;
 use askama_web::WebTemplate;
 use axum::extract::{Path, Query, State};
@@ -107,7 +107,8 @@ pub(super) async fn surface(
     let r = crate::http::robots::find(&s, &id).await?;
     let inf = info(&r).ok_or_else(|| ApiError::NotFound(format!("robot {id:?} has not reported its grid yet")))?;
     let latest = s.db.latest(r.id).await?;
-    let (custom_from, custom_to) = (number_param(&q.entropy_from, "entropy_from")?, number_param(&q.entropy_to, "entropy_to")?);
+    let (custom_from, custom_to) =
+        (number_param(&q.entropy_from, "entropy_from")?, number_param(&q.entropy_to, "entropy_to")?);
     let current_entropy = latest.as_ref().and_then(|l| l.entropy_bits);
     let entropy = number_param(&q.entropy, "entropy")?.or(current_entropy).unwrap_or(0.0);
     let scenes = analysis::scenes(&s.db.probe_entropies(r.id, &inf.app).await?);
@@ -121,7 +122,8 @@ pub(super) async fn surface(
     let cells = analysis::surface(&inf.freqs_khz, &inf.speeds_mps, &rows, tmin);
     // The current configuration is marked only where it was measured in the scene shown, and only
     // when the robot is in that scene now.
-    let here = current_entropy.is_some_and(|e| e >= range.0 - analysis::SCENE_MARGIN && e <= range.1 + analysis::SCENE_MARGIN);
+    let here =
+        current_entropy.is_some_and(|e| e >= range.0 - analysis::SCENE_MARGIN && e <= range.1 + analysis::SCENE_MARGIN);
     let current = latest.as_ref().filter(|_| here).map(|l| (l.freq_khz as u32, l.speed_target_mps));
     let feasible: Vec<f64> = cells.iter().filter(|c| c.feasible == Some(true)).filter_map(|c| c.j_per_m).collect();
     let (lo, hi) = feasible.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &j| (a.min(j), b.max(j)));
@@ -171,15 +173,14 @@ pub(super) async fn surface(
         frontier.iter().map(|p| p.1).collect(),
     ])
     .unwrap_or_default();
-    let progress = s
-        .db
-        .events(r.id, now_ms() - 3_600_000, i64::MAX, 10_000)
-        .await?
-        .into_iter()
-        .rev()
-        .find(|e| e.kind.starts_with("survey_"))
-        .map(|e| format!("{}: {}", e.kind.replace('_', " "), e.detail))
-        .unwrap_or_default();
+    let progress =
+        s.db.events(r.id, now_ms() - 3_600_000, i64::MAX, 10_000)
+            .await?
+            .into_iter()
+            .rev()
+            .find(|e| e.kind.starts_with("survey_"))
+            .map(|e| format!("{}: {}", e.kind.replace('_', " "), e.detail))
+            .unwrap_or_default();
     let pinned = inf
         .config
         .pinned
@@ -215,4 +216,3 @@ pub(super) async fn surface(
         pinned,
     })
 }
-
