@@ -335,10 +335,13 @@ mod tests {
         assert!(!get(100, 0.2).optimum, "cheaper but loses events");
     }
 
-    /// (entropies, scenes as (from, to, probes))
+    /// A scene as (from, to, probes).
+    type SceneRow = (f64, f64, usize);
+
+    /// (entropies, scenes)
     #[test]
     fn scenes_follow_the_entropies_seen() {
-        let cases: [(&[f64], &[(f64, f64, usize)]); 4] = [
+        let cases: [(&[f64], &[SceneRow]); 4] = [
             (&[], &[]),
             // One environment that a fixed 0.5-bit grid would split at 6.5.
             (&[6.48, 6.55, 6.61, 6.52], &[(6.48, 6.61, 4)]),
@@ -347,7 +350,7 @@ mod tests {
             (&[5.0, 5.2, 5.4, 5.6, 5.8], &[(5.0, 5.6, 4), (5.8, 5.8, 1)]),
         ];
         for (entropies, want) in cases {
-            let got: Vec<(f64, f64, usize)> = scenes(entropies).iter().map(|s| (s.from, s.to, s.probes)).collect();
+            let got: Vec<SceneRow> = scenes(entropies).iter().map(|s| (s.from, s.to, s.probes)).collect();
             assert_eq!(got, want, "{entropies:?}");
         }
         let seen = scenes(&[5.73, 5.75, 6.54, 6.56]);

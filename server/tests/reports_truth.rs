@@ -46,7 +46,8 @@ fn samples(
         .collect()
 }
 
-fn probe(robot: &str, seq: u64, app: &str, freq_khz: u32, speed: f64, entropy: f64, j: f64, thr: f64) -> Item {
+/// A probe of `robot` in `app` at `(freq_khz, speed)` and `entropy`, measuring `(J/m, throughput)`.
+fn probe(robot: &str, seq: u64, app: &str, (freq_khz, speed): (u32, f64), entropy: f64, (j, thr): (f64, f64)) -> Item {
     Item::Probe(ProbeMsg {
         schema: SCHEMA_VERSION,
         robot: robot.into(),
@@ -97,14 +98,14 @@ async fn reports_exclude_surveys_and_compare_each_robot_with_its_own_baseline() 
     w.write(&samples("ra", 0, t, 10, 3.0, 0.2, 5.7, 1.0, "frontier", Phase::Converged)).expect("ra");
     // ra's own HS, low environment: 40 and 60 J/m at throughputs 0.5 and 0.7: 50 J/m at 0.6.
     w.write(&[
-        probe("ra", 0, "corners", HS.0, HS.1, 5.71, 40.0, 0.5),
-        probe("ra", 1, "corners", HS.0, HS.1, 5.69, 60.0, 0.7),
+        probe("ra", 0, "corners", (HS.0, HS.1), 5.71, (40.0, 0.5)),
+        probe("ra", 1, "corners", (HS.0, HS.1), 5.69, (60.0, 0.7)),
     ])
     .expect("ra hs");
     // rb: the paper's controller in the medium environment, 20 J over 1 m; its only HS probe is
     // from the low environment, which is not where it worked.
     w.write(&samples("rb", 0, t, 5, 4.0, 0.2, 6.5, 0.9, "paper", Phase::Searching)).expect("rb");
-    w.write(&[probe("rb", 0, "corners", HS.0, HS.1, 5.7, 45.0, 0.6)]).expect("rb hs");
+    w.write(&[probe("rb", 0, "corners", (HS.0, HS.1), 5.7, (45.0, 0.6))]).expect("rb hs");
     let uri = |q: &str| format!("/api/v1/reports/energy?from={}&to={}&{q}", t - 60_000, t + 3_600_000);
     let before = call(&state, "GET", &uri("group_by=robot"), None, None).await.json();
 
@@ -205,17 +206,17 @@ async fn estimates_use_only_the_same_app_and_scene_and_say_how_sure_they_are() {
     // is cheaper still, and the medium scene at 6.48-6.55 bits (12 J/m at 1267 MHz, 0.5 m/s, three
     // probes 11.9, 12.0, 12.1).
     let mut items = vec![
-        probe("ra", 0, "corners", 345_600, 0.5, 5.72, 5.0, 1.0),
-        probe("ra", 1, "corners", 345_600, 0.2, 6.50, 9.0, 0.7),
-        probe("ra", 2, "corners", 1_267_200, 0.5, 6.48, 11.9, 1.0),
-        probe("ra", 3, "corners", 1_267_200, 0.5, 6.52, 12.0, 1.0),
-        probe("ra", 4, "corners", 1_267_200, 0.5, 6.55, 12.1, 1.0),
-        probe("ra", 5, "corners", 2_035_200, 0.5, 6.50, 15.0, 1.0),
+        probe("ra", 0, "corners", (345_600, 0.5), 5.72, (5.0, 1.0)),
+        probe("ra", 1, "corners", (345_600, 0.2), 6.50, (9.0, 0.7)),
+        probe("ra", 2, "corners", (1_267_200, 0.5), 6.48, (11.9, 1.0)),
+        probe("ra", 3, "corners", (1_267_200, 0.5), 6.52, (12.0, 1.0)),
+        probe("ra", 4, "corners", (1_267_200, 0.5), 6.55, (12.1, 1.0)),
+        probe("ra", 5, "corners", (2_035_200, 0.5), 6.50, (15.0, 1.0)),
         // Another app, same scene, cheaper: not an answer for corners.
-        probe("ra", 6, "reconstruction", 345_600, 0.5, 6.5, 3.0, 1.0),
+        probe("ra", 6, "reconstruction", (345_600, 0.5), 6.5, (3.0, 1.0)),
     ];
     // rc is offline, and cheaper than ra in the same app and scene.
-    items.push(probe("rc", 0, "corners", 1_267_200, 0.2, 6.5, 8.0, 1.0));
+    items.push(probe("rc", 0, "corners", (1_267_200, 0.2), 6.5, (8.0, 1.0)));
     w.write(&items).expect("probes");
     let get = |q: String| {
         let state = state.clone();
@@ -277,10 +278,10 @@ async fn the_surface_follows_the_scenes_seen_and_draws_the_frontier_only_on_sear
     // One scene at 6.45-6.58 bits that a fixed 0.5-bit grid would cut at 6.5. Speed 0.2 searched
     // down to a lossy cell at 345.6 MHz; speed 0.5 measured only at the top frequency.
     w.write(&[
-        probe("ra", 0, "corners", 345_600, 0.2, 6.45, 9.0, 0.8),
-        probe("ra", 1, "corners", 1_267_200, 0.2, 6.52, 10.0, 1.0),
-        probe("ra", 2, "corners", 2_035_200, 0.2, 6.58, 11.0, 1.0),
-        probe("ra", 3, "corners", 2_035_200, 0.5, 6.49, 13.0, 1.0),
+        probe("ra", 0, "corners", (345_600, 0.2), 6.45, (9.0, 0.8)),
+        probe("ra", 1, "corners", (1_267_200, 0.2), 6.52, (10.0, 1.0)),
+        probe("ra", 2, "corners", (2_035_200, 0.2), 6.58, (11.0, 1.0)),
+        probe("ra", 3, "corners", (2_035_200, 0.5), 6.49, (13.0, 1.0)),
     ])
     .expect("probes");
     let s = call(&state, "GET", "/api/v1/robots/ra/surface?entropy=6.5", None, None).await.json();

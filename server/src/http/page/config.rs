@@ -51,7 +51,7 @@ pub(super) struct ConfigPage {
 
 /// A frequency as the dashboard shows it.
 fn mhz(khz: u64) -> String {
-    if khz % 1000 == 0 { format!("{} MHz", khz / 1000) } else { format!("{:.1} MHz", khz as f64 / 1000.0) }
+    if khz.is_multiple_of(1000) { format!("{} MHz", khz / 1000) } else { format!("{:.1} MHz", khz as f64 / 1000.0) }
 }
 
 /// A configuration value as the history shows it (frequencies in MHz).
