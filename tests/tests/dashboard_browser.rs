@@ -277,6 +277,23 @@ async fn the_dashboard_works_in_a_real_browser() {
     no_page_errors(&c, "reports").await;
     screenshot(&c, "reports").await;
 
+    // A survey from the surface page: the grid fills in without a reload, with its progress.
+    c.goto(&format!("{base}/robots/r-ui/surface")).await.expect("surface page");
+    let measured = || async { text(&c, "#measured").await.parse::<u64>().unwrap_or(0) };
+    let before = measured().await;
+    c.execute("window.__sameDocument = true", vec![]).await.expect("mark the document");
+    c.find(Locator::Id("survey")).await.expect("survey button").click().await.expect("click");
+    let during = eventually(T, "survey cells filling in", || async {
+        let (n, progress) = (measured().await, text(&c, "#survey-progress").await);
+        if n > before + 2 && !progress.is_empty() { Ok((n, progress)) } else { Err((n, progress)) }
+    })
+    .await;
+    eprintln!("survey under way: {before} -> {during:?}");
+    let same = c.execute("return window.__sameDocument === true", vec![]).await.expect("script");
+    assert_eq!(same, serde_json::json!(true), "the surface refreshed in place");
+    no_page_errors(&c, "surface, surveying").await;
+    screenshot(&c, "surface-surveying").await;
+
     // The server stops: the live page says so within 10 s, and stops claiming "online".
     c.goto(&format!("{base}/robots/r-ui")).await.expect("robot page");
     eventually(T, "the stream connected", || async {

@@ -97,6 +97,16 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
             "GET /api/v1/reports/energy (one day, by environment)".into(),
             Box::new(move |_| format!("/api/v1/reports/energy?from={day_from}&to={end_ms}&group_by=environment")),
         ),
+        (
+            "GET /api/v1/reports/energy (one day, by controller, CSV)".into(),
+            Box::new(move |_| {
+                format!("/api/v1/reports/energy?from={day_from}&to={end_ms}&group_by=controller&format=csv")
+            }),
+        ),
+        (
+            "GET /api/v1/reports/policies (one day)".into(),
+            Box::new(move |_| format!("/api/v1/reports/policies?from={day_from}&to={end_ms}")),
+        ),
     ];
     let mut out = Vec::new();
     for (name, path) in routes {
