@@ -64,3 +64,7 @@ SELECT hour, robot_id, app, '', 'unrecorded', samples, distance_m, duration_ms, 
 FROM rollup_hour;
 DROP TABLE rollup_hour;
 ALTER TABLE rollup_hour_v3 RENAME TO rollup_hour;
+
+-- Each robot's HS baseline is its probes at its own top frequency and speed: found by robot and
+-- frequency, for every robot in one query.
+CREATE INDEX probes_robot_cell ON probes (robot_id, freq_khz);

@@ -494,25 +494,24 @@ impl Db {
         Ok(q.bind(lo).bind(hi).fetch_all(&self.pool).await?)
     }
 
-    /// A robot's probes at one configuration (the HS baseline: max frequency, max speed) per app
-    /// and environment: mean J/m, mean throughput, count.
-    pub async fn probes_at_by_scene(
-        &self,
-        robot_id: i64,
-        freq_khz: u32,
-        speed_mps: f64,
-    ) -> Result<Vec<(String, String, f64, f64, i64)>, DbError> {
+    /// Every robot's probes at its HS cell (its grid's top frequency and speed, from its info) per
+    /// app and environment: robot, app, environment, mean J/m, mean throughput, count. One query:
+    /// the `(robot_id, freq_khz)` index finds each robot's HS probes.
+    pub async fn hs_probes_by_scene(&self) -> Result<Vec<(String, String, String, f64, f64, i64)>, DbError> {
         let (lo, hi) = ENV_BOUNDS;
         Ok(sqlx::query_as(
-            "SELECT app, CASE WHEN entropy_bits < ? THEN 'low' WHEN entropy_bits < ? THEN 'medium' ELSE 'high' END, \
-             AVG(j_per_m), AVG(throughput), COUNT(*) FROM probes \
-             WHERE robot_id = ? AND freq_khz = ? AND ABS(speed_mps - ?) < 1e-6 GROUP BY 1, 2 ORDER BY 1, 2",
+            "WITH hs AS (SELECT id, name, \
+               CASE WHEN json_valid(info_json) THEN json_extract(info_json, '$.freqs_khz[#-1]') END AS f, \
+               CASE WHEN json_valid(info_json) THEN json_extract(info_json, '$.speeds_mps[#-1]') END AS v \
+               FROM robots WHERE info_json IS NOT NULL) \
+             SELECT hs.name, p.app, \
+             CASE WHEN p.entropy_bits < ? THEN 'low' WHEN p.entropy_bits < ? THEN 'medium' ELSE 'high' END, \
+             AVG(p.j_per_m), AVG(p.throughput), COUNT(*) FROM hs \
+             JOIN probes p ON p.robot_id = hs.id AND p.freq_khz = hs.f AND ABS(p.speed_mps - hs.v) < 1e-6 \
+             GROUP BY 1, 2, 3 ORDER BY 1, 2, 3",
         )
         .bind(lo)
         .bind(hi)
-        .bind(robot_id)
-        .bind(i64::from(freq_khz))
-        .bind(speed_mps)
         .fetch_all(&self.pool)
         .await?)
     }

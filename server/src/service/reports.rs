@@ -38,18 +38,13 @@ impl Fleet {
     /// Each robot's own HS measurements (max frequency, max speed of its grid) per app and
     /// environment.
     pub async fn hs_baselines(&self) -> Result<Baselines, DbError> {
-        let mut baselines = Baselines::new();
-        for r in self.db.robots_full().await? {
-            let info: Option<proto::wire::Info> = r.info_json.as_deref().and_then(|j| serde_json::from_str(j).ok());
-            if let Some(i) = info
-                && let (Some(&f), Some(&v)) = (i.freqs_khz.last(), i.speeds_mps.last())
-            {
-                for (app, env, j_per_m, throughput, probes) in self.db.probes_at_by_scene(r.id, f, v).await? {
-                    baselines.insert((r.name.clone(), app, env), Baseline { j_per_m, throughput, probes });
-                }
-            }
-        }
-        Ok(baselines)
+        let rows = self.db.hs_probes_by_scene().await?;
+        Ok(rows
+            .into_iter()
+            .map(|(robot, app, env, j_per_m, throughput, probes)| {
+                ((robot, app, env), Baseline { j_per_m, throughput, probes })
+            })
+            .collect())
     }
 
     /// Energy, distance, J/m, mean throughput, time below throughput, the work done, the HS
