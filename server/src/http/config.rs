@@ -170,10 +170,10 @@ pub struct AuditQuery {
     #[param(max_length = 64)]
     pub robot: Option<String>,
     /// Start (inclusive), Unix ms or RFC 3339; default 0.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
     pub from: Option<TimeArg>,
     /// End (exclusive), Unix ms or RFC 3339; default no end.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
     pub to: Option<TimeArg>,
 }
 

@@ -19,10 +19,10 @@ use utoipa::{IntoParams, ToSchema};
 #[serde(deny_unknown_fields)]
 pub struct ReportQuery {
     /// Start, Unix ms or RFC 3339 (rounded down to the minute); default a day before `to`.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
     pub from: Option<TimeArg>,
     /// End, Unix ms or RFC 3339 (rounded up to the minute); default now.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
     pub to: Option<TimeArg>,
     /// `robot` (default), `app`, `environment` (entropy bins: low < 6.135 <= medium < 6.965 <=
     /// high), `controller`, `activity` (the phase: searching, converged, fallback, ...) or `day`.
@@ -161,10 +161,10 @@ pub async fn energy(
 #[serde(deny_unknown_fields)]
 pub struct PolicyQuery {
     /// Start, Unix ms or RFC 3339; default a week before `to`.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
     pub from: Option<TimeArg>,
     /// End, Unix ms or RFC 3339; default now.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
     pub to: Option<TimeArg>,
 }
 

@@ -121,10 +121,10 @@ pub async fn one(State(s): State<AppState>, _r: Reader, Path(id): Path<String>) 
 #[serde(deny_unknown_fields)]
 pub struct Range {
     /// Start (inclusive), Unix ms or RFC 3339; default an hour before `to`.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
     pub from: Option<TimeArg>,
     /// End (exclusive), Unix ms or RFC 3339; default now.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
     pub to: Option<TimeArg>,
     /// Bucket width in ms (telemetry only); default so that at most 500 points come back.
     #[param(minimum = 1, maximum = 4_102_444_800_000_i64)]
@@ -137,10 +137,10 @@ pub struct Range {
 #[serde(deny_unknown_fields)]
 pub struct Span {
     /// Start (inclusive), Unix ms or RFC 3339; default an hour before `to`.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
     pub from: Option<TimeArg>,
     /// End (exclusive), Unix ms or RFC 3339; default now.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z")]
+    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
     pub to: Option<TimeArg>,
 }
 
