@@ -11,8 +11,11 @@ pub mod control;
 pub mod figures;
 pub mod peripherals;
 pub mod plant;
+pub mod recording;
 pub mod runtime;
 pub mod service;
 pub mod simrobot;
+pub mod vision;
+pub mod vision_bench;
 
 pub use proto::{units, wire};

@@ -34,6 +34,26 @@ enum Command {
     ProbeHw(ProbeHwArgs),
     /// A motor and vision simulator on the robot/<id>/... keys, for the Linux plant without a robot.
     SimPeripherals(SimPeripheralsArgs),
+    /// The event-vision apps (reconstruction, corners, filtered corners) on a recording.
+    #[command(subcommand)]
+    Vision(VisionCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum VisionCommand {
+    /// Time every app on one core over an AEDAT4 recording and print events/s, ns per event and
+    /// sanity figures.
+    Bench(VisionBenchArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct VisionBenchArgs {
+    /// The AEDAT4 recording (the `aedat` crate's package ships a DAVIS346 one: test_data.aedat4).
+    #[arg(long, env = "FLEET_RECORDING")]
+    recording: PathBuf,
+    /// Also write the report as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -198,7 +218,19 @@ fn main() -> Result<()> {
         Command::Run(args) => run_command(args),
         Command::ProbeHw(args) => probe_hw(args),
         Command::SimPeripherals(args) => sim_peripherals(args),
+        Command::Vision(VisionCommand::Bench(args)) => vision_bench(args),
     }
+}
+
+fn vision_bench(args: VisionBenchArgs) -> Result<()> {
+    let rec = agent::recording::Recording::read(&args.recording)?;
+    let report = agent::vision_bench::run(&rec, &args.recording.display().to_string());
+    print!("{}", agent::vision_bench::table(&report));
+    if let Some(path) = args.json {
+        std::fs::write(&path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
 }
 
 fn calibrate_command(args: CalibrateArgs) -> Result<()> {

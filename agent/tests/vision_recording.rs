@@ -1,0 +1,103 @@
+//! The vision apps on a real DAVIS346 recording: `test_data.aedat4`, shipped in the `aedat` crate's
+//! package (MIT, International Centre for Neuromorphic Systems) and read from the cargo registry
+//! where `cargo fetch` put it.
+
+use agent::recording::Recording;
+use agent::vision::entropy::frame_entropy;
+use agent::vision::{AppKind, EventApp};
+use std::path::PathBuf;
+
+/// The recording in the cargo registry's unpacked `aedat` package.
+fn recording_path() -> PathBuf {
+    let home = std::env::var_os("CARGO_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cargo")))
+        .expect("CARGO_HOME or HOME");
+    let src = home.join("registry/src");
+    let found = std::fs::read_dir(&src)
+        .unwrap_or_else(|e| panic!("{}: {e}", src.display()))
+        .filter_map(Result::ok)
+        .map(|d| d.path().join("aedat-1.3.3/test_data.aedat4"))
+        .find(|p| p.exists());
+    found.unwrap_or_else(|| panic!("aedat-1.3.3/test_data.aedat4 not under {} (run cargo fetch)", src.display()))
+}
+
+#[test]
+fn the_davis346_recording_decodes_and_every_app_runs_on_it() {
+    let rec = Recording::read(&recording_path()).expect("the recording decodes");
+    let (n, frames) = (rec.events.len(), rec.frames.len());
+    let span_s = rec.span_us() as f64 * 1e-6;
+    eprintln!(
+        "{} x {} sensor, {n} events over {span_s:.2} s ({:.0} events/s), {frames} frames",
+        rec.sensor.width,
+        rec.sensor.height,
+        n as f64 / span_s
+    );
+    assert_eq!((rec.sensor.width, rec.sensor.height), (346, 260), "a DAVIS346");
+    assert!((50_000..150_000).contains(&n), "{n} events");
+    assert!((1.0..5.0).contains(&span_s), "{span_s} s");
+    assert!((30..100).contains(&frames), "{frames} frames");
+    assert!(rec.events.windows(2).all(|w| w[0].t_us <= w[1].t_us), "events in time order");
+    assert!(rec.events.iter().all(|e| e.x < 346 && e.y < 260), "events on the sensor");
+
+    let entropies: Vec<f64> = rec.frames.iter().map(|f| frame_entropy(f).0).collect();
+    assert!(entropies.iter().all(|h| (0.0..=8.0).contains(h)), "{entropies:?}");
+    let (lo, hi) = entropies.iter().fold((f64::MAX, f64::MIN), |(a, b), &h| (a.min(h), b.max(h)));
+    eprintln!("frame entropy {lo:.3} to {hi:.3} bits");
+    assert!(hi - lo > 0.01, "entropy varies from frame to frame: {lo} to {hi}");
+    assert!(rec.frames.iter().all(|f| f.pixels.len() == usize::from(f.width) * usize::from(f.height)));
+
+    for kind in AppKind::ALL {
+        let mut app = kind.build(rec.sensor);
+        let outputs = rec.events.iter().filter(|e| app.process(e)).count();
+        eprintln!("{}: {outputs} outputs of {n} events", kind.as_str());
+        match kind {
+            AppKind::Reconstruction => assert_eq!(outputs, n, "every event updates its pixel"),
+            // A corner rate of 1 to 20 % of the event rate; the filter keeps fewer.
+            AppKind::Corners => assert!(outputs > n / 100 && outputs < n / 5, "{outputs} corners"),
+            AppKind::FilteredCorners => assert!(outputs > n / 200 && outputs < n / 10, "{outputs} filtered corners"),
+        }
+    }
+    // Reconstruction is not trivial: the image at the end has both brighter and darker pixels.
+    let mut rec_app = agent::vision::reconstruction::HighPass::new(rec.sensor, 5.0);
+    for e in &rec.events {
+        rec_app.process(e);
+    }
+    let image = rec_app.image_at(rec.events.last().map_or(0, |e| e.t_us));
+    let (bright, dark) = (image.iter().filter(|v| **v > 0.05).count(), image.iter().filter(|v| **v < -0.05).count());
+    eprintln!("reconstruction: {bright} brighter and {dark} darker pixels of {}", image.len());
+    assert!(bright > 100 && dark > 100, "{bright} {dark}");
+}
+
+#[test]
+fn vision_bench_prints_and_writes_its_figures_and_names_a_missing_file() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let json = dir.path().join("vision.json");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_fleet-agent"))
+        .args(["vision", "bench", "--recording"])
+        .arg(recording_path())
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .expect("runs");
+    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(table.contains("filtered-corners") && table.contains("346 x 260"), "{table}");
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).expect("json")).expect("valid json");
+    let apps = v["apps"].as_array().expect("apps");
+    assert_eq!(apps.len(), 3, "{v}");
+    for a in apps {
+        assert!(
+            a["events_per_s"].as_f64() > Some(0.0) && a["ns_per_event_p99"].as_f64() >= a["ns_per_event_p50"].as_f64(),
+            "{a}"
+        );
+    }
+    assert_eq!(v["frame_entropy_bits"].as_array().map(Vec::len), v["frames"].as_u64().map(|n| n as usize));
+    let missing = std::process::Command::new(env!("CARGO_BIN_EXE_fleet-agent"))
+        .args(["vision", "bench", "--recording", "/nonexistent/x.aedat4"])
+        .output()
+        .expect("runs");
+    assert!(!missing.status.success());
+    let err = String::from_utf8_lossy(&missing.stderr);
+    assert!(err.contains("/nonexistent/x.aedat4"), "{err}");
+}
