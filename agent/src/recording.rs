@@ -28,23 +28,24 @@ impl Recording {
         let name = path.display().to_string();
         let fail = |reason: String| RecordingError::Decode { path: name.clone(), reason };
         let decoder = Decoder::new_from_file(path).map_err(|e| fail(e.to_string()))?;
-        let mut sensor = None;
-        let kinds: std::collections::HashMap<u32, (bool, bool)> = decoder
+        // The streams this reads, by id; the sensor is the event stream's.
+        let kinds: std::collections::HashMap<u32, StreamContent> = decoder
             .id_to_stream
             .iter()
-            .map(|(id, s)| {
-                if matches!(s.content, StreamContent::Events) {
-                    sensor = Some(Sensor { width: s.width, height: s.height });
-                }
-                (*id, (matches!(s.content, StreamContent::Events), matches!(s.content, StreamContent::Frame)))
-            })
+            .filter(|(_, s)| matches!(s.content, StreamContent::Events | StreamContent::Frame))
+            .map(|(id, s)| (*id, s.content))
             .collect();
+        let sensor = decoder
+            .id_to_stream
+            .values()
+            .find(|s| matches!(s.content, StreamContent::Events))
+            .map(|s| Sensor { width: s.width, height: s.height });
         let sensor = sensor.ok_or_else(|| RecordingError::NoEvents { path: name.clone() })?;
         let (mut events, mut frames) = (Vec::new(), Vec::new());
         for packet in decoder {
             let packet = packet.map_err(|e| fail(e.to_string()))?;
             match kinds.get(&packet.stream_id) {
-                Some((true, _)) => {
+                Some(StreamContent::Events) => {
                     let p = aedat::events_generated::size_prefixed_root_as_event_packet(&packet.buffer)
                         .map_err(|e| fail(format!("event packet: {e}")))?;
                     for e in p.elements().unwrap_or_default() {
@@ -53,7 +54,7 @@ impl Recording {
                         }
                     }
                 }
-                Some((_, true)) => {
+                Some(StreamContent::Frame) => {
                     let f = aedat::frame_generated::size_prefixed_root_as_frame(&packet.buffer)
                         .map_err(|e| fail(format!("frame: {e}")))?;
                     let (w, h) = (f.width().max(0) as u16, f.height().max(0) as u16);

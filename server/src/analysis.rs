@@ -248,7 +248,10 @@ const MISSING_NAMED: usize = 5;
 /// and the savings are over the distance whose energy was measured; the mean throughput over the
 /// samples that measured it (an unmeasured reading is unknown, never 0).
 pub fn report_group(key: &str, parts: &[&ReportPart], baselines: &Baselines) -> ReportGroup {
-    let sums = ReportRow::total(key, &parts.iter().map(|p| p.sums.clone()).collect::<Vec<_>>());
+    let mut sums = ReportRow::default();
+    for p in parts {
+        sums.add(&p.sums);
+    }
     let mut activity = std::collections::BTreeMap::new();
     for p in parts {
         *activity.entry(p.phase.clone()).or_insert(0.0) += p.sums.duration_ms as f64 / 1000.0;

@@ -21,17 +21,23 @@ pub struct EnergyReport {
 
 /// `parts` grouped by `group` with the total.
 fn grouped(parts: &[&ReportPart], group: GroupBy, baselines: &Baselines) -> (Vec<ReportGroup>, ReportGroup) {
-    let mut keys: Vec<&str> = parts.iter().map(|p| group.key_of(p)).collect();
-    keys.sort_unstable();
-    keys.dedup();
-    let groups = keys
-        .iter()
-        .map(|k| {
-            let of: Vec<&ReportPart> = parts.iter().copied().filter(|p| group.key_of(p) == *k).collect();
-            analysis::report_group(k, &of, baselines)
-        })
+    let groups = by_key(parts, |p| group.key_of(p))
+        .into_iter()
+        .map(|(k, of)| analysis::report_group(k, &of, baselines))
         .collect();
     (groups, analysis::report_group("total", parts, baselines))
+}
+
+/// `parts` by `key`, in key order, in one pass.
+fn by_key<'a, K: Ord>(
+    parts: &[&'a ReportPart],
+    key: impl Fn(&'a ReportPart) -> K,
+) -> std::collections::BTreeMap<K, Vec<&'a ReportPart>> {
+    let mut groups: std::collections::BTreeMap<K, Vec<&'a ReportPart>> = std::collections::BTreeMap::new();
+    for p in parts {
+        groups.entry(key(p)).or_default().push(p);
+    }
+    groups
 }
 
 impl Fleet {
@@ -81,22 +87,10 @@ impl Fleet {
     /// J/m per controller x app x environment over `[from, to)`.
     pub async fn policy_comparison(&self, from: i64, to: i64) -> Result<Vec<PolicyRow>, DbError> {
         let parts = self.db.report_parts(from, to).await?;
-        let mut keys: Vec<(&str, &str, &str)> = parts
-            .iter()
-            .filter(|p| p.phase != SURVEYING)
-            .map(|p| (p.app.as_str(), p.environment.as_str(), p.controller.as_str()))
-            .collect();
-        keys.sort_unstable();
-        keys.dedup();
-        Ok(keys
+        let operation: Vec<&ReportPart> = parts.iter().filter(|p| p.phase != SURVEYING).collect();
+        Ok(by_key(&operation, |p| (p.app.as_str(), p.environment.as_str(), p.controller.as_str()))
             .into_iter()
-            .map(|(app, env, controller)| {
-                let of: Vec<&ReportPart> = parts
-                    .iter()
-                    .filter(|p| {
-                        p.phase != SURVEYING && p.app == app && p.environment == env && p.controller == controller
-                    })
-                    .collect();
+            .map(|((app, env, controller), of)| {
                 let mut robots: Vec<&str> = of.iter().map(|p| p.robot.as_str()).collect();
                 robots.sort_unstable();
                 robots.dedup();
