@@ -375,7 +375,13 @@ impl Peripherals {
             .declare_subscriber(peripheral_key(robot, "vision/state"))
             .callback(move |sample| match wire::decode::<VisionState>(&sample.payload().to_bytes()) {
                 Ok(v) if v.throughput.is_finite() && v.entropy_bits.is_finite() && v.event_rate.is_finite() => {
-                    lock(&s).vision = Some((std::time::Instant::now(), v.throughput, v.entropy_bits, v.event_rate));
+                    lock(&s).vision = Some(crate::plant::linux::plant::VisionReading {
+                        at: std::time::Instant::now(),
+                        throughput: v.throughput,
+                        entropy_bits: v.entropy_bits,
+                        event_rate: v.event_rate,
+                        window: Duration::from_millis(v.window_ms.map_or(0, u64::from)),
+                    });
                 }
                 other => tracing::warn!(?other, "vision state refused"),
             })

@@ -17,5 +17,6 @@ pub mod service;
 pub mod simrobot;
 pub mod vision;
 pub mod vision_bench;
+pub mod vision_process;
 
 pub use proto::{units, wire};

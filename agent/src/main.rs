@@ -41,6 +41,9 @@ enum Command {
 
 #[derive(Debug, Subcommand)]
 enum VisionCommand {
+    /// Be a robot's vision process: replay a recording in real time at the robot's speed, run an
+    /// app on it and publish robot/<id>/vision/state (for `run --plant linux`).
+    Run(VisionRunArgs),
     /// Time every app on one core over an AEDAT4 recording and print events/s, ns per event and
     /// sanity figures.
     Bench(VisionBenchArgs),
@@ -54,6 +57,48 @@ struct VisionBenchArgs {
     /// Also write the report as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+}
+
+#[derive(Debug, clap::Args)]
+struct VisionRunArgs {
+    /// Robot id whose camera this is, `[a-z0-9-]{1,64}`.
+    #[arg(long, env = "FLEET_ROBOT_ID")]
+    robot_id: String,
+    /// The AEDAT4 recording to replay, looping (events and intensity frames).
+    #[arg(long, env = "FLEET_RECORDING")]
+    recording: PathBuf,
+    /// The app: reconstruction, corners or filtered-corners.
+    #[arg(long, default_value = "reconstruction")]
+    app: String,
+    /// The speed the camera moved at when the recording was made (m/s): at this motor speed the
+    /// recording plays in real time, at twice it twice as fast.
+    #[arg(long, default_value_t = 0.5)]
+    recorded_speed_mps: f64,
+    /// Events the queue between the camera and the app holds; an event that finds it full is lost.
+    #[arg(long, default_value_t = 4096)]
+    queue_events: usize,
+    /// Period of each published state (ms, at least 10).
+    #[arg(long, default_value_t = 100)]
+    window_ms: u64,
+    /// The fastest replay as a multiple of the recorded speed (faster motor readings replay at it).
+    #[arg(long, default_value_t = 20.0)]
+    max_speed_factor: f64,
+    /// Pace the app as a CPU that spends this many cycles per event at the policy's
+    /// scaling_cur_freq (for a fake cpufreq tree, whose frequency does not slow this CPU); unset,
+    /// the app runs as fast as this CPU does.
+    #[arg(long)]
+    cycles_per_event: Option<f64>,
+    /// Root of the sysfs tree whose cpufreq policy paces the emulated CPU.
+    #[arg(long, default_value = "/")]
+    sysfs_root: PathBuf,
+    /// The cpufreq policy that paces the emulated CPU.
+    #[arg(long, default_value_t = 0)]
+    cpu_policy: u32,
+    /// A motor driver silent this long stops the replay (ms).
+    #[arg(long, default_value_t = 1000)]
+    stale_ms: u64,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
 }
 
 #[derive(Debug, clap::Args)]
@@ -76,6 +121,9 @@ struct SimPeripheralsArgs {
     /// Camera events per metre of path.
     #[arg(long, default_value_t = 64_000.0)]
     events_per_metre: f64,
+    /// Simulate the motors only: the vision state comes from a real vision process (`vision run`).
+    #[arg(long)]
+    no_vision: bool,
     #[command(flatten)]
     zenoh: ZenohArgs,
 }
@@ -219,7 +267,75 @@ fn main() -> Result<()> {
         Command::ProbeHw(args) => probe_hw(args),
         Command::SimPeripherals(args) => sim_peripherals(args),
         Command::Vision(VisionCommand::Bench(args)) => vision_bench(args),
+        Command::Vision(VisionCommand::Run(args)) => vision_run(args),
     }
+}
+
+fn vision_run(args: VisionRunArgs) -> Result<()> {
+    use agent::vision_process::{EmulatedCpu, Pipeline, ProcessConfig};
+    if !wire::valid_robot_id(&args.robot_id) {
+        bail!("--robot-id must match [a-z0-9-]{{1,64}}, got {:?}", args.robot_id);
+    }
+    let app: agent::vision::AppKind = args.app.parse().map_err(anyhow::Error::msg).context("--app")?;
+    if !(args.recorded_speed_mps.is_finite() && args.recorded_speed_mps > 0.0) {
+        bail!("--recorded-speed-mps must be a positive number, got {}", args.recorded_speed_mps);
+    }
+    if args.queue_events == 0 {
+        bail!("--queue-events must be at least 1");
+    }
+    if args.window_ms < 10 {
+        bail!("--window-ms must be at least 10, got {}", args.window_ms);
+    }
+    if !(args.max_speed_factor.is_finite() && args.max_speed_factor >= 1.0) {
+        bail!("--max-speed-factor must be at least 1, got {}", args.max_speed_factor);
+    }
+    if let Some(c) = args.cycles_per_event
+        && !(c.is_finite() && c > 0.0)
+    {
+        bail!("--cycles-per-event must be a positive number, got {c}");
+    }
+    let cfg = ProcessConfig {
+        app,
+        recorded_speed: agent::units::MetresPerSecond(args.recorded_speed_mps),
+        queue_events: args.queue_events,
+        window: Duration::from_millis(args.window_ms),
+        max_speed_factor: args.max_speed_factor,
+        cpu: args.cycles_per_event.map(|cycles_per_event| EmulatedCpu {
+            cycles_per_event,
+            cur_freq: agent::plant::linux::cpufreq::cpufreq_dir(&args.sysfs_root)
+                .join(format!("policy{}", args.cpu_policy))
+                .join("scaling_cur_freq"),
+        }),
+    };
+    let rec = agent::recording::Recording::read(&args.recording)?;
+    tracing::info!(
+        recording = %args.recording.display(),
+        events = rec.events.len(),
+        frames = rec.frames.len(),
+        seconds = rec.span_us() as f64 * 1e-6,
+        app = app.as_str(),
+        "replaying"
+    );
+    let pipeline = Pipeline::start(&rec, cfg)?;
+    drop(rec);
+    let zenoh = args.zenoh.options();
+    let robot = args.robot_id;
+    let stale = Duration::from_millis(args.stale_ms);
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    rt.block_on(async move {
+        let session = zenoh.open().await.context("joining the zenoh network")?;
+        let summary = agent::vision_process::run(&session, &robot, pipeline, stale, signal()).await?;
+        tracing::info!(
+            robot = %robot,
+            windows = summary.windows,
+            captured = summary.captured,
+            lost = summary.lost,
+            motor_refused = summary.motor_refused,
+            "vision stopped"
+        );
+        session.close().await.map_err(|e| anyhow::anyhow!("closing the zenoh session: {e}"))?;
+        Ok(())
+    })
 }
 
 fn vision_bench(args: VisionBenchArgs) -> Result<()> {
@@ -362,6 +478,7 @@ fn sim_peripherals(args: SimPeripheralsArgs) -> Result<()> {
         app: args.app,
         entropy_bits: args.entropy_bits,
         events_per_metre: args.events_per_metre,
+        vision: !args.no_vision,
     };
     let zenoh = args.zenoh.options();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;

@@ -19,6 +19,8 @@ pub struct SimPeripherals {
     pub app: String,
     pub entropy_bits: f64,
     pub events_per_metre: f64,
+    /// Publish the simulated vision state too (off when a real vision process runs).
+    pub vision: bool,
 }
 
 /// Runs until `shutdown` resolves.
@@ -44,13 +46,23 @@ pub async fn run(
         .declare_publisher(peripheral_key(&cfg.robot, "motor/state"))
         .await
         .map_err(|e| BusError::Zenoh { what: "declaring the motor state".into(), reason: e.to_string() })?;
-    let vision = session
-        .declare_publisher(peripheral_key(&cfg.robot, "vision/state"))
-        .await
-        .map_err(|e| BusError::Zenoh { what: "declaring the vision state".into(), reason: e.to_string() })?;
+    let vision = if cfg.vision {
+        let p = session
+            .declare_publisher(peripheral_key(&cfg.robot, "vision/state"))
+            .await
+            .map_err(|e| BusError::Zenoh { what: "declaring the vision state".into(), reason: e.to_string() })?;
+        Some(p)
+    } else {
+        None
+    };
     let tick = Duration::from_millis(100);
-    let mut interval = tokio::time::interval(tick);
+    // The fake kernel switches frequency within this; a real one within microseconds.
+    let kernel_tick = Duration::from_millis(5);
+    let mut interval = tokio::time::interval(kernel_tick);
+    let mut next_publish = tokio::time::Instant::now();
     let mut speed = 0.0f64;
+    let mut freq_khz = 2_035_200;
+    let mut written = None;
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
@@ -61,16 +73,23 @@ pub async fn run(
         let setspeed = crate::plant::linux::read(&cfg.policy_dir.join("scaling_setspeed"))
             .ok()
             .and_then(|s| s.parse::<u32>().ok());
-        let freq_khz = match setspeed {
+        freq_khz = match setspeed {
             Some(f) => {
-                let _ = std::fs::write(cfg.policy_dir.join("scaling_cur_freq"), format!("{f}\n"));
+                if written != Some(f) {
+                    written = Some(f);
+                    write_whole(&cfg.policy_dir.join("scaling_cur_freq"), &format!("{f}\n"));
+                }
                 f
             }
             None => crate::plant::linux::read(&cfg.policy_dir.join("scaling_cur_freq"))
                 .ok()
                 .and_then(|s| s.parse().ok())
-                .unwrap_or(2_035_200),
+                .unwrap_or(freq_khz),
         };
+        if tokio::time::Instant::now() < next_publish {
+            continue;
+        }
+        next_publish += tick;
         let goal = *target.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         let lag = profile.motor.lag_s;
         speed = goal + (speed - goal) * (-tick.as_secs_f64() / lag).exp();
@@ -82,8 +101,20 @@ pub async fn run(
             throughput: st.throughput,
             entropy_bits: cfg.entropy_bits,
             event_rate: st.event_rate,
+            window_ms: None,
         };
         let _ = motor.put(wire::encode(&m)).await;
-        let _ = vision.put(wire::encode(&v)).await;
+        if let Some(vision) = &vision {
+            let _ = vision.put(wire::encode(&v)).await;
+        }
+    }
+}
+
+/// Replaces a file's contents at once (a reader never sees it empty, as it would between a
+/// truncating write's two steps).
+fn write_whole(path: &std::path::Path, text: &str) {
+    let tmp = path.with_extension("tmp");
+    if std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, path)).is_err() {
+        let _ = std::fs::write(path, text);
     }
 }

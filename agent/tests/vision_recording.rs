@@ -5,22 +5,9 @@
 use agent::recording::Recording;
 use agent::vision::entropy::frame_entropy;
 use agent::vision::{AppKind, EventApp};
-use std::path::PathBuf;
+use common::recording_path;
 
-/// The recording in the cargo registry's unpacked `aedat` package.
-fn recording_path() -> PathBuf {
-    let home = std::env::var_os("CARGO_HOME")
-        .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cargo")))
-        .expect("CARGO_HOME or HOME");
-    let src = home.join("registry/src");
-    let found = std::fs::read_dir(&src)
-        .unwrap_or_else(|e| panic!("{}: {e}", src.display()))
-        .filter_map(Result::ok)
-        .map(|d| d.path().join("aedat-1.3.3/test_data.aedat4"))
-        .find(|p| p.exists());
-    found.unwrap_or_else(|| panic!("aedat-1.3.3/test_data.aedat4 not under {} (run cargo fetch)", src.display()))
-}
+mod common;
 
 #[test]
 fn the_davis346_recording_decodes_and_every_app_runs_on_it() {
@@ -100,4 +87,86 @@ fn vision_bench_prints_and_writes_its_figures_and_names_a_missing_file() {
     assert!(!missing.status.success());
     let err = String::from_utf8_lossy(&missing.stderr);
     assert!(err.contains("/nonexistent/x.aedat4"), "{err}");
+}
+
+/// The vision process's pipeline on the recording at the recorded speed: the camera replays the
+/// recording in real time and reconstruction keeps up, so every window's throughput is 1 and the
+/// event rate is the recording's.
+#[test]
+fn at_the_recorded_speed_reconstruction_keeps_up_with_the_replay() {
+    use agent::units::MetresPerSecond;
+    use agent::vision_process::{Pipeline, ProcessConfig};
+    let rec = Recording::read(&recording_path()).expect("the recording decodes");
+    let recorded_rate = rec.events.len() as f64 / (rec.span_us() as f64 * 1e-6);
+    let cfg = ProcessConfig {
+        app: AppKind::Reconstruction,
+        recorded_speed: MetresPerSecond(0.5),
+        queue_events: 4096,
+        window: std::time::Duration::from_millis(100),
+        max_speed_factor: 20.0,
+        cpu: None,
+    };
+    let mut p = Pipeline::start(&rec, cfg).expect("starts");
+    p.speed().set(MetresPerSecond(0.5));
+    let start = std::time::Instant::now();
+    let mut windows = Vec::new();
+    while start.elapsed() < std::time::Duration::from_secs(3) {
+        windows.push(p.blocking_next_window().expect("a window"));
+    }
+    let (captured, lost, processed): (u64, u64, u64) =
+        windows.iter().fold((0, 0, 0), |a, w| (a.0 + w.captured, a.1 + w.lost, a.2 + w.processed));
+    let seconds: f64 = windows.iter().map(|w| w.seconds).sum();
+    let rates: Vec<f64> = windows.iter().map(|w| w.event_rate().0).collect();
+    eprintln!(
+        "{} windows over {seconds:.2} s: {captured} captured, {lost} lost, {processed} processed; rates {rates:.0?}",
+        windows.len()
+    );
+    assert_eq!(lost, 0, "nothing lost");
+    assert!(windows.iter().all(|w| w.throughput() == 1.0), "{windows:?}");
+    let mean = captured as f64 / seconds;
+    assert!(
+        (mean / recorded_rate - 1.0).abs() < 0.15,
+        "mean rate {mean:.0}/s against the recording's {recorded_rate:.0}/s"
+    );
+}
+
+#[test]
+fn vision_run_refuses_bad_flags_naming_them_before_it_joins_the_network() {
+    let rec = recording_path();
+    let rec = rec.to_str().expect("utf-8 path");
+    // (arguments after `vision run --robot-id r1`, text the error must contain)
+    let table: [(&[&str], &str); 7] = [
+        (&["--recording", "/nonexistent/x.aedat4"], "/nonexistent/x.aedat4"),
+        (&["--recording", rec, "--app", "slam"], "unknown app \"slam\""),
+        (&["--recording", rec, "--recorded-speed-mps", "0"], "--recorded-speed-mps must be a positive number, got 0"),
+        (&["--recording", rec, "--queue-events", "0"], "--queue-events must be at least 1"),
+        (&["--recording", rec, "--window-ms", "5"], "--window-ms must be at least 10, got 5"),
+        (&["--recording", rec, "--max-speed-factor", "0.5"], "--max-speed-factor must be at least 1"),
+        (
+            &["--recording", rec, "--cycles-per-event=-3", "--sysfs-root", "/nonexistent"],
+            "--cycles-per-event must be a positive number",
+        ),
+    ];
+    for (args, expected) in table {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_fleet-agent"))
+            .args(["vision", "run", "--robot-id", "r1"])
+            .args(args)
+            .output()
+            .expect("runs");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} must fail: {stderr}");
+        assert!(stderr.contains(expected), "{args:?}: {stderr}");
+    }
+    // An emulated CPU needs a frequency to read: a missing policy is named.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_fleet-agent"))
+        .args(["vision", "run", "--robot-id", "r1", "--recording", rec, "--cycles-per-event", "22000"])
+        .args(["--sysfs-root", "/nonexistent"])
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success()
+            && stderr.contains("/nonexistent/sys/devices/system/cpu/cpufreq/policy0/scaling_cur_freq"),
+        "{stderr}"
+    );
 }

@@ -662,6 +662,11 @@ pub struct VisionState {
     pub throughput: f64,
     pub entropy_bits: f64,
     pub event_rate: f64,
+    /// The span the throughput and event rate were measured over, ending when the state was
+    /// published (ms). A reader that changes the CPU frequency takes a state as the new
+    /// frequency's only once a whole window has passed since; without it, as instantaneous.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub window_ms: Option<u32>,
 }
 
 impl Versioned for VisionState {}

@@ -8,6 +8,7 @@ pub mod corners;
 pub mod entropy;
 pub mod filter;
 pub mod reconstruction;
+pub mod replay;
 
 /// One camera event: time (µs), pixel, polarity (`on`: brighter).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -15,8 +15,23 @@ use std::time::{Duration, Instant};
 #[derive(Debug, Default)]
 pub struct Signals {
     pub motor: Option<(Instant, f64, f64)>,
-    pub vision: Option<(Instant, f64, f64, f64)>,
+    pub vision: Option<VisionReading>,
 }
+
+/// The vision app's latest state and when it arrived.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VisionReading {
+    pub at: Instant,
+    pub throughput: f64,
+    pub entropy_bits: f64,
+    pub event_rate: f64,
+    /// What the state was measured over, ending at `at` (zero when the app did not say).
+    pub window: Duration,
+}
+
+/// After a frequency change, a vision window must also begin this much later to count as the new
+/// frequency's: the kernel's switch and the app's own reading of it.
+const FREQUENCY_SETTLE: Duration = Duration::from_millis(30);
 
 /// Where speed commands go (the Zenoh publisher's side of a channel).
 pub type MotorSink = tokio::sync::watch::Sender<f64>;
@@ -31,6 +46,9 @@ pub struct LinuxPlant {
     motor: MotorSink,
     stale_after: Duration,
     cell: Cell,
+    /// When the frequency last changed: a vision window that began before it mixes two
+    /// configurations, and its throughput is neither's.
+    freq_changed: Option<Instant>,
     odometer: f64,
     last_error: Option<String>,
 }
@@ -47,7 +65,18 @@ impl LinuxPlant {
     ) -> Self {
         let grid = Grid { freqs: knob.frequencies().to_vec(), speeds };
         let cell = Cell::new(grid.max_freq(), 0);
-        Self { grid, knob, cpu_rail, signals, motor, stale_after, cell, odometer: 0.0, last_error: None }
+        Self {
+            grid,
+            knob,
+            cpu_rail,
+            signals,
+            motor,
+            stale_after,
+            cell,
+            freq_changed: None,
+            odometer: 0.0,
+            last_error: None,
+        }
     }
 
     /// The last sensor error, if any (for the log).
@@ -76,6 +105,9 @@ impl FrequencyKnob for LinuxPlant {
             Err(e) => {
                 return Err(PlantError::Refused { knob: "cpu frequency", value: f.to_string(), reason: e.to_string() });
             }
+        }
+        if self.cell.freq != freq {
+            self.freq_changed = Some(Instant::now());
         }
         self.cell.freq = freq;
         Ok(())
@@ -108,8 +140,16 @@ impl Sensors for LinuxPlant {
         let s = self.signals.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         let fresh = |t: Instant| now.duration_since(t) <= self.stale_after;
         let motor = s.motor.filter(|m| fresh(m.0));
-        let vision = s.vision.filter(|v| fresh(v.0));
+        let vision = s.vision.filter(|v| fresh(v.at));
         drop(s);
+        // The scene is the scene whatever the frequency; the throughput and the event rate are
+        // the configuration's only over a window that began after the frequency changed.
+        // An app that does not say its window is taken as instantaneous.
+        let of_this_frequency = vision.is_some_and(|v| match (self.freq_changed, v.at.checked_sub(v.window)) {
+            (Some(changed), Some(began)) if !v.window.is_zero() => began >= changed + FREQUENCY_SETTLE,
+            _ => true,
+        });
+        let measured = vision.filter(|_| of_this_frequency);
         if let Some((_, v, _)) = motor {
             self.odometer += v.max(0.0) * dt.as_secs_f64();
         }
@@ -120,9 +160,9 @@ impl Sensors for LinuxPlant {
             motor_power: motor.map(|m| Watts(m.2)),
             base_power: None,
             speed: motor.map(|m| MetresPerSecond(m.1)),
-            throughput: vision.map(|v| v.1),
-            entropy: vision.map(|v| Bits(v.2)),
-            event_rate: vision.map(|v| EventsPerSecond(v.3)),
+            throughput: measured.map(|v| v.throughput),
+            entropy: vision.map(|v| Bits(v.entropy_bits)),
+            event_rate: measured.map(|v| EventsPerSecond(v.event_rate)),
             utilisation: None,
             odometer: Metres(self.odometer),
         }
@@ -163,7 +203,14 @@ mod tests {
             Duration::from_millis(200),
         );
         signals.lock().expect("lock").motor = Some((Instant::now(), 0.2, 3.0));
-        signals.lock().expect("lock").vision = Some((Instant::now() - Duration::from_secs(5), 1.0, 6.0, 1e4));
+        let reading = |at: Instant, window_ms: u64| VisionReading {
+            at,
+            throughput: 0.5,
+            entropy_bits: 6.0,
+            event_rate: 1e4,
+            window: Duration::from_millis(window_ms),
+        };
+        signals.lock().expect("lock").vision = Some(reading(Instant::now() - Duration::from_secs(5), 0));
         let o = p.observe(Duration::from_millis(100));
         assert_eq!(o.cpu_power, Some(Watts(2.0)));
         assert_eq!(o.speed, Some(MetresPerSecond(0.2)));
@@ -175,5 +222,29 @@ mod tests {
         p.set_level(1).expect("level");
         assert_eq!(*rx.borrow(), 0.4, "the speed command goes out");
         assert!(p.set_level(5).is_err());
+
+        // A window that began before a frequency change measures neither frequency: its scene
+        // counts, its throughput and rate do not, until a window that began after it arrives.
+        signals.lock().expect("lock").vision = Some(reading(Instant::now(), 100));
+        assert_eq!(p.observe(Duration::from_millis(100)).throughput, Some(0.5), "no change yet");
+        p.set_frequency(0).expect("frequency");
+        signals.lock().expect("lock").vision = Some(reading(Instant::now(), 100));
+        let o = p.observe(Duration::from_millis(100));
+        assert_eq!((o.throughput, o.event_rate, o.entropy), (None, None, Some(Bits(6.0))), "a mixed window");
+        let later = Instant::now() + Duration::from_millis(200);
+        signals.lock().expect("lock").vision = Some(reading(later, 100));
+        assert_eq!(p.observe(Duration::from_millis(100)).throughput, Some(0.5), "a window wholly after it");
+        p.set_frequency(0).expect("the same frequency");
+        assert_eq!(
+            p.observe(Duration::from_millis(100)).throughput,
+            Some(0.5),
+            "setting the same frequency is no change"
+        );
+        signals.lock().expect("lock").vision = Some(reading(Instant::now(), 0));
+        assert_eq!(
+            p.observe(Duration::from_millis(100)).throughput,
+            Some(0.5),
+            "an app without a window: instantaneous"
+        );
     }
 }
