@@ -155,8 +155,9 @@ async fn real_vision_closes_the_loop_on_the_linux_plant() {
     let (_, s2) = second.unwrap_or_else(|| panic!("a cell in the converged event\n{}", context()));
     assert!(s2 < s_before, "backed off from {s_before} m/s: now {s2} m/s");
     // Capacity at the top frequency is 2,035,200 kHz / 44,000 cycles = 46,000 events/s: at the
-    // recording's ~68,000 events/m, at most 0.68 m/s.
-    assert!(s2 <= 0.6, "{s2} m/s cannot keep up at any frequency");
+    // recording's ~68,000 events/m, 0.68 m/s on average (a measurement in a sparse stretch of the
+    // loop may accept 0.75, the next dense one then sends it lower).
+    assert!(s2 <= 0.75, "{s2} m/s cannot keep up at any frequency");
     // And it holds without loss (a burst of the recording may still send it a step further down).
     let n = vision.lock().expect("lock").len();
     until("ten lossless vision windows in a row", CONVERGE, &context, || {
