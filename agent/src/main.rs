@@ -151,7 +151,7 @@ struct FiguresArgs {
     /// Directory to write the figures into (created if missing); the repository's are in docs/figures.
     #[arg(long)]
     out: PathBuf,
-    /// Profile: `tx2`, `paper-fit` or a TOML file.
+    /// Profile: `tx2`, `tx2-rust` (our own apps' costs), `paper-fit` or a TOML file.
     #[arg(long, default_value = "tx2")]
     profile: String,
 }
@@ -168,7 +168,7 @@ struct ProbeHwArgs {
 
 #[derive(Debug, clap::Args)]
 struct BenchArgs {
-    /// Profile: `tx2`, `paper-fit` or a TOML file.
+    /// Profile: `tx2`, `tx2-rust` (our own apps' costs), `paper-fit` or a TOML file.
     #[arg(long, default_value = "tx2")]
     profile: String,
     /// Environment: a built-in name (low, medium, high, mixed) or a TOML file; repeatable. Default: all built-ins.
@@ -210,7 +210,7 @@ struct RunArgs {
     /// Which robot to drive.
     #[arg(long, value_enum, default_value = "sim")]
     plant: PlantKind,
-    /// Simulated profile: `tx2` or a TOML file.
+    /// Simulated profile: `tx2`, `tx2-rust`, `paper-fit` or a TOML file.
     #[arg(long, default_value = "tx2")]
     profile: String,
     /// Simulated environment (built-in name or TOML file); the path repeats.

@@ -441,3 +441,77 @@ pub async fn run(
     summary.motor_refused = refused.load(Ordering::Relaxed);
     Ok(summary)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn window(seconds: f64, captured: u64, lost: u64) -> Window {
+        Window { seconds, captured, lost, processed: 0, entropy: Bits(6.0), speed: MetresPerSecond(0.5) }
+    }
+
+    /// (seconds, captured, lost, throughput, events/s)
+    #[test]
+    fn a_window_says_what_was_taken_of_what_was_produced() {
+        for (seconds, captured, lost, throughput, rate) in [
+            (0.1, 0, 0, 1.0, 0.0),
+            (0.1, 1000, 0, 1.0, 10_000.0),
+            (0.1, 1000, 250, 0.75, 10_000.0),
+            (0.1, 1000, 1000, 0.0, 10_000.0),
+            (0.0, 0, 0, 1.0, 0.0),
+        ] {
+            let w = window(seconds, captured, lost);
+            assert_eq!((w.throughput(), w.event_rate().0), (throughput, rate), "{w:?}");
+            let s = w.state();
+            assert_eq!((s.throughput, s.event_rate, s.entropy_bits), (throughput, rate, 6.0));
+            assert_eq!(s.window_ms, Some((seconds * 1e3).round() as u32));
+        }
+    }
+
+    #[test]
+    fn a_speed_that_is_not_one_stops_the_replay() {
+        let h = SpeedHandle(Arc::new(AtomicU64::new(0)));
+        for (said, kept) in [(0.5, 0.5), (-1.0, 0.0), (f64::NAN, 0.0), (f64::INFINITY, 0.0), (1.5, 1.5)] {
+            h.set(MetresPerSecond(said));
+            assert_eq!(h.get(), kept, "{said}");
+        }
+    }
+
+    #[test]
+    fn a_bad_configuration_is_refused_naming_what_is_wrong() {
+        use crate::vision::{Frame, Sensor};
+        let sensor = Sensor { width: 4, height: 4 };
+        let events = (0..10).map(|i| Event { t_us: i * 100, x: 1, y: 1, on: true }).collect();
+        let frames = vec![Frame { t_us: 0, width: 4, height: 4, pixels: vec![7; 16] }];
+        let rec = Recording { sensor, events, frames };
+        let good = ProcessConfig {
+            app: AppKind::Reconstruction,
+            recorded_speed: MetresPerSecond(0.5),
+            queue_events: 16,
+            window: Duration::from_millis(100),
+            max_speed_factor: 20.0,
+            cpu: None,
+        };
+        let cpu =
+            |cycles: f64, path: &str| Some(EmulatedCpu { cycles_per_event: cycles, cur_freq: PathBuf::from(path) });
+        for (cfg, expected) in [
+            (ProcessConfig { recorded_speed: MetresPerSecond(0.0), ..good.clone() }, "recorded speed must be positive"),
+            (ProcessConfig { queue_events: 0, ..good.clone() }, "at least one event"),
+            (ProcessConfig { window: Duration::from_millis(5), ..good.clone() }, "at least 10 ms"),
+            (ProcessConfig { max_speed_factor: f64::NAN, ..good.clone() }, "speed factor must be at least 1"),
+            (ProcessConfig { cpu: cpu(0.0, "/nonexistent"), ..good.clone() }, "cycles per event must be positive"),
+            (
+                ProcessConfig { cpu: cpu(1e4, "/nonexistent/scaling_cur_freq"), ..good.clone() },
+                "/nonexistent/scaling_cur_freq",
+            ),
+        ] {
+            let err = Pipeline::start(&rec, cfg).expect_err(expected).to_string();
+            assert!(err.contains(expected), "{err}");
+        }
+        let no_frames = Recording { frames: Vec::new(), ..rec.clone() };
+        let err = Pipeline::start(&no_frames, good.clone()).expect_err("no frames").to_string();
+        assert!(err.contains("no intensity frames"), "{err}");
+        let mut p = Pipeline::start(&rec, good).expect("a good configuration starts");
+        assert!(p.blocking_next_window().is_some_and(|w| w.captured == 0), "stopped until a speed is set");
+    }
+}

@@ -9,6 +9,8 @@ use std::path::Path;
 pub const TX2_TOML: &str = include_str!("../../../profiles/tx2.toml");
 /// The `paper-fit` profile's TOML text (`fleet-agent calibrate --to-paper` writes it).
 pub const PAPER_FIT_TOML: &str = include_str!("../../../profiles/paper-fit.toml");
+/// The `tx2-rust` profile's apps (the rest is `tx2`'s): the costs of our own vision apps.
+pub const TX2_RUST_APPS_TOML: &str = include_str!("../../../profiles/tx2-rust-apps.toml");
 /// The built-in environments' TOML text.
 pub const ENVIRONMENTS_TOML: &str = include_str!("../../../profiles/environments.toml");
 
@@ -285,10 +287,22 @@ impl Profile {
         Self::from_toml(TX2_TOML, "built-in tx2").expect("the built-in profile is valid")
     }
 
-    /// `tx2`, `paper-fit` or a profile file.
+    /// The built-in `tx2-rust` profile: `tx2` with the costs per event of our own vision apps.
+    pub fn tx2_rust() -> Profile {
+        #[derive(Deserialize)]
+        struct Apps {
+            apps: Vec<AppFile>,
+        }
+        let apps: Apps = toml::from_str(TX2_RUST_APPS_TOML).expect("the built-in apps are valid");
+        let apps = apps.apps.into_iter().map(|a| App { name: a.name, cycles_per_event: a.cycles_per_event }).collect();
+        Profile { name: "tx2-rust".into(), apps, ..Self::tx2() }
+    }
+
+    /// `tx2`, `tx2-rust`, `paper-fit` or a profile file.
     pub fn load(name_or_path: &str) -> Result<Profile, ProfileError> {
         match name_or_path {
             "tx2" => return Ok(Self::tx2()),
+            "tx2-rust" => return Ok(Self::tx2_rust()),
             "paper-fit" => return Self::from_toml(PAPER_FIT_TOML, "built-in paper-fit"),
             _ => {}
         }
@@ -504,6 +518,18 @@ pub fn load_environments(name_or_path: &str) -> Result<Vec<Environment>, Profile
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn tx2_rust_is_tx2_with_our_apps_costs() {
+        let (tx2, rust) = (Profile::tx2(), Profile::load("tx2-rust").expect("built in"));
+        assert_eq!(rust.name, "tx2-rust");
+        assert_eq!((rust.grid.clone(), rust.motor.clone()), (tx2.grid.clone(), tx2.motor.clone()));
+        let names = |p: &Profile| p.apps.iter().map(|a| a.name.clone()).collect::<Vec<_>>();
+        assert_eq!(names(&rust), names(&tx2), "the same apps");
+        for (r, t) in rust.apps.iter().zip(&tx2.apps) {
+            assert!(r.cycles_per_event > 0.0 && r.cycles_per_event * 10.0 < t.cycles_per_event, "{r:?} vs {t:?}");
+        }
+    }
 
     #[test]
     fn the_builtins_load() {
