@@ -113,7 +113,8 @@ async fn real_vision_closes_the_loop_on_the_linux_plant() {
 
     // Driving faster, the camera sees more events per second: the same scene per metre.
     let by_speed = rate_by_speed(&telemetry.lock().expect("lock"));
-    eprintln!("event rate by settled speed: {by_speed:.0?}");
+    let shown: Vec<String> = by_speed.iter().map(|(v, r)| format!("{v} m/s: {r:.0}/s")).collect();
+    eprintln!("event rate by settled speed: {}", shown.join(", "));
     assert!(by_speed.len() >= 3, "periods settled at three speeds or more: {by_speed:?}\n{}", context());
     for (i, &(a, ra)) in by_speed.iter().enumerate() {
         for &(b, rb) in &by_speed[i + 1..] {
