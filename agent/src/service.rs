@@ -296,9 +296,13 @@ impl<P: Plant> Online<P> {
         }
     }
 
+    /// A cell as operators read it (MHz, as the dashboard shows frequencies).
     fn describe(&self, c: Cell) -> String {
         let g = self.agent.plant().grid();
-        format!("{} kHz, {} m/s", g.freq(c).0, g.speed(c).0)
+        let khz = g.freq(c).0;
+        let mhz =
+            if khz.is_multiple_of(1000) { format!("{}", khz / 1000) } else { format!("{:.1}", f64::from(khz) / 1e3) };
+        format!("{mhz} MHz, {} m/s", g.speed(c).0)
     }
 
     async fn tick(&mut self) {

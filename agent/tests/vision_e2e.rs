@@ -171,11 +171,11 @@ async fn real_vision_closes_the_loop_on_the_linux_plant() {
     let _ = hub.close().await;
 }
 
-/// The cell of a "converged" event's detail: "<kHz> kHz, <m/s> m/s at ...".
+/// The cell of a "converged" event's detail, "<MHz> MHz, <m/s> m/s at ...", in kHz and m/s.
 fn cell_of(detail: &str) -> Option<(u32, f64)> {
-    let (khz, rest) = detail.split_once(" kHz, ")?;
+    let (mhz, rest) = detail.split_once(" MHz, ")?;
     let (mps, _) = rest.split_once(" m/s")?;
-    Some((khz.parse().ok()?, mps.parse().ok()?))
+    Some(((mhz.parse::<f64>().ok()? * 1e3).round() as u32, mps.parse().ok()?))
 }
 
 /// Mean event rate of the telemetry periods that ran wholly at their target speed, by speed.
