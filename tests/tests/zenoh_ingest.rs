@@ -124,18 +124,19 @@ async fn a_server_restart_loses_nothing_and_duplicates_nothing() {
     tokio::time::sleep(Duration::from_millis(1500)).await; // time passes with the server down
     let srv = server(&url, std::slice::from_ref(&robot_ep), &[]).await;
     let summary_at_least = cached_from + 20;
-    let rows = eventually(T, "rows past the outage", || async {
-        let s = seqs(&srv.db, "r-restart").await;
-        if s.len() >= summary_at_least { Ok(s) } else { Err(s.len()) }
+    eventually(T, "rows past the outage", || async {
+        let n = seqs(&srv.db, "r-restart").await.len();
+        if n >= summary_at_least { Ok(()) } else { Err(n) }
     })
     .await;
     let summary = r.stop().await;
+    // The rows once every published sample is stored: a live sample may be stored before the
+    // cache's replay fills the gap under it, so an earlier read can hold a gap that closes later.
     let rows = eventually(T, "every published sample stored", || async {
         let s = seqs(&srv.db, "r-restart").await;
         if s.len() as u64 >= summary.telemetry_sent { Ok(s) } else { Err((s.len(), summary.telemetry_sent)) }
     })
-    .await
-    .max(rows);
+    .await;
     let boots: std::collections::HashSet<_> = rows.iter().map(|(b, _)| b.clone()).collect();
     assert_eq!(boots.len(), 1);
     let seq: Vec<i64> = rows.iter().map(|(_, s)| *s).collect();
