@@ -182,6 +182,7 @@ async fn a_robot_identity_reaches_only_its_own_keys() {
     // The server's own change goes through: the refusal above is the identity, not the path.
     let proposal: agent::wire::ConfigProposal =
         serde_json::from_str(r#"{"schema":1,"controller":"paper"}"#).expect("proposal");
+    info_known(&srv.db, "r-two").await;
     let outcome = srv.fleet.change_config("r-two", "operator", &proposal, None).await.expect("change");
     match outcome {
         server::service::config::ChangeOutcome::Applied { config, .. } => assert_eq!(config.controller, "paper"),
@@ -220,6 +221,17 @@ async fn stored(db: &server::db::Db, robot: &str, n: usize) {
     eventually(T, &format!("{n} rows of {robot} stored"), || async {
         let have = seqs(db, robot).await.len();
         if have >= n { Ok(()) } else { Err(have) }
+    })
+    .await;
+}
+
+/// Waits until the server has stored `robot`'s info (its grid and configuration).
+async fn info_known(db: &server::db::Db, robot: &str) {
+    eventually(T, &format!("the info of {robot} stored"), || async {
+        match db.robot(robot).await {
+            Ok(Some(r)) if r.info_json.is_some() => Ok(()),
+            other => Err(format!("{other:?}")),
+        }
     })
     .await;
 }
@@ -308,6 +320,9 @@ async fn enrolment_revocation_changes_and_restarts_over_quic_without_restarting_
     );
     // Live samples may be stored before the cache's replay of the earlier ones: wait for it.
     contiguous(&srv.db, "r-late", 3).await;
+    // Rows may also come before the robot's answer to the server's info query (its grid), and a
+    // change needs the grid.
+    info_known(&srv.db, "r-late").await;
 
     // Changes over TLS: the server's own (audited as asked and as applied on the robot) and a
     // survey command. A second process holding the server's key is not the server: the
