@@ -216,11 +216,6 @@ impl Pipeline {
     pub async fn next_window(&mut self) -> Option<Window> {
         self.windows.recv().await
     }
-
-    /// The next window, from a thread outside the async runtime.
-    pub fn blocking_next_window(&mut self) -> Option<Window> {
-        self.windows.blocking_recv()
-    }
 }
 
 impl Drop for Pipeline {
@@ -477,8 +472,8 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_bad_configuration_is_refused_naming_what_is_wrong() {
+    #[tokio::test]
+    async fn a_bad_configuration_is_refused_naming_what_is_wrong() {
         use crate::vision::{Frame, Sensor};
         let sensor = Sensor { width: 4, height: 4 };
         let events = (0..10).map(|i| Event { t_us: i * 100, x: 1, y: 1, on: true }).collect();
@@ -512,6 +507,7 @@ mod tests {
         let err = Pipeline::start(&no_frames, good.clone()).expect_err("no frames").to_string();
         assert!(err.contains("no intensity frames"), "{err}");
         let mut p = Pipeline::start(&rec, good).expect("a good configuration starts");
-        assert!(p.blocking_next_window().is_some_and(|w| w.captured == 0), "stopped until a speed is set");
+        let first = tokio::time::timeout(Duration::from_secs(10), p.next_window()).await.expect("a window within 10 s");
+        assert!(first.is_some_and(|w| w.captured == 0), "stopped until a speed is set");
     }
 }

@@ -87,5 +87,5 @@ async fn the_linux_plant_runs_end_to_end_on_a_fake_tree() {
     assert_eq!(read(root, &format!("{pol}/scaling_governor")), "schedutil");
     assert_eq!(read(root, &format!("{pol}/scaling_min_freq")), "345600");
     assert_eq!(read(root, &format!("{pol}/scaling_max_freq")), "2035200");
-    let _ = hub.close().await;
+    let _ = common::within("the hub closes", hub.close()).await;
 }

@@ -168,7 +168,7 @@ async fn real_vision_closes_the_loop_on_the_linux_plant() {
     })
     .await;
     drop((robot, peripherals));
-    let _ = hub.close().await;
+    let _ = common::within("the hub closes", hub.close()).await;
 }
 
 /// The cell of a "converged" event's detail, "<MHz> MHz, <m/s> m/s at ...", in kHz and m/s.

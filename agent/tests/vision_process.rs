@@ -9,7 +9,7 @@ use agent::units::MetresPerSecond;
 use agent::vision::AppKind;
 use agent::vision_process::{Pipeline, ProcessConfig};
 use agent::wire::{self, MotorState, SCHEMA_VERSION, VisionState};
-use common::{collect, hub, until};
+use common::{collect, hub, until, within};
 use std::time::Duration;
 
 const T: Duration = Duration::from_secs(30);
@@ -29,7 +29,10 @@ async fn the_vision_process_follows_the_motor_and_refuses_what_is_not_a_speed() 
     let pipeline = Pipeline::start(&rec, cfg).expect("starts");
     let (hub, ep) = hub().await;
     let (states, _s) = collect::<VisionState>(&hub, "robot/vp/vision/state").await;
-    let client = agent::bus::ZenohOptions { connect: vec![ep], ..Default::default() }.open().await.expect("client");
+    let client =
+        within("the client opens", agent::bus::ZenohOptions { connect: vec![ep], ..Default::default() }.open())
+            .await
+            .expect("client");
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let process = tokio::spawn(async move {
         let summary = agent::vision_process::run(&client, "vp", pipeline, Duration::from_millis(2000), async {
@@ -39,7 +42,8 @@ async fn the_vision_process_follows_the_motor_and_refuses_what_is_not_a_speed() 
         let _ = client.close().await;
         summary
     });
-    let motor = hub.declare_publisher("robot/vp/motor/state").await.expect("publisher");
+    let motor =
+        within("a publisher is declared", hub.declare_publisher("robot/vp/motor/state")).await.expect("publisher");
     let say = |speed: f64| wire::encode(&MotorState { schema: SCHEMA_VERSION, speed_mps: speed, power_w: 1.0 });
     let context = || {
         let s = states.lock().expect("lock");
@@ -78,7 +82,7 @@ async fn the_vision_process_follows_the_motor_and_refuses_what_is_not_a_speed() 
 
     // What is not a speed is refused and counted, and changes nothing.
     for bad in [b"{not json".to_vec(), say(-1.0), br#"{"schema":2,"speed_mps":"fast","power_w":1}"#.to_vec()] {
-        motor.put(bad).await.expect("put");
+        within("a put", motor.put(bad)).await.expect("put");
     }
     let after_bad = mean_rate(20, None).await;
     assert!(
@@ -106,7 +110,7 @@ async fn the_vision_process_follows_the_motor_and_refuses_what_is_not_a_speed() 
     let summary = tokio::time::timeout(T, process).await.expect("stops in time").expect("joins").expect("runs");
     assert_eq!(summary.motor_refused, 3, "{summary:?}");
     assert!(summary.windows > 0 && summary.captured > 0 && summary.lost == 0, "{summary:?}");
-    let _ = hub.close().await;
+    let _ = common::within("the hub closes", hub.close()).await;
 }
 
 /// Puts from the synchronous poll closure (`wait` is Zenoh's blocking form of the put).

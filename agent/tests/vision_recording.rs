@@ -92,8 +92,8 @@ fn vision_bench_prints_and_writes_its_figures_and_names_a_missing_file() {
 /// The vision process's pipeline on the recording at the recorded speed: the camera replays the
 /// recording in real time and reconstruction keeps up, so every window's throughput is 1 and the
 /// event rate is the recording's.
-#[test]
-fn at_the_recorded_speed_reconstruction_keeps_up_with_the_replay() {
+#[tokio::test]
+async fn at_the_recorded_speed_reconstruction_keeps_up_with_the_replay() {
     use agent::units::MetresPerSecond;
     use agent::vision_process::{Pipeline, ProcessConfig};
     let rec = Recording::read(&recording_path()).expect("the recording decodes");
@@ -111,7 +111,8 @@ fn at_the_recorded_speed_reconstruction_keeps_up_with_the_replay() {
     let start = std::time::Instant::now();
     let mut windows = Vec::new();
     while start.elapsed() < std::time::Duration::from_secs(3) {
-        windows.push(p.blocking_next_window().expect("a window"));
+        let w = tokio::time::timeout(std::time::Duration::from_secs(10), p.next_window()).await;
+        windows.push(w.expect("a window within 10 s").expect("the replay runs"));
     }
     let (captured, lost, processed): (u64, u64, u64) =
         windows.iter().fold((0, 0, 0), |a, w| (a.0 + w.captured, a.1 + w.lost, a.2 + w.processed));

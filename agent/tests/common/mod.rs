@@ -114,7 +114,9 @@ pub fn fake_tree(root: &Path, cpu_mw: u32) {
 pub async fn hub() -> (zenoh::Session, String) {
     let port = std::net::TcpListener::bind("127.0.0.1:0").expect("bind").local_addr().expect("addr").port();
     let ep = format!("tcp/127.0.0.1:{port}");
-    let hub = ZenohOptions { listen: vec![ep.clone()], ..ZenohOptions::default() }.open().await.expect("hub");
+    let hub = within("the hub opens", ZenohOptions { listen: vec![ep.clone()], ..ZenohOptions::default() }.open())
+        .await
+        .expect("hub");
     (hub, ep)
 }
 
@@ -125,16 +127,20 @@ pub async fn collect<M: DeserializeOwned + agent::wire::Versioned + Send + 'stat
 ) -> (Arc<Mutex<Vec<M>>>, zenoh::pubsub::Subscriber<()>) {
     let all: Arc<Mutex<Vec<M>>> = Arc::default();
     let a = all.clone();
-    let sub = hub
-        .declare_subscriber(key.to_owned())
-        .callback(move |s| {
-            if let Ok(m) = agent::wire::decode::<M>(&s.payload().to_bytes()) {
-                a.lock().expect("lock").push(m);
-            }
-        })
-        .await
-        .expect("subscriber");
+    let declare = hub.declare_subscriber(key.to_owned()).callback(move |s| {
+        if let Ok(m) = agent::wire::decode::<M>(&s.payload().to_bytes()) {
+            a.lock().expect("lock").push(m);
+        }
+    });
+    let sub = within("a subscriber is declared", async { declare.await }).await.expect("subscriber");
     (all, sub)
+}
+
+/// Awaits `f` for at most 30 s (a Zenoh call that hangs fails the test, naming what hung).
+pub async fn within<T>(what: &str, f: impl std::future::IntoFuture<Output = T>) -> T {
+    tokio::time::timeout(Duration::from_secs(30), f.into_future())
+        .await
+        .unwrap_or_else(|_| panic!("timed out after 30 s: {what}"))
 }
 
 /// Polls `f` every 50 ms until it gives a value; panics after `timeout` with `what` and `context()`.
