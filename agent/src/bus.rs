@@ -20,8 +20,8 @@ use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
 use zenoh_ext::{AdvancedPublisher, AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
 
-use proto::zenoh_options::zerr;
-pub use proto::zenoh_options::{BusError, ZenohArgs, ZenohOptions};
+use session::zerr;
+pub use session::{BusError, ZenohArgs, ZenohOptions};
 
 /// A configuration proposal handed to the control loop, with where to send the answer.
 #[derive(Debug)]

@@ -188,8 +188,7 @@ mod tests {
     use crate::control::{ControllerKind, Decision, Phase};
     use crate::plant::Plant;
     use crate::plant::sim::{Profile, SimRobot, builtin_environments};
-    use crate::units::{Bits, JoulesPerMetre};
-    use proto::params::{ControlParams, limits};
+    use proto::params::ControlParams;
 
     /// Goes to `first`, then after `switch_after` ticks to `second`.
     struct Script {
@@ -246,12 +245,8 @@ mod tests {
             kind in proptest::sample::select(vec![
                 ControllerKind::Paper, ControllerKind::Frontier, ControllerKind::Survey, ControllerKind::Ondemand,
             ]),
-            entropy_threshold in limits::ENTROPY_THRESHOLD.0..=limits::ENTROPY_THRESHOLD.1,
-            energy_threshold in limits::ENERGY_THRESHOLD.0..=limits::ENERGY_THRESHOLD.1,
-            settle_ms in limits::SETTLE_MS.0..=limits::SETTLE_MS.1,
-            measure_ms in limits::MEASURE_MS.0..=limits::MEASURE_MS.1,
-            grace_ms in limits::GRACE_MS.0..=limits::GRACE_MS.1,
-            throughput_min in f64::MIN_POSITIVE..=limits::THROUGHPUT_MIN.1,
+            // Where each of the table's parameters lies in its range: a new one is drawn by itself.
+            ranges in proptest::collection::vec(0.0f64..=1.0, proto::params::SCALARS.len()),
             safe in (0usize..12, 0usize..13),
             seed in 0u64..1000,
         ) {
@@ -261,17 +256,11 @@ mod tests {
             let environment = environments[seed as usize % environments.len()].clone();
             let robot = SimRobot::new(p, app, environment, seed, true);
             let grid = robot.grid().clone();
-            let params = ControlParams {
-                controller: kind,
-                entropy_threshold: Bits(entropy_threshold),
-                energy_threshold: JoulesPerMetre(energy_threshold),
-                settle: Duration::from_millis(settle_ms),
-                measure: Duration::from_millis(measure_ms),
-                grace: Duration::from_millis(grace_ms),
-                throughput_min,
-                safe: Cell::new(safe.0.min(grid.max_freq()), safe.1.min(grid.max_level())),
-                pinned: None,
-            };
+            let drawn = proto::params::scalars_at(&ranges).expect("the table's values are its types");
+            let safe = Cell::new(safe.0.min(grid.max_freq()), safe.1.min(grid.max_level()));
+            let params = ControlParams { safe, ..ControlParams::defaults(&grid, kind) }
+                .with(&drawn, &grid)
+                .expect("every value drawn lies in its range");
             let controller = crate::control::build(&params, &grid).expect("not the oracle");
             let mut a = Agent::new(robot, controller, Duration::from_millis(100)).expect("applies");
             for tick in 0..1200 {

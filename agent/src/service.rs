@@ -359,9 +359,10 @@ impl<P: Plant> Online<P> {
                 app: self.spec.app.clone(),
                 freq_khz: g.freq(p.cell).0,
                 speed_mps: g.speed(p.cell).0,
-                entropy_bits: r.observation.entropy.map(|b| b.0).filter(|v| v.is_finite() && *v >= 0.0).unwrap_or(0.0),
-                j_per_m: if p.measurement.j_per_m.0.is_finite() { p.measurement.j_per_m.0 } else { 0.0 },
-                throughput: p.measurement.throughput.clamp(0.0, 1.0),
+                // Not measured is `null`, as in telemetry: never 0 bits or a free cell.
+                entropy_bits: r.observation.entropy.map(|b| b.0).filter(|v| v.is_finite() && *v >= 0.0),
+                j_per_m: Some(p.measurement.j_per_m.0).filter(|v| v.is_finite() && *v >= 0.0),
+                throughput: Some(p.measurement.throughput).filter(|v| v.is_finite()).map(|t| t.clamp(0.0, 1.0)),
                 feasible: p.feasible,
                 accepted: p.accepted,
             };
@@ -449,7 +450,7 @@ impl<P: Plant> Online<P> {
             throughput_min: c.thr_min.map(|t| t.clamp(0.0, 1.0)),
             entropy_bits: c.entropy,
             event_rate: c.rate,
-            controller: self.params.controller.as_str().to_owned(),
+            controller: self.params.controller,
             phase: self.phase,
             energy_j: c.energy,
             distance_m: c.distance,

@@ -402,12 +402,12 @@ pub async fn run(
             }
         })
         .await
-        .map_err(proto::zenoh_options::zerr("subscribing to the motor state"))?;
+        .map_err(session::zerr("subscribing to the motor state"))?;
     let publisher = session
         .declare_publisher(peripheral_key(robot, "vision/state"))
         .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
         .await
-        .map_err(proto::zenoh_options::zerr("declaring the vision state"))?;
+        .map_err(session::zerr("declaring the vision state"))?;
     let speed = pipeline.speed();
     let mut summary = RunSummary::default();
     let mut was_stale = false;

@@ -67,7 +67,7 @@ async fn real_vision_closes_the_loop_on_the_linux_plant() {
             .iter()
             .map(|p| {
                 format!(
-                    "{} kHz {:.2} m/s thr {:.3} J/m {:.2} feasible {}",
+                    "{} kHz {:.2} m/s thr {:?} J/m {:?} feasible {}",
                     p.freq_khz, p.speed_mps, p.throughput, p.j_per_m, p.feasible
                 )
             })
@@ -126,7 +126,8 @@ async fn real_vision_closes_the_loop_on_the_linux_plant() {
         assert!((40_000.0..100_000.0).contains(&density), "{density:.0} events/m at {a} m/s: the recording's ~68,000");
     }
     // What a too-low frequency for the speed loses was measured and left behind.
-    let lossy: Vec<ProbeMsg> = probes.lock().expect("lock").iter().filter(|p| p.throughput < 1.0).cloned().collect();
+    let lossy: Vec<ProbeMsg> =
+        probes.lock().expect("lock").iter().filter(|p| p.throughput.is_some_and(|t| t < 1.0)).cloned().collect();
     assert!(!lossy.is_empty(), "the search met a configuration that loses events\n{}", context());
     assert!(lossy.iter().all(|p| !p.feasible), "a lossy probe is infeasible: {lossy:?}");
     assert!(

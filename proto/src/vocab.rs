@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 /// Where a controller is in its work.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Phase {
     /// Applying the safe values and waiting for the first valid readings.
@@ -42,6 +43,7 @@ impl Phase {
 
 /// What an agent event reports (`fleet/<robot>/event`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum EventKind {
     /// A search started (the trigger in the detail).
@@ -100,6 +102,48 @@ impl EventKind {
             EventKind::SurveyDone => "survey_done",
         }
     }
+
+    /// Whether the event tells of an operator's survey (its start, progress or end).
+    pub fn is_survey(self) -> bool {
+        matches!(self, EventKind::SurveyStarted | EventKind::SurveyProgress | EventKind::SurveyDone)
+    }
+}
+
+/// A name of a closed vocabulary this build does not know.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{vocabulary} must be one of {allowed}, got {name:?}")]
+pub struct UnknownName {
+    pub vocabulary: &'static str,
+    pub name: String,
+    pub allowed: String,
+}
+
+/// Parses a name of `all` (by `as_str`), or says which names there are.
+fn parse_name<T: Copy>(
+    vocabulary: &'static str,
+    all: &[T],
+    as_str: fn(T) -> &'static str,
+    s: &str,
+) -> Result<T, UnknownName> {
+    all.iter().copied().find(|k| as_str(*k) == s).ok_or_else(|| UnknownName {
+        vocabulary,
+        name: s.chars().take(64).collect(),
+        allowed: all.iter().map(|k| as_str(*k)).collect::<Vec<_>>().join(", "),
+    })
+}
+
+impl std::str::FromStr for Phase {
+    type Err = UnknownName;
+    fn from_str(s: &str) -> Result<Self, UnknownName> {
+        parse_name("phase", &Phase::ALL, Phase::as_str, s)
+    }
+}
+
+impl std::str::FromStr for EventKind {
+    type Err = UnknownName;
+    fn from_str(s: &str) -> Result<Self, UnknownName> {
+        parse_name("event kind", &EventKind::ALL, EventKind::as_str, s)
+    }
 }
 
 /// A command to a robot (`fleet/<robot>/command`).
@@ -123,5 +167,12 @@ mod tests {
             assert_eq!(serde_json::to_string(&p).expect("json"), format!("\"{}\"", p.as_str()));
         }
         assert!(serde_json::from_str::<EventKind>("\"retuned\"").is_err(), "an unknown kind is refused");
+        for k in EventKind::ALL {
+            assert_eq!(k.as_str().parse::<EventKind>(), Ok(k));
+        }
+        for p in Phase::ALL {
+            assert_eq!(p.as_str().parse::<Phase>(), Ok(p));
+        }
+        assert!("retuned".parse::<EventKind>().is_err_and(|e| e.to_string().contains("retune_started")));
     }
 }

@@ -5,7 +5,8 @@
 //! ends use, so a message the agent publishes is by construction one the server accepts.
 
 use crate::grid::Grid;
-use crate::params::{ControlParams, ParamError, ParamsInput, PinnedInput};
+pub use crate::params::ConfigWire;
+use crate::params::{ControlParams, ControllerKind, ParamError, ParamsInput, PinnedInput};
 pub use crate::vocab::{CommandKind, EventKind, Phase};
 use serde::{Deserialize, Serialize};
 
@@ -175,7 +176,7 @@ pub struct Telemetry {
     pub throughput_min: Option<f64>,
     pub entropy_bits: Option<f64>,
     pub event_rate: Option<f64>,
-    pub controller: String,
+    pub controller: ControllerKind,
     pub phase: Phase,
     /// Energy of this period: `null` unless CPU and motor power were measured on every tick (a
     /// partial sum would understate it).
@@ -195,7 +196,6 @@ impl Telemetry {
     pub fn validate(&self, key_robot: &str) -> Result<(), WireError> {
         same_robot(&self.robot, key_robot)?;
         id("boot", &self.boot)?;
-        bounded("controller", &self.controller, MAX_NAME_LEN)?;
         for (field, v) in [
             ("cpu_w", self.cpu_w),
             ("motor_w", self.motor_w),
@@ -237,9 +237,10 @@ pub struct ProbeMsg {
     pub app: String,
     pub freq_khz: u32,
     pub speed_mps: f64,
-    pub entropy_bits: f64,
-    pub j_per_m: f64,
-    pub throughput: f64,
+    /// What the probe measured; `null` when it did not (a sensor dropout), never 0.
+    pub entropy_bits: Option<f64>,
+    pub j_per_m: Option<f64>,
+    pub throughput: Option<f64>,
     pub feasible: bool,
     pub accepted: bool,
 }
@@ -253,9 +254,9 @@ impl ProbeMsg {
         id("boot", &self.boot)?;
         bounded("app", &self.app, MAX_NAME_LEN)?;
         non_negative("speed_mps", self.speed_mps)?;
-        non_negative("entropy_bits", self.entropy_bits)?;
-        non_negative("j_per_m", self.j_per_m)?;
-        fraction("throughput", self.throughput)?;
+        self.entropy_bits.map(|v| non_negative("entropy_bits", v)).transpose()?;
+        self.j_per_m.map(|v| non_negative("j_per_m", v)).transpose()?;
+        self.throughput.map(|v| fraction("throughput", v)).transpose()?;
         Ok(())
     }
 }
@@ -298,47 +299,15 @@ impl EventMsg {
         bounded("detail", &self.detail, MAX_DETAIL_LEN)?;
         if let Some(c) = &self.change {
             bounded("change.actor", &c.actor, MAX_NAME_LEN)?;
-            bounded("change.old.controller", &c.old.controller, MAX_NAME_LEN)?;
-            bounded("change.new.controller", &c.new.controller, MAX_NAME_LEN)?;
         }
         Ok(())
     }
 }
 
-/// The configuration a robot reports: thresholds, safe values, controller, pin.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ConfigWire {
-    pub controller: String,
-    pub entropy_threshold: f64,
-    pub energy_threshold: f64,
-    pub settle_ms: u64,
-    pub measure_ms: u64,
-    pub grace_ms: u64,
-    pub throughput_min: f64,
-    pub safe_freq_khz: u32,
-    pub safe_speed_mps: f64,
-    pub pinned: Option<PinnedWire>,
-}
-
 impl ConfigWire {
     /// Validated parameters from a reported configuration, on the robot's grid.
     pub fn to_params(&self, grid: &Grid) -> Result<ControlParams, ParamError> {
-        let kind = self.controller.parse()?;
-        ControlParams::defaults(grid, kind).with(
-            &ParamsInput {
-                controller: None,
-                entropy_threshold: Some(self.entropy_threshold),
-                energy_threshold: Some(self.energy_threshold),
-                settle_ms: Some(self.settle_ms),
-                measure_ms: Some(self.measure_ms),
-                grace_ms: Some(self.grace_ms),
-                throughput_min: Some(self.throughput_min),
-                safe_freq_khz: Some(self.safe_freq_khz),
-                safe_speed_mps: Some(self.safe_speed_mps),
-                pinned: Some(self.pinned),
-            },
-            grid,
-        )
+        ControlParams::defaults(grid, self.controller).with(&self.to_input(), grid)
     }
 }
 
@@ -354,24 +323,6 @@ impl Info {
 
 /// A pinned configuration on the wire: the parameters' own type.
 pub type PinnedWire = PinnedInput;
-
-impl ConfigWire {
-    /// The wire form of validated parameters.
-    pub fn from_params(p: &ControlParams, grid: &Grid) -> Self {
-        Self {
-            controller: p.controller.as_str().to_owned(),
-            entropy_threshold: p.entropy_threshold.0,
-            energy_threshold: p.energy_threshold.0,
-            settle_ms: p.settle.as_millis() as u64,
-            measure_ms: p.measure.as_millis() as u64,
-            grace_ms: p.grace.as_millis() as u64,
-            throughput_min: p.throughput_min,
-            safe_freq_khz: grid.freq(p.safe).0,
-            safe_speed_mps: grid.speed(p.safe).0,
-            pinned: p.pinned.map(|c| PinnedWire { freq_khz: grid.freq(c).0, speed_mps: grid.speed(c).0 }),
-        }
-    }
-}
 
 /// A proposed change on the wire: `schema`, who asks, and any subset of the parameters
 /// ([`ParamsInput`], flat beside them); `pinned: null` removes a pin. Unknown fields are refused.
@@ -555,7 +506,7 @@ mod tests {
             throughput_min: Some(1.0),
             entropy_bits: Some(6.5),
             event_rate: Some(1e5),
-            controller: "frontier".into(),
+            controller: ControllerKind::Frontier,
             phase: Phase::Converged,
             energy_j: Some(3.5),
             distance_m: 0.5,
@@ -585,6 +536,25 @@ mod tests {
             let err = bad.validate("r1").expect_err(text).to_string();
             assert!(err.contains(text), "{err}");
         }
+    }
+
+    /// A controller is a closed vocabulary on the wire: a name this build does not know is refused
+    /// when the message is decoded (`survey` is known: a robot sweeping its grid reports it).
+    #[test]
+    fn unknown_controllers_are_refused_on_decode() {
+        for (name, ok) in [("frontier", true), ("as-star", true), ("survey", true), ("fastest", false), ("", false)] {
+            let mut v = serde_json::to_value(telemetry("r1")).expect("json");
+            v["controller"] = name.into();
+            let got = decode::<Telemetry>(v.to_string().as_bytes());
+            assert_eq!(got.is_ok(), ok, "{name:?}: {got:?}");
+            if !ok {
+                assert!(
+                    matches!(got, Err(WireError::Malformed(ref m)) if m.contains("controller")),
+                    "{name:?}: {got:?}"
+                );
+            }
+        }
+        assert_eq!(serde_json::to_value(ControllerKind::AsStar).expect("json"), "as-star");
     }
 
     #[test]

@@ -8,6 +8,7 @@ pub mod analysis;
 pub mod auth;
 pub mod bench;
 pub mod bus;
+pub mod clock;
 pub mod db;
 pub mod demo;
 pub mod files;

@@ -136,7 +136,7 @@ struct ServeArgs {
     #[arg(long, env = "FLEET_HTTP", default_value = "127.0.0.1:8080")]
     http: SocketAddr,
     #[command(flatten)]
-    zenoh: proto::zenoh_options::ZenohArgs,
+    zenoh: session::ZenohArgs,
     /// Messages the ingest queue holds before applying back-pressure.
     #[arg(long, default_value_t = IngestOptions::default().queue_capacity)]
     queue_capacity: usize,
@@ -406,8 +406,8 @@ fn main() -> Result<()> {
                     seconds: args.seconds,
                     publisher_sessions: args.sessions,
                     plain: args.plain,
-                    mode: args.client.then_some(proto::zenoh_options::ZenohMode::Client),
-                    server_mode: args.server_peer.then_some(proto::zenoh_options::ZenohMode::Peer),
+                    mode: args.client.then_some(session::ZenohMode::Client),
+                    server_mode: args.server_peer.then_some(session::ZenohMode::Peer),
                     secure: if args.quic { Some("quic") } else { args.tls.then_some("tls") },
                 };
                 let report = server::bench::run(&cfg, dir.path()).await?;

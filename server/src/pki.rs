@@ -4,10 +4,10 @@
 
 use base64::Engine as _;
 use proto::wire;
-use proto::zenoh_options::{BLOCK_WAIT_US, MAX_REASSEMBLED_BYTES};
 use rcgen::{
     BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, Issuer, KeyPair, KeyUsagePurpose,
 };
+use session::{BLOCK_WAIT_US, MAX_REASSEMBLED_BYTES};
 use std::path::{Path, PathBuf};
 use time::{Duration, OffsetDateTime};
 

@@ -5,8 +5,8 @@ use crate::bus::{Bus, Reload};
 use crate::db::{Db, DbError};
 use crate::http::{self, AppState};
 use crate::ingest::{Ingest, IngestError, IngestOptions};
-use crate::service::{Fleet, SystemClock};
-use proto::zenoh_options::{BusError, ZenohOptions};
+use crate::service::Fleet;
+use session::{BusError, ZenohOptions};
 use std::net::SocketAddr;
 use std::sync::Arc;
 use tokio::sync::oneshot;
@@ -87,17 +87,17 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
     tracing::info!(ms = checked.elapsed().as_millis() as u64, "database integrity check passed");
     let mut bus = Bus::open(&opts.zenoh).await?;
     let (ingest, sink) = Ingest::start(db.clone(), opts.ingest.clone()).await?;
-    ingest.stats().bus_loaded(proto::clock::now_ms(), false, open);
+    ingest.stats().bus_loaded(ingest.stats().now_ms(), false, open);
     bus.subscribe(sink).await?;
     let listener = tokio::net::TcpListener::bind(opts.http)
         .await
         .map_err(|source| ServeError::Http { addr: opts.http, source })?;
     let http_addr = listener.local_addr().map_err(|source| ServeError::Http { addr: opts.http, source })?;
-    let fleet = Fleet::new(db.clone(), Arc::new(bus.link()), Arc::new(SystemClock));
+    // One clock for the whole server: the ingest's and the service's are the same.
+    let fleet = Fleet::new(db.clone(), Arc::new(bus.link()), opts.ingest.clock.clone());
     let web = http::WebSettings { secure_cookie: opts.secure_cookie, ..Default::default() };
     let streams = web.streams.clone();
     let app = http::app(AppState {
-        db: db.clone(),
         stats: ingest.stats(),
         fleet: fleet.clone(),
         tokens: opts.tokens.clone(),
@@ -162,7 +162,7 @@ async fn watch_zenoh_config(bus: Arc<tokio::sync::Mutex<Bus>>, stats: Arc<crate:
             Ok(Reload::Unchanged) => {}
             Ok(Reload::Reopened) => {
                 let open = bus.open_listeners();
-                stats.bus_loaded(proto::clock::now_ms(), true, open);
+                stats.bus_loaded(stats.now_ms(), true, open);
                 tracing::info!(
                     ms = started.elapsed().as_millis() as u64,
                     "zenoh configuration reloaded: session reopened"

@@ -154,7 +154,8 @@ fn the_demo_runs_over_mutual_tls_and_an_agent_with_its_enrolled_file_joins() {
     let _demo = Killed(demo);
     until(http, "/api/v1/robots", "the demo's robots online with telemetry", |s, b| {
         let v: serde_json::Value = serde_json::from_str(b).unwrap_or_default();
-        let live = |id: &str| v.as_array().into_iter().flatten().any(|r| r["id"] == id && r["freq_khz"].is_i64());
+        let live =
+            |id: &str| v["items"].as_array().into_iter().flatten().any(|r| r["id"] == id && r["freq_khz"].is_i64());
         s == 200 && live("robot-1") && live("robot-2")
     });
     let ingest = until(http, "/api/v1/ingest", "the ingest's counters", |s, _| s == 200);

@@ -3,8 +3,8 @@
 //! missed, and the rollups the reports read still equal the rows.
 
 use proto::wire::{self, SCHEMA_VERSION, Telemetry};
-use proto::zenoh_options::ZenohOptions;
 use server::db::Db;
+use session::ZenohOptions;
 use std::io::{Read, Write};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -78,7 +78,7 @@ fn sample(robot: &str, seq: u64) -> Telemetry {
         throughput_min: Some(1.0),
         entropy_bits: Some(6.5),
         event_rate: Some(50_000.0),
-        controller: "frontier".into(),
+        controller: proto::params::ControllerKind::Frontier,
         phase: proto::wire::Phase::Converged,
         energy_j: Some(0.07),
         distance_m: 0.006,
@@ -181,11 +181,12 @@ async fn sigkill_mid_ingest_loses_no_committed_sample_and_the_file_stays_sound()
     }
     // The rollups the reports read sum exactly the rows, across the kill and the recovery.
     let now = proto::clock::now_ms();
-    let report =
-        db.report(now - 3_600_000, now + 3_600_000, server::db::queries::GroupBy::Robot).await.expect("report");
+    let parts = db.report_parts(now - 3_600_000, now + 3_600_000).await.expect("report");
     for robot in &robots {
         let (n, energy, distance) = db.row_sums(robot).await.expect("sums");
-        let g = report.iter().find(|g| &g.key == robot).unwrap_or_else(|| panic!("{robot} not in {report:?}"));
+        let of: Vec<_> = parts.iter().filter(|p| &p.robot == robot).map(|p| p.sums.clone()).collect();
+        assert!(!of.is_empty(), "{robot} not in {parts:?}");
+        let g = server::db::queries::ReportRow::total(robot, &of);
         assert_eq!(g.samples, n, "{robot}: report samples vs rows");
         assert!((g.energy_j - energy).abs() < 1e-6, "{robot}: report {} J vs rows {energy} J", g.energy_j);
         assert!((g.distance_m - distance).abs() < 1e-6, "{robot}: report {} m vs rows {distance} m", g.distance_m);

@@ -27,9 +27,12 @@ async fn hostile_messages_are_refused_counted_and_store_nothing() {
     let now = proto::clock::now_ms();
     let long = |n| "x".repeat(n);
     let mut cases: Vec<(&str, &str, Kind, Vec<u8>)> = Vec::new();
-    let mut t = telemetry("r1", "b1", 1);
-    t.controller = long(65);
-    cases.push(("a 65-byte controller", "fleet/r1/telemetry", Kind::Telemetry, bytes(&t)));
+    // A controller is a closed vocabulary: a name this build does not know is refused and counted.
+    for (what, name) in [("a 65-byte controller", long(65)), ("an unknown controller", "fastest".to_owned())] {
+        let mut t = serde_json::to_value(telemetry("r1", "b1", 1)).expect("json");
+        t["controller"] = name.into();
+        cases.push((what, "fleet/r1/telemetry", Kind::Telemetry, t.to_string().into_bytes()));
+    }
     let mut t = telemetry("r1", "b1", 2);
     t.t_ms = now + 100 * 365 * 86_400_000;
     cases.push(("a sample 100 years ahead", "fleet/r1/telemetry", Kind::Telemetry, bytes(&t)));
@@ -73,8 +76,13 @@ async fn hostile_messages_are_refused_counted_and_store_nothing() {
     let last = r1.last_error.as_deref().unwrap_or_default();
     assert!(last.contains("app must be at most 64 bytes"), "the last refusal is named: {last}");
     let reasons: Vec<&str> = snap.recent_refusals.iter().map(|r| r.error.as_str()).collect();
+    // A refused name is quoted cut to 64 characters, whatever its length.
+    assert!(
+        reasons.iter().any(|r| r.contains(&format!("got \"{}\"", "x".repeat(64))) && !r.contains(&"x".repeat(65))),
+        "{reasons:#?}"
+    );
     for needle in [
-        "controller must be at most 64",
+        "controller must be one of",
         "from the server's clock",
         "detail must be at most 1024",
         "over the limit",
@@ -209,4 +217,50 @@ fn readiness_is_503_with_the_reason_while_the_database_is_full() {
     });
     rt.shutdown_background();
     drop(dir);
+}
+
+/// A clock a test moves by hand.
+#[derive(Debug)]
+struct HandClock(std::sync::atomic::AtomicI64);
+
+impl server::clock::Clock for HandClock {
+    fn now_ms(&self) -> i64 {
+        self.0.load(Ordering::SeqCst)
+    }
+}
+
+/// The ingest's clock window follows the injected clock, not the machine's: a sample stamped by
+/// the test's clock is stored, one a day and a minute behind it is refused, and once the clock is
+/// moved a day forward the sample that was current is refused in turn.
+#[tokio::test]
+async fn the_clock_window_is_the_injected_clocks() {
+    let (db, _dir) = temp_db().await;
+    // Ten years ago: the machine's clock would refuse every sample of this test.
+    let t0 = proto::clock::now_ms() - 10 * 365 * 86_400_000;
+    let clock = std::sync::Arc::new(HandClock(std::sync::atomic::AtomicI64::new(t0)));
+    let opts = IngestOptions { clock: clock.clone(), ..IngestOptions::default() };
+    let (ingest, sink) = Ingest::start(db.clone(), opts).await.expect("ingest");
+    let stats = ingest.stats();
+    let at = |seq: u64, t_ms: i64| {
+        let mut t = telemetry("r-clock", "b1", seq);
+        t.t_ms = t_ms;
+        bytes(&t)
+    };
+    sink.message(
+        "fleet/r-clock/info",
+        Kind::Info,
+        &bytes(&proto::wire::Info { t_ms: t0, ..info("r-clock", "corners") }),
+    );
+    sink.message("fleet/r-clock/telemetry", Kind::Telemetry, &at(0, t0));
+    sink.message("fleet/r-clock/telemetry", Kind::Telemetry, &at(1, t0 - 86_400_000 - 60_000));
+    wait_until(WAIT, "the current sample stored", || stats.stored.load(Ordering::Relaxed) == 1).await;
+    assert_eq!(stats.rejected.load(Ordering::Relaxed), 1, "the sample a day and a minute behind the clock");
+    clock.0.store(t0 + 86_400_000 + 60_000, Ordering::SeqCst);
+    sink.message("fleet/r-clock/telemetry", Kind::Telemetry, &at(2, t0));
+    wait_until(WAIT, "the old sample refused", || stats.rejected.load(Ordering::Relaxed) == 2).await;
+    let newest = stats.snapshot().recent_refusals.last().map(|r| r.t_ms);
+    assert_eq!(newest, Some(t0 + 86_400_000 + 60_000), "refusals are timed by the injected clock");
+    drop(sink);
+    ingest.shutdown().await;
+    assert_eq!(db.telemetry_count().await.expect("count"), 1);
 }

@@ -115,7 +115,6 @@ async fn harness() -> Harness {
     let token = tokens.add("olivia", Role::Operator).expect("token");
     let clock = Arc::new(TestClock(AtomicI64::new(1_780_000_000_000)));
     let state = AppState {
-        db: db.clone(),
         stats: ingest.stats(),
         fleet: Fleet::new(db, robot.clone(), clock.clone()),
         tokens: Arc::new(tokens),
@@ -153,7 +152,9 @@ async fn call(h: &Harness, method: &str, uri: &str, body: Option<&str>, if_match
 
 async fn outcomes(h: &Harness) -> Vec<String> {
     let a = call(h, "GET", "/api/v1/audit?robot=r1", None, None).await;
-    a.body.as_array().expect("audit").iter().map(|r| r["outcome"].as_str().unwrap_or("?").to_owned()).collect()
+    // Newest first: reversed, the history reads in the order it happened.
+    let rows = a.body["items"].as_array().expect("audit");
+    rows.iter().rev().map(|r| r["outcome"].as_str().unwrap_or("?").to_owned()).collect()
 }
 
 #[tokio::test]
@@ -216,7 +217,7 @@ async fn the_configuration_state_machine_through_http_without_a_network() {
         "every step audited (the 412 changed nothing)"
     );
     let audit = call(&h, "GET", "/api/v1/audit?robot=r1", None, None).await;
-    let last = &audit.body.as_array().expect("audit")[4];
+    let last = &audit.body["items"].as_array().expect("audit")[0];
     let old: serde_json::Value = serde_json::from_str(last["old"].as_str().expect("old")).expect("json");
     assert_eq!(old["settle_ms"], 700, "the reconciler's change replaced what the last one applied");
 }

@@ -1,14 +1,37 @@
 //! The report equals the rows: random interleavings of duplicates, reordering, gaps, far jumps and
 //! writer restarts, written by the real writer into a real SQLite file; for every robot the
-//! report's samples, energy and distance equal the sums over its stored rows, under every grouping,
-//! and no sample is stored twice.
+//! report the server serves (`GET /api/v1/reports/energy`, operation and surveys together) has the
+//! duration, energy and distance of the sums over its stored rows, under every grouping, and no
+//! sample is stored twice.
+
+mod common;
 
 use proptest::prelude::*;
+use proto::params::ControllerKind;
 use proto::wire::{SCHEMA_VERSION, Telemetry};
+use server::auth::Tokens;
 use server::db::Db;
-use server::db::queries::GroupBy;
-use server::ingest::{BatchWriter, Item};
+use server::ingest::{BatchWriter, Item, Stats};
+use server::service::reports::GroupBy;
 use std::collections::BTreeSet;
+use std::sync::Arc;
+
+/// A served report's groups of operation and of surveys, each as (key, duration s, energy J,
+/// distance m).
+async fn served(db: &Db, from: i64, to: i64, group: GroupBy) -> Vec<(String, f64, f64, f64)> {
+    let state = common::state(db, Arc::new(Stats::new(server::clock::system())), Tokens::in_memory());
+    let uri = format!("/api/v1/reports/energy?from={from}&to={to}&group_by={}", group.as_str());
+    let answer = common::call(&state, "GET", &uri, None, None).await;
+    assert_eq!(answer.status, 200, "{uri}: {}", answer.body);
+    let body = answer.json();
+    let groups = body["groups"].as_array().into_iter().chain(body["surveys"].as_array()).flatten();
+    groups
+        .map(|g| {
+            let num = |k: &str| g[k].as_f64().unwrap_or_else(|| panic!("{k} of {g}"));
+            (g["key"].as_str().unwrap_or_default().to_owned(), num("duration_s"), num("energy_j"), num("distance_m"))
+        })
+        .collect()
+}
 
 /// Start of the test's clock: a fixed Unix time, so minutes and hours fall where the case says.
 const T0: i64 = 1_780_000_000_000;
@@ -56,7 +79,7 @@ fn sample(robot: usize, boot: usize, seq: u64, dt_ms: i64, energy_j: Option<f64>
         event_rate: Some(50_000.0),
         // Samples of several controllers and phases (a survey among them): every grouping, and
         // the split of surveys from operation, still sums exactly the rows.
-        controller: if seq.is_multiple_of(4) { "paper".into() } else { "frontier".into() },
+        controller: if seq.is_multiple_of(4) { ControllerKind::Paper } else { ControllerKind::Frontier },
         phase: proto::wire::Phase::ALL[seq as usize % proto::wire::Phase::ALL.len()],
         energy_j,
         distance_m,
@@ -100,25 +123,27 @@ async fn check(ops: Vec<Op>) -> Result<(), TestCaseError> {
     }
     prop_assert_eq!(db.telemetry_count().await.expect("count"), keys.len() as i64, "each sample stored once");
     let (from, to) = (T0 - 86_400_000, T0 + 86_400_000);
-    let by_robot = db.report(from, to, GroupBy::Robot).await.expect("report");
+    let by_robot = served(&db, from, to, GroupBy::Robot).await;
     let (mut all_n, mut all_e, mut all_d) = (0i64, 0.0, 0.0);
     for robot in ROBOTS {
         let (n, e, d) = db.row_sums(robot).await.expect("sums");
         (all_n, all_e, all_d) = (all_n + n, all_e + e, all_d + d);
-        let got = by_robot.iter().find(|g| g.key == robot);
-        let (gn, ge, gd) = got.map(|g| (g.samples, g.energy_j, g.distance_m)).unwrap_or_default();
-        prop_assert_eq!(gn, n, "{}: report samples vs rows; report {:?}", robot, by_robot);
+        // Operation and surveys of one robot: each sample lasts its period of one second.
+        let of = by_robot.iter().filter(|g| g.0 == robot);
+        let (gs, ge, gd) = of.fold((0.0, 0.0, 0.0), |(s, e, d), g| (s + g.1, e + g.2, d + g.3));
+        prop_assert!(close(gs, n as f64), "{}: report {} s vs {} rows of 1 s; report {:?}", robot, gs, n, by_robot);
         prop_assert!(close(ge, e), "{}: report energy {} vs rows {}", robot, ge, e);
         prop_assert!(close(gd, d), "{}: report distance {} vs rows {}", robot, gd, d);
     }
     for group in GroupBy::ALL {
-        let rows = db.report(from, to, group).await.expect("report");
-        let n: i64 = rows.iter().map(|g| g.samples).sum();
-        let e: f64 = rows.iter().map(|g| g.energy_j).sum();
-        prop_assert_eq!(n, all_n, "{:?}: samples", group);
+        let rows = served(&db, from, to, group).await;
+        let s: f64 = rows.iter().map(|g| g.1).sum();
+        let e: f64 = rows.iter().map(|g| g.2).sum();
+        let d: f64 = rows.iter().map(|g| g.3).sum();
+        prop_assert!(close(s, all_n as f64), "{:?}: {} s vs {} rows", group, s, all_n);
         prop_assert!(close(e, all_e), "{:?}: energy {} vs rows {}", group, e, all_e);
+        prop_assert!(close(d, all_d), "{:?}: distance {} vs rows {}", group, d, all_d);
     }
-    let _ = all_d;
     db.close().await;
     Ok(())
 }
@@ -181,15 +206,15 @@ fn a_dropout_is_unknown_not_zero() {
         assert_eq!(g.mean_throughput, Some(1.0), "the dropout is not a throughput of 0: {g:?}");
         assert_eq!(g.time_below_throughput_s, 0.0, "nor a period that lost events: {g:?}");
         assert_eq!(g.distance_m, 1.0, "distance is still all of it");
-        let env = db.report(from, to, GroupBy::Environment).await.expect("report");
-        let keys: Vec<&str> = env.iter().map(|r| r.key.as_str()).collect();
+        let env = served(&db, from, to, GroupBy::Environment).await;
+        let keys: Vec<&str> = env.iter().map(|r| r.0.as_str()).collect();
         // 5.6 bits measured: low; the minute's bin is the mean of what was measured, not 2.8.
         assert_eq!(keys, ["low"], "{env:?}");
         let mut all_dropped = sample(1, 0, 1, 0, None, 0.5);
         all_dropped.entropy_bits = None;
         writer.write(&[Item::Telemetry(all_dropped)]).expect("written");
-        let env = db.report(from, to, GroupBy::Environment).await.expect("report");
-        let keys: Vec<&str> = env.iter().map(|r| r.key.as_str()).collect();
+        let env = served(&db, from, to, GroupBy::Environment).await;
+        let keys: Vec<&str> = env.iter().map(|r| r.0.as_str()).collect();
         assert_eq!(keys, ["low", "unknown"], "no entropy measured: the environment is unknown, not low: {env:?}");
         db.close().await;
     });

@@ -40,7 +40,7 @@ fn samples(
             s.t_ms = t + i as i64 * 1000;
             (s.energy_j, s.distance_m, s.entropy_bits) = (Some(energy), distance, Some(entropy));
             (s.throughput_mean, s.throughput_min, s.event_rate) = (Some(thr), Some(thr), Some(1000.0));
-            (s.controller, s.phase) = (controller.into(), phase);
+            (s.controller, s.phase) = (controller.parse().expect("a controller"), phase);
             Item::Telemetry(s)
         })
         .collect()
@@ -57,9 +57,9 @@ fn probe(robot: &str, seq: u64, app: &str, (freq_khz, speed): (u32, f64), entrop
         app: app.into(),
         freq_khz,
         speed_mps: speed,
-        entropy_bits: entropy,
-        j_per_m: j,
-        throughput: thr,
+        entropy_bits: Some(entropy),
+        j_per_m: Some(j),
+        throughput: Some(thr),
         feasible: thr >= 1.0,
         accepted: false,
     })
@@ -302,4 +302,43 @@ async fn the_surface_follows_the_scenes_seen_and_draws_the_frontier_only_on_sear
     let bad = call(&state, "GET", "/api/v1/robots/ra/surface?entropy_from=7&entropy_to=6", None, None).await;
     assert_eq!(bad.status, 422, "{}", bad.body);
     assert_eq!(bad.fields(), ["entropy_from"]);
+
+    // Probes that did not measure something: stored and listed as null, and never read as 0 (a
+    // scene at 0 bits, a free cell, a cell losing every event).
+    let unmeasured = |seq, entropy: Option<f64>, j: Option<f64>, thr: Option<f64>| match probe(
+        "ra",
+        seq,
+        "corners",
+        (345_600, 0.5),
+        6.5,
+        (0.0, 0.0),
+    ) {
+        Item::Probe(p) => {
+            Item::Probe(proto::wire::ProbeMsg { entropy_bits: entropy, j_per_m: j, throughput: thr, ..p })
+        }
+        other => other,
+    };
+    w.write(&[
+        unmeasured(10, None, Some(1.0), Some(1.0)),
+        unmeasured(11, Some(6.5), None, Some(1.0)),
+        unmeasured(12, Some(6.5), Some(1.0), None),
+    ])
+    .expect("probes without a reading");
+    let listed = call(&state, "GET", "/api/v1/robots/ra/probes?from=0", None, None).await.json();
+    let nulls: Vec<(bool, bool, bool)> = listed["items"]
+        .as_array()
+        .expect("probes")
+        .iter()
+        .filter(|p| p["speed_mps"] == 0.5 && p["freq_khz"] == 345_600)
+        .map(|p| (p["entropy_bits"].is_null(), p["j_per_m"].is_null(), p["throughput"].is_null()))
+        .collect();
+    assert_eq!(nulls, [(false, false, true), (false, true, false), (true, false, false)], "{listed:#}");
+    let after = call(&state, "GET", "/api/v1/robots/ra/surface?entropy=6.5", None, None).await.json();
+    assert_eq!(after["cells"], s["cells"], "the surface is what the measured probes make");
+    // The two probes that measured entropy are the scene's; the one that did not is in none (not
+    // in a scene at 0 bits).
+    let scenes = after["scenes"].as_array().expect("scenes");
+    assert_eq!(scenes.len(), 1, "{after:#}");
+    assert_eq!((&scenes[0]["from"], &scenes[0]["to"]), (&s["scenes"][0]["from"], &s["scenes"][0]["to"]));
+    assert_eq!(scenes[0]["probes"], 6, "{after:#}");
 }

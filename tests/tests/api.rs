@@ -55,7 +55,7 @@ async fn every_route_answers_and_every_bad_request_is_refused_with_the_reason() 
         let ok = v.status == 200
             && v.json()["online"] == true
             && v.json()["freq_khz"].is_number()
-            && probes.json().as_array().is_some_and(|a| a.len() >= 3);
+            && probes.json()["items"].as_array().is_some_and(|a| a.len() >= 3);
         if ok { Ok(()) } else { Err((v.body, probes.body)) }
     })
     .await;
@@ -73,8 +73,13 @@ async fn every_route_answers_and_every_bad_request_is_refused_with_the_reason() 
     // Fleet state.
     let list = get(addr, "/api/v1/robots", &keys.viewer).await;
     assert_eq!(list.status, 200);
-    let mine =
-        list.json().as_array().expect("list").iter().find(|r| r["id"] == "r-api").cloned().expect("r-api listed");
+    let mine = list.json()["items"]
+        .as_array()
+        .expect("list")
+        .iter()
+        .find(|r| r["id"] == "r-api")
+        .cloned()
+        .expect("r-api listed");
     for key in
         ["online", "last_seen_ms", "app", "profile", "config", "entropy_bits", "throughput", "j_per_m_last_minute"]
     {
@@ -93,7 +98,7 @@ async fn every_route_answers_and_every_bad_request_is_refused_with_the_reason() 
     assert_error(&get(addr, "/api/v1/robots/r-api/telemetry?colour=red", &keys.viewer).await, 422, Some("colour"));
     assert_error(&get(addr, "/api/v1/robots/r-api/telemetry?from=soon", &keys.viewer).await, 422, Some("from"));
     let events = get(addr, "/api/v1/robots/r-api/events", &keys.viewer).await.json();
-    assert!(events.as_array().expect("events").iter().any(|e| e["kind"] == "retune_started"), "{events}");
+    assert!(events["items"].as_array().expect("events").iter().any(|e| e["kind"] == "retune_started"), "{events}");
 
     // Surface.
     let surface = get(addr, "/api/v1/robots/r-api/surface", &keys.viewer).await;
@@ -186,17 +191,24 @@ async fn every_route_answers_and_every_bad_request_is_refused_with_the_reason() 
     })
     .await;
     let audit = get(addr, "/api/v1/audit?robot=r-api", &keys.viewer).await.json();
-    let outcomes: Vec<&str> = audit.as_array().expect("audit").iter().filter_map(|a| a["outcome"].as_str()).collect();
+    let outcomes: Vec<&str> =
+        audit["items"].as_array().expect("audit").iter().filter_map(|a| a["outcome"].as_str()).collect();
     assert!(outcomes.contains(&"applied") && outcomes.contains(&"invalid"), "{audit}");
-    assert!(audit.as_array().expect("audit").iter().any(|a| a["actor"] == "olivia" && a["outcome"] == "applied"));
+    assert!(
+        audit["items"].as_array().expect("audit").iter().any(|a| a["actor"] == "olivia" && a["outcome"] == "applied")
+    );
 
     // Survey.
     let survey = request(addr, "POST", "/api/v1/robots/r-api/survey", Some(&keys.operator), None).await;
     assert_eq!(survey.status, 202, "{}", survey.body);
     eventually(T, "survey progress events", || async {
-        let ev = get(addr, "/api/v1/robots/r-api/events", &keys.viewer).await.json();
-        let kinds: Vec<String> =
-            ev.as_array().into_iter().flatten().filter_map(|e| e["kind"].as_str().map(str::to_owned)).collect();
+        let ev = get(addr, "/api/v1/robots/r-api/events?limit=10000", &keys.viewer).await.json();
+        let kinds: Vec<String> = ev["items"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|e| e["kind"].as_str().map(str::to_owned))
+            .collect();
         if kinds.contains(&"survey_started".to_owned()) && kinds.contains(&"survey_progress".to_owned()) {
             Ok(())
         } else {
@@ -360,8 +372,12 @@ async fn a_change_for_an_offline_robot_is_kept_and_applied_when_it_returns() {
     // change it applied, which may be dated a moment before the server recorded the reply.
     let audit = eventually(T, "the robot's report in the audit", || async {
         let audit = get(addr, "/api/v1/audit?robot=r-away", &keys.viewer).await.json();
-        let mut outcomes: Vec<String> =
-            audit.as_array().expect("audit").iter().filter_map(|a| a["outcome"].as_str().map(str::to_owned)).collect();
+        let mut outcomes: Vec<String> = audit["items"]
+            .as_array()
+            .expect("audit")
+            .iter()
+            .filter_map(|a| a["outcome"].as_str().map(str::to_owned))
+            .collect();
         outcomes.sort();
         if outcomes.len() >= 3 { Ok((outcomes, audit)) } else { Err(audit) }
     })
@@ -455,7 +471,7 @@ async fn report_figures_match_a_hand_computed_fixture_and_robot_refusals_are_409
             throughput_min: Some(if seq == 2 { 0.8 } else { 1.0 }),
             entropy_bits: Some(5.7),
             event_rate: Some(1000.0),
-            controller: "frontier".into(),
+            controller: proto::params::ControllerKind::Frontier,
             phase: agent::wire::Phase::Converged,
             energy_j: Some(energies[seq]),
             distance_m: distances[seq],
@@ -475,9 +491,9 @@ async fn report_figures_match_a_hand_computed_fixture_and_robot_refusals_are_409
             app: "corners".into(),
             freq_khz: 2_000_000,
             speed_mps: 1.0,
-            entropy_bits: 5.7,
-            j_per_m: j,
-            throughput: 0.5,
+            entropy_bits: Some(5.7),
+            j_per_m: Some(j),
+            throughput: Some(0.5),
             feasible: false,
             accepted: false,
         };
@@ -517,7 +533,7 @@ async fn report_figures_match_a_hand_computed_fixture_and_robot_refusals_are_409
     assert_error(&refused, 409, Some("settle_ms"));
     assert!(refused.json()["detail"].as_str().is_some_and(|d| d.contains("motor lag")), "{}", refused.body);
     let audit = get(addr, "/api/v1/audit?robot=fx", &keys.viewer).await.json();
-    assert!(audit.as_array().expect("audit").iter().any(|a| a["outcome"] == "rejected"), "{audit}");
+    assert!(audit["items"].as_array().expect("audit").iter().any(|a| a["outcome"] == "rejected"), "{audit}");
     refuser.abort();
     let _ = s.close().await;
     srv.stop().await;

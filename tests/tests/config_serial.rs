@@ -62,7 +62,8 @@ async fn concurrent_changes_apply_one_at_a_time_and_every_view_agrees() {
         let c = config_of(addr, "r-serial").await.json();
         let audit = request(addr, "GET", "/api/v1/audit?robot=r-serial", None, None).await.json();
         let applied: Vec<Value> =
-            audit.as_array().expect("audit").iter().filter(|a| a["outcome"] == "applied").cloned().collect();
+            // Newest first: reversed, the changes in the order they applied.
+            audit["items"].as_array().expect("audit").iter().rev().filter(|a| a["outcome"] == "applied").cloned().collect();
         let last = applied.last().map(|a| parse(&a["new"])["settle_ms"].clone());
         let (reported, desired) = (c["reported"]["settle_ms"].clone(), c["desired"]["settle_ms"].clone());
         if applied.len() == 10 && Some(&reported) == last.as_ref() && reported == desired {

@@ -128,7 +128,7 @@ async fn the_dashboard_works_in_a_real_browser() {
     let r = robot(fast("r-ui"), ZenohOptions { connect: vec![ep.clone()], ..ZenohOptions::default() }).await;
     eventually(T, "probes to draw", || async {
         let p = request(srv.http_addr, "GET", "/api/v1/robots/r-ui/probes", Some(&viewer), None).await;
-        if p.json().as_array().is_some_and(|a| a.len() >= 4) { Ok(()) } else { Err(p.body) }
+        if p.json()["items"].as_array().is_some_and(|a| a.len() >= 4) { Ok(()) } else { Err(p.body) }
     })
     .await;
 
@@ -344,6 +344,83 @@ const FRONTIER_ONLY_ON_SEARCHED_ROWS: &str = "
 /// A robot with everything as long as the protocol allows: a 64-character id and app, a 1 KiB
 /// event detail without a space, a change by a 64-character actor; and a surface with one searched
 /// row (0.2 m/s, down to a lossy cell) and one that was not (0.5 m/s, top frequency only).
+/// The fleet page's cards are the server's totals, as rendered and after the first push alike, and
+/// equal what `GET /robots` says of each robot: one robot's distance was driven with its energy
+/// unmeasured, so "distance today" (all of it) and J/m (over the measured distance) differ from
+/// a sum made the other way.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_fleet_pages_figures_are_the_servers_before_and_after_the_first_push() {
+    let dir = tempfile::tempdir().expect("dir");
+    let Some((_driver, c)) = browser(&dir.path().join("chromium-profile"), false).await else { return };
+    let ep = endpoint();
+    let srv = server_with(&db_url(dir.path()), &[], std::slice::from_ref(&ep), Tokens::in_memory(), true).await;
+    let base = format!("http://{}", srv.http_addr);
+    let mut writer = server::ingest::BatchWriter::new(&srv.db).expect("writer");
+    writer.write(&long_robot("r-measured")).expect("written");
+    let unmeasured: Vec<server::ingest::Item> = long_robot("r-unmeasured")
+        .into_iter()
+        .map(|item| match item {
+            server::ingest::Item::Telemetry(mut t) => {
+                t.energy_j = if t.seq % 2 == 0 { None } else { Some(1250.0) };
+                t.distance_m = 0.35;
+                server::ingest::Item::Telemetry(t)
+            }
+            other => other,
+        })
+        .collect();
+    writer.write(&unmeasured).expect("written");
+
+    // What the REST API says of each robot, summed as the cards say it.
+    let list = request(srv.http_addr, "GET", "/api/v1/robots", None, None).await.json();
+    let robots = list["items"].as_array().expect("robots").clone();
+    assert_eq!(robots.len(), 2, "{list}");
+    let sum = |k: &str| robots.iter().map(|r| r[k].as_f64().unwrap_or_else(|| panic!("{k} in {r}"))).sum::<f64>();
+    let (energy, distance, measured) = (sum("energy_today_j"), sum("distance_today_m"), sum("energy_distance_today_m"));
+    assert!(distance > measured + 0.1, "the case needs unmeasured distance: {distance} vs {measured}");
+    let online = robots.iter().filter(|r| r["online"] == true).count();
+    let expected = serde_json::json!({
+        "online": format!("{online} / 2"),
+        "energy": format!("{:.1} kJ", energy / 1000.0),
+        "distance": format!("{distance:.1} m"),
+        "jpm": format!("{:.2}", energy / measured),
+    });
+
+    // As the server renders the page (no script run).
+    let html = request(srv.http_addr, "GET", "/", None, None).await.body;
+    let card = |id: &str| {
+        let at = html.find(&format!("id=\"{id}\">")).unwrap_or_else(|| panic!("#{id} in the page"));
+        let rest = &html[at + id.len() + 6..];
+        rest[..rest.find('<').expect("closing tag")].to_owned()
+    };
+    let rendered = serde_json::json!({
+        "online": card("online-count"), "energy": card("energy-today"),
+        "distance": card("distance-today"), "jpm": card("jpm-today"),
+    });
+    assert_eq!(rendered, expected, "the rendered cards against GET /robots");
+
+    // After the first push, in the browser.
+    c.goto(&format!("{base}/")).await.expect("fleet page");
+    let pushed = eventually(T, "the first fleet push", || async {
+        let v = c
+            .execute(
+                "const t = (id) => document.getElementById(id).textContent; \
+                 return { updates: Number(document.getElementById('fleet').dataset.updates || 0), \
+                 online: t('online-count'), energy: t('energy-today'), distance: t('distance-today'), jpm: t('jpm-today') };",
+                vec![],
+            )
+            .await
+            .expect("script");
+        if v["updates"].as_u64().unwrap_or(0) >= 1 { Ok(v) } else { Err(v) }
+    })
+    .await;
+    let pushed = serde_json::json!({
+        "online": pushed["online"], "energy": pushed["energy"], "distance": pushed["distance"], "jpm": pushed["jpm"],
+    });
+    assert_eq!(pushed, expected, "the cards after the first push against GET /robots");
+    no_page_errors(&c, "fleet").await;
+    srv.stop().await;
+}
+
 fn long_robot(id: &str) -> Vec<server::ingest::Item> {
     use agent::wire::{
         AppliedChange, ConfigWire, EventKind, EventMsg, Info, Phase, ProbeMsg, SCHEMA_VERSION, Telemetry,
@@ -393,7 +470,7 @@ fn long_robot(id: &str) -> Vec<server::ingest::Item> {
             throughput_min: Some(1.0),
             entropy_bits: Some(6.5),
             event_rate: Some(1e5),
-            controller: "c".repeat(64),
+            controller: proto::params::ControllerKind::AsStar,
             phase: Phase::Converged,
             energy_j: Some(3.5),
             distance_m: 0.2,
@@ -411,9 +488,9 @@ fn long_robot(id: &str) -> Vec<server::ingest::Item> {
             app: app.clone(),
             freq_khz,
             speed_mps,
-            entropy_bits: 6.5,
-            j_per_m: 10.0 + seq as f64,
-            throughput,
+            entropy_bits: Some(6.5),
+            j_per_m: Some(10.0 + seq as f64),
+            throughput: Some(throughput),
             feasible: throughput >= 1.0,
             accepted: false,
         })
@@ -494,7 +571,7 @@ async fn every_page_fits_1400_and_390_px_with_long_strings_light_and_dark() {
     writer.write(&long_robot(&long)).expect("the long robot written");
     eventually(T, "probes to draw", || async {
         let p = request(srv.http_addr, "GET", "/api/v1/robots/r-ui/probes", Some(&op), None).await;
-        if p.json().as_array().is_some_and(|a| a.len() >= 4) { Ok(()) } else { Err(p.body) }
+        if p.json()["items"].as_array().is_some_and(|a| a.len() >= 4) { Ok(()) } else { Err(p.body) }
     })
     .await;
     let pages = [

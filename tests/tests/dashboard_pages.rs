@@ -22,7 +22,7 @@ async fn pages_render_live_data_and_hide_operator_controls_from_viewers() {
     let r = robot(fast("r-page"), ZenohOptions { connect: vec![ep.clone()], ..ZenohOptions::default() }).await;
     eventually(T, "probes to draw", || async {
         let p = request(addr, "GET", "/api/v1/robots/r-page/probes", Some(&viewer), None).await;
-        if p.json().as_array().is_some_and(|a| a.len() >= 3) { Ok(()) } else { Err(p.body) }
+        if p.json()["items"].as_array().is_some_and(|a| a.len() >= 3) { Ok(()) } else { Err(p.body) }
     })
     .await;
 

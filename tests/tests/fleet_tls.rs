@@ -88,7 +88,7 @@ async fn enrolled_robot_joins_and_strangers_cannot(protocol: &str) {
     // it never reaches the server (as a client, opening fails).
     let as_client = |file: std::path::PathBuf| ZenohOptions {
         config_file: Some(file),
-        mode: Some(proto::zenoh_options::ZenohMode::Client),
+        mode: Some(session::ZenohMode::Client),
         ..ZenohOptions::default()
     };
     let valid = within(T, "a client with a valid enrolled file", as_client(enrolled).open()).await;
@@ -136,7 +136,7 @@ fn telemetry(robot: &str, seq: u64) -> Vec<u8> {
         throughput_min: Some(1.0),
         entropy_bits: Some(6.0),
         event_rate: Some(10_000.0),
-        controller: "frontier".into(),
+        controller: proto::params::ControllerKind::Frontier,
         phase: agent::wire::Phase::Converged,
         energy_j: Some(0.1),
         distance_m: 0.03,
@@ -185,7 +185,9 @@ async fn a_robot_identity_reaches_only_its_own_keys() {
     info_known(&srv.db, "r-two").await;
     let outcome = srv.fleet.change_config("r-two", "operator", &proposal, None).await.expect("change");
     match outcome {
-        server::service::config::ChangeOutcome::Applied { config, .. } => assert_eq!(config.controller, "paper"),
+        server::service::config::ChangeOutcome::Applied { config, .. } => {
+            assert_eq!(config.controller, proto::params::ControllerKind::Paper)
+        }
         other => panic!("the server's change did not apply: {other:?}"),
     }
     // The robot publishes every change it applies, in order: the operator's is there, and no
@@ -291,7 +293,7 @@ async fn five_more(db: &server::db::Db, robot: &str) {
 async fn audit(srv: &server::serve::Running, robot: &str, outcome: &str) -> Vec<serde_json::Value> {
     let path = format!("/api/v1/audit?robot={robot}");
     let r = fleet_tests::http::request(srv.http_addr, "GET", &path, None, None).await;
-    r.json().as_array().into_iter().flatten().filter(|a| a["outcome"] == outcome).cloned().collect()
+    r.json()["items"].as_array().into_iter().flatten().filter(|a| a["outcome"] == outcome).cloned().collect()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -459,11 +461,8 @@ async fn a_robot_reached_directly_admits_only_the_servers_identity() {
         c.insert_json5("transport/link/tls/verify_name_on_connect", "false").expect("verify");
         c
     };
-    let as_one = ZenohOptions {
-        connect: vec![robot_ep.clone()],
-        mode: Some(proto::zenoh_options::ZenohMode::Client),
-        ..joins(&one)
-    };
+    let as_one =
+        ZenohOptions { connect: vec![robot_ep.clone()], mode: Some(session::ZenohMode::Client), ..joins(&one) };
     let mallory = within(
         T,
         "r-one's identity at the robot",

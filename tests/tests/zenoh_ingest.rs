@@ -58,7 +58,7 @@ async fn telemetry_rows_arrive_with_the_published_values() {
         assert_eq!(row.speed_mps, t.speed_mps);
         assert_eq!(row.throughput_mean, t.throughput_mean);
         assert_eq!(row.entropy_bits, t.entropy_bits);
-        assert_eq!(row.controller, t.controller);
+        assert_eq!(row.controller, t.controller.as_str());
         assert_eq!(row.phase, t.phase.as_str());
         assert_eq!(row.energy_j, t.energy_j);
         assert_eq!(row.distance_m, t.distance_m);
@@ -207,7 +207,7 @@ async fn malformed_payloads_are_counted_and_refused_while_good_data_flows() {
             throughput_min: Some(1.0),
             entropy_bits: Some(6.0),
             event_rate: Some(1.0),
-            controller: "frontier".into(),
+            controller: proto::params::ControllerKind::Frontier,
             phase: agent::wire::Phase::Converged,
             energy_j: Some(1.0),
             distance_m: 0.1,
@@ -308,7 +308,7 @@ async fn configuration_round_trip_applied_or_rejected_with_nothing_changed() {
         ConfigReply::Applied { config, .. } => config,
         other => panic!("{other:?}"),
     };
-    assert_eq!(before.controller, "frontier");
+    assert_eq!(before.controller, proto::params::ControllerKind::Frontier);
 
     // Rejected: a negative threshold, with a valid change beside it that must not be half-applied.
     let bad = serde_json::json!({"schema": 1, "actor": "test", "controller": "paper", "entropy_threshold": -1.0});
@@ -334,7 +334,7 @@ async fn configuration_round_trip_applied_or_rejected_with_nothing_changed() {
     );
     match ask(&op, "r-config", Some(serde_json::to_value(&good).expect("json"))).await {
         ConfigReply::Applied { config, .. } => {
-            assert_eq!(config.controller, "paper");
+            assert_eq!(config.controller, proto::params::ControllerKind::Paper);
             assert_eq!(config.settle_ms, 600);
         }
         other => panic!("expected applied, got {other:?}"),
@@ -362,7 +362,7 @@ async fn configuration_round_trip_applied_or_rejected_with_nothing_changed() {
     // are not there.
     let audit = eventually(T, "the robot's change in /api/v1/audit", || async {
         let r = fleet_tests::http::request(srv.http_addr, "GET", "/api/v1/audit?robot=r-config", None, None).await;
-        let rows = r.json().as_array().cloned().unwrap_or_default();
+        let rows = r.json()["items"].as_array().cloned().unwrap_or_default();
         if rows.iter().any(|a| a["outcome"] == "applied_on_robot") { Ok(rows) } else { Err(r.body) }
     })
     .await;

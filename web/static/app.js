@@ -119,12 +119,9 @@ const fleetTable = document.querySelector("table[data-live=fleet]");
 if (fleetTable) {
   const body = fleetTable.querySelector("tbody");
   live("/api/v1/stream/fleet", {
-    fleet(robots) {
-      let energy = 0, distance = 0, online = 0;
+    // The server sums the fleet's figures (`totals`); the page shows them as sent.
+    fleet({ totals, robots }) {
       body.replaceChildren(...robots.map((r) => {
-        energy += r.energy_today_j || 0;
-        distance += r.distance_today_m || 0;
-        if (r.online) online += 1;
         const state = el("td", { "data-label": "state" },
           el("span", { class: `badge ${r.online ? "on" : "off"}`, text: r.online ? "online" : "offline" }),
           ` ${r.phase || ""}`);
@@ -141,11 +138,10 @@ if (fleetTable) {
           cell("throughput", fixed(r.throughput, 3)),
           cell("energy today", `${((r.energy_today_j || 0) / 1000).toFixed(1)} kJ`));
       }));
-      document.getElementById("online-count").textContent = `${online} / ${robots.length}`;
-      document.getElementById("energy-today").textContent = `${(energy / 1000).toFixed(1)} kJ`;
-      document.getElementById("distance-today").textContent = `${distance.toFixed(1)} m`;
-      const measured = robots.reduce((d, r) => d + (r.energy_distance_today_m || 0), 0);
-      document.getElementById("jpm-today").textContent = measured > 0 ? (energy / measured).toFixed(2) : "–";
+      document.getElementById("online-count").textContent = `${totals.online} / ${totals.robots}`;
+      document.getElementById("energy-today").textContent = `${(totals.energy_today_j / 1000).toFixed(1)} kJ`;
+      document.getElementById("distance-today").textContent = `${totals.distance_today_m.toFixed(1)} m`;
+      document.getElementById("jpm-today").textContent = fixed(totals.j_per_m_today, 2);
       const none = document.getElementById("no-robots");
       if (none) none.hidden = robots.length > 0;
       fleetTable.dataset.updates = String(Number(fleetTable.dataset.updates || 0) + 1);
@@ -267,8 +263,9 @@ if (traces) {
     if (r.status === 200 && Array.isArray(r.data)) r.data.forEach(push);
     eventTimes.length = 0;
     events.replaceChildren();
-    const e = await api("GET", `${path}/events?from=${from}&to=${to}`);
-    if (e.status === 200 && Array.isArray(e.data)) addEvents(e.data.slice(-200));
+    // The newest 200 events of the range (the list is newest first; the traces draw oldest first).
+    const e = await api("GET", `${path}/events?from=${from}&to=${to}&limit=200`);
+    if (e.status === 200 && Array.isArray(e.data?.items)) addEvents(e.data.items.slice().reverse());
     draw();
   }
   function trim() {

@@ -21,7 +21,6 @@ pub use guard::Guard;
 pub use measure::{Measurement, Meter};
 pub use paper::Paper;
 pub use proto::grid::{Cell, Grid};
-pub use proto::params::limits;
 pub use proto::params::{ControlParams, ControllerKind, ParamError, ParamsInput, PinnedInput};
 pub use proto::vocab::Phase;
 pub use signal::{EntropyWatch, Reading};

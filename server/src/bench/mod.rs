@@ -11,8 +11,8 @@ use crate::db::Db;
 use crate::ingest::{BatchWriter, Ingest, IngestOptions, Item};
 use proto::clock::now_ms;
 use proto::wire::{self, SCHEMA_VERSION, Telemetry};
-use proto::zenoh_options::ZenohOptions;
 use serde::Serialize;
+use session::ZenohOptions;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -29,9 +29,9 @@ pub struct IngestBench {
     /// Plain publishers instead of the agents' advanced ones (no cache, no miss detection).
     pub plain: bool,
     /// The robots' Zenoh mode (`None`: peer, the agents' default).
-    pub mode: Option<proto::zenoh_options::ZenohMode>,
+    pub mode: Option<session::ZenohMode>,
     /// The server's Zenoh mode (`None`: router, `serve`'s default).
-    pub server_mode: Option<proto::zenoh_options::ZenohMode>,
+    pub server_mode: Option<session::ZenohMode>,
     /// Mutual TLS with the fleet's PKI and access control, as `serve --zenoh-config` runs it:
     /// `Some("tls")` over TCP, `Some("quic")` over QUIC; `None` is plain TCP.
     pub secure: Option<&'static str>,
@@ -153,7 +153,7 @@ fn sample(robot: &str, seq: u64, period_ms: u32, t_ms: i64) -> Telemetry {
         throughput_min: Some(1.0),
         entropy_bits: Some(6.54),
         event_rate: Some(84_000.0),
-        controller: "frontier".into(),
+        controller: proto::params::ControllerKind::Frontier,
         phase: proto::wire::Phase::Converged,
         energy_j: Some(0.47),
         distance_m: 0.049,

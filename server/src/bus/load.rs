@@ -2,7 +2,7 @@
 //! robot ids, with the agents' advanced publishers (cache, miss detection) or plain ones.
 
 use proto::wire;
-use proto::zenoh_options::{BusError, ZenohMode, ZenohOptions, zerr};
+use session::{BusError, ZenohMode, ZenohOptions, zerr};
 use std::time::Duration;
 use zenoh::Session;
 use zenoh::qos::CongestionControl;

@@ -9,7 +9,7 @@ use crate::ingest::{Kind, Sink};
 use crate::service::{FleetLink, LinkError};
 use futures::future::BoxFuture;
 use proto::wire::{self, Command, CommandKind, CommandReply, ConfigProposal, ConfigReply, SCHEMA_VERSION};
-use proto::zenoh_options::{BusError, ZenohMode, ZenohOptions, zerr};
+use session::{BusError, ZenohMode, ZenohOptions, zerr};
 use std::sync::{Arc, PoisonError, RwLock};
 use std::time::Duration;
 use zenoh::sample::SampleKind;
@@ -83,12 +83,12 @@ impl Bus {
     /// The listeners without TLS off loopback that [`Bus::open`] would open with `opts`, to
     /// check before anything listens.
     pub fn open_listeners_for(opts: &ZenohOptions) -> Result<Vec<String>, BusError> {
-        Ok(proto::zenoh_options::open_listeners(&server_options(opts).to_config()?))
+        Ok(session::open_listeners(&server_options(opts).to_config()?))
     }
 
     /// The listeners without TLS off loopback of the session in force.
     pub fn open_listeners(&self) -> Vec<String> {
-        proto::zenoh_options::open_listeners(&self.config)
+        session::open_listeners(&self.config)
     }
 
     /// The link that reaches robots through this session (and through the next, after a reload).
@@ -114,7 +114,7 @@ impl Bus {
             return Ok(Reload::Unchanged);
         }
         let config = self.opts.to_config()?;
-        let open = proto::zenoh_options::open_listeners(&config);
+        let open = session::open_listeners(&config);
         if !open.is_empty() && !insecure {
             return Err(BusError::Config(format!(
                 "the new file listens without TLS on {} (give --insecure to allow it)",
@@ -234,8 +234,7 @@ impl Bus {
 /// (eclipse-zenoh/zenoh#2557): under load it corrupted memory here. QUIC carries the same mutual
 /// TLS without that flaw.
 fn warn_of_tls_over_tcp(config: &Config) {
-    let tls: Vec<String> =
-        proto::zenoh_options::listen_endpoints(config).into_iter().filter(|e| e.starts_with("tls/")).collect();
+    let tls: Vec<String> = session::listen_endpoints(config).into_iter().filter(|e| e.starts_with("tls/")).collect();
     if !tls.is_empty() {
         tracing::warn!(listeners = ?tls, "zenoh's tls/ link is unsound under load (eclipse-zenoh/zenoh#2557): prefer quic/ with the same certificates");
     }

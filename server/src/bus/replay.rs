@@ -12,7 +12,7 @@
 
 use crate::ingest::{Kind, Sink};
 use proto::wire;
-use proto::zenoh_options::{BusError, zerr};
+use session::{BusError, zerr};
 use std::sync::Arc;
 use std::time::Duration;
 use zenoh::Session;

@@ -66,8 +66,8 @@ impl GeneratedFleet {
                             throughput_min: Some(1.0),
                             entropy_bits: Some(5.5 + (s % 400) as f64 * 0.005),
                             event_rate: Some(84_000.0),
-                            controller: "frontier".into(),
-                            phase: "converged".into(),
+                            controller: proto::params::ControllerKind::Frontier,
+                            phase: proto::vocab::Phase::Converged,
                         };
                         st.execute(rusqlite::params![
                             row.robot_id,
@@ -161,4 +161,23 @@ pub fn raw_ceiling(path: &Path, rows: usize, robots: usize) -> Result<f64, rusql
         done = (done + BATCH).min(rows);
     }
     Ok(rows as f64 / start.elapsed().as_secs_f64())
+}
+
+/// Appends `n` audit rows for the robot named `robot` (which must exist) to the database at
+/// `path`, three to a millisecond from `t0_ms` on, so a page boundary falls between rows of the
+/// same time; row `i` says `change {i}` in its detail. For tests and benches of a long history.
+pub fn write_audit_history(path: &Path, robot: &str, n: u32, t0_ms: i64) -> Result<(), rusqlite::Error> {
+    let mut conn = rusqlite::Connection::open(path)?;
+    let tx = conn.transaction()?;
+    let robot_id: i64 = tx.query_row("SELECT id FROM robots WHERE name = ?", [robot], |r| r.get(0))?;
+    {
+        let mut insert = tx.prepare(
+            "INSERT INTO config_audit (robot_id, t_ms, actor, old, new, outcome, detail) \
+             VALUES (?, ?, 'history', NULL, '{}', 'pending', ?)",
+        )?;
+        for i in 0..n {
+            insert.execute(rusqlite::params![robot_id, t0_ms + i64::from(i / 3), format!("change {i}")])?;
+        }
+    }
+    tx.commit()
 }

@@ -34,12 +34,23 @@ pub struct OverviewRow {
     pub day_distance_m: Option<f64>,
 }
 
+/// Which robots an overview holds, in name order.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Robots<'a> {
+    /// Only the robot of this name.
+    pub name: Option<&'a str>,
+    /// Only robots whose name sorts after this one (a page's cursor).
+    pub after: Option<&'a str>,
+    /// At most this many (`None`: all).
+    pub limit: Option<i64>,
+}
+
 impl Db {
-    /// Every robot (or the one named) with its newest sample and its energy since `minute_from`
+    /// The robots `which` names, each with its newest sample and its energy since `minute_from`
     /// (raw rows, through the (robot, time) index) and since `day_from` (minute rollups).
     pub async fn overview(
         &self,
-        name: Option<&str>,
+        which: Robots<'_>,
         minute_from: i64,
         day_from: i64,
     ) -> Result<Vec<OverviewRow>, DbError> {
@@ -57,11 +68,13 @@ impl Db {
              LEFT JOIN (SELECT robot_id, SUM(energy_j) AS energy_j, SUM(energy_distance_m) AS energy_distance_m, \
                SUM(distance_m) AS distance_m FROM rollup_minute WHERE minute >= ?2 GROUP BY robot_id) d \
                ON d.robot_id = r.id \
-             WHERE ?3 IS NULL OR r.name = ?3 ORDER BY r.name",
+             WHERE (?3 IS NULL OR r.name = ?3) AND (?4 IS NULL OR r.name > ?4) ORDER BY r.name LIMIT ?5",
         )
         .bind(minute_from)
         .bind(day_from.div_euclid(60_000))
-        .bind(name)
+        .bind(which.name)
+        .bind(which.after)
+        .bind(which.limit.unwrap_or(-1))
         .fetch_all(&self.pool)
         .await?)
     }

@@ -65,23 +65,26 @@ pub struct EventAfter {
     pub detail: String,
 }
 
-/// A stored probe.
+/// A stored probe with its row id (a page's cursor).
 #[derive(Debug, Clone, PartialEq, FromRow)]
 pub struct ProbeRow {
+    pub id: i64,
     pub t_ms: i64,
     pub app: String,
     pub freq_khz: i64,
     pub speed_mps: f64,
-    pub entropy_bits: f64,
-    pub j_per_m: f64,
-    pub throughput: f64,
+    /// `None` when the probe did not measure it.
+    pub entropy_bits: Option<f64>,
+    pub j_per_m: Option<f64>,
+    pub throughput: Option<f64>,
     pub feasible: bool,
     pub accepted: bool,
 }
 
-/// A stored event.
+/// A stored event with its row id (a page's cursor).
 #[derive(Debug, Clone, PartialEq, FromRow)]
 pub struct EventRow {
+    pub id: i64,
     pub t_ms: i64,
     pub kind: String,
     pub detail: String,
@@ -99,9 +102,10 @@ pub struct CellRow {
     pub samples: i64,
 }
 
-/// A configuration audit row.
+/// A configuration audit row with its row id (a page's cursor).
 #[derive(Debug, Clone, PartialEq, FromRow)]
 pub struct AuditRow {
+    pub id: i64,
     pub robot: Option<String>,
     pub t_ms: i64,
     pub actor: String,
@@ -184,60 +188,15 @@ pub struct ReportPart {
     pub sums: ReportRow,
 }
 
-/// How a report groups.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum GroupBy {
-    Robot,
-    App,
-    Environment,
-    Controller,
-    /// What the robot was doing: the controller's phase, or `surveying`.
-    Activity,
-    Day,
-}
-
-impl GroupBy {
-    /// Every grouping.
-    pub const ALL: [GroupBy; 6] =
-        [GroupBy::Robot, GroupBy::App, GroupBy::Environment, GroupBy::Controller, GroupBy::Activity, GroupBy::Day];
-
-    /// The name in queries and CSV headers.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            GroupBy::Robot => "robot",
-            GroupBy::App => "app",
-            GroupBy::Environment => "environment",
-            GroupBy::Controller => "controller",
-            GroupBy::Activity => "activity",
-            GroupBy::Day => "day",
-        }
-    }
-
-    /// The key of `part` under this grouping.
-    pub fn key_of(self, part: &ReportPart) -> &str {
-        match self {
-            GroupBy::Robot => &part.robot,
-            GroupBy::App => &part.app,
-            GroupBy::Environment => &part.environment,
-            GroupBy::Controller => &part.controller,
-            GroupBy::Activity => &part.phase,
-            GroupBy::Day => &part.day,
-        }
-    }
-}
-
-/// `parts` summed by `group`, in key order.
-pub fn group_parts<'a>(parts: impl IntoIterator<Item = &'a ReportPart>, group: GroupBy) -> Vec<ReportRow> {
-    let mut groups: std::collections::BTreeMap<&str, ReportRow> = std::collections::BTreeMap::new();
-    for p in parts {
-        let key = group.key_of(p);
-        groups.entry(key).or_insert_with(|| ReportRow { key: key.to_owned(), ..ReportRow::default() }).add(&p.sums);
-    }
-    groups.into_values().collect()
-}
-
 /// Entropy bounds between the paper's environments (midpoints of 5.73, 6.54, 7.39 bits).
 pub const ENV_BOUNDS: (f64, f64) = (6.135, 6.965);
+
+/// Where a newest-first page continues: rows strictly older than this row (time, then id).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Before {
+    pub t_ms: i64,
+    pub id: i64,
+}
 
 impl Db {
     /// A robot by its wire id.
@@ -340,35 +299,77 @@ impl Db {
         Ok(id.unwrap_or(0))
     }
 
-    /// A robot's probes in `[from, to)`, newest last, at most `limit`.
-    pub async fn probes(&self, robot_id: i64, from: i64, to: i64, limit: i64) -> Result<Vec<ProbeRow>, DbError> {
+    /// A robot's probes in `[from, to)`, newest first, from before `before` (a row's time and id),
+    /// at most `limit`.
+    pub async fn probes(
+        &self,
+        robot_id: i64,
+        (from, to): (i64, i64),
+        before: Option<Before>,
+        limit: i64,
+    ) -> Result<Vec<ProbeRow>, DbError> {
+        let (bt, bid) = before.map_or((i64::MAX, i64::MAX), |b| (b.t_ms, b.id));
         Ok(sqlx::query_as(
-            "SELECT t_ms, app, freq_khz, speed_mps, entropy_bits, j_per_m, throughput, feasible, accepted \
-             FROM probes WHERE robot_id = ? AND t_ms >= ? AND t_ms < ? ORDER BY t_ms LIMIT ?",
+            "SELECT id, t_ms, app, freq_khz, speed_mps, entropy_bits, j_per_m, throughput, feasible, accepted \
+             FROM probes WHERE robot_id = ? AND t_ms >= ? AND t_ms < ? AND (t_ms, id) < (?, ?) \
+             ORDER BY t_ms DESC, id DESC LIMIT ?",
         )
         .bind(robot_id)
         .bind(from)
         .bind(to)
+        .bind(bt)
+        .bind(bid)
         .bind(limit)
         .fetch_all(&self.pool)
         .await?)
     }
 
-    /// A robot's events in `[from, to)`, oldest first, at most `limit`.
-    pub async fn events(&self, robot_id: i64, from: i64, to: i64, limit: i64) -> Result<Vec<EventRow>, DbError> {
+    /// A robot's events in `[from, to)`, newest first, from before `before`, at most `limit`.
+    pub async fn events(
+        &self,
+        robot_id: i64,
+        (from, to): (i64, i64),
+        before: Option<Before>,
+        limit: i64,
+    ) -> Result<Vec<EventRow>, DbError> {
+        let (bt, bid) = before.map_or((i64::MAX, i64::MAX), |b| (b.t_ms, b.id));
         Ok(sqlx::query_as(
-            "SELECT t_ms, kind, detail FROM events WHERE robot_id = ? AND t_ms >= ? AND t_ms < ? ORDER BY t_ms, id LIMIT ?",
+            "SELECT id, t_ms, kind, detail FROM events WHERE robot_id = ? AND t_ms >= ? AND t_ms < ? \
+             AND (t_ms, id) < (?, ?) ORDER BY t_ms DESC, id DESC LIMIT ?",
         )
         .bind(robot_id)
         .bind(from)
         .bind(to)
+        .bind(bt)
+        .bind(bid)
         .bind(limit)
         .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// A robot's newest event since `since_ms` of one of `kinds`.
+    pub async fn newest_event_of(
+        &self,
+        robot_id: i64,
+        since_ms: i64,
+        kinds: &[&str],
+    ) -> Result<Option<EventRow>, DbError> {
+        // The kinds are a closed vocabulary's names, bound as one JSON array.
+        let kinds = serde_json::to_string(kinds).unwrap_or_else(|_| "[]".into());
+        Ok(sqlx::query_as(
+            "SELECT id, t_ms, kind, detail FROM events WHERE robot_id = ? AND t_ms >= ? \
+             AND kind IN (SELECT value FROM json_each(?)) ORDER BY t_ms DESC, id DESC LIMIT 1",
+        )
+        .bind(robot_id)
+        .bind(since_ms)
+        .bind(kinds)
+        .fetch_optional(&self.pool)
         .await?)
     }
 
     /// Mean J/m and throughput per (frequency, speed) of the probes of `app` with entropy in
-    /// `[lo, hi)` since `since_ms`.
+    /// `[lo, hi)` since `since_ms`. A probe that did not measure its J/m or throughput says
+    /// nothing of the cell's cost, and one without entropy belongs to no scene: neither counts.
     pub async fn surface(
         &self,
         robot_id: i64,
@@ -380,6 +381,7 @@ impl Db {
             "SELECT freq_khz, speed_mps, AVG(j_per_m) AS j_per_m, AVG(j_per_m * j_per_m) AS j_per_m_sq, \
              AVG(throughput) AS throughput, COUNT(*) AS samples \
              FROM probes WHERE robot_id = ? AND app = ? AND entropy_bits >= ? AND entropy_bits < ? AND t_ms >= ? \
+             AND j_per_m IS NOT NULL AND throughput IS NOT NULL \
              GROUP BY freq_khz, speed_mps ORDER BY freq_khz, speed_mps",
         )
         .bind(robot_id)
@@ -394,7 +396,8 @@ impl Db {
     /// Mean entropy of a robot's probes per app, to know which bins have data.
     pub async fn probe_entropies(&self, robot_id: i64, app: &str) -> Result<Vec<f64>, DbError> {
         let rows: Vec<(f64,)> = sqlx::query_as(
-            "SELECT entropy_bits FROM probes WHERE robot_id = ? AND app = ? ORDER BY t_ms DESC LIMIT 5000",
+            "SELECT entropy_bits FROM probes WHERE robot_id = ? AND app = ? AND entropy_bits IS NOT NULL \
+             ORDER BY t_ms DESC LIMIT 5000",
         )
         .bind(robot_id)
         .bind(app)
@@ -434,31 +437,32 @@ impl Db {
         Ok(())
     }
 
-    /// The audit in `[from, to)`, for one robot or all, oldest first.
+    /// The audit in `[from, to)`, for one robot or all, newest first, from before `before`, at
+    /// most `limit`.
     pub async fn audit_rows(
         &self,
         robot: Option<&str>,
-        from: i64,
-        to: i64,
+        (from, to): (i64, i64),
+        before: Option<Before>,
         limit: i64,
     ) -> Result<Vec<AuditRow>, DbError> {
+        let (bt, bid) = before.map_or((i64::MAX, i64::MAX), |b| (b.t_ms, b.id));
+        // The robot's id is looked up once; a name no robot has matches no row.
         Ok(sqlx::query_as(
-            "SELECT r.name AS robot, a.t_ms, a.actor, a.old, a.new, a.outcome, a.detail FROM config_audit a \
-             LEFT JOIN robots r ON r.id = a.robot_id WHERE (? IS NULL OR r.name = ?) AND a.t_ms >= ? AND a.t_ms < ? \
-             ORDER BY a.t_ms, a.id LIMIT ?",
+            "SELECT a.id, r.name AS robot, a.t_ms, a.actor, a.old, a.new, a.outcome, a.detail FROM config_audit a \
+             LEFT JOIN robots r ON r.id = a.robot_id \
+             WHERE (?1 IS NULL OR a.robot_id = (SELECT id FROM robots WHERE name = ?1)) \
+             AND a.t_ms >= ?2 AND a.t_ms < ?3 AND (a.t_ms, a.id) < (?4, ?5) \
+             ORDER BY a.t_ms DESC, a.id DESC LIMIT ?6",
         )
-        .bind(robot)
         .bind(robot)
         .bind(from)
         .bind(to)
+        .bind(bt)
+        .bind(bid)
         .bind(limit)
         .fetch_all(&self.pool)
         .await?)
-    }
-
-    /// Sums of the rollups in `[from, to)` (rounded out to whole minutes), grouped.
-    pub async fn report(&self, from: i64, to: i64, group: GroupBy) -> Result<Vec<ReportRow>, DbError> {
-        Ok(group_parts(&self.report_parts(from, to).await?, group))
     }
 
     /// The rollups in `[from, to)` (rounded out to whole minutes) summed per robot, app,
@@ -508,6 +512,7 @@ impl Db {
              CASE WHEN p.entropy_bits < ? THEN 'low' WHEN p.entropy_bits < ? THEN 'medium' ELSE 'high' END, \
              AVG(p.j_per_m), AVG(p.throughput), COUNT(*) FROM hs \
              JOIN probes p ON p.robot_id = hs.id AND p.freq_khz = hs.f AND ABS(p.speed_mps - hs.v) < 1e-6 \
+             AND p.entropy_bits IS NOT NULL AND p.j_per_m IS NOT NULL AND p.throughput IS NOT NULL \
              GROUP BY 1, 2, 3 ORDER BY 1, 2, 3",
         )
         .bind(lo)

@@ -2,6 +2,8 @@
 //! definition of the formula), and the columns of the rollup tables. The writer (`super::writer`)
 //! adds exactly the rows SQLite stored, in the transaction that stored them.
 
+use proto::params::ControllerKind;
+use proto::vocab::Phase;
 use std::collections::HashMap;
 
 /// A telemetry row the writer stored (a duplicate is not one).
@@ -19,8 +21,8 @@ pub struct Inserted {
     pub entropy_bits: Option<f64>,
     /// Events per second the camera produced in the period.
     pub event_rate: Option<f64>,
-    pub controller: String,
-    pub phase: String,
+    pub controller: ControllerKind,
+    pub phase: Phase,
 }
 
 /// The sums of one (minute or hour, robot, app) of the rollup tables. A reading a row did not
@@ -129,8 +131,8 @@ impl Rollup {
             Integer(k.bucket),
             Integer(k.robot_id),
             Text(k.app.clone()),
-            Text(k.controller.clone()),
-            Text(k.phase.clone()),
+            Text(k.controller.as_str().to_owned()),
+            Text(k.phase.as_str().to_owned()),
             Integer(self.samples),
             Real(self.distance_m),
             Integer(self.duration_ms),
@@ -156,8 +158,8 @@ pub struct RollupKey {
     pub bucket: i64,
     pub robot_id: i64,
     pub app: String,
-    pub controller: String,
-    pub phase: String,
+    pub controller: ControllerKind,
+    pub phase: Phase,
 }
 
 impl RollupKey {
@@ -167,8 +169,8 @@ impl RollupKey {
             bucket: row.t_ms.div_euclid(60_000),
             robot_id: row.robot_id,
             app: app.to_owned(),
-            controller: row.controller.clone(),
-            phase: row.phase.clone(),
+            controller: row.controller,
+            phase: row.phase,
         }
     }
 }

@@ -149,7 +149,7 @@ impl WriteTx<'_> {
                 t.throughput_min,
                 t.entropy_bits,
                 t.event_rate,
-                t.controller,
+                t.controller.as_str(),
                 t.phase.as_str(),
                 t.energy_j,
                 t.distance_m,
@@ -170,8 +170,8 @@ impl WriteTx<'_> {
                     throughput_min: t.throughput_min,
                     entropy_bits: t.entropy_bits,
                     event_rate: t.event_rate,
-                    controller: t.controller.clone(),
-                    phase: t.phase.as_str().to_owned(),
+                    controller: t.controller,
+                    phase: t.phase,
                 });
             }
         }

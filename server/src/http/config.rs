@@ -4,8 +4,9 @@ use super::AppState;
 use super::error::{ApiError, ErrorBody};
 use super::extract::{ApiJson, ApiQuery, Operator, Reader};
 use super::time_arg::{TimeArg, ms};
-use crate::db::config::AuditOutcome;
+use crate::service::audit::{AuditPage, FleetConfig};
 use crate::service::config::ChangeOutcome;
+use crate::service::page::PageArgs;
 use axum::Json;
 use axum::extract::{Path, State};
 use axum::http::{HeaderMap, HeaderName, StatusCode, header};
@@ -127,24 +128,10 @@ pub async fn put_robot(
     }
 }
 
-/// Fleet defaults.
-#[derive(Debug, Serialize, ToSchema)]
-pub struct FleetConfig {
-    #[schema(value_type = Option<Object>)]
-    pub defaults: Option<serde_json::Value>,
-    pub set_by: Option<String>,
-    pub set_at_ms: Option<i64>,
-}
-
 /// The defaults pushed to robots that join.
 #[utoipa::path(get, path = "/fleet/config", tag = "configuration", responses((status = 200, body = FleetConfig)))]
 pub async fn get_fleet(State(s): State<AppState>, _r: Reader) -> Result<Json<FleetConfig>, ApiError> {
-    let f = s.db.fleet_config().await?;
-    Ok(Json(FleetConfig {
-        defaults: f.as_ref().and_then(|f| serde_json::from_str(&f.proposal).ok()),
-        set_by: f.as_ref().map(|f| f.actor.clone()),
-        set_at_ms: f.as_ref().map(|f| f.t_ms),
-    }))
+    Ok(Json(s.fleet.fleet_config().await?))
 }
 
 /// Sets the defaults for robots that join. Checked against ranges that hold for any robot; values
@@ -175,47 +162,29 @@ pub struct AuditQuery {
     /// End (exclusive), Unix ms or RFC 3339; default no end.
     #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
     pub to: Option<TimeArg>,
+    /// The `next` of the previous page (opaque); default the newest rows.
+    #[param(max_length = 33, pattern = r"^[0-9]{1,13}\.[0-9]{1,19}$")]
+    pub cursor: Option<String>,
+    /// Rows per page: default 1000, at most 10,000.
+    #[param(minimum = 1, maximum = 10_000)]
+    pub limit: Option<u32>,
 }
 
-/// One configuration change or rejection.
-#[derive(Debug, Serialize, ToSchema)]
-pub struct AuditEntry {
-    pub robot: Option<String>,
-    pub t_ms: i64,
-    pub actor: String,
-    pub old: Option<String>,
-    pub new: String,
-    /// applied, rejected, invalid, pending, push_failed, fleet_default, applied_on_robot
-    #[schema(value_type = String)]
-    pub outcome: AuditOutcome,
-    pub detail: String,
-}
-
-/// Every configuration change and rejection with actor, time, old, new and outcome.
-#[utoipa::path(get, path = "/audit", tag = "configuration", params(AuditQuery), responses((status = 200, body = [AuditEntry])))]
+/// Configuration changes and rejections with actor, time, old, new and outcome, newest first, a
+/// page at a time.
+#[utoipa::path(get, path = "/audit", tag = "configuration", params(AuditQuery), responses(
+    (status = 200, body = AuditPage), (status = 401, body = ErrorBody), (status = 422, body = ErrorBody)))]
 pub async fn audit(
     State(s): State<AppState>,
     _r: Reader,
     ApiQuery(q): ApiQuery<AuditQuery>,
-) -> Result<Json<Vec<AuditEntry>>, ApiError> {
-    super::bounds::Check::default()
-        .text("robot", q.robot.as_deref(), proto::wire::MAX_ID_LEN)
-        .time("from", ms(q.from))
-        .time("to", ms(q.to))
-        .done()?;
-    let to = ms(q.to).unwrap_or(i64::MAX);
-    let rows = s.db.audit_rows(q.robot.as_deref(), ms(q.from).unwrap_or(0), to, 10_000).await?;
-    Ok(Json(
-        rows.into_iter()
-            .map(|a| AuditEntry {
-                robot: a.robot,
-                t_ms: a.t_ms,
-                actor: a.actor,
-                old: a.old,
-                new: a.new,
-                outcome: a.outcome,
-                detail: a.detail,
-            })
-            .collect(),
-    ))
+) -> Result<Json<AuditPage>, ApiError> {
+    // Default: the whole history (its newest rows first).
+    let span = s.fleet.span(
+        Some(ms(q.from).unwrap_or(0)),
+        Some(ms(q.to).unwrap_or(crate::service::bounds::MAX_UNIX_MS)),
+        0,
+    )?;
+    let page = PageArgs { cursor: q.cursor, limit: q.limit };
+    Ok(Json(s.fleet.audit(q.robot.as_deref(), span, &page).await?))
 }

@@ -60,9 +60,16 @@ impl ApiError {
     }
 }
 
-impl From<crate::db::DbError> for ApiError {
-    fn from(e: crate::db::DbError) -> Self {
-        ApiError::Internal(e.to_string())
+impl From<crate::service::ReadError> for ApiError {
+    fn from(e: crate::service::ReadError) -> Self {
+        use crate::service::ReadError as E;
+        match e {
+            E::UnknownRobot(_) | E::NoGrid(_) => ApiError::NotFound(e.to_string()),
+            E::Invalid(problems) => ApiError::Invalid(
+                problems.into_iter().map(|p| FieldError { field: p.field, message: p.message }).collect(),
+            ),
+            E::Db(d) => ApiError::Internal(d.to_string()),
+        }
     }
 }
 
@@ -78,7 +85,7 @@ impl From<crate::service::config::ConfigError> for ApiError {
             E::Stale { .. } => ApiError::PreconditionFailed(e.to_string()),
             E::Rejected { field, reason } => ApiError::Conflict { field, reason },
             E::Reported(_) => ApiError::Conflict { field: "robot".into(), reason: e.to_string() },
-            E::Db(d) => d.into(),
+            E::Db(d) => ApiError::Internal(d.to_string()),
         }
     }
 }
@@ -91,7 +98,7 @@ impl From<crate::service::SurveyError> for ApiError {
             E::Offline => ApiError::Conflict { field: "robot".into(), reason: e.to_string() },
             E::Rejected(reason) => ApiError::Conflict { field: "survey".into(), reason },
             E::NoAnswer(_) => ApiError::Timeout(e.to_string()),
-            E::Db(d) => d.into(),
+            E::Db(d) => ApiError::Internal(d.to_string()),
         }
     }
 }

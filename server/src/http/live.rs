@@ -7,7 +7,7 @@
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
 use super::extract::Reader;
-use super::robots::{Point, RobotView, find, overview, view};
+use crate::service::robots::Followed;
 use axum::extract::{Path, State};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use futures::Stream;
@@ -59,8 +59,8 @@ fn json_event(name: &str, value: &impl serde::Serialize) -> Event {
     Event::default().event(name).data(serde_json::to_string(value).unwrap_or_else(|_| "null".into()))
 }
 
-fn heartbeat() -> Event {
-    Event::default().event("heartbeat").data(proto::clock::now_ms().to_string())
+fn heartbeat(now_ms: i64) -> Event {
+    Event::default().event("heartbeat").data(now_ms.to_string())
 }
 
 /// What one stream sends per tick, given its own cursor.
@@ -93,7 +93,7 @@ fn stream(
                     vec![Event::default().event("failure").data("the server could not read the database")]
                 }
             };
-            for e in events.into_iter().chain(std::iter::once(heartbeat())) {
+            for e in events.into_iter().chain(std::iter::once(heartbeat(s.fleet.now_ms()))) {
                 if tx.send(Ok(e)).await.is_err() {
                     return;
                 }
@@ -120,8 +120,7 @@ struct FleetFeed {
 
 impl Feed for FleetFeed {
     async fn next(&mut self, s: &AppState) -> Result<Vec<Event>, ApiError> {
-        let robots: Vec<RobotView> = overview(s, None).await?.into_iter().map(view).collect();
-        let json = serde_json::to_string(&robots).unwrap_or_default();
+        let json = serde_json::to_string(&s.fleet.fleet_overview().await?).unwrap_or_default();
         if json == self.last {
             return Ok(vec![]);
         }
@@ -132,45 +131,36 @@ impl Feed for FleetFeed {
 
 /// One robot: its new samples, its state when it changed, its new events.
 struct RobotFeed {
-    name: String,
-    robot_id: i64,
+    robot: Followed,
     after_ms: i64,
-    after_event: i64,
     last_state: String,
 }
 
 impl Feed for RobotFeed {
     async fn next(&mut self, s: &AppState) -> Result<Vec<Event>, ApiError> {
         let mut out = Vec::new();
-        let rows = s.db.telemetry_after(self.robot_id, self.after_ms, BATCH).await?;
-        if let Some(last) = rows.last() {
+        let points = s.fleet.samples_after(&self.robot, self.after_ms, BATCH).await?;
+        if let Some(last) = points.last() {
             self.after_ms = last.t_ms;
-            out.push(json_event("telemetry", &rows.into_iter().map(Point::from).collect::<Vec<_>>()));
+            out.push(json_event("telemetry", &points));
         }
-        if let Some(robot) = overview(s, Some(&self.name)).await?.into_iter().next().map(view) {
-            let json = serde_json::to_string(&robot).unwrap_or_default();
-            if json != self.last_state {
-                self.last_state = json.clone();
-                out.push(Event::default().event("state").data(json));
-            }
+        let json = serde_json::to_string(&s.fleet.robot(&self.robot.name).await?).unwrap_or_default();
+        if json != self.last_state {
+            self.last_state = json.clone();
+            out.push(Event::default().event("state").data(json));
         }
-        let events = s.db.events_after(self.robot_id, self.after_event, BATCH).await?;
-        if let Some(last) = events.last() {
-            self.after_event = last.id;
-            let views: Vec<super::robots::EventView> = events
-                .into_iter()
-                .map(|e| super::robots::EventView { t_ms: e.t_ms, kind: e.kind, detail: e.detail })
-                .collect();
-            out.push(json_event("events", &views));
+        let events = s.fleet.events_after(&mut self.robot, BATCH).await?;
+        if !events.is_empty() {
+            out.push(json_event("events", &events));
         }
         Ok(out)
     }
 }
 
-/// The fleet overview as it changes (`event: fleet`, the body of `GET /robots`), and a
-/// `heartbeat` each second.
+/// The fleet overview as it changes (`event: fleet`: the totals of today and every robot, as
+/// `GET /robots` shows it), and a `heartbeat` each second.
 #[utoipa::path(get, path = "/stream/fleet", tag = "fleet", responses(
-    (status = 200, description = "Server-Sent Events: `fleet` (the robots, as `GET /robots`) when it changes, `heartbeat` every second", content_type = "text/event-stream", body = String),
+    (status = 200, description = "Server-Sent Events: `fleet` (`{totals, robots}`, each robot as `GET /robots` shows it) when it changes, `heartbeat` every second", content_type = "text/event-stream", body = String),
     (status = 401, body = ErrorBody), (status = 503, body = ErrorBody)))]
 pub async fn fleet_stream(
     State(s): State<AppState>,
@@ -193,16 +183,10 @@ pub async fn robot_stream(
     Path(id): Path<String>,
     super::extract::ApiQuery(q): super::extract::ApiQuery<StreamQuery>,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
-    super::bounds::Check::default().time("after_ms", q.after_ms).done()?;
-    let r = find(&s, &id).await?;
+    crate::service::bounds::Check::default().time("after_ms", q.after_ms).done()?;
+    let robot = s.fleet.follow(&id).await?;
     let (permit, closing) = s.web.streams.open()?;
-    let feed = RobotFeed {
-        name: r.name.clone(),
-        robot_id: r.id,
-        after_ms: q.after_ms.unwrap_or_else(proto::clock::now_ms),
-        after_event: s.db.last_event_id(r.id).await?,
-        last_state: String::new(),
-    };
+    let feed = RobotFeed { robot, after_ms: q.after_ms.unwrap_or_else(|| s.fleet.now_ms()), last_state: String::new() };
     Ok(Sse::new(stream(s, feed, permit, closing)).keep_alive(KeepAlive::default()))
 }
 

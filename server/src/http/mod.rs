@@ -4,7 +4,6 @@
 //! `app()` builds the router so that tests call it directly. Every API route is declared with
 //! utoipa, so it appears in `/api/v1/openapi.json` by construction.
 
-mod bounds;
 mod config;
 pub mod error;
 pub mod extract;
@@ -18,7 +17,6 @@ pub mod throttle;
 mod time_arg;
 
 use crate::auth::Tokens;
-use crate::db::Db;
 use crate::ingest::Stats;
 use axum::Router;
 use axum::extract::DefaultBodyLimit;
@@ -35,9 +33,9 @@ use utoipa_swagger_ui::SwaggerUi;
 /// What every handler can reach.
 #[derive(Debug, Clone)]
 pub struct AppState {
-    pub db: Db,
     pub stats: Arc<Stats>,
-    /// The service layer: configuration, surveys (robots reached through its link).
+    /// The service layer: every read and every change (robots reached through its link, time
+    /// through its clock).
     pub fleet: crate::service::Fleet,
     pub tokens: Arc<Tokens>,
     /// Reads without a token.

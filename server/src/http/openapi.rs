@@ -2,7 +2,7 @@
 //! every route (the error answers each kind of route can give) and with the parameters' bounds
 //! from the protocol crate, so a generated client or a fuzzer sees exactly what the server accepts.
 
-use proto::params::limits;
+use proto::params::Range;
 use utoipa::openapi::path::{Operation, ParameterIn};
 use utoipa::openapi::response::ResponseBuilder;
 use utoipa::openapi::schema::{Object, Schema};
@@ -107,20 +107,14 @@ fn bound_params_input(doc: &mut OpenApi) {
             tracing::warn!(schema, field, "OpenAPI: no such property to bound");
         }
     };
-    set("ParamsInput", "entropy_threshold", &|o| {
-        (o.exclusive_minimum, o.maximum) = (f(limits::ENTROPY_THRESHOLD.0), f(limits::ENTROPY_THRESHOLD.1))
-    });
-    set("ParamsInput", "energy_threshold", &|o| {
-        (o.minimum, o.maximum) = (f(limits::ENERGY_THRESHOLD.0), f(limits::ENERGY_THRESHOLD.1))
-    });
-    for (field, (lo, hi)) in
-        [("settle_ms", limits::SETTLE_MS), ("measure_ms", limits::MEASURE_MS), ("grace_ms", limits::GRACE_MS)]
-    {
-        set("ParamsInput", field, &|o| (o.minimum, o.maximum) = (u(lo), u(hi)));
+    // The table's ranges: a new parameter is bounded here by itself.
+    for spec in proto::params::SCALARS {
+        set("ParamsInput", spec.name, &|o| match spec.range {
+            Range::Number { lo, hi, lo_open: true, .. } => (o.exclusive_minimum, o.maximum) = (f(lo), f(hi)),
+            Range::Number { lo, hi, lo_open: false, .. } => (o.minimum, o.maximum) = (f(lo), f(hi)),
+            Range::Whole { lo, hi, .. } => (o.minimum, o.maximum) = (u(lo), u(hi)),
+        });
     }
-    set("ParamsInput", "throughput_min", &|o| {
-        (o.exclusive_minimum, o.maximum) = (f(limits::THROUGHPUT_MIN.0), f(limits::THROUGHPUT_MIN.1))
-    });
     set("ParamsInput", "controller", &|o| {
         let remote = proto::params::ControllerKind::ALL
             .iter()

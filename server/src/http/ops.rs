@@ -37,7 +37,7 @@ pub async fn ready(State(s): State<AppState>) -> Response {
             f.since_ms, f.attempts, f.error
         ));
     }
-    match tokio::time::timeout(READY_TIMEOUT, s.db.ping()).await {
+    match tokio::time::timeout(READY_TIMEOUT, s.fleet.ping()).await {
         Ok(Ok(())) => ready_text(&s.stats.bus()).into_response(),
         Ok(Err(e)) => {
             tracing::error!(error = %e, "not ready");
@@ -71,7 +71,7 @@ pub struct IngestView {
     pub counters: StatsSnapshot,
     /// Messages kept in `ingest_set_aside` (all time), and the newest of them.
     pub set_aside_kept: i64,
-    pub set_aside_newest: Vec<crate::db::SetAside>,
+    pub set_aside_newest: Vec<crate::service::ops::SetAsideEntry>,
 }
 
 /// Ingest counters: received, stored, duplicates, rejected (and the newest refusals), back-pressure,
@@ -80,7 +80,8 @@ pub struct IngestView {
 #[utoipa::path(get, path = "/ingest", tag = "operations", responses(
     (status = 200, body = Object), (status = 401, body = ErrorBody)))]
 pub async fn ingest(State(s): State<AppState>, _r: Reader) -> Result<Json<IngestView>, ApiError> {
-    let (set_aside_kept, set_aside_newest) = s.db.set_aside(20).await?;
+    let set_aside = s.fleet.set_aside(20).await?;
+    let (set_aside_kept, set_aside_newest) = (set_aside.kept, set_aside.newest);
     Ok(Json(IngestView { counters: s.stats.snapshot(), set_aside_kept, set_aside_newest }))
 }
 

@@ -5,7 +5,7 @@ use super::error::{ApiError, ErrorBody};
 use super::extract::{ApiQuery, Reader};
 use super::time_arg::{TimeArg, ms};
 use crate::analysis::ReportGroup;
-use crate::db::queries::GroupBy;
+use crate::service::reports::GroupBy;
 use axum::Json;
 use axum::extract::State;
 use axum::http::header;
@@ -138,7 +138,7 @@ pub async fn energy(
     _r: Reader,
     ApiQuery(q): ApiQuery<ReportQuery>,
 ) -> Result<Response, ApiError> {
-    let (from, to) = super::bounds::time_range(ms(q.from), ms(q.to), 86_400_000)?;
+    let crate::service::bounds::Span { from, to } = s.fleet.span(ms(q.from), ms(q.to), 86_400_000)?;
     let group: GroupBy = q.group_by.unwrap_or_default().into();
     let csv = q.format.unwrap_or_default() == ReportFormat::Csv;
     let crate::service::reports::EnergyReport { groups, total, surveys, surveys_total } =
@@ -177,7 +177,7 @@ pub async fn policies(
     _r: Reader,
     ApiQuery(q): ApiQuery<PolicyQuery>,
 ) -> Result<Json<Vec<crate::service::reports::PolicyRow>>, ApiError> {
-    let (from, to) = super::bounds::time_range(ms(q.from), ms(q.to), 7 * 86_400_000)?;
+    let crate::service::bounds::Span { from, to } = s.fleet.span(ms(q.from), ms(q.to), 7 * 86_400_000)?;
     Ok(Json(s.fleet.policy_comparison(from, to).await?))
 }
 

@@ -14,6 +14,7 @@ pub use stats::{
 };
 pub use writer::{BatchWriter, Committed};
 
+use crate::clock::Clock;
 use crate::db::{Db, DbError};
 use proto::wire::{self, EventMsg, Info, ProbeMsg, Telemetry, WireError};
 use std::sync::Arc;
@@ -34,6 +35,8 @@ pub struct IngestOptions {
     /// Largest database the writer lets SQLite grow to (bytes; `None`: the disk is the limit).
     /// Past it writes fail as on a full disk: nothing is lost, `/readyz` says why.
     pub max_db_bytes: Option<u64>,
+    /// The server's clock: the clock window, refusal and failure times, latencies.
+    pub clock: Arc<dyn Clock>,
 }
 
 /// How far a message's `t_ms` may be from the server's clock. Older samples are a robot's cache
@@ -75,6 +78,7 @@ impl Default for IngestOptions {
             batch_age: Duration::from_millis(5),
             window: ClockWindow::default(),
             max_db_bytes: None,
+            clock: crate::clock::system(),
         }
     }
 }
@@ -119,11 +123,16 @@ pub enum Item {
 
 /// Decodes and validates a message that arrived on `key`; a refusal names the key's robot id
 /// (`None` when the key holds no valid one).
-fn decode(key: &str, kind: Kind, bytes: &[u8], window: &ClockWindow) -> Result<Item, (Option<String>, WireError)> {
+fn decode(
+    key: &str,
+    kind: Kind,
+    bytes: &[u8],
+    window: &ClockWindow,
+    now: i64,
+) -> Result<Item, (Option<String>, WireError)> {
     let robot = wire::robot_of_key(key, kind.segment()).filter(|r| wire::valid_robot_id(r));
     let fail = |e| (robot.map(str::to_owned), e);
     let key_robot = robot.unwrap_or("");
-    let now = proto::clock::now_ms();
     match kind {
         Kind::Telemetry => {
             let t: Telemetry = wire::decode(bytes).map_err(fail)?;
@@ -164,10 +173,11 @@ impl Sink {
         if kind == Kind::Telemetry {
             self.stats.received.fetch_add(1, Ordering::Relaxed);
         }
-        match decode(key, kind, bytes, &self.window) {
+        let now = self.stats.now_ms();
+        match decode(key, kind, bytes, &self.window, now) {
             Ok(item) => {
                 if let Item::Telemetry(t) = &item {
-                    self.stats.arrival.record(proto::clock::now_ms() - t.t_ms);
+                    self.stats.arrival.record(now - t.t_ms);
                 }
                 self.send(item)
             }
@@ -177,7 +187,7 @@ impl Sink {
 
     /// The same from an async task (answers to a query).
     pub async fn message_async(&self, key: &str, kind: Kind, bytes: &[u8]) {
-        match decode(key, kind, bytes, &self.window) {
+        match decode(key, kind, bytes, &self.window, self.stats.now_ms()) {
             Ok(item) => {
                 if self.tx.is_full() {
                     self.stats.backpressure.fetch_add(1, Ordering::Relaxed);
@@ -193,7 +203,7 @@ impl Sink {
     /// A robot's liveliness appeared or went.
     pub fn presence(&self, robot: &str, online: bool) {
         if wire::valid_robot_id(robot) {
-            self.send(Item::Presence { robot: robot.to_owned(), online, t_ms: proto::clock::now_ms() });
+            self.send(Item::Presence { robot: robot.to_owned(), online, t_ms: self.stats.now_ms() });
         }
     }
 
@@ -227,7 +237,7 @@ impl Ingest {
     /// Starts the writer on `db`; what arrives goes to the returned [`Sink`].
     pub async fn start(db: Db, opts: IngestOptions) -> Result<(Ingest, Sink), IngestError> {
         db.mark_all_offline().await?;
-        let stats = Arc::new(Stats::new());
+        let stats = Arc::new(Stats::new(opts.clock.clone()));
         let (tx, rx) = flume::bounded::<Item>(opts.queue_capacity.max(1));
         let batch_writer = BatchWriter::new(&db)?;
         if let Some(bytes) = opts.max_db_bytes {

@@ -2,10 +2,11 @@
 //! per-robot counters, latency histograms and each robot's newest sample.
 
 use super::Item;
+use crate::clock::Clock;
 use proto::wire::{Telemetry, WireError};
 use std::collections::HashMap;
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Counters of one robot.
@@ -72,6 +73,7 @@ impl Latency {
 /// What the ingest has done, shared with the API.
 #[derive(Debug)]
 pub struct Stats {
+    clock: Arc<dyn Clock>,
     pub received: AtomicU64,
     pub stored: AtomicU64,
     pub duplicates: AtomicU64,
@@ -163,8 +165,10 @@ pub struct StatsSnapshot {
 }
 
 impl Stats {
-    pub(super) fn new() -> Self {
+    /// Counters at zero, timed by `clock`.
+    pub fn new(clock: Arc<dyn Clock>) -> Self {
         Self {
+            clock,
             received: AtomicU64::new(0),
             stored: AtomicU64::new(0),
             duplicates: AtomicU64::new(0),
@@ -183,6 +187,11 @@ impl Stats {
             recent_refusals: Mutex::new(std::collections::VecDeque::with_capacity(RECENT_REFUSALS)),
             last_log: Mutex::new(HashMap::new()),
         }
+    }
+
+    /// Now, by the server's clock.
+    pub fn now_ms(&self) -> i64 {
+        self.clock.now_ms()
     }
 
     /// A copy for reporting. Counters are read one after the other while the ingest runs, so two of
@@ -241,7 +250,7 @@ impl Stats {
                 f.attempts += 1;
                 f.error = cut(error, 256);
             }
-            None => *f = Some(WriterFailure { error: cut(error, 256), since_ms: proto::clock::now_ms(), attempts: 1 }),
+            None => *f = Some(WriterFailure { error: cut(error, 256), since_ms: self.clock.now_ms(), attempts: 1 }),
         }
     }
 
@@ -284,7 +293,7 @@ impl Stats {
             if recent.len() == RECENT_REFUSALS {
                 recent.pop_front();
             }
-            recent.push_back(Refusal { key: cut(key, 128), error: reason.clone(), t_ms: proto::clock::now_ms() });
+            recent.push_back(Refusal { key: cut(key, 128), error: reason.clone(), t_ms: self.clock.now_ms() });
         }
         let who = robot.filter(|_| attributed).unwrap_or(UNATTRIBUTED);
         let now = Instant::now();

@@ -60,9 +60,9 @@ impl BatchWriter {
     }
 
     /// Keeps `item`, which cannot be stored because of what it holds, with the reason.
-    pub fn set_aside(&mut self, item: &Item, error: &DbError) -> Result<(), DbError> {
+    pub fn set_aside(&mut self, item: &Item, error: &DbError, t_ms: i64) -> Result<(), DbError> {
         let (kind, robot, payload) = describe(item);
-        self.conn.set_aside(kind, robot, &payload, &error.to_string(), proto::clock::now_ms())
+        self.conn.set_aside(kind, robot, &payload, &error.to_string(), t_ms)
     }
 }
 
@@ -186,7 +186,7 @@ impl BatchWriter {
 
     /// Updates the counters after a commit: stored, duplicates, gaps, latency, the newest sample.
     pub fn count(&mut self, batch: &[Item], committed: &Committed, stats: &Stats) {
-        let committed_at = proto::clock::now_ms();
+        let committed_at = stats.now_ms();
         stats.batches.fetch_add(1, Ordering::Relaxed);
         stats.stored.fetch_add(committed.telemetry.len() as u64, Ordering::Relaxed);
         stats.duplicates.fetch_add(committed.duplicates, Ordering::Relaxed);
@@ -297,7 +297,7 @@ fn write_retrying(writer: &mut BatchWriter, batch: &[Item], stats: &Stats) -> Re
 fn set_aside(writer: &mut BatchWriter, item: &Item, error: &DbError, stats: &Stats) {
     let mut attempt: u64 = 0;
     loop {
-        match writer.set_aside(item, error) {
+        match writer.set_aside(item, error, stats.now_ms()) {
             Ok(()) => {
                 stats.set_aside.fetch_add(1, Ordering::Relaxed);
                 tracing::error!(%error, "a message that cannot be stored was set aside (see /api/v1/ingest)");

@@ -188,13 +188,13 @@ pub fn validate_defaults(input: &ParamsInput, grids: &[(String, Grid)]) -> Resul
 }
 
 impl Fleet {
-    async fn robot(&self, name: &str) -> Result<Robot, ConfigError> {
+    async fn config_robot(&self, name: &str) -> Result<Robot, ConfigError> {
         self.db.robot(name).await?.ok_or_else(|| ConfigError::UnknownRobot(name.to_owned()))
     }
 
     /// A robot's configuration: reported, desired, pending, version.
     pub async fn config_of(&self, name: &str) -> Result<ConfigView, ConfigError> {
-        let r = self.robot(name).await?;
+        let r = self.config_robot(name).await?;
         let row = self.db.config_row(r.id).await?;
         Ok(ConfigView {
             robot: r.name.clone(),
@@ -215,11 +215,11 @@ impl Fleet {
         proposal: &ConfigProposal,
         if_match: Option<i64>,
     ) -> Result<ChangeOutcome, ConfigError> {
-        let id = self.robot(name).await?.id;
+        let id = self.config_robot(name).await?.id;
         let lock = self.locks.of(id);
         let _serialised = lock.lock().await;
         // Read again under the lock: the previous change may have moved everything.
-        let r = self.robot(name).await?;
+        let r = self.config_robot(name).await?;
         let info = info_of(&r).ok_or(ConfigError::NoGrid)?;
         let row = self.db.config_row(r.id).await?;
         let version = row.as_ref().map_or(0, |d| d.version);

@@ -2,8 +2,17 @@
 //! are reached through a [`FleetLink`] and time through a [`Clock`], both injected, so the layer
 //! (and HTTP above it) is tested without Zenoh.
 
+pub mod audit;
+pub mod bounds;
 pub mod config;
+mod error;
+pub mod ops;
+pub mod page;
 pub mod reports;
+pub mod robots;
+pub mod surface;
+
+pub use error::{Problem, ReadError};
 
 use crate::db::Db;
 use futures::future::BoxFuture;
@@ -35,21 +44,7 @@ pub trait FleetLink: Send + Sync + std::fmt::Debug {
     fn survey(&self, robot: &str, actor: &str) -> BoxFuture<'static, Result<CommandReply, LinkError>>;
 }
 
-/// Wall-clock time, injected so tests can hold it.
-pub trait Clock: Send + Sync + std::fmt::Debug {
-    /// Unix time in milliseconds.
-    fn now_ms(&self) -> i64;
-}
-
-/// The system clock.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct SystemClock;
-
-impl Clock for SystemClock {
-    fn now_ms(&self) -> i64 {
-        proto::clock::now_ms()
-    }
-}
+pub use crate::clock::{Clock, SystemClock};
 
 /// One async lock per robot: configuration changes to one robot happen one at a time.
 #[derive(Debug, Default)]

@@ -2,13 +2,58 @@
 //! is summed from the rollups, which equal the stored rows. Operation and surveys are reported
 //! apart, and each robot is compared with its own HS measurement in the same app and environment.
 
-use super::Fleet;
+use super::{Fleet, ReadError};
 use crate::analysis::{self, Baseline, Baselines, ReportGroup};
 use crate::db::DbError;
-use crate::db::queries::{GroupBy, ReportPart};
+use crate::db::queries::ReportPart;
+use proto::vocab::Phase;
 
-/// The phase of a survey's periods.
-pub const SURVEYING: &str = "surveying";
+/// Whether a report part is a survey's (the robot tags those periods `surveying`).
+fn is_survey(p: &ReportPart) -> bool {
+    p.phase == Phase::Surveying.as_str()
+}
+
+/// How a report groups.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GroupBy {
+    Robot,
+    App,
+    Environment,
+    Controller,
+    /// What the robot was doing: the controller's phase, or `surveying`.
+    Activity,
+    Day,
+}
+
+impl GroupBy {
+    /// Every grouping.
+    pub const ALL: [GroupBy; 6] =
+        [GroupBy::Robot, GroupBy::App, GroupBy::Environment, GroupBy::Controller, GroupBy::Activity, GroupBy::Day];
+
+    /// The name in queries and CSV headers.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            GroupBy::Robot => "robot",
+            GroupBy::App => "app",
+            GroupBy::Environment => "environment",
+            GroupBy::Controller => "controller",
+            GroupBy::Activity => "activity",
+            GroupBy::Day => "day",
+        }
+    }
+
+    /// The key of `part` under this grouping.
+    pub fn key_of(self, part: &ReportPart) -> &str {
+        match self {
+            GroupBy::Robot => &part.robot,
+            GroupBy::App => &part.app,
+            GroupBy::Environment => &part.environment,
+            GroupBy::Controller => &part.controller,
+            GroupBy::Activity => &part.phase,
+            GroupBy::Day => &part.day,
+        }
+    }
+}
 
 /// A report: one group per key and the total, of operation; and the same of surveys.
 #[derive(Debug, Clone, PartialEq)]
@@ -56,11 +101,10 @@ impl Fleet {
     /// Energy, distance, J/m, mean throughput, time below throughput, the work done, the HS
     /// baseline for the same distance and the savings over `[from, to)`, grouped, with the total;
     /// operation apart from surveys.
-    pub async fn energy_report(&self, from: i64, to: i64, group: GroupBy) -> Result<EnergyReport, DbError> {
+    pub async fn energy_report(&self, from: i64, to: i64, group: GroupBy) -> Result<EnergyReport, ReadError> {
         let baselines = self.hs_baselines().await?;
         let parts = self.db.report_parts(from, to).await?;
-        let (surveys, operation): (Vec<&ReportPart>, Vec<&ReportPart>) =
-            parts.iter().partition(|p| p.phase == SURVEYING);
+        let (surveys, operation): (Vec<&ReportPart>, Vec<&ReportPart>) = parts.iter().partition(|p| is_survey(p));
         let (groups, total) = grouped(&operation, group, &baselines);
         let (surveys, surveys_total) = grouped(&surveys, group, &baselines);
         Ok(EnergyReport { groups, total, surveys, surveys_total })
@@ -85,9 +129,9 @@ pub struct PolicyRow {
 impl Fleet {
     /// The paper's comparison from the fleet's own operation (surveys excluded): throughput and
     /// J/m per controller x app x environment over `[from, to)`.
-    pub async fn policy_comparison(&self, from: i64, to: i64) -> Result<Vec<PolicyRow>, DbError> {
+    pub async fn policy_comparison(&self, from: i64, to: i64) -> Result<Vec<PolicyRow>, ReadError> {
         let parts = self.db.report_parts(from, to).await?;
-        let operation: Vec<&ReportPart> = parts.iter().filter(|p| p.phase != SURVEYING).collect();
+        let operation: Vec<&ReportPart> = parts.iter().filter(|p| !is_survey(p)).collect();
         Ok(by_key(&operation, |p| (p.app.as_str(), p.environment.as_str(), p.controller.as_str()))
             .into_iter()
             .map(|((app, env, controller), of)| {

@@ -54,7 +54,7 @@ pub fn telemetry(robot: &str, boot: &str, seq: u64) -> Telemetry {
         throughput_min: Some(1.0),
         entropy_bits: Some(6.5),
         event_rate: Some(1e5),
-        controller: "frontier".into(),
+        controller: proto::params::ControllerKind::Frontier,
         phase: Phase::Converged,
         energy_j: Some(3.5),
         distance_m: 0.2,
@@ -105,7 +105,6 @@ impl FleetLink for NoRobots {
 /// The router's state over `db` and an ingest's counters, reads open to all.
 pub fn state(db: &Db, stats: Arc<Stats>, tokens: Tokens) -> AppState {
     AppState {
-        db: db.clone(),
         stats,
         fleet: Fleet::new(db.clone(), Arc::new(NoRobots), Arc::new(SystemClock)),
         tokens: Arc::new(tokens),

@@ -3,8 +3,8 @@
 
 use super::{PageError, Visitor};
 use crate::http::AppState;
-use crate::http::error::ApiError;
-use crate::http::robots::{find, info};
+use crate::service::ReadError;
+use crate::service::page::PageArgs;
 use askama::Template;
 use askama_web::WebTemplate;
 use axum::extract::{Path, State};
@@ -24,6 +24,9 @@ struct FieldView {
     /// How the page's script sends the value: `text`, `integer` or `number`.
     kind: &'static str,
 }
+
+/// Changes the page's history shows, newest first.
+const HISTORY_SHOWN: u32 = 50;
 
 struct AuditView {
     t_ms: i64,
@@ -89,11 +92,10 @@ pub(super) async fn config(
     v: Visitor,
     Path(id): Path<String>,
 ) -> Result<ConfigPage, PageError> {
-    use proto::params::{ControllerKind, FIELDS, FieldKind};
-    let r = find(&s, &id).await?;
-    let inf = info(&r).ok_or_else(|| ApiError::NotFound(format!("robot {id:?} has not reported its grid yet")))?;
-    let c = &inf.config;
-    let view = s.fleet.config_of(&r.name).await?;
+    use proto::params::{ControllerKind, FieldKind, fields};
+    let r = s.fleet.robot(&id).await?;
+    let c = r.config.as_ref().ok_or_else(|| ReadError::NoGrid(r.id.clone()))?;
+    let view = s.fleet.config_of(&r.id).await?;
     let state = match (view.pending, view.desired.is_some()) {
         (true, _) => "pending",
         (false, true) => "applied",
@@ -106,10 +108,10 @@ pub(super) async fn config(
         other => other.to_string(),
     };
     let same = |v: String| Choice { label: v.clone(), value: v };
-    let freqs = || inf.freqs_khz.iter().map(|k| Choice { value: k.to_string(), label: mhz(u64::from(*k)) });
-    let speeds = || inf.speeds_mps.iter().map(|v| Choice { value: v.to_string(), label: format!("{v} m/s") });
-    let fields = FIELDS
-        .iter()
+    let freqs = || r.freqs_khz.iter().map(|k| Choice { value: k.to_string(), label: mhz(u64::from(*k)) });
+    let speeds = || r.speeds_mps.iter().map(|v| Choice { value: v.to_string(), label: format!("{v} m/s") });
+    let fields = fields()
+        .into_iter()
         .map(|f| {
             let value = text(&reported[f.name]);
             let (choices, kind): (Vec<Choice>, &'static str) = match f.kind {
@@ -126,29 +128,31 @@ pub(super) async fn config(
                 FieldKind::Integer => (vec![], "integer"),
                 FieldKind::Number => (vec![], "number"),
             };
-            FieldView { name: f.name, label: f.label, value, range: f.range.into(), choices, kind }
+            FieldView { name: f.name, label: f.label, value, range: f.range, choices, kind }
         })
         .collect();
     let none = || std::iter::once(Choice { value: String::new(), label: "not pinned".into() });
-    let audit =
-        s.db.audit_rows(Some(&r.name), 0, i64::MAX, 10_000)
-            .await?
-            .into_iter()
-            .rev()
-            .take(50)
-            .map(|a| AuditView {
-                t_ms: a.t_ms,
-                actor: a.actor,
-                outcome: a.outcome.as_str().to_owned(),
-                changes: changes(a.old.as_deref(), &a.new),
-                detail: a.detail,
-            })
-            .collect();
+    // The newest changes, however long the history.
+    let all = s.fleet.span(Some(0), Some(crate::service::bounds::MAX_UNIX_MS), 0)?;
+    let audit = s
+        .fleet
+        .audit(Some(&r.id), all, &PageArgs::newest(HISTORY_SHOWN))
+        .await?
+        .items
+        .into_iter()
+        .map(|a| AuditView {
+            t_ms: a.t_ms,
+            actor: a.actor,
+            outcome: a.outcome.as_str().to_owned(),
+            changes: changes(a.old.as_deref(), &a.new),
+            detail: a.detail,
+        })
+        .collect();
     Ok(ConfigPage {
         signed_in: v.0.is_some(),
         user: v.name(),
         operator: v.operator(),
-        id: r.name.clone(),
+        id: r.id.clone(),
         state: state.into(),
         fields,
         pin_freqs: none().chain(freqs()).collect(),

@@ -2,6 +2,7 @@
 
 use super::{PageError, Visitor, or_dash};
 use crate::http::AppState;
+use crate::service::robots::FleetOverview;
 use askama::Template;
 use askama_web::WebTemplate;
 use axum::extract::{Path, State};
@@ -34,36 +35,32 @@ pub(super) struct FleetPage {
 }
 
 pub(super) async fn fleet(State(s): State<AppState>, v: Visitor) -> Result<FleetPage, PageError> {
-    // A view of the same one query as `GET /robots`.
-    let (mut energy, mut distance) = (0.0, 0.0);
-    let mut rows = Vec::new();
-    for o in crate::http::robots::overview(&s, None).await? {
-        let (e1, d1) = (o.minute_energy_j.unwrap_or(0.0), o.minute_energy_distance_m.unwrap_or(0.0));
-        let (e, d) = (o.day_energy_j.unwrap_or(0.0), o.day_energy_distance_m.unwrap_or(0.0));
-        energy += e;
-        distance += d;
-        rows.push(FleetRow {
-            id: o.robot.name.clone(),
-            online: o.robot.online,
-            phase: o.phase.clone().unwrap_or_default(),
-            app: o.robot.app.clone().unwrap_or_default(),
-            entropy: or_dash(o.entropy_bits.map(|h| format!("{h:.2} bit"))),
-            freq: or_dash(o.freq_khz.map(|f| format!("{} MHz", f / 1000))),
-            speed: or_dash(o.speed_target_mps.map(|v| format!("{v:.2} m/s"))),
-            j_per_m: or_dash((d1 > 0.0).then(|| format!("{:.2}", e1 / d1))),
-            throughput: or_dash(o.throughput_mean.map(|t| format!("{t:.3}"))),
-            energy_today: format!("{:.1} kJ", e / 1000.0),
-            last_seen_ms: o.robot.last_seen_ms.unwrap_or(0),
-        });
-    }
+    // The same view the `fleet` push sends: the page's first figures are the push's.
+    let FleetOverview { totals, robots } = s.fleet.fleet_overview().await?;
+    let rows = robots
+        .into_iter()
+        .map(|r| FleetRow {
+            online: r.online,
+            phase: r.phase.map(|p| p.as_str().to_owned()).unwrap_or_default(),
+            app: r.app.unwrap_or_default(),
+            entropy: or_dash(r.entropy_bits.map(|h| format!("{h:.2} bit"))),
+            freq: or_dash(r.freq_khz.map(|f| format!("{} MHz", f / 1000))),
+            speed: or_dash(r.speed_mps.map(|v| format!("{v:.2} m/s"))),
+            j_per_m: or_dash(r.j_per_m_last_minute.map(|j| format!("{j:.2}"))),
+            throughput: or_dash(r.throughput.map(|t| format!("{t:.3}"))),
+            energy_today: format!("{:.1} kJ", r.energy_today_j / 1000.0),
+            last_seen_ms: r.last_seen_ms.unwrap_or(0),
+            id: r.id,
+        })
+        .collect();
     Ok(FleetPage {
         signed_in: v.0.is_some(),
         user: v.name(),
-        online: rows.iter().filter(|r| r.online).count(),
+        online: totals.online,
         robots: rows,
-        total_energy_kj: energy / 1000.0,
-        total_distance_m: distance,
-        total_j_per_m: (distance > 0.0).then(|| energy / distance),
+        total_energy_kj: totals.energy_today_j / 1000.0,
+        total_distance_m: totals.distance_today_m,
+        total_j_per_m: totals.j_per_m_today,
     })
 }
 
@@ -87,17 +84,20 @@ pub(super) async fn robot(
     v: Visitor,
     Path(id): Path<String>,
 ) -> Result<RobotPage, PageError> {
-    let r = crate::http::robots::find(&s, &id).await?;
-    let latest = s.db.latest(r.id).await?;
+    let r = s.fleet.robot(&id).await?;
+    let current = match (r.freq_khz, r.speed_mps) {
+        (Some(f), Some(v)) => Some(format!("{} MHz, {v:.2} m/s", f / 1000)),
+        _ => None,
+    };
     Ok(RobotPage {
         signed_in: v.0.is_some(),
         user: v.name(),
-        id: r.name.clone(),
         online: r.online,
-        controller: or_dash(latest.as_ref().map(|l| l.controller.clone())),
-        phase: or_dash(latest.as_ref().map(|l| l.phase.clone())),
-        current: or_dash(latest.as_ref().map(|l| format!("{} MHz, {:.2} m/s", l.freq_khz / 1000, l.speed_target_mps))),
-        app: r.app.clone().unwrap_or_default(),
-        latest_ms: latest.as_ref().map_or(0, |l| l.t_ms),
+        controller: or_dash(r.controller.map(|c| c.as_str().to_owned())),
+        phase: or_dash(r.phase.map(|p| p.as_str().to_owned())),
+        current: or_dash(current),
+        app: r.app.unwrap_or_default(),
+        latest_ms: r.t_ms.unwrap_or(0),
+        id: r.id,
     })
 }

@@ -2,14 +2,14 @@
 
 use super::{PageError, Visitor, or_dash};
 use crate::analysis::ReportGroup;
-use crate::db::queries::GroupBy;
 use crate::http::AppState;
 use crate::http::error::ApiError;
 use crate::http::time_arg::TimeArg;
+use crate::service::reports::GroupBy;
+use crate::service::robots::DAY_MS;
 use askama::Template;
 use askama_web::WebTemplate;
 use axum::extract::{Query, State};
-use proto::clock::now_ms;
 
 struct ReportRowView {
     key: String,
@@ -100,8 +100,8 @@ fn report_rows(groups: &[ReportGroup], total: &ReportGroup) -> Vec<ReportRowView
 }
 
 /// The page's `[from, to)`: whole UTC days, from and to inclusive; default the last seven.
-fn days(from: &Option<String>, to: &Option<String>) -> Result<(i64, i64), ApiError> {
-    let today = now_ms() - now_ms().rem_euclid(86_400_000);
+fn days(from: &Option<String>, to: &Option<String>, now_ms: i64) -> Result<(i64, i64), ApiError> {
+    let today = now_ms - now_ms.rem_euclid(DAY_MS);
     let day = |v: &Option<String>, field: &str| -> Result<Option<i64>, ApiError> {
         match v.as_deref().filter(|v| !v.is_empty()) {
             None => Ok(None),
@@ -121,7 +121,7 @@ pub(super) async fn reports(
     v: Visitor,
     Query(q): Query<ReportParams>,
 ) -> Result<ReportsPage, PageError> {
-    let (from_ms, to_ms) = days(&q.from, &q.to)?;
+    let (from_ms, to_ms) = days(&q.from, &q.to, s.fleet.now_ms())?;
     let group = GroupBy::ALL.into_iter().find(|g| Some(g.as_str()) == q.group_by.as_deref()).unwrap_or(GroupBy::Robot);
     let report = s.fleet.energy_report(from_ms, to_ms, group).await?;
     let mut tables = vec![ReportTable {
@@ -182,11 +182,11 @@ pub(super) struct PolicyParams {
     to: Option<String>,
 }
 
-/// A CSS class for a controller's bars: the paper's policies get their own colour.
+/// A CSS class for a controller's bars: each controller this build knows has its own colour.
 fn controller_class(c: &str) -> String {
-    match c {
-        "frontier" | "paper" | "hs" | "as" | "as-star" | "ondemand" => format!("policy-{c}"),
-        _ => "policy-other".into(),
+    match c.parse::<proto::params::ControllerKind>() {
+        Ok(k) => format!("policy-{}", k.as_str()),
+        Err(_) => "policy-other".into(),
     }
 }
 
@@ -195,7 +195,7 @@ pub(super) async fn policies(
     v: Visitor,
     Query(q): Query<PolicyParams>,
 ) -> Result<PoliciesPage, PageError> {
-    let (from_ms, to_ms) = days(&q.from, &q.to)?;
+    let (from_ms, to_ms) = days(&q.from, &q.to, s.fleet.now_ms())?;
     let rows = s.fleet.policy_comparison(from_ms, to_ms).await?;
     let max_jpm = rows.iter().filter_map(|r| r.j_per_m).fold(0.0, f64::max);
     let mut groups: Vec<PolicyGroup> = Vec::new();

@@ -4,11 +4,10 @@ use super::{PageError, Visitor};
 use crate::analysis;
 use crate::http::AppState;
 use crate::http::error::ApiError;
-use crate::http::robots::info;
+use crate::service::surface::SurfaceArgs;
 use askama::Template;
 use askama_web::WebTemplate;
 use axum::extract::{Path, Query, State};
-use proto::clock::now_ms;
 
 struct SceneChoice {
     value: String,
@@ -88,13 +87,14 @@ fn lossy_pct(t: f64) -> String {
     format!("{:.1}%", (t * 1000.0).floor() / 10.0)
 }
 
+/// A number typed into the page's form: empty is "not given"; the service checks its range.
 fn number_param(v: &Option<String>, field: &str) -> Result<Option<f64>, ApiError> {
     match v.as_deref().map(str::trim).filter(|v| !v.is_empty()) {
         None => Ok(None),
-        Some(v) => match v.parse::<f64>() {
-            Ok(x) if x.is_finite() && (0.0..=64.0).contains(&x) => Ok(Some(x)),
-            _ => Err(ApiError::invalid(field, format!("must be a number of bits from 0 to 64, got {v:?}"))),
-        },
+        Some(v) => v
+            .parse::<f64>()
+            .map(Some)
+            .map_err(|_| ApiError::invalid(field, format!("must be a number of bits from 0 to 64, got {v:?}"))),
     }
 }
 
@@ -104,31 +104,30 @@ pub(super) async fn surface(
     Path(id): Path<String>,
     Query(q): Query<SurfaceParams>,
 ) -> Result<SurfacePage, PageError> {
-    let r = crate::http::robots::find(&s, &id).await?;
-    let inf = info(&r).ok_or_else(|| ApiError::NotFound(format!("robot {id:?} has not reported its grid yet")))?;
-    let latest = s.db.latest(r.id).await?;
-    let (custom_from, custom_to) =
-        (number_param(&q.entropy_from, "entropy_from")?, number_param(&q.entropy_to, "entropy_to")?);
-    let current_entropy = latest.as_ref().and_then(|l| l.entropy_bits);
-    let entropy = number_param(&q.entropy, "entropy")?.or(current_entropy).unwrap_or(0.0);
-    let scenes = analysis::scenes(&s.db.probe_entropies(r.id, &inf.app).await?);
-    let custom = match (custom_from, custom_to) {
-        (Some(a), Some(b)) if a <= b => Some((a, b)),
-        _ => None,
+    // The question `GET /robots/{id}/surface` asks, with the same checks.
+    let args = SurfaceArgs {
+        entropy: number_param(&q.entropy, "entropy")?,
+        entropy_from: number_param(&q.entropy_from, "entropy_from")?,
+        entropy_to: number_param(&q.entropy_to, "entropy_to")?,
+        ..SurfaceArgs::default()
     };
-    let range = crate::http::robots::surface_range(&scenes, entropy, custom.map(|c| c.0), custom.map(|c| c.1));
-    let rows = s.db.surface(r.id, &inf.app, range, 0).await?;
-    let tmin = inf.config.throughput_min;
-    let cells = analysis::surface(&inf.freqs_khz, &inf.speeds_mps, &rows, tmin);
+    let surface = s.fleet.surface(&id, &args).await?;
+    let robot = s.fleet.robot(&id).await?;
+    let cells = &surface.cells;
+    let range = (surface.entropy_from, surface.entropy_to);
     // The current configuration is marked only where it was measured in the scene shown, and only
     // when the robot is in that scene now.
-    let here =
-        current_entropy.is_some_and(|e| e >= range.0 - analysis::SCENE_MARGIN && e <= range.1 + analysis::SCENE_MARGIN);
-    let current = latest.as_ref().filter(|_| here).map(|l| (l.freq_khz as u32, l.speed_target_mps));
+    let here = robot
+        .entropy_bits
+        .is_some_and(|e| e >= range.0 - analysis::SCENE_MARGIN && e <= range.1 + analysis::SCENE_MARGIN);
+    let current = match (robot.freq_khz, robot.speed_mps) {
+        (Some(f), Some(v)) if here => Some((f as u32, v)),
+        _ => None,
+    };
     let feasible: Vec<f64> = cells.iter().filter(|c| c.feasible == Some(true)).filter_map(|c| c.j_per_m).collect();
     let (lo, hi) = feasible.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &j| (a.min(j), b.max(j)));
     let mut grid_rows = Vec::new();
-    for &speed in inf.speeds_mps.iter().rev() {
+    for &speed in surface.speeds_mps.iter().rev() {
         let row = cells
             .iter()
             .filter(|c| (c.speed_mps - speed).abs() < 1e-9)
@@ -173,31 +172,26 @@ pub(super) async fn surface(
         frontier.iter().map(|p| p.1).collect(),
     ])
     .unwrap_or_default();
-    let progress =
-        s.db.events(r.id, now_ms() - 3_600_000, i64::MAX, 10_000)
-            .await?
-            .into_iter()
-            .rev()
-            .find(|e| e.kind.starts_with("survey_"))
-            .map(|e| format!("{}: {}", e.kind.replace('_', " "), e.detail))
-            .unwrap_or_default();
-    let pinned = inf
+    let progress = s.fleet.survey_progress(&id).await?.unwrap_or_default();
+    let pinned = robot
         .config
-        .pinned
         .as_ref()
+        .and_then(|c| c.pinned.as_ref())
         .map(|p| format!("pinned at {} MHz, {} m/s", p.freq_khz / 1000, p.speed_mps))
         .unwrap_or_default();
-    let selected = analysis::scene_of(&scenes, entropy).filter(|_| custom.is_none());
+    let custom = surface.custom.then_some(range);
+    let selected = analysis::scene_of(&surface.scenes, surface.entropy).filter(|_| custom.is_none());
     Ok(SurfacePage {
         signed_in: v.0.is_some(),
         user: v.name(),
         operator: v.operator(),
-        id: r.name.clone(),
-        app: inf.app.clone(),
-        range: format!("{:.2}–{:.2} bits", range.0, range.1 - 1e-9),
+        id: surface.robot.clone(),
+        app: surface.app.clone(),
+        range: format!("{:.2}–{:.2} bits", range.0, range.1),
         custom_from: custom.map(|c| format!("{:.2}", c.0)).unwrap_or_default(),
         custom_to: custom.map(|c| format!("{:.2}", c.1)).unwrap_or_default(),
-        scenes: scenes
+        scenes: surface
+            .scenes
             .iter()
             .map(|c| SceneChoice {
                 value: format!("{:.3}", 0.5 * (c.from + c.to)),
@@ -205,7 +199,7 @@ pub(super) async fn surface(
                 selected: selected.is_some_and(|x| x == *c),
             })
             .collect(),
-        freqs_mhz: inf.freqs_khz.iter().map(|f| f / 1000).collect(),
+        freqs_mhz: surface.freqs_khz.iter().map(|f| f / 1000).collect(),
         measured: cells.iter().filter(|c| c.samples > 0).count(),
         cells_total: cells.len(),
         rows: grid_rows,

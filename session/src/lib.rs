@@ -1,6 +1,6 @@
 //! How a fleet peer joins the Zenoh network: the options and command-line flags both binaries
 //! share, and the error of a Zenoh call. Sessions are opened here; what travels on them is
-//! [`crate::wire`].
+//! `proto::wire`, the protocol, which knows nothing of Zenoh.
 
 use std::path::PathBuf;
 use zenoh::{Config, Session};
@@ -27,7 +27,7 @@ pub fn zerr(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> BusError {
 pub const BLOCK_WAIT_US: u64 = 60_000_000;
 
 /// The largest message Zenoh reassembles (bytes): a fleet message is at most
-/// [`crate::wire::MAX_MESSAGE_BYTES`], so a peer cannot make a session buffer more than this
+/// [`proto::wire::MAX_MESSAGE_BYTES`], so a peer cannot make a session buffer more than this
 /// (Zenoh's default is 1 GiB); larger fragmented messages are dropped by Zenoh before any copy.
 pub const MAX_REASSEMBLED_BYTES: usize = 1024 * 1024;
 

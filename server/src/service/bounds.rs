@@ -1,7 +1,8 @@
-//! Bounds of what a query may ask for, shared by the handlers and their OpenAPI document: a value
-//! outside them is a 422 naming the parameter, never arithmetic that overflows into a 500.
+//! Bounds of what a question may ask for, shared by the service, HTTP and its OpenAPI document: a
+//! value outside them is refused naming the argument (a 422), never arithmetic that overflows into
+//! a 500.
 
-use super::error::{ApiError, FieldError};
+use super::{Problem, ReadError};
 
 /// Latest time a query may name: 2100-01-01T00:00:00Z in Unix milliseconds.
 pub const MAX_UNIX_MS: i64 = 4_102_444_800_000;
@@ -10,9 +11,23 @@ pub const MAX_LEG_M: f64 = 1e7;
 /// Highest entropy of an 8-bit histogram is 8 bits; 64 leaves room for other signals.
 pub const MAX_ENTROPY_BITS: f64 = 64.0;
 
+/// A time range `[from, to)` in Unix ms, within bounds and not empty.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Span {
+    pub from: i64,
+    pub to: i64,
+}
+
+impl Span {
+    /// As the store takes it.
+    pub fn pair(self) -> (i64, i64) {
+        (self.from, self.to)
+    }
+}
+
 /// Collects every out-of-bounds parameter of one request, so a 422 names them all.
 #[derive(Debug, Default)]
-pub struct Check(Vec<FieldError>);
+pub struct Check(Vec<Problem>);
 
 impl Check {
     /// A Unix time in ms within `[0, MAX_UNIX_MS]`.
@@ -49,26 +64,26 @@ impl Check {
 
     /// Adds a problem.
     pub fn fail(&mut self, field: &str, message: String) -> &mut Self {
-        self.0.push(FieldError { field: field.to_owned(), message });
+        self.0.push(Problem { field: field.to_owned(), message });
         self
     }
 
-    /// `Ok` when nothing failed, else a 422 with every problem.
-    pub fn done(&mut self) -> Result<(), ApiError> {
-        if self.0.is_empty() { Ok(()) } else { Err(ApiError::Invalid(std::mem::take(&mut self.0))) }
+    /// `Ok` when nothing failed, else every problem.
+    pub fn done(&mut self) -> Result<(), ReadError> {
+        if self.0.is_empty() { Ok(()) } else { Err(ReadError::Invalid(std::mem::take(&mut self.0))) }
     }
 }
 
-/// `[from, to)` with defaults (`to`: now; `from`: `span_ms` before `to`), both within bounds and
+/// `[from, to)` with defaults (`to`: `now`; `from`: `span_ms` before `to`), both within bounds and
 /// `from < to`.
-pub fn time_range(from: Option<i64>, to: Option<i64>, span_ms: i64) -> Result<(i64, i64), ApiError> {
+pub fn time_range(from: Option<i64>, to: Option<i64>, span_ms: i64, now: i64) -> Result<Span, ReadError> {
     Check::default().time("from", from).time("to", to).done()?;
-    let to = to.unwrap_or_else(|| proto::clock::now_ms().min(MAX_UNIX_MS));
+    let to = to.unwrap_or_else(|| now.clamp(0, MAX_UNIX_MS));
     let from = from.unwrap_or((to - span_ms).max(0));
     if from >= to {
-        return Err(ApiError::invalid("from", format!("must be before to ({from} >= {to})")));
+        return Err(ReadError::invalid("from", format!("must be before to ({from} >= {to})")));
     }
-    Ok((from, to))
+    Ok(Span { from, to })
 }
 
 #[cfg(test)]
@@ -88,7 +103,7 @@ mod tests {
             (None, Some(1), true),
         ];
         for (from, to, ok) in cases {
-            assert_eq!(time_range(from, to, 3_600_000).is_ok(), ok, "{from:?} {to:?}");
+            assert_eq!(time_range(from, to, 3_600_000, 1_800_000_000_000).is_ok(), ok, "{from:?} {to:?}");
         }
     }
 
@@ -100,7 +115,7 @@ mod tests {
             .text("app", Some(&"x".repeat(65)), 64)
             .done()
             .expect_err("three problems");
-        let ApiError::Invalid(fields) = err else { panic!("not a 422: {err:?}") };
+        let ReadError::Invalid(fields) = err else { panic!("not a refusal: {err:?}") };
         let names: Vec<&str> = fields.iter().map(|f| f.field.as_str()).collect();
         assert_eq!(names, ["entropy", "distance_m", "app"]);
     }

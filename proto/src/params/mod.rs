@@ -1,14 +1,20 @@
 //! The thresholds and safe initial values of a controller: one validated struct.
 //!
-//! Every change goes through [`ControlParams::with`], which validates the whole result against the
-//! robot's grid before anything is replaced, so a rejected proposal changes nothing.
+//! The parameters are defined once, in [`table`]. Every change goes through
+//! [`ControlParams::with`], which validates the whole result against the robot's grid before
+//! anything is replaced, so a rejected proposal changes nothing.
+
+mod scalar;
+mod table;
+
+pub use scalar::{Range, Typed};
+pub use table::{ConfigWire, ControlParams, ParamsInput, SCALARS, ScalarSpec, fields, scalars_at};
 
 use crate::grid::{Cell, Grid};
-use crate::units::{Bits, JoulesPerMetre, Khz, MetresPerSecond};
+use crate::units::{Khz, MetresPerSecond};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
-use std::time::Duration;
 
 /// Names of the controllers, as chosen on the command line and over the API.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -64,12 +70,37 @@ impl fmt::Display for ControllerKind {
     }
 }
 
+/// On the wire a controller is its name; a name this build does not know is refused when the
+/// message is decoded. `survey` is known (a robot reports it while it sweeps its grid for an
+/// operator), though it is not a controller one may choose ([`FromStr`] refuses it).
+impl Serialize for ControllerKind {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.as_str())
+    }
+}
+
+impl<'de> Deserialize<'de> for ControllerKind {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let name = <std::borrow::Cow<'de, str>>::deserialize(d)?;
+        ControllerKind::named(&name).map_err(serde::de::Error::custom)
+    }
+}
+
+impl ControllerKind {
+    /// The controller a robot reports by `name` (`survey` included), as the wire reads it; a name
+    /// to choose is parsed with [`FromStr`], which refuses `survey`.
+    pub fn named(name: &str) -> Result<ControllerKind, ParamError> {
+        if name == ControllerKind::Survey.as_str() { Ok(ControllerKind::Survey) } else { name.parse() }
+    }
+}
+
 impl FromStr for ControllerKind {
     type Err = ParamError;
     fn from_str(s: &str) -> Result<Self, ParamError> {
         // A survey is a command, not a controller to run: it is not accepted as one.
         Self::ALL.into_iter().find(|k| k.as_str() == s).ok_or_else(|| ParamError::UnknownController {
-            name: s.to_owned(),
+            // Quoted back bounded: a peer's name can be as long as a message.
+            name: s.chars().take(64).collect(),
             allowed: Self::ALL.iter().map(|k| k.as_str()).collect::<Vec<_>>().join(", "),
         })
     }
@@ -111,51 +142,10 @@ pub struct PinnedInput {
     pub speed_mps: f64,
 }
 
-/// A proposed change, in raw numbers as they arrive from a command line or the network: the one
-/// definition of the parameters' names and types, used by the wire's proposal, the REST API's
-/// request body and the agent's flags. Absent (`None`) leaves a value as it is; `pinned: null`
-/// (`Some(None)`) removes the pin. Unknown fields are refused.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-#[serde(deny_unknown_fields)]
-pub struct ParamsInput {
-    /// Which policy runs: frontier, paper, ondemand, hs, as, as-star.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub controller: Option<String>,
-    /// Retune when the filtered entropy moves more than this (bits).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub entropy_threshold: Option<f64>,
-    /// A candidate replaces the best only if it improves J/m by more than this.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub energy_threshold: Option<f64>,
-    /// Wait after applying a configuration before measuring it (ms).
-    #[serde(default, deserialize_with = "whole::option", skip_serializing_if = "Option::is_none")]
-    pub settle_ms: Option<u64>,
-    /// Length of a measurement window (ms).
-    #[serde(default, deserialize_with = "whole::option", skip_serializing_if = "Option::is_none")]
-    pub measure_ms: Option<u64>,
-    /// How long throughput may stay low or a sensor silent before falling back (ms).
-    #[serde(default, deserialize_with = "whole::option", skip_serializing_if = "Option::is_none")]
-    pub grace_ms: Option<u64>,
-    /// Minimum acceptable throughput, in (0, 1].
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub throughput_min: Option<f64>,
-    /// Frequency applied at start and on fallback (kHz, from the robot's table).
-    #[serde(default, deserialize_with = "whole::option", skip_serializing_if = "Option::is_none")]
-    pub safe_freq_khz: Option<u32>,
-    /// Speed applied at start and on fallback (m/s, one of the robot's levels).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub safe_speed_mps: Option<f64>,
-    /// `{"freq_khz", "speed_mps"}` to hold a configuration, `null` to unpin, absent to leave as is.
-    #[serde(default, with = "crate::wire::double_option", skip_serializing_if = "Option::is_none")]
-    #[cfg_attr(feature = "openapi", schema(value_type = Option<PinnedInput>))]
-    pub pinned: Option<Option<PinnedInput>>,
-}
-
 /// Whole numbers as JSON may write them: `71` or `71.0` (JSON Schema calls both integers, so a
 /// client generated from the API's schema may send either); `71.5`, negatives and values out of
 /// the type's range are refused by name.
-mod whole {
+pub(crate) mod whole {
     use serde::de::{Deserializer, Error, Visitor};
     use std::fmt;
     use std::marker::PhantomData;
@@ -224,109 +214,16 @@ pub enum FieldKind {
 
 /// A parameter as a form shows it: the names of [`ParamsInput`] (and of the reported configuration),
 /// in order, with a label and the allowed values. `pinned` is set on its own (a pair of values).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct FieldSpec {
     pub name: &'static str,
     pub label: &'static str,
     pub kind: FieldKind,
     /// The allowed values in words (grid-bound fields list the robot's values instead).
-    pub range: &'static str,
-}
-
-/// Every settable parameter but the pin, in form order.
-pub const FIELDS: [FieldSpec; 9] = [
-    FieldSpec {
-        name: "controller",
-        label: "Controller",
-        kind: FieldKind::Controller,
-        range: "frontier is ours; paper is the paper's",
-    },
-    FieldSpec {
-        name: "entropy_threshold",
-        label: "Entropy threshold",
-        kind: FieldKind::Number,
-        range: "0.01 to 8 bits",
-    },
-    FieldSpec { name: "energy_threshold", label: "Energy threshold", kind: FieldKind::Number, range: "0 to 100 J/m" },
-    FieldSpec { name: "settle_ms", label: "Settle delay", kind: FieldKind::Integer, range: "100 to 60000 ms" },
-    FieldSpec { name: "measure_ms", label: "Measurement window", kind: FieldKind::Integer, range: "100 to 60000 ms" },
-    FieldSpec { name: "grace_ms", label: "Grace period", kind: FieldKind::Integer, range: "100 to 600000 ms" },
-    FieldSpec {
-        name: "throughput_min",
-        label: "Minimum throughput",
-        kind: FieldKind::Number,
-        range: "above 0, at most 1",
-    },
-    FieldSpec {
-        name: "safe_freq_khz",
-        label: "Safe frequency",
-        kind: FieldKind::Frequency,
-        range: "from the robot's table",
-    },
-    FieldSpec {
-        name: "safe_speed_mps",
-        label: "Safe speed (m/s)",
-        kind: FieldKind::Speed,
-        range: "one of the robot's motor levels",
-    },
-];
-
-/// Validated thresholds and safe initial values.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ControlParams {
-    /// Which policy runs.
-    pub controller: ControllerKind,
-    /// Retune when the (filtered) entropy moves more than this from the value of the last tuning.
-    pub entropy_threshold: Bits,
-    /// A candidate replaces the best only if it improves J/m by more than this.
-    pub energy_threshold: JoulesPerMetre,
-    /// Wait after applying a configuration before measuring it.
-    pub settle: Duration,
-    /// Length of the window a measurement averages over.
-    pub measure: Duration,
-    /// How long throughput may stay below the minimum (or a sensor stay silent) before falling back.
-    pub grace: Duration,
-    /// Minimum acceptable throughput, in (0, 1].
-    pub throughput_min: f64,
-    /// The configuration applied at start and on fallback.
-    pub safe: Cell,
-    /// Operator override: hold this configuration.
-    pub pinned: Option<Cell>,
-}
-
-/// Allowed ranges, shared by validation and by whoever documents them (API, dashboard).
-pub mod limits {
-    /// Entropy threshold range in bits (entropy of an 8-bit frame is at most 8 bits).
-    pub const ENTROPY_THRESHOLD: (f64, f64) = (0.01, 8.0);
-    /// Energy threshold range in J/m.
-    pub const ENERGY_THRESHOLD: (f64, f64) = (0.0, 100.0);
-    /// Settle delay range in ms.
-    pub const SETTLE_MS: (u64, u64) = (100, 60_000);
-    /// Measurement window range in ms.
-    pub const MEASURE_MS: (u64, u64) = (100, 60_000);
-    /// Grace period range in ms.
-    pub const GRACE_MS: (u64, u64) = (100, 600_000);
-    /// Minimum throughput range (lower bound exclusive).
-    pub const THROUGHPUT_MIN: (f64, f64) = (0.0, 1.0);
+    pub range: String,
 }
 
 impl ControlParams {
-    /// The defaults for a grid: safe values are the maximum frequency and the slowest level, the one
-    /// configuration that keeps every app and environment of the paper lossless.
-    pub fn defaults(grid: &Grid, controller: ControllerKind) -> Self {
-        Self {
-            controller,
-            entropy_threshold: Bits(0.25),
-            energy_threshold: JoulesPerMetre(0.02),
-            settle: Duration::from_millis(500),
-            measure: Duration::from_millis(1000),
-            grace: Duration::from_millis(2000),
-            throughput_min: 1.0,
-            safe: Cell::new(grid.max_freq(), 0),
-            pinned: None,
-        }
-    }
-
     /// The safe frequency in kHz.
     pub fn safe_freq(&self, grid: &Grid) -> Khz {
         grid.freq(self.safe)
@@ -355,30 +252,7 @@ impl ControlParams {
         if let Some(name) = &input.controller {
             check(name.parse().map(|k| next.controller = k));
         }
-        if let Some(v) = input.entropy_threshold {
-            check(
-                check_f64("entropy_threshold", v, limits::ENTROPY_THRESHOLD, "bits", false)
-                    .map(|v| next.entropy_threshold = Bits(v)),
-            );
-        }
-        if let Some(v) = input.energy_threshold {
-            check(
-                check_f64("energy_threshold", v, limits::ENERGY_THRESHOLD, "J/m", true)
-                    .map(|v| next.energy_threshold = JoulesPerMetre(v)),
-            );
-        }
-        if let Some(v) = input.settle_ms {
-            check(check_u64("settle_ms", v, limits::SETTLE_MS).map(|v| next.settle = Duration::from_millis(v)));
-        }
-        if let Some(v) = input.measure_ms {
-            check(check_u64("measure_ms", v, limits::MEASURE_MS).map(|v| next.measure = Duration::from_millis(v)));
-        }
-        if let Some(v) = input.grace_ms {
-            check(check_u64("grace_ms", v, limits::GRACE_MS).map(|v| next.grace = Duration::from_millis(v)));
-        }
-        if let Some(v) = input.throughput_min {
-            check(check_f64("throughput_min", v, limits::THROUGHPUT_MIN, "", false).map(|v| next.throughput_min = v));
-        }
+        ControlParams::apply_scalars(input, &mut next, &mut check);
         if let Some(f) = input.safe_freq_khz {
             check(freq_in_grid("safe_freq_khz", f, grid).map(|i| next.safe.freq = i));
         }
@@ -405,25 +279,8 @@ impl ControlParams {
     }
 }
 
-fn out_of_range(field: &'static str, value: impl fmt::Display, allowed: impl Into<String>) -> ParamError {
+pub(crate) fn out_of_range(field: &'static str, value: impl fmt::Display, allowed: impl Into<String>) -> ParamError {
     ParamError::OutOfRange { field, value: value.to_string(), allowed: allowed.into() }
-}
-
-fn check_f64(
-    field: &'static str,
-    v: f64,
-    (lo, hi): (f64, f64),
-    unit: &str,
-    lo_inclusive: bool,
-) -> Result<f64, ParamError> {
-    let open = if lo_inclusive { '[' } else { '(' };
-    let allowed = format!("a number in {open}{lo}, {hi}]{}{unit}", if unit.is_empty() { "" } else { " " });
-    let low_ok = if lo_inclusive { v >= lo } else { v > lo };
-    if v.is_finite() && low_ok && v <= hi { Ok(v) } else { Err(out_of_range(field, v, allowed)) }
-}
-
-fn check_u64(field: &'static str, v: u64, (lo, hi): (u64, u64)) -> Result<u64, ParamError> {
-    if (lo..=hi).contains(&v) { Ok(v) } else { Err(out_of_range(field, v, format!("an integer in [{lo}, {hi}] ms"))) }
 }
 
 fn freq_in_grid(field: &'static str, f: u32, grid: &Grid) -> Result<usize, ParamError> {
@@ -446,7 +303,9 @@ fn speed_in_grid(field: &'static str, v: f64, grid: &Grid) -> Result<usize, Para
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::units::Bits;
     use crate::units::{Khz, MetresPerSecond};
+    use std::time::Duration;
 
     fn grid_4x4() -> Grid {
         Grid {
@@ -552,5 +411,9 @@ mod tests {
         for k in ControllerKind::ALL {
             assert_eq!(k.as_str().parse::<ControllerKind>(), Ok(k));
         }
+        // A robot reports `survey` while it sweeps; nobody may choose it.
+        assert_eq!(ControllerKind::named("survey"), Ok(ControllerKind::Survey));
+        assert!("survey".parse::<ControllerKind>().is_err());
+        assert!(ControllerKind::named("fastest").is_err());
     }
 }
