@@ -139,6 +139,14 @@ impl std::str::FromStr for Phase {
     }
 }
 
+/// A phase as stored (the database's text column): the name, or the vocabulary's refusal.
+impl TryFrom<String> for Phase {
+    type Error = UnknownName;
+    fn try_from(s: String) -> Result<Self, UnknownName> {
+        s.parse()
+    }
+}
+
 impl std::str::FromStr for EventKind {
     type Err = UnknownName;
     fn from_str(s: &str) -> Result<Self, UnknownName> {

@@ -254,7 +254,7 @@ pub fn report_group(key: &str, parts: &[&ReportPart], baselines: &Baselines) -> 
     }
     let mut activity = std::collections::BTreeMap::new();
     for p in parts {
-        *activity.entry(p.phase.clone()).or_insert(0.0) += p.sums.duration_ms as f64 / 1000.0;
+        *activity.entry(p.phase.as_str().to_owned()).or_insert(0.0) += p.sums.duration_ms as f64 / 1000.0;
     }
     let (mut energy, mut thr_distance, mut processed, mut events_distance, mut probes) = (0.0, 0.0, 0.0, 0.0, 0);
     let mut missing: Vec<String> = Vec::new();
@@ -392,8 +392,8 @@ mod tests {
             robot: robot.into(),
             app: "corners".into(),
             environment: env.into(),
-            controller: "frontier".into(),
-            phase: phase.into(),
+            controller: proto::params::ControllerKind::Frontier,
+            phase: phase.parse().expect("a phase"),
             day: "2026-12-16".into(),
             sums,
         }

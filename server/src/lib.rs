@@ -2,7 +2,8 @@
 //!
 //! `bus` is the only Zenoh code, `db` holds all SQL, `http` is the only axum code; `ingest` (queue
 //! and writer) and `service` (configuration, surveys) are transport-free, reached by the bus and
-//! by HTTP. `serve`, `demo` and `bench` compose them into the binary's jobs.
+//! by HTTP. `serve` and `bench` compose them into the binary's jobs (the demo, which adds the
+//! agent's simulated robots, is the `demo` crate).
 
 pub mod analysis;
 pub mod auth;
@@ -10,10 +11,10 @@ pub mod bench;
 pub mod bus;
 pub mod clock;
 pub mod db;
-pub mod demo;
 pub mod files;
 pub mod http;
 pub mod ingest;
+pub mod logging;
 pub mod pki;
 pub mod serve;
 pub mod service;

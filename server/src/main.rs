@@ -1,4 +1,5 @@
-//! `fleet-server`: serves the fleet; `demo` runs a whole simulated fleet in one command.
+//! `fleet-server`: serves the fleet, and the commands that run beside it (tokens, PKI, database,
+//! benchmarks). The demo, which adds simulated robots, is `fleet-demo` (crate `demo`).
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
@@ -20,8 +21,6 @@ struct Cli {
 enum Command {
     /// Serve the fleet: subscribe over Zenoh, store in SQLite, serve HTTP.
     Serve(ServeArgs),
-    /// The server plus simulated robots on loopback Zenoh, in one command.
-    Demo(DemoArgs),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -194,27 +193,6 @@ impl ServeArgs {
     }
 }
 
-#[derive(Debug, clap::Args)]
-struct DemoArgs {
-    /// Number of simulated robots.
-    #[arg(long, default_value_t = 3)]
-    robots: usize,
-    /// HTTP address to bind.
-    #[arg(long, default_value = "127.0.0.1:8080")]
-    http: SocketAddr,
-    /// SQLite database URL.
-    #[arg(long, default_value = "sqlite://fleet-demo.db?mode=rwc")]
-    db: String,
-    /// Zenoh endpoint the server listens on (mutual TLS over QUIC, or `tls/`); the robots (and
-    /// yours) connect to it.
-    #[arg(long, default_value = server::pki::DEFAULT_LISTEN)]
-    listen: String,
-    /// Where the demo keeps its throwaway fleet PKI (`pki/`) and the robots' enrolled Zenoh
-    /// files (`robots/`); made on the first run, reused after.
-    #[arg(long, default_value = "fleet-demo")]
-    dir: PathBuf,
-}
-
 #[derive(Debug, Subcommand)]
 enum BenchCommand {
     /// N simulated publishers over loopback Zenoh into a fresh database.
@@ -279,14 +257,7 @@ struct IngestArgs {
 }
 
 fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| "info,zenoh=warn,zenoh_ext=warn,sqlx=warn".into()),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    server::logging::init();
     let cli = Cli::parse();
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     rt.block_on(async move {
@@ -296,27 +267,6 @@ fn main() -> Result<()> {
                 serve::signal().await;
                 running.stop().await;
                 Ok(())
-            }
-            Command::Demo(args) => {
-                if args.robots > 100 {
-                    bail!("--robots must be at most 100 for the demo, got {}", args.robots);
-                }
-                let mut tokens = server::auth::Tokens::in_memory();
-                let token = tokens.add("demo-operator", server::auth::Role::Operator)?;
-                println!("operator token (this run only): {token}");
-                let fleet = server::demo::secure_fleet(&args.dir, &args.listen, server::demo::robots(args.robots))
-                    .with_context(|| format!("making the demo's fleet PKI in {}", args.dir.display()))?;
-                let opts = ServeOptions {
-                    tokens: std::sync::Arc::new(tokens),
-                    public_read: true,
-                    db_url: args.db,
-                    http: args.http,
-                    zenoh: fleet.server.clone(),
-                    ingest: IngestOptions::default(),
-                    secure_cookie: false,
-                    insecure: false,
-                };
-                server::demo::run(opts, fleet).await.context("running the demo")
             }
             Command::Token(TokenCommand::Add { name, role, tokens }) => {
                 let role: server::auth::Role = role.parse()?;

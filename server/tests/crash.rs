@@ -5,29 +5,13 @@
 use proto::wire::{self, SCHEMA_VERSION, Telemetry};
 use server::db::Db;
 use session::ZenohOptions;
-use std::io::{Read, Write};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
+use testkit::http_get;
 use zenoh::qos::CongestionControl;
 use zenoh_ext::{AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
 
 const T: Duration = Duration::from_secs(60);
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").expect("bind").local_addr().expect("addr").port()
-}
-
-/// A plain HTTP/1.0 GET: (status, body).
-fn http_get(port: u16, path: &str) -> std::io::Result<(u16, String)> {
-    let mut s = std::net::TcpStream::connect(("127.0.0.1", port))?;
-    s.set_read_timeout(Some(Duration::from_secs(5)))?;
-    write!(s, "GET {path} HTTP/1.0\r\nHost: localhost\r\n\r\n")?;
-    let mut text = String::new();
-    s.read_to_string(&mut text)?;
-    let status = text.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
-    let body = text.split_once("\r\n\r\n").map(|(_, b)| b.to_owned()).unwrap_or_default();
-    Ok((status, body))
-}
 
 struct Server {
     child: Child,
@@ -43,7 +27,7 @@ impl Drop for Server {
 }
 
 fn start_server(db: &str, zenoh: &str) -> Server {
-    let http = free_port();
+    let http = testkit::port();
     let child = Command::new(env!("CARGO_BIN_EXE_fleet-server"))
         .args(["serve", "--public-read", "--db", db, "--http", &format!("127.0.0.1:{http}"), "--listen", zenoh])
         .env("FLEET_TOKENS", "/nonexistent/fleet-tokens.jsonl")
@@ -91,7 +75,7 @@ fn sample(robot: &str, seq: u64) -> Telemetry {
 async fn sigkill_mid_ingest_loses_no_committed_sample_and_the_file_stays_sound() {
     let dir = tempfile::tempdir().expect("dir");
     let db_url = format!("sqlite://{}?mode=rwc", dir.path().join("fleet.db").display());
-    let zenoh_ep = format!("tcp/127.0.0.1:{}", free_port());
+    let zenoh_ep = format!("tcp/127.0.0.1:{}", testkit::port());
     let mut srv = start_server(&db_url, &zenoh_ep);
 
     // Twenty robots at 50 Hz publish with a cache big enough for the whole test.

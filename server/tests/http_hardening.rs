@@ -192,24 +192,19 @@ impl server::service::FleetLink for SecondTime {
 
 #[tokio::test]
 async fn a_survey_whose_query_found_no_robot_is_asked_once_more() {
-    let (mut state, _dir, token) = fleet_with_one_robot("corners").await;
-    let mut writer = BatchWriter::new(&state.fleet.db).expect("writer");
+    let (mut state, dir, token) = fleet_with_one_robot("corners").await;
+    let db = server::db::Db::open(&format!("sqlite://{}", dir.path().join("fleet.db").display()))
+        .await
+        .expect("the same file");
+    let mut writer = BatchWriter::new(&db).expect("writer");
     writer.write(&[Item::Presence { robot: "r1".into(), online: true, t_ms: 1 }]).expect("online");
     let link = std::sync::Arc::new(SecondTime::default());
-    state.fleet = server::service::Fleet::new(
-        state.fleet.db.clone(),
-        link.clone(),
-        std::sync::Arc::new(server::service::SystemClock),
-    );
+    state.fleet = state.fleet.with_link(link.clone());
     let a = call(&state, "POST", "/api/v1/robots/r1/survey", Some(&token), None).await;
     assert_eq!(a.status, 202, "{}", a.body);
     assert_eq!(link.0.load(std::sync::atomic::Ordering::SeqCst), 2, "asked twice");
     // A robot that never answers is still a 504 after the second try.
-    state.fleet = server::service::Fleet::new(
-        state.fleet.db.clone(),
-        std::sync::Arc::new(NoRobots),
-        std::sync::Arc::new(server::service::SystemClock),
-    );
+    state.fleet = state.fleet.with_link(std::sync::Arc::new(NoRobots));
     let a = call(&state, "POST", "/api/v1/robots/r1/survey", Some(&token), None).await;
     assert_eq!(a.status, 504, "{}", a.body);
 }

@@ -2,7 +2,9 @@
 //! robots reached through a test [`FleetLink`] that validates like an agent (the protocol crate's
 //! `ControlParams::with_all`) and can be told to stay silent. Shows the configuration state
 //! machine's outcomes, the audit of every step, and the reconciler retrying a silent robot with
-//! its failures audited.
+//! its failures audited. The test robot stores its `config_applied` event through the ingest's
+//! writer before it answers, as an agent's outbox would deliver it: that event is the audit's
+//! `applied` row, so each change the robot applied is there exactly once.
 
 use axum::body::Body;
 use axum::http::{Request, StatusCode};
@@ -11,7 +13,10 @@ use http_body_util::BodyExt;
 use proto::grid::Grid;
 use proto::params::{ControlParams, ControllerKind};
 use proto::units::{Khz, MetresPerSecond};
-use proto::wire::{CommandReply, ConfigProposal, ConfigReply, ConfigWire, Info, SCHEMA_VERSION};
+use proto::vocab::EventKind;
+use proto::wire::{
+    AppliedChange, CommandReply, ConfigProposal, ConfigReply, ConfigWire, EventMsg, Info, SCHEMA_VERSION,
+};
 use server::auth::{Role, Tokens};
 use server::db::Db;
 use server::http::{AppState, app};
@@ -29,12 +34,40 @@ fn grid() -> Grid {
     }
 }
 
-/// A robot at the other end of the link: applies what validates, or says nothing.
-#[derive(Debug)]
+/// A robot at the other end of the link: applies what validates and reports it as an agent
+/// does (an event with who asked, before and after), or says nothing.
 struct TestRobot {
     params: Mutex<ControlParams>,
     silent: AtomicBool,
     pushes: AtomicUsize,
+    events: Mutex<BatchWriter>,
+    clock: Arc<TestClock>,
+}
+
+impl std::fmt::Debug for TestRobot {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TestRobot").field("pushes", &self.pushes).field("silent", &self.silent).finish()
+    }
+}
+
+impl TestRobot {
+    fn report(&self, seq: usize, actor: &str, old: &ControlParams, new: &ControlParams) {
+        let event = EventMsg {
+            schema: SCHEMA_VERSION,
+            robot: "r1".into(),
+            boot: "b1".into(),
+            seq: seq as u64,
+            t_ms: self.clock.now_ms(),
+            kind: EventKind::ConfigApplied,
+            detail: format!("by {actor}"),
+            change: Some(AppliedChange {
+                actor: actor.into(),
+                old: ConfigWire::from_params(old, &grid()),
+                new: ConfigWire::from_params(new, &grid()),
+            }),
+        };
+        self.events.lock().expect("lock").write(&[Item::Event(event)]).expect("event stored");
+    }
 }
 
 impl FleetLink for TestRobot {
@@ -43,13 +76,14 @@ impl FleetLink for TestRobot {
         _robot: &str,
         proposal: &ConfigProposal,
     ) -> BoxFuture<'static, Result<ConfigReply, LinkError>> {
-        self.pushes.fetch_add(1, Ordering::SeqCst);
+        let seq = self.pushes.fetch_add(1, Ordering::SeqCst);
         let answer = if self.silent.load(Ordering::SeqCst) {
             Err(LinkError::Timeout(Duration::from_millis(1)))
         } else {
             let mut params = self.params.lock().expect("lock");
             match params.with(&proposal.to_input(), &grid()) {
                 Ok(next) => {
+                    self.report(seq, proposal.actor.as_deref().unwrap_or("unknown"), &params, &next);
                     *params = next;
                     Ok(ConfigReply::Applied {
                         schema: SCHEMA_VERSION,
@@ -109,11 +143,16 @@ async fn harness() -> Harness {
     writer
         .write(&[Item::Info(info, json), Item::Presence { robot: "r1".into(), online: true, t_ms: 1 }])
         .expect("robot known");
-    let robot =
-        Arc::new(TestRobot { params: Mutex::new(params), silent: AtomicBool::new(false), pushes: AtomicUsize::new(0) });
+    let clock = Arc::new(TestClock(AtomicI64::new(1_780_000_000_000)));
+    let robot = Arc::new(TestRobot {
+        params: Mutex::new(params),
+        silent: AtomicBool::new(false),
+        pushes: AtomicUsize::new(0),
+        events: Mutex::new(BatchWriter::new(&db).expect("event writer")),
+        clock: clock.clone(),
+    });
     let mut tokens = Tokens::in_memory();
     let token = tokens.add("olivia", Role::Operator).expect("token");
-    let clock = Arc::new(TestClock(AtomicI64::new(1_780_000_000_000)));
     let state = AppState {
         stats: ingest.stats(),
         fleet: Fleet::new(db, robot.clone(), clock.clone()),
@@ -214,7 +253,7 @@ async fn the_configuration_state_machine_through_http_without_a_network() {
     assert_eq!(
         outcomes(&h).await,
         ["invalid", "applied", "pending", "push_failed", "applied"],
-        "every step audited (the 412 changed nothing)"
+        "every step audited once (the 412 changed nothing)"
     );
     let audit = call(&h, "GET", "/api/v1/audit?robot=r1", None, None).await;
     let last = &audit.body["items"].as_array().expect("audit")[0];

@@ -8,34 +8,80 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use syn::visit::Visit;
 
-/// (crate, crates it must not depend on, why)
+/// (crate, crates it must not link, directly or through another, and why)
 const CRATE_RULES: &[(&str, &[&str], &str)] = &[
-    ("proto", &["agent", "server", "zenoh", "sqlx", "axum"], "the protocol is data and its validation only"),
+    ("proto", &["agent", "server", "zenoh", "sqlx", "axum", "clap"], "the protocol is data and its validation only"),
+    ("session", &["agent", "server", "sqlx", "axum"], "opening a Zenoh session is all it does"),
     ("agent", &["server", "sqlx", "axum"], "a robot runs without the server's code"),
+    (
+        "server",
+        &["agent", "plotters", "aedat", "demo"],
+        "the production server links no controller, figure or recording code (the demo's robots are the demo crate's)",
+    ),
 ];
 
-/// The normal (not dev, not build) dependencies of each workspace package.
+/// Every package each workspace package links in a normal build (not dev, not build
+/// dependencies), through any path: the closure of the resolved graph, as `cargo tree -e normal`.
 fn normal_dependencies() -> Vec<(String, BTreeSet<String>)> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("../Cargo.toml");
+    // This machine's platform only: the others' dependencies are neither linked nor downloaded.
+    let rustc = std::process::Command::new(std::env::var("RUSTC").unwrap_or_else(|_| "rustc".into()))
+        .arg("-vV")
+        .output()
+        .expect("rustc -vV runs");
+    let host = String::from_utf8_lossy(&rustc.stdout)
+        .lines()
+        .find_map(|l| l.strip_prefix("host: ").map(str::to_owned))
+        .expect("rustc -vV names the host");
     let out = std::process::Command::new(cargo)
-        .args(["metadata", "--format-version", "1", "--no-deps", "--offline", "--manifest-path"])
+        .args(["metadata", "--format-version", "1", "--offline", "--locked", "--filter-platform", &host])
+        .arg("--manifest-path")
         .arg(&manifest)
         .output()
         .expect("cargo metadata runs");
     assert!(out.status.success(), "cargo metadata: {}", String::from_utf8_lossy(&out.stderr));
     let meta: serde_json::Value = serde_json::from_slice(&out.stdout).expect("metadata is JSON");
-    let packages = meta["packages"].as_array().expect("packages");
-    packages
+    let name_of = |id: &str| -> String {
+        meta["packages"]
+            .as_array()
+            .expect("packages")
+            .iter()
+            .find(|p| p["id"] == id)
+            .and_then(|p| p["name"].as_str())
+            .unwrap_or(id)
+            .to_owned()
+    };
+    let nodes = meta["resolve"]["nodes"].as_array().expect("resolve nodes");
+    // id -> ids it depends on normally (a dependency that is a normal one on some target).
+    let edges: std::collections::BTreeMap<&str, Vec<&str>> = nodes
         .iter()
-        .map(|p| {
-            let deps = p["dependencies"].as_array().expect("dependencies");
-            let normal = deps
+        .map(|n| {
+            let deps = n["deps"]
+                .as_array()
+                .expect("deps")
                 .iter()
-                .filter(|d| d["kind"].is_null())
-                .map(|d| d["name"].as_str().unwrap_or_default().to_owned())
+                .filter(|d| d["dep_kinds"].as_array().is_some_and(|k| k.iter().any(|k| k["kind"].is_null())))
+                .filter_map(|d| d["pkg"].as_str())
                 .collect();
-            (p["name"].as_str().unwrap_or_default().to_owned(), normal)
+            (n["id"].as_str().expect("id"), deps)
+        })
+        .collect();
+    let members = meta["workspace_members"].as_array().expect("members");
+    members
+        .iter()
+        .filter_map(|m| m.as_str())
+        .map(|root| {
+            let mut seen = BTreeSet::new();
+            let mut todo = vec![root];
+            while let Some(id) = todo.pop() {
+                for dep in edges.get(id).into_iter().flatten() {
+                    if seen.insert(*dep) {
+                        todo.push(dep);
+                    }
+                }
+            }
+            (name_of(root), seen.into_iter().map(name_of).collect())
         })
         .collect()
 }
@@ -43,7 +89,10 @@ fn normal_dependencies() -> Vec<(String, BTreeSet<String>)> {
 #[test]
 fn crates_depend_only_on_what_their_job_needs() {
     let graph = normal_dependencies();
-    assert!(graph.len() >= 3, "the workspace's packages: {graph:?}");
+    assert!(graph.len() >= 5, "the workspace's packages: {graph:?}");
+    // The closure is real: the server links hyper through axum and Zenoh's transport through zenoh.
+    let links = |krate: &str, dep: &str| graph.iter().any(|(n, deps)| n == krate && deps.contains(dep));
+    assert!(links("server", "hyper") && links("server", "zenoh-transport") && links("agent", "plotters"), "{graph:?}");
     let mut broken = Vec::new();
     for (krate, forbidden, why) in CRATE_RULES {
         let (_, deps) = graph.iter().find(|(n, _)| n == krate).unwrap_or_else(|| panic!("no package {krate}"));

@@ -116,14 +116,12 @@ pub mod fleet {
     use std::time::{Duration, Instant};
     use tokio::sync::watch;
 
-    /// A free TCP port on 127.0.0.1.
-    pub fn free_port() -> u16 {
-        std::net::TcpListener::bind("127.0.0.1:0").expect("bind").local_addr().expect("addr").port()
-    }
+    pub use testkit::port;
 
-    /// A fresh endpoint `tcp/127.0.0.1:<free port>`.
+    /// A fresh endpoint `tcp/127.0.0.1:<port>`, the port reserved for this test process
+    /// ([`testkit::port`]: no other test, process or connection takes it).
     pub fn endpoint() -> String {
-        format!("tcp/127.0.0.1:{}", free_port())
+        format!("tcp/127.0.0.1:{}", port())
     }
 
     /// The database URL of a file in `dir`.

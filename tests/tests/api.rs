@@ -368,8 +368,8 @@ async fn a_change_for_an_offline_robot_is_kept_and_applied_when_it_returns() {
         if s["pending"] == false && s["reported"]["entropy_threshold"] == 0.6 { Ok(()) } else { Err(s) }
     })
     .await;
-    // The server's rows (kept, then pushed and confirmed) and the robot's own report of the
-    // change it applied, which may be dated a moment before the server recorded the reply.
+    // One row per happening: the server kept the change (pending), and the robot applied it (its
+    // own report, the one `applied` row, not a second copy from the server's side of the push).
     let audit = eventually(T, "the robot's report in the audit", || async {
         let audit = get(addr, "/api/v1/audit?robot=r-away", &keys.viewer).await.json();
         let mut outcomes: Vec<String> = audit["items"]
@@ -379,10 +379,10 @@ async fn a_change_for_an_offline_robot_is_kept_and_applied_when_it_returns() {
             .filter_map(|a| a["outcome"].as_str().map(str::to_owned))
             .collect();
         outcomes.sort();
-        if outcomes.len() >= 3 { Ok((outcomes, audit)) } else { Err(audit) }
+        if outcomes.contains(&"applied".to_owned()) { Ok((outcomes, audit)) } else { Err(audit) }
     })
     .await;
-    assert_eq!(audit.0, ["applied", "applied_on_robot", "pending"], "{}", audit.1);
+    assert_eq!(audit.0, ["applied", "pending"], "{}", audit.1);
     r.stop().await;
     srv.stop().await;
 }

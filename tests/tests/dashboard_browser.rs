@@ -5,7 +5,7 @@
 
 use agent::bus::ZenohOptions;
 use fantoccini::{Client, ClientBuilder, Locator};
-use fleet_tests::fleet::{db_url, endpoint, eventually, fast, free_port, robot, server_with, within};
+use fleet_tests::fleet::{db_url, endpoint, eventually, fast, port, robot, server_with, within};
 use fleet_tests::http::request;
 use fleet_tests::repo_root;
 use server::auth::{Role, Tokens};
@@ -35,7 +35,7 @@ async fn browser(profile: &std::path::Path, dark: bool) -> Option<(Driver, Clien
         eprintln!("skipped: {CHROMIUM} or {CHROMEDRIVER} not installed");
         return None;
     }
-    let port = free_port();
+    let port = port();
     let child = Command::new(CHROMEDRIVER)
         .arg(format!("--port={port}"))
         .stdout(Stdio::null())

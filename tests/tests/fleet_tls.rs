@@ -7,7 +7,7 @@
 //! runs are admitted or shut out without a restart; every change a robot applies is audited.
 
 use agent::bus::ZenohOptions;
-use fleet_tests::fleet::{db_url, eventually, fast, free_port, robot, seqs, server_zenoh, within};
+use fleet_tests::fleet::{db_url, eventually, fast, port, robot, seqs, server_zenoh, within};
 use server::pki::PkiDir;
 use std::time::Duration;
 
@@ -259,7 +259,7 @@ fn pki_in(dir: &std::path::Path) -> (PkiDir, String) {
 
 /// [`pki_in`] on `protocol` (`quic`, `tls`).
 fn pki_on(dir: &std::path::Path, protocol: &str) -> (PkiDir, String) {
-    let endpoint = format!("{protocol}/127.0.0.1:{}", free_port());
+    let endpoint = format!("{protocol}/127.0.0.1:{}", port());
     let pki = PkiDir::new(dir.join("pki"));
     pki.init(&["localhost".into(), "127.0.0.1".into()], &endpoint).expect("pki init");
     (pki, endpoint)
@@ -352,7 +352,7 @@ async fn enrolment_revocation_changes_and_restarts_over_quic_without_restarting_
     assert_eq!(answered, 0, "a second holder of the server's key reconfigured r-late");
     script.close().await.expect("close");
     let applied = eventually(T, "both changes applied on r-late in the audit", || async {
-        let rows = audit(&srv, "r-late", "applied_on_robot").await;
+        let rows = audit(&srv, "r-late", "applied").await;
         if rows.len() >= 2 { Ok(rows) } else { Err(rows) }
     })
     .await;
@@ -361,7 +361,7 @@ async fn enrolment_revocation_changes_and_restarts_over_quic_without_restarting_
     assert!(detail.iter().all(|(actor, _)| *actor == "operator"), "{applied:?}");
     assert!(detail.iter().any(|(_, d)| d.starts_with("config_applied")), "{applied:?}");
     assert!(detail.iter().any(|(_, d)| d.starts_with("survey_started")), "{applied:?}");
-    assert_eq!(audit(&srv, "r-late", "applied").await.len(), 1, "the server's own request, confirmed");
+    assert_eq!(applied.len(), 2, "one row per change, from the robot's own account: {applied:?}");
     eventually(T, "r-late's probes stored", || async {
         let n = srv.db.probe_count_of("r-late").await.expect("probes");
         if n > 0 { Ok(()) } else { Err(n) }
@@ -453,7 +453,7 @@ async fn a_robot_reached_directly_admits_only_the_servers_identity() {
     let srv = server_zenoh(&db_url(dir.path()), joins(pki.server_config())).await;
     // The robot also listens (its enrolled file carries a listening identity too), so a peer can
     // reach it without going through the server: its own access control is all that guards it.
-    let robot_ep = format!("quic/127.0.0.1:{}", free_port());
+    let robot_ep = format!("quic/127.0.0.1:{}", port());
     let r = robot(fast("r-direct"), ZenohOptions { listen: vec![robot_ep.clone()], ..joins(&direct) }).await;
     stored(&srv.db, "r-direct", 2).await;
     // The robot's certificate names the robot, not 127.0.0.1.
@@ -494,7 +494,7 @@ async fn a_robot_reached_directly_admits_only_the_servers_identity() {
     ops.close().await.expect("close");
     // That change did not come through the server, and the audit holds it; mallory's did not happen.
     let rows = eventually(T, "the direct change in the audit", || async {
-        let rows = audit(&srv, "r-direct", "applied_on_robot").await;
+        let rows = audit(&srv, "r-direct", "applied").await;
         if rows.iter().any(|a| a["actor"] == "ops-direct") { Ok(rows) } else { Err(rows) }
     })
     .await;

@@ -363,7 +363,7 @@ async fn configuration_round_trip_applied_or_rejected_with_nothing_changed() {
     let audit = eventually(T, "the robot's change in /api/v1/audit", || async {
         let r = fleet_tests::http::request(srv.http_addr, "GET", "/api/v1/audit?robot=r-config", None, None).await;
         let rows = r.json()["items"].as_array().cloned().unwrap_or_default();
-        if rows.iter().any(|a| a["outcome"] == "applied_on_robot") { Ok(rows) } else { Err(r.body) }
+        if rows.iter().any(|a| a["outcome"] == "applied") { Ok(rows) } else { Err(r.body) }
     })
     .await;
     assert_eq!(audit.len(), 1, "one change was applied: {audit:?}");

@@ -94,6 +94,14 @@ impl ControllerKind {
     }
 }
 
+/// A controller as stored (the database's text column): a survey's periods included.
+impl TryFrom<String> for ControllerKind {
+    type Error = ParamError;
+    fn try_from(s: String) -> Result<Self, ParamError> {
+        ControllerKind::named(&s)
+    }
+}
+
 impl FromStr for ControllerKind {
     type Err = ParamError;
     fn from_str(s: &str) -> Result<Self, ParamError> {

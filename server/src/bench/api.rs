@@ -1,7 +1,7 @@
 //! `fleet-server bench api`: a generated fleet's history served by the real server, and the
 //! latency of real HTTP requests to the routes operators and planners use most.
 
-use super::{BenchError, err, free_port};
+use super::{BenchError, err};
 use crate::db::Db;
 use crate::ingest::IngestOptions;
 use proto::clock::now_ms;
@@ -50,7 +50,7 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
     let per_robot = cfg.rows.div_ceil(cfg.robots.max(1)) as i64;
     let end_ms = now_ms() - now_ms() % 1000;
     let info = move |name: &str| {
-        let grid = agent::plant::sim::Profile::tx2().grid;
+        let grid = tx2_grid();
         let params = proto::params::ControlParams::defaults(&grid, proto::params::ControllerKind::Frontier);
         serde_json::json!({
             "schema": SCHEMA_VERSION, "robot": name, "boot": "bench", "t_ms": end_ms, "agent_version": "bench",
@@ -67,7 +67,8 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
     tokio::task::spawn_blocking(move || fleet.write(&gen_path, info)).await.map_err(err)?.map_err(err)?;
     let generate_s = started.elapsed().as_secs_f64();
 
-    let zenoh = ZenohOptions { listen: vec![format!("tcp/127.0.0.1:{}", free_port()?)], ..ZenohOptions::default() };
+    // Nobody publishes: the server listens on a port of its own choosing, on loopback.
+    let zenoh = ZenohOptions { listen: vec!["tcp/127.0.0.1:0".into()], ..ZenohOptions::default() };
     let opts = crate::serve::ServeOptions {
         db_url: url,
         http: "127.0.0.1:0".parse().map_err(err)?,
@@ -136,4 +137,18 @@ fn http_status(addr: std::net::SocketAddr, path: &str) -> std::io::Result<u16> {
     s.read_to_end(&mut body)?;
     let text = String::from_utf8_lossy(&body);
     Ok(text.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or(0))
+}
+
+/// A Jetson TX2's grid (its 12 A57 OPPs, a small rover's 13 speeds: the agent's `tx2` profile),
+/// the shape whose reports the bench times.
+fn tx2_grid() -> proto::grid::Grid {
+    const FREQS_KHZ: [u32; 12] = [
+        345_600, 499_200, 652_800, 806_400, 960_000, 1_113_600, 1_267_200, 1_420_800, 1_574_400, 1_728_000, 1_881_600,
+        2_035_200,
+    ];
+    const SPEEDS_MPS: [f64; 13] = [0.10, 0.15, 0.20, 0.25, 0.30, 0.40, 0.50, 0.60, 0.75, 0.90, 1.10, 1.30, 1.50];
+    proto::grid::Grid {
+        freqs: FREQS_KHZ.into_iter().map(proto::units::Khz).collect(),
+        speeds: SPEEDS_MPS.into_iter().map(proto::units::MetresPerSecond).collect(),
+    }
 }

@@ -109,8 +109,9 @@ fn tls_fleet(
     dir: &Path,
     sessions: usize,
     protocol: &str,
-) -> Result<(String, ZenohOptions, Vec<Option<std::path::PathBuf>>), BenchError> {
-    let endpoint = format!("{protocol}/127.0.0.1:{}", free_port()?);
+) -> Result<(ZenohOptions, Vec<Option<std::path::PathBuf>>), BenchError> {
+    // Port 0: the server binds a port and the publishers are handed the one it bound.
+    let endpoint = format!("{protocol}/127.0.0.1:0");
     let pki = crate::pki::PkiDir::new(dir.join("pki"));
     pki.init(&["127.0.0.1".into()], &endpoint).map_err(err)?;
     let mut files = Vec::new();
@@ -128,7 +129,7 @@ fn tls_fleet(
     }
     let server_file = dir.join("bench-server.json5");
     std::fs::write(&server_file, config.to_string()).map_err(err)?;
-    Ok((endpoint, ZenohOptions { config_file: Some(server_file), ..ZenohOptions::default() }, files))
+    Ok((ZenohOptions { config_file: Some(server_file), ..ZenohOptions::default() }, files))
 }
 
 pub(crate) fn err(e: impl std::fmt::Display) -> BenchError {
@@ -160,10 +161,6 @@ fn sample(robot: &str, seq: u64, period_ms: u32, t_ms: i64) -> Telemetry {
         energy_total_j: seq as f64 * 0.47,
         distance_total_m: seq as f64 * 0.049,
     }
-}
-
-pub(crate) fn free_port() -> Result<u16, BenchError> {
-    Ok(std::net::TcpListener::bind("127.0.0.1:0").map_err(err)?.local_addr().map_err(err)?.port())
 }
 
 /// Rows per transaction of the two ceilings (the same for both, so they compare).
@@ -207,14 +204,14 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     let url = format!("sqlite://{}?mode=rwc", dir.join("bench.db").display());
     let db = Db::open(&url).await.map_err(err)?;
     let sessions = cfg.publisher_sessions.clamp(1, cfg.robots.max(1));
-    let (endpoint, server_opts, load_files) = if let Some(protocol) = cfg.secure {
+    let (server_opts, load_files) = if let Some(protocol) = cfg.secure {
         tls_fleet(dir, sessions, protocol)?
     } else {
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
-        let opts = ZenohOptions { listen: vec![endpoint.clone()], ..ZenohOptions::default() };
-        (endpoint, opts, vec![None; sessions])
+        let opts = ZenohOptions { listen: vec!["tcp/127.0.0.1:0".into()], ..ZenohOptions::default() };
+        (opts, vec![None; sessions])
     };
     let mut server = Bus::open(&ZenohOptions { mode: cfg.server_mode, ..server_opts }).await.map_err(err)?;
+    let endpoint = server.locators().await.into_iter().next().ok_or_else(|| err("the server listens nowhere"))?;
     let (ingest, sink) = Ingest::start(db.clone(), IngestOptions::default()).await.map_err(err)?;
     server.subscribe(sink).await.map_err(err)?;
     let stats = ingest.stats();

@@ -91,6 +91,12 @@ impl Bus {
         session::open_listeners(&self.config)
     }
 
+    /// The endpoints the session in force listens on, as bound: a listener asked for on port 0
+    /// has its port here, so a caller binds once and hands the address over (no free-port race).
+    pub async fn locators(&self) -> Vec<String> {
+        current(&self.session).info().locators().await.iter().map(ToString::to_string).collect()
+    }
+
     /// The link that reaches robots through this session (and through the next, after a reload).
     pub fn link(&self) -> ZenohLink {
         ZenohLink { session: self.session.clone() }

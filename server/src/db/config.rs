@@ -9,7 +9,8 @@ use sqlx::FromRow;
 #[sqlx(rename_all = "snake_case")]
 #[serde(rename_all = "snake_case")]
 pub enum AuditOutcome {
-    /// The robot confirmed the change.
+    /// The robot applied a change, in its own account (its `config_applied` or `survey_started`
+    /// event, stored by the ingest): whoever asked for it, through this server or not.
     Applied,
     /// The robot refused it; nothing changed.
     Rejected,
@@ -21,9 +22,6 @@ pub enum AuditOutcome {
     PushFailed,
     /// New fleet defaults.
     FleetDefault,
-    /// The robot reported a change it applied, whoever asked for it (its `config_applied` or
-    /// `survey_started` event): the audit holds changes that did not come through this server too.
-    AppliedOnRobot,
 }
 
 impl AuditOutcome {
@@ -36,7 +34,6 @@ impl AuditOutcome {
             AuditOutcome::Pending => "pending",
             AuditOutcome::PushFailed => "push_failed",
             AuditOutcome::FleetDefault => "fleet_default",
-            AuditOutcome::AppliedOnRobot => "applied_on_robot",
         }
     }
 }
@@ -91,18 +88,19 @@ impl Db {
         .await?)
     }
 
-    /// Records a change in one transaction: the desired configuration (when given), what the robot
-    /// confirmed (when it did: configuration JSON and boot), and the audit row.
+    /// Records a change to one robot in one transaction: the desired configuration (when given),
+    /// what the robot confirmed (when it did: configuration JSON and boot), and the server's audit
+    /// row (none when the robot applied it: its own event is the row, stored by the ingest).
     pub async fn record_change(
         &self,
+        robot_id: i64,
         desired: Option<&DesiredRecord<'_>>,
         confirmed: Option<(&str, &str)>,
         pending: Option<bool>,
-        audit: &AuditRecord<'_>,
+        audit: Option<&AuditRecord<'_>>,
     ) -> Result<(), DbError> {
         let mut tx = self.pool.begin().await?;
-        let robot_id = audit.robot_id;
-        if let (Some(d), Some(robot_id)) = (desired, robot_id) {
+        if let Some(d) = desired {
             sqlx::query(
                 "INSERT INTO desired_config (robot_id, proposal, actor, t_ms, pending, version) VALUES (?, ?, ?, ?, ?, ?) \
                  ON CONFLICT (robot_id) DO UPDATE SET proposal = excluded.proposal, actor = excluded.actor, \
@@ -117,14 +115,14 @@ impl Db {
             .execute(&mut *tx)
             .await?;
         }
-        if let (Some(p), Some(robot_id)) = (pending, robot_id) {
+        if let Some(p) = pending {
             sqlx::query("UPDATE desired_config SET pending = ? WHERE robot_id = ?")
                 .bind(p)
                 .bind(robot_id)
                 .execute(&mut *tx)
                 .await?;
         }
-        if let (Some((config, boot)), Some(robot_id)) = (confirmed, robot_id) {
+        if let Some((config, boot)) = confirmed {
             sqlx::query("UPDATE desired_config SET confirmed = ?, confirmed_boot = ? WHERE robot_id = ?")
                 .bind(config)
                 .bind(boot)
@@ -132,7 +130,9 @@ impl Db {
                 .execute(&mut *tx)
                 .await?;
         }
-        insert_audit(&mut tx, audit).await?;
+        if let Some(audit) = audit {
+            insert_audit(&mut tx, audit).await?;
+        }
         tx.commit().await?;
         Ok(())
     }
@@ -158,4 +158,60 @@ async fn insert_audit(conn: &mut sqlx::SqliteConnection, a: &AuditRecord<'_>) ->
     .execute(conn)
     .await?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Migration 0009 on a history written before it: each change the server pushed was there
+    /// twice (the server's `applied` and the robot's `applied_on_robot`) and is there once after.
+    #[tokio::test]
+    async fn migration_0009_leaves_one_row_per_applied_change() {
+        let dir = tempfile::tempdir().expect("dir");
+        let db = Db::open(&format!("sqlite://{}?mode=rwc", dir.path().join("a.db").display())).await.expect("db");
+        sqlx::query("INSERT INTO robots (id, name) VALUES (1, 'r1'), (2, 'r2')")
+            .execute(db.pool())
+            .await
+            .expect("robots");
+        // (robot, t_ms, outcome, new)
+        let before: [(i64, i64, &str, &str); 7] = [
+            (1, 1_000, "pending", "{\"a\":1}"),
+            (1, 5_000, "applied", "{\"a\":1}"),          // the server's copy: goes
+            (1, 4_990, "applied_on_robot", "{\"a\":1}"), // the robot's account: stays, renamed
+            (1, 9_000, "applied", "{\"a\":2}"),          // no account from the robot: stays
+            (1, 200_000, "applied", "{\"a\":1}"),        // the same configuration much later: stays
+            (2, 5_000, "applied", "{\"a\":1}"),          // another robot: stays
+            (2, 7_000, "applied_on_robot", "{\"b\":1}"), // a change not through the server: stays
+        ];
+        for (robot, t, outcome, new) in before {
+            sqlx::query("INSERT INTO config_audit (robot_id, t_ms, actor, old, new, outcome, detail) VALUES (?, ?, 'x', NULL, ?, ?, '')")
+                .bind(robot)
+                .bind(t)
+                .bind(new)
+                .bind(outcome)
+                .execute(db.pool())
+                .await
+                .expect("row");
+        }
+        sqlx::raw_sql(include_str!("../../../migrations/0009_one_audit_row_per_change.sql"))
+            .execute(db.pool())
+            .await
+            .expect("migration");
+        let after: Vec<(i64, i64, String)> =
+            sqlx::query_as("SELECT robot_id, t_ms, outcome FROM config_audit ORDER BY robot_id, t_ms")
+                .fetch_all(db.pool())
+                .await
+                .expect("rows");
+        let expected = [
+            (1, 1_000, "pending"),
+            (1, 4_990, "applied"),
+            (1, 9_000, "applied"),
+            (1, 200_000, "applied"),
+            (2, 5_000, "applied"),
+            (2, 7_000, "applied"),
+        ];
+        let after: Vec<(i64, i64, &str)> = after.iter().map(|(r, t, o)| (*r, *t, o.as_str())).collect();
+        assert_eq!(after, expected);
+    }
 }

@@ -3,6 +3,8 @@
 
 use super::rollup::{ROLLUP_COLUMNS, ROLLUP_KEY};
 use super::{Db, DbError};
+use proto::params::ControllerKind;
+use proto::vocab::Phase;
 use sqlx::FromRow;
 
 /// A robot with its id.
@@ -174,14 +176,16 @@ impl ReportRow {
 
 /// The finest slice of a report: one robot, app, environment, controller, phase and day. Every
 /// grouping, the baselines and the split of surveys from operation are made of these.
-#[derive(Debug, Clone, Default, PartialEq, FromRow)]
+#[derive(Debug, Clone, PartialEq, FromRow)]
 pub struct ReportPart {
     pub robot: String,
     pub app: String,
     /// `low`, `medium`, `high` (see [`ENV_BOUNDS`]) or `unknown` (no entropy measured).
     pub environment: String,
-    pub controller: String,
-    pub phase: String,
+    #[sqlx(try_from = "String")]
+    pub controller: ControllerKind,
+    #[sqlx(try_from = "String")]
+    pub phase: Phase,
     /// `YYYY-MM-DD`, UTC.
     pub day: String,
     #[sqlx(flatten)]

@@ -222,7 +222,8 @@ impl WriteTx<'_> {
     }
 
     /// Inserts one event (a recovered duplicate is ignored); a change the robot applied is also
-    /// recorded in the audit, once, in the same transaction.
+    /// its audit row, once, in the same transaction: the one path by which `applied` rows are
+    /// written.
     pub fn insert_event(&self, robot_id: i64, boot_id: i64, e: &EventMsg) -> Result<(), DbError> {
         let inserted = self
             .tx
@@ -243,7 +244,7 @@ impl WriteTx<'_> {
                     change.actor,
                     json(&change.old),
                     json(&change.new),
-                    AuditOutcome::AppliedOnRobot.as_str(),
+                    AuditOutcome::Applied.as_str(),
                     format!("{} (event {} of boot {})", e.kind.as_str(), e.seq, e.boot),
                 ])?;
         }

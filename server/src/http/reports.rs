@@ -27,36 +27,10 @@ pub struct ReportQuery {
     /// `robot` (default), `app`, `environment` (entropy bins: low < 6.135 <= medium < 6.965 <=
     /// high), `controller`, `activity` (the phase: searching, converged, fallback, ...) or `day`.
     #[param(inline)]
-    pub group_by: Option<ReportGrouping>,
+    pub group_by: Option<GroupBy>,
     /// `json` (default) or `csv`.
     #[param(inline)]
     pub format: Option<ReportFormat>,
-}
-
-/// How a report groups.
-#[derive(Debug, Clone, Copy, Default, Deserialize, ToSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum ReportGrouping {
-    #[default]
-    Robot,
-    App,
-    Environment,
-    Controller,
-    Activity,
-    Day,
-}
-
-impl From<ReportGrouping> for GroupBy {
-    fn from(g: ReportGrouping) -> GroupBy {
-        match g {
-            ReportGrouping::Robot => GroupBy::Robot,
-            ReportGrouping::App => GroupBy::App,
-            ReportGrouping::Environment => GroupBy::Environment,
-            ReportGrouping::Controller => GroupBy::Controller,
-            ReportGrouping::Activity => GroupBy::Activity,
-            ReportGrouping::Day => GroupBy::Day,
-        }
-    }
 }
 
 /// What a report is written as.
@@ -139,7 +113,7 @@ pub async fn energy(
     ApiQuery(q): ApiQuery<ReportQuery>,
 ) -> Result<Response, ApiError> {
     let crate::service::bounds::Span { from, to } = s.fleet.span(ms(q.from), ms(q.to), 86_400_000)?;
-    let group: GroupBy = q.group_by.unwrap_or_default().into();
+    let group = q.group_by.unwrap_or_default();
     let csv = q.format.unwrap_or_default() == ReportFormat::Csv;
     let crate::service::reports::EnergyReport { groups, total, surveys, surveys_total } =
         s.fleet.energy_report(from, to, group).await?;

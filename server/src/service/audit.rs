@@ -17,7 +17,7 @@ pub struct AuditEntry {
     pub actor: String,
     pub old: Option<String>,
     pub new: String,
-    /// applied, rejected, invalid, pending, push_failed, fleet_default, applied_on_robot
+    /// applied, rejected, invalid, pending, push_failed, fleet_default
     #[schema(value_type = String)]
     pub outcome: AuditOutcome,
     pub detail: String,

@@ -257,16 +257,22 @@ impl Fleet {
         if !r.online {
             let detail = "robot offline: pushed when it returns";
             self.db
-                .record_change(Some(&desired(true)), None, None, &audit(AuditOutcome::Pending, &new, detail))
+                .record_change(
+                    r.id,
+                    Some(&desired(true)),
+                    None,
+                    None,
+                    Some(&audit(AuditOutcome::Pending, &new, detail)),
+                )
                 .await?;
             return Ok(ChangeOutcome::Pending { version: version + 1, detail: detail.to_owned() });
         }
         match self.link.push_config(&r.name, &proposal).await {
             Ok(ConfigReply::Applied { config, .. }) => {
+                // The robot's `config_applied` event is the audit row (written by the ingest).
                 let applied = json(&config);
                 let confirmed = Some((applied.as_str(), info.boot.as_str()));
-                let record = audit(AuditOutcome::Applied, &applied, "confirmed by the robot");
-                self.db.record_change(Some(&desired(false)), confirmed, None, &record).await?;
+                self.db.record_change(r.id, Some(&desired(false)), confirmed, None, None).await?;
                 self.backoff.settled(r.id);
                 Ok(ChangeOutcome::Applied { config, version: version + 1 })
             }
@@ -279,7 +285,13 @@ impl Fleet {
                 // Kept as desired and pending: the reconciler retries.
                 let detail = format!("{e}; the change is kept and retried");
                 self.db
-                    .record_change(Some(&desired(true)), None, None, &audit(AuditOutcome::Pending, &new, &detail))
+                    .record_change(
+                        r.id,
+                        Some(&desired(true)),
+                        None,
+                        None,
+                        Some(&audit(AuditOutcome::Pending, &new, &detail)),
+                    )
                     .await?;
                 Ok(ChangeOutcome::Pending { version: version + 1, detail })
             }
@@ -337,7 +349,13 @@ impl Fleet {
                 let detail = format!("the stored change is unreadable ({e}); dropped");
                 return self
                     .db
-                    .record_change(None, None, Some(false), &record(AuditOutcome::Invalid, &row.proposal, &detail))
+                    .record_change(
+                        r.id,
+                        None,
+                        None,
+                        Some(false),
+                        Some(&record(AuditOutcome::Invalid, &row.proposal, &detail)),
+                    )
                     .await;
             }
         };
@@ -346,14 +364,19 @@ impl Fleet {
                 self.backoff.settled(r.id);
                 let applied = json(&config);
                 let confirmed = Some((applied.as_str(), info.boot.as_str()));
-                let rec = record(AuditOutcome::Applied, &applied, "pushed when the robot returned");
-                self.db.record_change(None, confirmed, Some(false), &rec).await
+                self.db.record_change(r.id, None, confirmed, Some(false), None).await
             }
             Ok(ConfigReply::Rejected { field, reason, .. }) => {
                 self.backoff.settled(r.id);
                 let detail = format!("{field}: {reason}");
                 self.db
-                    .record_change(None, None, Some(false), &record(AuditOutcome::Rejected, &row.proposal, &detail))
+                    .record_change(
+                        r.id,
+                        None,
+                        None,
+                        Some(false),
+                        Some(&record(AuditOutcome::Rejected, &row.proposal, &detail)),
+                    )
                     .await
             }
             Err(e) => {
@@ -386,7 +409,7 @@ impl Fleet {
                 outcome: AuditOutcome::Pending,
                 detail: "fleet defaults for a new robot",
             };
-            self.db.record_change(Some(&desired), None, None, &audit).await?;
+            self.db.record_change(r.id, Some(&desired), None, None, Some(&audit)).await?;
         }
         Ok(())
     }

@@ -63,9 +63,10 @@ impl RobotLocks {
 /// The fleet as the service layer sees it: the store, the link to the robots, the clock.
 #[derive(Debug, Clone)]
 pub struct Fleet {
-    pub db: Db,
-    pub link: Arc<dyn FleetLink>,
-    pub clock: Arc<dyn Clock>,
+    // The store is the service's own: callers ask questions, they never reach around it.
+    db: Db,
+    link: Arc<dyn FleetLink>,
+    clock: Arc<dyn Clock>,
     locks: Arc<RobotLocks>,
     backoff: Arc<config::Backoff>,
 }
@@ -74,6 +75,12 @@ impl Fleet {
     /// The service over `db`, reaching robots through `link`.
     pub fn new(db: Db, link: Arc<dyn FleetLink>, clock: Arc<dyn Clock>) -> Self {
         Self { db, link, clock, locks: Arc::new(RobotLocks::default()), backoff: Arc::default() }
+    }
+
+    /// The same fleet reaching its robots through another link (a fresh service: no locks or
+    /// back-offs carried over).
+    pub fn with_link(&self, link: Arc<dyn FleetLink>) -> Self {
+        Self::new(self.db.clone(), link, self.clock.clone())
     }
 
     /// Asks an online robot to survey its grid.

@@ -10,12 +10,14 @@ use proto::vocab::Phase;
 
 /// Whether a report part is a survey's (the robot tags those periods `surveying`).
 fn is_survey(p: &ReportPart) -> bool {
-    p.phase == Phase::Surveying.as_str()
+    p.phase == Phase::Surveying
 }
 
-/// How a report groups.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// How a report groups (`group_by` in queries, the page's choice, the CSV's first header).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
 pub enum GroupBy {
+    #[default]
     Robot,
     App,
     Environment,
@@ -48,8 +50,8 @@ impl GroupBy {
             GroupBy::Robot => &part.robot,
             GroupBy::App => &part.app,
             GroupBy::Environment => &part.environment,
-            GroupBy::Controller => &part.controller,
-            GroupBy::Activity => &part.phase,
+            GroupBy::Controller => part.controller.as_str(),
+            GroupBy::Activity => part.phase.as_str(),
             GroupBy::Day => &part.day,
         }
     }

@@ -1,11 +1,12 @@
-//! `fleet-server demo`: the server plus simulated robots on loopback Zenoh with mutual TLS (a
-//! throwaway fleet PKI under the demo's directory), in one command.
+//! `fleet-demo`: the server plus simulated robots on loopback Zenoh with mutual TLS (a throwaway
+//! fleet PKI under the demo's directory), in one command. The server is the production one;
+//! the robots are the agent's simulated robot (`agent::simrobot`), each in its own session.
 
-use crate::pki::{PkiDir, PkiError};
-use crate::serve::{self, ServeError, ServeOptions};
-use agent::bus::ZenohOptions;
 use agent::control::ControllerKind;
 use agent::simrobot::{self, SimSetup};
+use server::pki::{PkiDir, PkiError};
+use server::serve::{self, ServeError, ServeOptions};
+use session::ZenohOptions;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use tokio::sync::watch;

@@ -1,0 +1,70 @@
+//! `fleet-demo`: the production server and simulated robots over mutual TLS, joined by an agent
+//! with the file the demo enrolled for its user.
+
+use std::process::{Command, Stdio};
+use std::time::Duration;
+use testkit::{Killed, http_until};
+
+const T: Duration = Duration::from_secs(60);
+
+#[test]
+fn the_demo_runs_over_mutual_tls_and_an_agent_with_its_enrolled_file_joins() {
+    let dir = tempfile::tempdir().expect("dir");
+    let (http, zenoh) = (testkit::port(), testkit::port());
+    let demo_dir = dir.path().join("demo");
+    let demo = Command::new(env!("CARGO_BIN_EXE_fleet-demo"))
+        .args(["--robots", "2", "--http", &format!("127.0.0.1:{http}")])
+        .args(["--listen", &format!("quic/127.0.0.1:{zenoh}")])
+        .arg("--db")
+        .arg(format!("sqlite://{}?mode=rwc", dir.path().join("demo.db").display()))
+        .arg("--dir")
+        .arg(&demo_dir)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("demo starts");
+    let _demo = Killed(demo);
+    http_until(http, T, "/api/v1/robots", "the demo's robots online with telemetry", |s, b| {
+        let v: serde_json::Value = serde_json::from_str(b).unwrap_or_default();
+        let live =
+            |id: &str| v["items"].as_array().into_iter().flatten().any(|r| r["id"] == id && r["freq_khz"].is_i64());
+        s == 200 && live("robot-1") && live("robot-2")
+    });
+    let ingest = http_until(http, T, "/api/v1/ingest", "the ingest's counters", |s, _| s == 200);
+    let ingest: serde_json::Value = serde_json::from_str(&ingest).expect("json");
+    assert_eq!(ingest["bus"]["insecure_listeners"], serde_json::json!([]), "{ingest}");
+    // Mutual TLS: a client that trusts the demo's CA but shows no certificate cannot join.
+    let mut stranger = zenoh::Config::default();
+    stranger.insert_json5("mode", "\"client\"").expect("mode");
+    stranger.insert_json5("connect/endpoints", &format!("[\"quic/127.0.0.1:{zenoh}\"]")).expect("endpoint");
+    let ca = demo_dir.join("pki").join("ca.pem").display().to_string();
+    stranger.insert_json5("transport/link/tls/root_ca_certificate", &format!("{ca:?}")).expect("ca");
+    let rt = tokio::runtime::Runtime::new().expect("runtime");
+    let joined = rt.block_on(async { tokio::time::timeout(T, zenoh::open(stranger).into_future()).await });
+    assert!(matches!(joined, Ok(Err(_))), "a client without a certificate joined the demo (or hung)");
+    // The robot the demo enrolled for its user, as the demo's start line says.
+    let agent = std::path::Path::new(env!("CARGO_BIN_EXE_fleet-demo")).with_file_name("fleet-agent");
+    assert!(agent.exists(), "{} is not built: cargo build -p agent", agent.display());
+    let mine = Command::new(&agent)
+        .args(["run", "--robot-id", "my-robot", "--speedup", "5", "--zenoh-config"])
+        .arg(demo_dir.join("robots").join("my-robot.json5"))
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("agent starts");
+    let _mine = Killed(mine);
+    http_until(http, T, "/api/v1/robots/my-robot", "my-robot online with telemetry", |s, b| {
+        let v: serde_json::Value = serde_json::from_str(b).unwrap_or_default();
+        s == 200 && v["online"] == true && v["freq_khz"].is_i64()
+    });
+}
+
+#[test]
+fn a_fleet_size_out_of_range_is_refused_by_name() {
+    for robots in ["0", "101", "many"] {
+        let out = Command::new(env!("CARGO_BIN_EXE_fleet-demo")).args(["--robots", robots]).output().expect("runs");
+        assert!(!out.status.success(), "--robots {robots} accepted");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains("--robots"), "--robots {robots}: {stderr}");
+    }
+}
