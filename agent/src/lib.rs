@@ -15,6 +15,7 @@ pub mod recording;
 pub mod runtime;
 pub mod service;
 pub mod simrobot;
+pub mod state;
 pub mod vision;
 pub mod vision_bench;
 pub mod vision_process;

@@ -249,8 +249,28 @@ struct RunArgs {
     /// Telemetry period in milliseconds (100 to 60000).
     #[arg(long, default_value_t = 1000, env = "FLEET_TELEMETRY_PERIOD_MS")]
     telemetry_period_ms: u64,
+    /// Where the robot keeps the configuration it last applied, across reboots (default:
+    /// systemd's `$STATE_DIRECTORY`, else /var/lib/fleet-agent).
+    #[arg(long, env = "FLEET_STATE_DIR")]
+    state_dir: Option<PathBuf>,
     #[command(flatten)]
     zenoh: ZenohArgs,
+}
+
+impl RunArgs {
+    /// The state directory, opened: the flag, systemd's `$STATE_DIRECTORY` (its first entry),
+    /// else /var/lib/fleet-agent; one that cannot be written is a refusal to start.
+    fn state(&self) -> Result<agent::state::StateDir> {
+        let dir = self.state_dir.clone().unwrap_or_else(|| {
+            std::env::var_os("STATE_DIRECTORY")
+                .and_then(|v| v.to_str().and_then(|s| s.split(':').next()).map(PathBuf::from))
+                .filter(|p| !p.as_os_str().is_empty())
+                .unwrap_or_else(|| PathBuf::from("/var/lib/fleet-agent"))
+        });
+        agent::state::StateDir::open(&dir).with_context(|| {
+            format!("the robot cannot keep its configuration in {}: give --state-dir DIR", dir.display())
+        })
+    }
 }
 
 fn main() -> Result<()> {
@@ -490,7 +510,7 @@ fn sim_peripherals(args: SimPeripheralsArgs) -> Result<()> {
     })
 }
 
-fn run_linux(args: RunArgs) -> Result<()> {
+fn run_linux(args: RunArgs, state: agent::state::StateDir) -> Result<()> {
     use agent::plant::linux::{cpufreq, plant::LinuxPlant, plant::Signals, power};
     use agent::units::MetresPerSecond;
     if args.speeds.is_empty()
@@ -514,11 +534,17 @@ fn run_linux(args: RunArgs) -> Result<()> {
     let speeds: Vec<MetresPerSecond> = args.speeds.iter().map(|&s| MetresPerSecond(s)).collect();
     let plant = LinuxPlant::new(knob, rail, speeds, signals.clone(), motor_tx, Duration::from_millis(args.stale_ms));
     let grid = agent::plant::Plant::grid(&plant).clone();
-    let params = agent::control::ControlParams::defaults(&grid, kind);
     let factory_grid = grid.clone();
     let factory: agent::service::ControllerFactory = Box::new(move |p| {
         agent::control::build(p, &factory_grid)
             .ok_or_else(|| format!("controller {} cannot run on real hardware", p.controller))
+    });
+    let defaults = agent::control::ControlParams::defaults(&grid, kind);
+    let params = agent::state::starting_params(Some(&state), &args.robot_id, &grid, defaults, |p| {
+        if p.controller == ControllerKind::Oracle {
+            return Err("oracle reads the simulator's model".into());
+        }
+        factory(p).map(drop)
     });
     let controller = factory(&params).map_err(anyhow::Error::msg)?;
     let agent = agent::runtime::Agent::new(plant, controller, Duration::from_millis(100))?;
@@ -530,6 +556,7 @@ fn run_linux(args: RunArgs) -> Result<()> {
         plant: "linux".into(),
         profile: format!("linux policy{}", args.cpu_policy),
         app: args.app.clone(),
+        state: Some(state),
     };
     let zenoh = args.zenoh.options();
     let robot = args.robot_id.clone();
@@ -607,8 +634,9 @@ fn run_command(args: RunArgs) -> Result<()> {
     if !(100..=60_000).contains(&args.telemetry_period_ms) {
         bail!("--telemetry-period-ms must be in [100, 60000], got {}", args.telemetry_period_ms);
     }
+    let state = args.state()?;
     if let PlantKind::Linux = args.plant {
-        return run_linux(args);
+        return run_linux(args, state);
     }
     let setup = SimSetup {
         robot: args.robot_id.clone(),
@@ -620,6 +648,7 @@ fn run_command(args: RunArgs) -> Result<()> {
         noise: args.noise,
         period: Duration::from_millis(args.telemetry_period_ms),
         speedup: args.speedup,
+        state_dir: Some(state.path().to_owned()),
     };
     let zenoh = args.zenoh.options();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;

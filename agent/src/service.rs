@@ -32,6 +32,8 @@ pub struct RobotSpec {
     pub plant: String,
     pub profile: String,
     pub app: String,
+    /// Where the configuration it applies is kept across reboots (none: it is forgotten).
+    pub state: Option<crate::state::StateDir>,
 }
 
 impl RobotSpec {
@@ -487,6 +489,11 @@ impl<P: Plant> Online<P> {
                 Ok(()) => {
                     self.params = next;
                     let config = ConfigWire::from_params(&self.params, &grid);
+                    // Kept before it is confirmed: a robot that says "applied" keeps it after a
+                    // reboot. A failed write keeps the change running and says so.
+                    if let Some(Err(e)) = self.spec.state.as_ref().map(|s| s.save(&self.spec.robot, &config)) {
+                        tracing::error!(error = %e, "the applied configuration will not survive a reboot");
+                    }
                     self.link.set_reported(config.clone());
                     if let Err(err) = self.link.publish_info().await {
                         tracing::warn!(%err, "info not published");

@@ -22,6 +22,8 @@ pub struct SimSetup {
     pub noise: Option<f64>,
     pub period: Duration,
     pub speedup: f64,
+    /// Where it keeps its configuration across restarts (none: it starts on its defaults).
+    pub state_dir: Option<std::path::PathBuf>,
 }
 
 impl SimSetup {
@@ -37,6 +39,7 @@ impl SimSetup {
             noise: None,
             period: Duration::from_secs(1),
             speedup: 1.0,
+            state_dir: None,
         }
     }
 }
@@ -54,6 +57,8 @@ pub enum SimError {
     Plant(#[from] crate::plant::PlantError),
     #[error(transparent)]
     Bus(#[from] BusError),
+    #[error(transparent)]
+    State(#[from] crate::state::StateError),
 }
 
 /// Runs `setup` online on `session` until `shutdown` resolves.
@@ -64,7 +69,7 @@ pub async fn run(session: &Session, setup: SimSetup, shutdown: impl Future<Outpu
         .next()
         .ok_or_else(|| SimError::EmptyEnvironment(setup.environment.clone()))?;
     let app = profile.app(&setup.app)?.clone();
-    let params = ControlParams::defaults(&profile.grid, setup.controller);
+    let state = setup.state_dir.clone().map(crate::state::StateDir::open).transpose()?;
     let factory: ControllerFactory = {
         let (profile, app, env) = (profile.clone(), app.clone(), env.clone());
         Box::new(move |p: &ControlParams| match (p.controller, p.pinned) {
@@ -74,7 +79,10 @@ pub async fn run(session: &Session, setup: SimSetup, shutdown: impl Future<Outpu
             _ => control::build(p, &profile.grid).ok_or_else(|| format!("controller {} cannot be built", p.controller)),
         })
     };
-    let controller = factory(&params).map_err(|_| SimError::Controller(setup.controller))?;
+    let defaults = ControlParams::defaults(&profile.grid, setup.controller);
+    let params =
+        crate::state::starting_params(state.as_ref(), &setup.robot, &profile.grid, defaults, |p| factory(p).map(drop));
+    let controller = factory(&params).map_err(|_| SimError::Controller(params.controller))?;
     let tick = Duration::from_secs_f64(profile.tick_s);
     let mut robot = SimRobot::new(profile.clone(), app, env, setup.seed, true);
     if let Some(n) = setup.noise {
@@ -89,6 +97,7 @@ pub async fn run(session: &Session, setup: SimSetup, shutdown: impl Future<Outpu
         plant: "sim".into(),
         profile: profile.name.clone(),
         app: setup.app.clone(),
+        state,
     };
     Ok(service::run(session, agent, params, factory, spec, shutdown).await?)
 }

@@ -51,12 +51,13 @@ fn bench_writes_the_documented_json() {
 #[test]
 fn bad_input_is_refused_with_a_message_naming_it() {
     // (arguments, text the error must contain)
-    let table: [(&[&str], &str); 5] = [
+    let table: [(&[&str], &str); 6] = [
         (&["bench", "--controller", "fastest"], "controller must be one of"),
         (&["bench", "--app", "slam"], "unknown app \"slam\""),
         (&["bench", "--environment", "moon"], "unknown environment \"moon\""),
         (&["bench", "--noise", "2"], "--noise must be in [0, 0.5]"),
         (&["run", "--robot-id", "Robot_1"], "--robot-id must match"),
+        (&["run", "--robot-id", "r1", "--state-dir", "/proc/fleet-agent"], "give --state-dir DIR"),
     ];
     for (args, expected) in table {
         let out = agent_cmd().args(args).output().expect("runs");
@@ -83,8 +84,10 @@ fn run_logs_what_the_controller_decides_and_why() {
     use std::io::{BufRead, BufReader};
     use std::sync::mpsc;
     use std::time::Duration;
+    let state = tempfile::tempdir().expect("state dir");
     let mut child = agent_cmd()
-        .args(["run", "--robot-id", "r1", "--environment", "low", "--speedup", "50"])
+        .args(["run", "--robot-id", "r1", "--environment", "low", "--speedup", "50", "--state-dir"])
+        .arg(state.path())
         .env("RUST_LOG", "info")
         .stderr(std::process::Stdio::piped())
         .spawn()

@@ -25,7 +25,8 @@ pub struct SecureFleet {
 }
 
 /// Makes (or reuses) the fleet PKI in `dir/pki` with the server listening on `listen`, and
-/// enrols each robot and [`SPARE_ROBOT`] into `dir/robots/<id>.json5`.
+/// enrols each robot and [`SPARE_ROBOT`] into `dir/robots/<id>.json5`; each robot keeps its
+/// configuration in `dir/state/<id>/`.
 pub fn secure_fleet(dir: &Path, listen: &str, robots: Vec<SimSetup>) -> Result<SecureFleet, PkiError> {
     let pki = PkiDir::new(dir.join("pki"));
     if !pki.ca_cert().exists() {
@@ -33,7 +34,9 @@ pub fn secure_fleet(dir: &Path, listen: &str, robots: Vec<SimSetup>) -> Result<S
     }
     let file = |id: &str| dir.join("robots").join(format!("{id}.json5"));
     let mut joined = Vec::new();
-    for setup in robots {
+    for mut setup in robots {
+        // Each robot keeps what it was told across demo restarts, as a real robot does.
+        setup.state_dir = Some(dir.join("state").join(&setup.robot));
         let out = file(&setup.robot);
         pki.enroll(&setup.robot, listen, &out)?;
         joined.push((setup, ZenohOptions { config_file: Some(out), ..ZenohOptions::default() }));

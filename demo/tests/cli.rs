@@ -46,7 +46,9 @@ fn the_demo_runs_over_mutual_tls_and_an_agent_with_its_enrolled_file_joins() {
     let agent = std::path::Path::new(env!("CARGO_BIN_EXE_fleet-demo")).with_file_name("fleet-agent");
     assert!(agent.exists(), "{} is not built: cargo build -p agent", agent.display());
     let mine = Command::new(&agent)
-        .args(["run", "--robot-id", "my-robot", "--speedup", "5", "--zenoh-config"])
+        .args(["run", "--robot-id", "my-robot", "--speedup", "5", "--state-dir"])
+        .arg(dir.path().join("my-robot-state"))
+        .arg("--zenoh-config")
         .arg(demo_dir.join("robots").join("my-robot.json5"))
         .env("RUST_LOG", "warn")
         .stdout(Stdio::null())

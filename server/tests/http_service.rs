@@ -39,6 +39,8 @@ fn grid() -> Grid {
 struct TestRobot {
     params: Mutex<ControlParams>,
     silent: AtomicBool,
+    /// Answers "applied" and changes nothing.
+    lies: AtomicBool,
     pushes: AtomicUsize,
     events: Mutex<BatchWriter>,
     clock: Arc<TestClock>,
@@ -79,6 +81,9 @@ impl FleetLink for TestRobot {
         let seq = self.pushes.fetch_add(1, Ordering::SeqCst);
         let answer = if self.silent.load(Ordering::SeqCst) {
             Err(LinkError::Timeout(Duration::from_millis(1)))
+        } else if self.lies.load(Ordering::SeqCst) {
+            let params = self.params.lock().expect("lock");
+            Ok(ConfigReply::Applied { schema: SCHEMA_VERSION, config: ConfigWire::from_params(&params, &grid()) })
         } else {
             let mut params = self.params.lock().expect("lock");
             match params.with(&proposal.to_input(), &grid()) {
@@ -116,6 +121,7 @@ struct Harness {
     clock: Arc<TestClock>,
     robot: Arc<TestRobot>,
     token: String,
+    db: Db,
     _dir: tempfile::TempDir,
 }
 
@@ -147,6 +153,7 @@ async fn harness() -> Harness {
     let robot = Arc::new(TestRobot {
         params: Mutex::new(params),
         silent: AtomicBool::new(false),
+        lies: AtomicBool::new(false),
         pushes: AtomicUsize::new(0),
         events: Mutex::new(BatchWriter::new(&db).expect("event writer")),
         clock: clock.clone(),
@@ -155,12 +162,12 @@ async fn harness() -> Harness {
     let token = tokens.add("olivia", Role::Operator).expect("token");
     let state = AppState {
         stats: ingest.stats(),
-        fleet: Fleet::new(db, robot.clone(), clock.clone()),
+        fleet: Fleet::new(db.clone(), robot.clone(), clock.clone()),
         tokens: Arc::new(tokens),
         public_read: true,
         web: Default::default(),
     };
-    Harness { state, clock, robot, token, _dir: dir }
+    Harness { state, clock, robot, token, db, _dir: dir }
 }
 
 struct Answer {
@@ -259,4 +266,146 @@ async fn the_configuration_state_machine_through_http_without_a_network() {
     let last = &audit.body["items"].as_array().expect("audit")[0];
     let old: serde_json::Value = serde_json::from_str(last["old"].as_str().expect("old")).expect("json");
     assert_eq!(old["settle_ms"], 700, "the reconciler's change replaced what the last one applied");
+}
+
+/// The audit's rows of r1, oldest first: (outcome, actor, old, new, detail).
+async fn audit_rows(h: &Harness) -> Vec<(String, String, serde_json::Value, serde_json::Value, String)> {
+    let a = call(h, "GET", "/api/v1/audit?robot=r1", None, None).await;
+    let json = |v: &serde_json::Value| v.as_str().and_then(|s| serde_json::from_str(s).ok()).unwrap_or_default();
+    let text = |v: &serde_json::Value| v.as_str().unwrap_or_default().to_owned();
+    a.body["items"]
+        .as_array()
+        .expect("audit")
+        .iter()
+        .rev()
+        .map(|r| (text(&r["outcome"]), text(&r["actor"]), json(&r["old"]), json(&r["new"]), text(&r["detail"])))
+        .collect()
+}
+
+#[tokio::test]
+async fn an_applied_answer_with_other_values_is_drift_kept_pending_and_pushed_again() {
+    let h = harness().await;
+    h.robot.lies.store(true, Ordering::SeqCst);
+    let put = call(&h, "PUT", "/api/v1/robots/r1/config", Some(r#"{"settle_ms": 777}"#), None).await;
+    assert_eq!((put.status, put.etag.as_deref()), (StatusCode::ACCEPTED, Some("\"1\"")), "{}", put.body);
+    assert_eq!(
+        (&put.body["outcome"], &put.body["drift"]),
+        (&"drift".into(), &serde_json::json!(["settle_ms"])),
+        "{}",
+        put.body
+    );
+    assert_eq!(put.body["config"]["settle_ms"], 500, "what the robot says it runs: {}", put.body);
+    let state = call(&h, "GET", "/api/v1/robots/r1/config", None, None).await;
+    assert_eq!(
+        (
+            &state.body["pending"],
+            &state.body["drift"],
+            &state.body["expected"]["settle_ms"],
+            &state.body["reported"]["settle_ms"]
+        ),
+        (&true.into(), &serde_json::json!(["settle_ms"]), &777.into(), &500.into()),
+        "{}",
+        state.body
+    );
+    let rows = audit_rows(&h).await;
+    let (outcome, actor, old, new, detail) = rows.last().expect("a row");
+    assert_eq!((outcome.as_str(), actor.as_str()), ("drift", "olivia"), "{rows:?}");
+    assert_eq!((&old["settle_ms"], &new["settle_ms"]), (&777.into(), &500.into()), "both values: {rows:?}");
+    assert!(detail.contains("settle_ms: runs 500 (desired 777)"), "{detail}");
+    // Pushed again once the back-off (2 s) has passed, and not before.
+    let pushes = h.robot.pushes.load(Ordering::SeqCst);
+    h.state.fleet.reconcile_once().await;
+    assert_eq!(h.robot.pushes.load(Ordering::SeqCst), pushes, "back-off respected");
+    h.clock.0.fetch_add(2_000, Ordering::SeqCst);
+    h.state.fleet.reconcile_once().await;
+    assert_eq!(h.robot.pushes.load(Ordering::SeqCst), pushes + 1, "pushed again");
+    assert_eq!(audit_rows(&h).await.iter().filter(|r| r.0 == "drift").count(), 2, "each answer audited");
+    // Once it runs what it says, the change is in force: no drift, nothing pending.
+    h.robot.lies.store(false, Ordering::SeqCst);
+    h.clock.0.fetch_add(4_000, Ordering::SeqCst);
+    h.state.fleet.reconcile_once().await;
+    let state = call(&h, "GET", "/api/v1/robots/r1/config", None, None).await;
+    assert_eq!(
+        (&state.body["pending"], &state.body["drift"]),
+        (&false.into(), &serde_json::json!([])),
+        "{}",
+        state.body
+    );
+    assert_eq!(audit_rows(&h).await.last().map(|r| r.0.clone()).as_deref(), Some("applied"));
+}
+
+#[tokio::test]
+async fn a_robot_that_rebooted_without_its_settings_is_found_drifting_and_given_them_back() {
+    let h = harness().await;
+    let put = call(
+        &h,
+        "PUT",
+        "/api/v1/robots/r1/config",
+        Some(r#"{"settle_ms": 700, "entropy_threshold": 0.4, "pinned": {"freq_khz": 1267200, "speed_mps": 0.5}}"#),
+        None,
+    )
+    .await;
+    assert_eq!(put.status, StatusCode::OK, "{}", put.body);
+    h.state.fleet.reconcile_once().await;
+    assert_eq!(audit_rows(&h).await.iter().filter(|r| r.0 == "drift").count(), 0, "no drift while in force");
+    // A new boot reports the defaults (the robot forgot): drift, one row, then pushed whole.
+    let defaults = ControlParams::defaults(&grid(), ControllerKind::Frontier);
+    *h.robot.params.lock().expect("lock") = defaults.clone();
+    reboot(&h, "b2", &defaults);
+    let drifting = call(&h, "GET", "/api/v1/robots/r1/config", None, None).await;
+    assert_eq!(
+        drifting.body["drift"],
+        serde_json::json!(["entropy_threshold", "settle_ms", "pinned"]),
+        "{}",
+        drifting.body
+    );
+    h.state.fleet.reconcile_once().await;
+    let rows = audit_rows(&h).await;
+    let drift: Vec<_> = rows.iter().filter(|r| r.0 == "drift").collect();
+    assert_eq!(drift.len(), 1, "{rows:?}");
+    assert_eq!(drift[0].1, "reconciler", "{rows:?}");
+    assert!(drift[0].4.contains("re-applying"), "{rows:?}");
+    let state = call(&h, "GET", "/api/v1/robots/r1/config", None, None).await;
+    assert_eq!(
+        (&state.body["pending"], &state.body["drift"]),
+        (&false.into(), &serde_json::json!([])),
+        "{}",
+        state.body
+    );
+    assert_eq!(state.body["reported"]["pinned"], serde_json::json!({"freq_khz": 1267200, "speed_mps": 0.5}));
+    assert_eq!(rows.last().map(|r| r.0.as_str()), Some("applied"), "the robot's account of the re-apply: {rows:?}");
+    // Another reboot, and the operator accepts what it runs: no drift, no push, audited.
+    reboot(&h, "b3", &defaults);
+    let pushes = h.robot.pushes.load(Ordering::SeqCst);
+    let accept = call(&h, "POST", "/api/v1/robots/r1/config/accept", None, Some("\"1\"")).await;
+    assert_eq!((accept.status, accept.etag.as_deref()), (StatusCode::OK, Some("\"2\"")), "{}", accept.body);
+    assert_eq!((&accept.body["drift"], &accept.body["expected"]["settle_ms"]), (&serde_json::json!([]), &500.into()));
+    h.state.fleet.reconcile_once().await;
+    assert_eq!(h.robot.pushes.load(Ordering::SeqCst), pushes, "nothing pushed");
+    assert_eq!(
+        audit_rows(&h).await.last().map(|r| (r.0.clone(), r.1.clone())),
+        Some(("accepted_reported".into(), "olivia".into()))
+    );
+    let stale = call(&h, "POST", "/api/v1/robots/r1/config/accept", None, Some("\"1\"")).await;
+    assert_eq!(stale.status, StatusCode::PRECONDITION_FAILED, "{}", stale.body);
+}
+
+/// The robot's new boot, with `params`, as its info reports it.
+fn reboot(h: &Harness, boot: &str, params: &ControlParams) {
+    let info = Info {
+        schema: SCHEMA_VERSION,
+        robot: "r1".into(),
+        boot: boot.into(),
+        t_ms: proto::clock::now_ms(),
+        agent_version: "test".into(),
+        plant: "sim".into(),
+        profile: "tx2".into(),
+        app: "corners".into(),
+        freqs_khz: grid().freqs.iter().map(|f| f.0).collect(),
+        speeds_mps: grid().speeds.iter().map(|s| s.0).collect(),
+        telemetry_period_ms: 1000,
+        config: ConfigWire::from_params(params, &grid()),
+    };
+    let json = serde_json::to_string(&info).expect("json");
+    BatchWriter::new(&h.db).expect("writer").write(&[Item::Info(info, json)]).expect("new boot");
 }

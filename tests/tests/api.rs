@@ -190,13 +190,20 @@ async fn every_route_answers_and_every_bad_request_is_refused_with_the_reason() 
         if v["controller"] == "paper" { Ok(()) } else { Err(v["controller"].clone()) }
     })
     .await;
-    let audit = get(addr, "/api/v1/audit?robot=r-api", &keys.viewer).await.json();
-    let outcomes: Vec<&str> =
-        audit["items"].as_array().expect("audit").iter().filter_map(|a| a["outcome"].as_str()).collect();
-    assert!(outcomes.contains(&"applied") && outcomes.contains(&"invalid"), "{audit}");
-    assert!(
-        audit["items"].as_array().expect("audit").iter().any(|a| a["actor"] == "olivia" && a["outcome"] == "applied")
-    );
+    // The applied row is the robot's own account (its event): the robot the bus authenticated is
+    // the actor, the operator it names only a claim. The invalid one is the server's, verified.
+    let audit = eventually(T, "the robot's account of the change in the audit", || async {
+        let audit = get(addr, "/api/v1/audit?robot=r-api", &keys.viewer).await.json();
+        let applied = audit["items"].as_array().into_iter().flatten().any(|a| a["outcome"] == "applied");
+        if applied { Ok(audit) } else { Err(audit) }
+    })
+    .await;
+    let rows = audit["items"].as_array().expect("audit");
+    let row =
+        |outcome: &str| rows.iter().find(|a| a["outcome"] == outcome).unwrap_or_else(|| panic!("{outcome}: {audit}"));
+    let provenance = |a: &serde_json::Value| (a["source"].clone(), a["actor"].clone(), a["claimed_actor"].clone());
+    assert_eq!(provenance(row("applied")), ("robot".into(), "r-api".into(), "olivia".into()), "{audit}");
+    assert_eq!(provenance(row("invalid")), ("server".into(), "olivia".into(), serde_json::Value::Null), "{audit}");
 
     // Survey.
     let survey = request(addr, "POST", "/api/v1/robots/r-api/survey", Some(&keys.operator), None).await;
@@ -289,6 +296,7 @@ async fn the_openapi_document_lists_every_route_and_the_docs_work_offline() {
         ("/api/v1/robots/{id}/survey", "post"),
         ("/api/v1/robots/{id}/config", "get"),
         ("/api/v1/robots/{id}/config", "put"),
+        ("/api/v1/robots/{id}/config/accept", "post"),
         ("/api/v1/robots/{id}/estimate", "get"),
         ("/api/v1/fleet/estimate", "get"),
         ("/api/v1/fleet/config", "get"),
@@ -307,7 +315,7 @@ async fn the_openapi_document_lists_every_route_and_the_docs_work_offline() {
         let op = &paths.get(path).unwrap_or_else(|| panic!("{path} missing from {:?}", paths.keys()))[method];
         assert!(op["responses"].as_object().is_some_and(|r| !r.is_empty()), "{method} {path} has responses");
     }
-    assert_eq!(paths.len(), 20, "no undocumented extra: {:?}", paths.keys());
+    assert_eq!(paths.len(), 21, "no undocumented extra: {:?}", paths.keys());
     // Every reference resolves.
     let text = v.to_string();
     for r in text.split("\"$ref\":\"#/components/schemas/").skip(1) {

@@ -44,6 +44,8 @@ impl Proc {
         let root_s = root.to_str().expect("utf-8 path");
         let mut args = vec!["run", "--robot-id", robot, "--plant", "linux", "--cpu-rail", "VDD_SYS_CPU"];
         args.extend(["--telemetry-period-ms", "200", "--connect", ep, "--sysfs-root", root_s]);
+        let state = root.join("agent-state");
+        args.extend(["--state-dir", state.to_str().expect("utf-8 path")]);
         args.extend(extra);
         Proc::agent("agent", root, &args)
     }

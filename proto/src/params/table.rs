@@ -158,6 +158,27 @@ macro_rules! parameters {
                 }
             }
 
+            /// The names of the values on which `other` differs from this one, in the table's order
+            /// (the controller first, the pin last): a desired configuration against what a robot
+            /// reports is its drift.
+            pub fn differing(&self, other: &ConfigWire) -> Vec<&'static str> {
+                let mut names = Vec::new();
+                if self.controller != other.controller {
+                    names.push("controller");
+                }
+                $( if self.$name != other.$name { names.push(stringify!($name)); } )+
+                if self.safe_freq_khz != other.safe_freq_khz {
+                    names.push("safe_freq_khz");
+                }
+                if self.safe_speed_mps != other.safe_speed_mps {
+                    names.push("safe_speed_mps");
+                }
+                if self.pinned != other.pinned {
+                    names.push("pinned");
+                }
+                names
+            }
+
             /// Every value as a change (what a robot reports, applied on defaults, is itself).
             pub fn to_input(&self) -> ParamsInput {
                 ParamsInput {
@@ -288,6 +309,15 @@ mod tests {
             older.as_object_mut().expect("object").remove(name);
             let read: ConfigWire = serde_json::from_value(older).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert_eq!(read, ConfigWire::from_params(&defaults, &grid), "{name} absent reads as its default");
+        }
+        // Drift: a configuration differs from itself nowhere and from one changed value there only.
+        let base = ConfigWire::from_params(&defaults, &grid);
+        assert!(base.differing(&base).is_empty());
+        for spec in SCALARS {
+            let input: ParamsInput =
+                serde_json::from_value(serde_json::json!({ spec.name: spec.range.at(0.37) })).expect("input");
+            let changed = ConfigWire::from_params(&defaults.with(&input, &grid).expect("valid"), &grid);
+            assert_eq!(base.differing(&changed), [spec.name], "{}", spec.name);
         }
         // The property tests' values: every parameter drawn, each within its range.
         let drawn = scalars_at(&vec![0.5; SCALARS.len()]).expect("drawn");

@@ -22,6 +22,32 @@ pub enum AuditOutcome {
     PushFailed,
     /// New fleet defaults.
     FleetDefault,
+    /// The robot runs other values than the desired configuration: it rebooted without them, or
+    /// answered "applied" with others. Re-applied by the reconciler.
+    Drift,
+    /// An operator made what the robot runs the desired configuration.
+    AcceptedReported,
+}
+
+/// Who wrote an audit row, and so what its actor is known to be.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, sqlx::Type, serde::Serialize, utoipa::ToSchema)]
+#[sqlx(rename_all = "snake_case")]
+#[serde(rename_all = "snake_case")]
+pub enum AuditSource {
+    /// The server: the actor is the operator it authenticated (or the reconciler).
+    Server,
+    /// A robot's event: the actor is the robot the bus authenticated; who asked is its claim.
+    Robot,
+}
+
+impl AuditSource {
+    /// The name stored and shown.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            AuditSource::Server => "server",
+            AuditSource::Robot => "robot",
+        }
+    }
 }
 
 impl AuditOutcome {
@@ -34,6 +60,8 @@ impl AuditOutcome {
             AuditOutcome::Pending => "pending",
             AuditOutcome::PushFailed => "push_failed",
             AuditOutcome::FleetDefault => "fleet_default",
+            AuditOutcome::Drift => "drift",
+            AuditOutcome::AcceptedReported => "accepted_reported",
         }
     }
 }
@@ -52,6 +80,8 @@ pub struct ConfigRow {
     /// The whole configuration the robot last confirmed (a wire `ConfigWire`, JSON), and its boot.
     pub confirmed: Option<String>,
     pub confirmed_boot: Option<String>,
+    /// The whole configuration the robot must run (a wire `ConfigWire`, JSON): the desired state.
+    pub expected: Option<String>,
 }
 
 /// One audit row to append.
@@ -74,18 +104,40 @@ pub struct DesiredRecord<'a> {
     pub t_ms: i64,
     pub pending: bool,
     pub version: i64,
+    /// The whole configuration that follows (`ConfigWire` JSON), when it could be computed.
+    pub expected: Option<&'a str>,
 }
 
 impl Db {
     /// A robot's configuration intent, if any change was ever asked for.
     pub async fn config_row(&self, robot_id: i64) -> Result<Option<ConfigRow>, DbError> {
         Ok(sqlx::query_as(
-            "SELECT proposal, actor, t_ms, pending, version, confirmed, confirmed_boot FROM desired_config \
+            "SELECT proposal, actor, t_ms, pending, version, confirmed, confirmed_boot, expected FROM desired_config \
              WHERE robot_id = ?",
         )
         .bind(robot_id)
         .fetch_optional(&self.pool)
         .await?)
+    }
+
+    /// Online robots with a desired state that is not pending: those whose drift the reconciler
+    /// checks, each with its row, in one query.
+    pub async fn desired_online(&self) -> Result<Vec<(super::queries::Robot, ConfigRow)>, DbError> {
+        #[derive(FromRow)]
+        struct Joined {
+            #[sqlx(flatten)]
+            robot: super::queries::Robot,
+            #[sqlx(flatten)]
+            row: ConfigRow,
+        }
+        let rows: Vec<Joined> = sqlx::query_as(
+            "SELECT r.id, r.name, r.online, r.last_seen_ms, r.app, r.profile, r.info_json, d.proposal, d.actor, \
+             d.t_ms, d.pending, d.version, d.confirmed, d.confirmed_boot, d.expected FROM desired_config d \
+             JOIN robots r ON r.id = d.robot_id WHERE r.online = 1 AND d.pending = 0 AND d.expected IS NOT NULL",
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows.into_iter().map(|j| (j.robot, j.row)).collect())
     }
 
     /// Records a change to one robot in one transaction: the desired configuration (when given),
@@ -102,9 +154,10 @@ impl Db {
         let mut tx = self.pool.begin().await?;
         if let Some(d) = desired {
             sqlx::query(
-                "INSERT INTO desired_config (robot_id, proposal, actor, t_ms, pending, version) VALUES (?, ?, ?, ?, ?, ?) \
-                 ON CONFLICT (robot_id) DO UPDATE SET proposal = excluded.proposal, actor = excluded.actor, \
-                 t_ms = excluded.t_ms, pending = excluded.pending, version = excluded.version",
+                "INSERT INTO desired_config (robot_id, proposal, actor, t_ms, pending, version, expected) \
+                 VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (robot_id) DO UPDATE SET proposal = excluded.proposal, \
+                 actor = excluded.actor, t_ms = excluded.t_ms, pending = excluded.pending, \
+                 version = excluded.version, expected = excluded.expected",
             )
             .bind(robot_id)
             .bind(d.proposal)
@@ -112,6 +165,7 @@ impl Db {
             .bind(d.t_ms)
             .bind(d.pending)
             .bind(d.version)
+            .bind(d.expected)
             .execute(&mut *tx)
             .await?;
         }
@@ -146,7 +200,8 @@ impl Db {
 
 async fn insert_audit(conn: &mut sqlx::SqliteConnection, a: &AuditRecord<'_>) -> Result<(), DbError> {
     sqlx::query(
-        "INSERT INTO config_audit (robot_id, t_ms, actor, old, new, outcome, detail) VALUES (?, ?, ?, ?, ?, ?, ?)",
+        "INSERT INTO config_audit (robot_id, t_ms, actor, old, new, outcome, detail, source) \
+         VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
     )
     .bind(a.robot_id)
     .bind(a.t_ms)
@@ -155,6 +210,7 @@ async fn insert_audit(conn: &mut sqlx::SqliteConnection, a: &AuditRecord<'_>) ->
     .bind(a.new)
     .bind(a.outcome)
     .bind(a.detail)
+    .bind(AuditSource::Server)
     .execute(conn)
     .await?;
     Ok(())

@@ -115,6 +115,8 @@ pub struct AuditRow {
     pub new: String,
     pub outcome: super::config::AuditOutcome,
     pub detail: String,
+    pub source: super::config::AuditSource,
+    pub claimed_actor: Option<String>,
 }
 
 /// Stored desired configuration.
@@ -453,7 +455,8 @@ impl Db {
         let (bt, bid) = before.map_or((i64::MAX, i64::MAX), |b| (b.t_ms, b.id));
         // The robot's id is looked up once; a name no robot has matches no row.
         Ok(sqlx::query_as(
-            "SELECT a.id, r.name AS robot, a.t_ms, a.actor, a.old, a.new, a.outcome, a.detail FROM config_audit a \
+            "SELECT a.id, r.name AS robot, a.t_ms, a.actor, a.old, a.new, a.outcome, a.detail, a.source, a.claimed_actor \
+             FROM config_audit a \
              LEFT JOIN robots r ON r.id = a.robot_id \
              WHERE (?1 IS NULL OR a.robot_id = (SELECT id FROM robots WHERE name = ?1)) \
              AND a.t_ms >= ?2 AND a.t_ms < ?3 AND (a.t_ms, a.id) < (?4, ?5) \

@@ -5,7 +5,7 @@
 //! Whether a sample counts in the rollups is what SQLite says: `INSERT OR IGNORE` changes one row
 //! or none, and only the rows it stored are summed into the rollups, in the same transaction.
 
-use super::config::AuditOutcome;
+use super::config::{AuditOutcome, AuditSource};
 use super::rollup::{Inserted, ROLLUP_COLUMNS, ROLLUP_KEY, Rollup, RollupKey, hours_of};
 use super::{Db, DbError};
 use proto::wire::{EventMsg, ProbeMsg, Telemetry};
@@ -235,17 +235,21 @@ impl WriteTx<'_> {
             let json = |c| serde_json::to_string(c).unwrap_or_default();
             self.tx
                 .prepare_cached(
-                    "INSERT INTO config_audit (robot_id, t_ms, actor, old, new, outcome, detail) \
-                     VALUES (?, ?, ?, ?, ?, ?, ?)",
+                    "INSERT INTO config_audit (robot_id, t_ms, actor, old, new, outcome, detail, source, claimed_actor) \
+                     VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 )?
                 .execute(params![
                     robot_id,
                     e.t_ms,
-                    change.actor,
+                    // The robot the bus authenticated: its key is the only one its identity may
+                    // publish on (the decoder checked the message names the key's robot).
+                    e.robot,
                     json(&change.old),
                     json(&change.new),
                     AuditOutcome::Applied.as_str(),
                     format!("{} (event {} of boot {})", e.kind.as_str(), e.seq, e.boot),
+                    AuditSource::Robot.as_str(),
+                    change.actor,
                 ])?;
         }
         Ok(())

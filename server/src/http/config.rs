@@ -5,7 +5,7 @@ use super::error::{ApiError, ErrorBody};
 use super::extract::{ApiJson, ApiQuery, Operator, Reader};
 use super::time_arg::{TimeArg, ms};
 use crate::service::audit::{AuditPage, FleetConfig};
-use crate::service::config::ChangeOutcome;
+use crate::service::config::{ChangeOutcome, ConfigView};
 use crate::service::page::PageArgs;
 use axum::Json;
 use axum::extract::{Path, State};
@@ -15,24 +15,6 @@ use proto::params::ParamsInput;
 use proto::wire::{ConfigProposal, ConfigWire};
 use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
-
-/// A robot's configuration state.
-#[derive(Debug, Serialize, ToSchema)]
-pub struct ConfigState {
-    pub robot: String,
-    /// What the robot last reported.
-    #[schema(value_type = Option<Object>)]
-    pub reported: Option<ConfigWire>,
-    /// What an operator asked for last.
-    #[schema(value_type = Option<Object>)]
-    pub desired: Option<serde_json::Value>,
-    /// Asked for and not yet confirmed (the robot is offline).
-    pub pending: bool,
-    pub desired_by: Option<String>,
-    pub desired_at_ms: Option<i64>,
-    /// +1 per accepted change; also the `ETag` header, to send back as `If-Match`.
-    pub version: i64,
-}
 
 fn etag(version: i64) -> [(HeaderName, String); 1] {
     [(header::ETAG, format!("\"{version}\""))]
@@ -54,9 +36,10 @@ fn if_match(headers: &HeaderMap) -> Result<Option<i64>, ApiError> {
     digits.parse().map(Some).map_err(|_| bad())
 }
 
-/// Desired, reported and pending configuration of a robot, with its version as `ETag`.
+/// Desired beside reported configuration of a robot, its drift (fields where the robot runs other
+/// values than desired), whether a change is pending, and its version as `ETag`.
 #[utoipa::path(get, path = "/robots/{id}/config", tag = "configuration", params(("id" = String, Path)), responses(
-    (status = 200, body = ConfigState, headers(("ETag" = String, description = "the configuration's version"))),
+    (status = 200, body = ConfigView, headers(("ETag" = String, description = "the configuration's version"))),
     (status = 404, body = ErrorBody)))]
 pub async fn get_robot(
     State(s): State<AppState>,
@@ -64,35 +47,48 @@ pub async fn get_robot(
     Path(id): Path<String>,
 ) -> Result<impl IntoResponse, ApiError> {
     let v = s.fleet.config_of(&id).await?;
-    let version = v.version;
-    let state = ConfigState {
-        robot: v.robot,
-        reported: v.reported,
-        desired: v.desired,
-        pending: v.pending,
-        desired_by: v.desired_by,
-        desired_at_ms: v.desired_at_ms,
-        version,
-    };
-    Ok((etag(version), Json(state)))
+    Ok((etag(v.version), Json(v)))
+}
+
+/// Makes what the robot runs now its desired configuration ("accept what the robot runs"): its
+/// drift ends without a push, audited as `accepted_reported`. `If-Match` as for a change.
+#[utoipa::path(post, path = "/robots/{id}/config/accept", tag = "configuration", params(("id" = String, Path),
+    ("If-Match" = Option<String>, Header, nullable = false, pattern = r#"^(\*|(W/)?"[0-9]{1,18}"|[0-9]{1,18})$"#, description = "the version read from ETag, or `*`")),
+    responses(
+    (status = 200, body = ConfigView, headers(("ETag" = String, description = "the configuration's new version"))),
+    (status = 400, body = ErrorBody), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody),
+    (status = 412, body = ErrorBody), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody)))]
+pub async fn accept_reported(
+    State(s): State<AppState>,
+    Operator(op): Operator,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Result<impl IntoResponse, ApiError> {
+    let v = s.fleet.accept_reported(&id, &op.name, if_match(&headers)?).await?;
+    Ok((etag(v.version), Json(v)))
 }
 
 /// The outcome of a change.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct ConfigOutcome {
-    /// `applied` (200) or `pending` (202, the robot is offline).
+    /// `applied` (200), `pending` (202: the robot is offline or did not answer) or `drift` (202:
+    /// it answered "applied" but runs other values; kept and pushed again).
     pub outcome: String,
+    /// What the robot says it runs (none while pending).
     #[schema(value_type = Option<Object>)]
     pub config: Option<ConfigWire>,
     pub detail: String,
+    /// The fields the robot does not run as asked (`drift` only).
+    pub drift: Vec<&'static str>,
     /// The configuration's version after the change (also the `ETag` header).
     pub version: i64,
 }
 
 /// Changes a robot's thresholds, safe values, controller or pin, one change at a time per robot.
 /// With `If-Match` (a version from `ETag`) a change is refused (412) if another landed since.
-/// 200 with the applied values once the robot confirms; 202 when it is offline or does not answer
-/// (kept, and pushed until it does; `detail` says which); 422 when invalid, every bad field named
+/// 200 with the applied values once the robot confirms and runs every value as asked; 202 when it
+/// is offline or does not answer, or answers with other values (`drift`): kept, and pushed until
+/// it runs them (`detail` says which); 422 when invalid, every bad field named
 /// (nothing stored, nothing pushed); 409 when the robot refuses.
 #[utoipa::path(put, path = "/robots/{id}/config", tag = "configuration", params(("id" = String, Path),
     ("If-Match" = Option<String>, Header, nullable = false, pattern = r#"^(\*|(W/)?"[0-9]{1,18}"|[0-9]{1,18})$"#, description = "the version read from ETag, or `*`")),
@@ -116,14 +112,20 @@ pub async fn put_robot(
             Json(ConfigOutcome {
                 outcome: "applied".into(),
                 config: Some(config),
-                detail: "confirmed by the robot".into(),
+                detail: "confirmed by the robot, every value as asked".into(),
+                drift: Vec::new(),
                 version,
             }),
         )),
         ChangeOutcome::Pending { version, detail } => Ok((
             StatusCode::ACCEPTED,
             etag(version),
-            Json(ConfigOutcome { outcome: "pending".into(), config: None, detail, version }),
+            Json(ConfigOutcome { outcome: "pending".into(), config: None, detail, drift: Vec::new(), version }),
+        )),
+        ChangeOutcome::Drift { version, config, fields, detail } => Ok((
+            StatusCode::ACCEPTED,
+            etag(version),
+            Json(ConfigOutcome { outcome: "drift".into(), config: Some(config), detail, drift: fields, version }),
         )),
     }
 }

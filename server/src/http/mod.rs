@@ -74,6 +74,7 @@ pub fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(live::fleet_stream))
         .routes(routes!(live::robot_stream))
         .routes(routes!(config::get_robot, config::put_robot))
+        .routes(routes!(config::accept_reported))
         .routes(routes!(config::get_fleet, config::put_fleet))
         .routes(routes!(config::audit))
         .routes(routes!(reports::energy))

@@ -7,20 +7,26 @@ use super::{Fleet, ReadError};
 use serde::Serialize;
 use utoipa::ToSchema;
 
-pub use crate::db::config::AuditOutcome;
+pub use crate::db::config::{AuditOutcome, AuditSource};
 
 /// One configuration change or rejection.
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 pub struct AuditEntry {
     pub robot: Option<String>,
     pub t_ms: i64,
+    /// Who is known to have acted: the operator the server authenticated (`source: server`;
+    /// `reconciler` for its own re-applies), or the robot the bus authenticated (`source: robot`).
     pub actor: String,
     pub old: Option<String>,
     pub new: String,
-    /// applied, rejected, invalid, pending, push_failed, fleet_default
+    /// applied, rejected, invalid, pending, push_failed, fleet_default, drift, accepted_reported
     #[schema(value_type = String)]
     pub outcome: AuditOutcome,
     pub detail: String,
+    /// `server` or `robot`: who wrote the row.
+    pub source: AuditSource,
+    /// For a robot's row, who the robot says asked for the change: its claim, not verified.
+    pub claimed_actor: Option<String>,
 }
 
 /// A page of the audit, newest first.
@@ -57,6 +63,8 @@ impl Fleet {
                 new: a.new,
                 outcome: a.outcome,
                 detail: a.detail,
+                source: a.source,
+                claimed_actor: a.claimed_actor,
             })
             .collect();
         Ok(AuditPage { items, next })

@@ -3,8 +3,12 @@
 //! in one transaction; every step for one robot under that robot's lock, so concurrent changes
 //! apply one at a time and the audit's `old` is always the configuration the change replaced.
 //!
-//! The reconciler shares the same steps: it gives robots that join the fleet defaults, and pushes
-//! what is pending to robots that are online, concurrently, each failure audited.
+//! The desired state is a whole configuration (`expected`), as a Kubernetes spec is: what the
+//! robot must run once the operator's change is in force. What it reports instead is drift, and
+//! an answer is checked against it, not believed. The reconciler shares the same steps: it gives
+//! robots that join the fleet defaults, finds drift (a robot that rebooted without its settings)
+//! and re-applies the desired state, and pushes what is pending to robots that are online,
+//! concurrently, each failure audited and backed off.
 
 use super::Fleet;
 use crate::db::DbError;
@@ -14,7 +18,7 @@ use futures::StreamExt;
 use proto::grid::Grid;
 use proto::params::{ControlParams, ControllerKind, ParamError, ParamsInput};
 use proto::units::{Khz, MetresPerSecond};
-use proto::wire::{ConfigProposal, ConfigReply, ConfigWire, Info};
+use proto::wire::{ConfigProposal, ConfigReply, ConfigWire, Info, SCHEMA_VERSION};
 use std::collections::HashMap;
 use std::sync::Mutex;
 use std::time::Duration;
@@ -48,30 +52,44 @@ pub enum ConfigError {
 /// A change that was accepted.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ChangeOutcome {
-    /// The robot confirmed; the configuration now in force.
+    /// The robot confirmed, and runs what was asked; the configuration now in force.
     Applied { config: ConfigWire, version: i64 },
     /// The robot is offline or did not answer; kept, and pushed by the reconciler until it
     /// answers. `detail` says which.
     Pending { version: i64, detail: String },
+    /// The robot answered "applied" but runs other values (`fields`): kept as pending and
+    /// pushed again; `config` is what it says it runs.
+    Drift { version: i64, config: ConfigWire, fields: Vec<&'static str>, detail: String },
 }
 
-/// A robot's configuration as the API shows it.
-#[derive(Debug, Clone, PartialEq)]
+/// A robot's configuration as the API shows it: desired beside reported, and where they differ.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct ConfigView {
     pub robot: String,
-    /// What the robot last reported (its info).
+    /// What the robot runs as the server knows it: its answer to the last push, or its info
+    /// since it rebooted.
+    #[schema(value_type = Option<Object>)]
     pub reported: Option<ConfigWire>,
-    /// What an operator asked for last (a proposal).
+    /// What an operator asked for last (a proposal: the fields they set).
+    #[schema(value_type = Option<Object>)]
     pub desired: Option<serde_json::Value>,
+    /// The whole configuration the robot must run: the desired state.
+    #[schema(value_type = Option<Object>)]
+    pub expected: Option<ConfigWire>,
+    /// Fields on which `reported` differs from `expected` (empty: in force, or nothing desired).
+    pub drift: Vec<&'static str>,
+    /// Asked for and not yet confirmed (the robot is offline, did not answer, or drifted).
     pub pending: bool,
     pub desired_by: Option<String>,
     pub desired_at_ms: Option<i64>,
-    /// The ETag: +1 per accepted change.
+    /// +1 per accepted change; also the `ETag` header, to send back as `If-Match`.
     pub version: i64,
 }
 
 /// Longest wait between two pushes of a pending change to a robot that does not answer.
 const MAX_BACKOFF: Duration = Duration::from_secs(60);
+/// The audit's actor for what the reconciler does by itself.
+pub const RECONCILER: &str = "reconciler";
 /// Robots pushed to at once by the reconciler.
 const PUSH_CONCURRENCY: usize = 32;
 
@@ -115,6 +133,31 @@ fn in_force(info: &Info, row: Option<&ConfigRow>) -> ConfigWire {
         .and_then(|c| c.confirmed.as_deref())
         .and_then(|j| serde_json::from_str(j).ok())
         .unwrap_or_else(|| info.config.clone())
+}
+
+/// The desired state as stored, when there is one (rows from before it was stored have none).
+fn expected_of(row: Option<&ConfigRow>) -> Option<ConfigWire> {
+    row.and_then(|c| c.expected.as_deref()).and_then(|j| serde_json::from_str(j).ok())
+}
+
+/// The whole configuration `input` leads to from `base` on `grid` (none when it does not apply).
+fn after(base: &ConfigWire, input: &ParamsInput, grid: &Grid) -> Option<ConfigWire> {
+    let next = base.to_params(grid).ok()?.with(input, grid).ok()?;
+    Some(ConfigWire::from_params(&next, grid))
+}
+
+/// Every value of `c` as a change, its controller included: pushed, it makes a robot run `c`
+/// whatever it ran before (a survey is a command, never a desired controller).
+fn whole(c: &ConfigWire) -> ParamsInput {
+    let controller = (c.controller != ControllerKind::Survey).then(|| c.controller.as_str().to_owned());
+    ParamsInput { controller, ..c.to_input() }
+}
+
+/// `field: reported (desired ...)` for each drifting field.
+fn drift_detail(expected: &ConfigWire, reported: &ConfigWire, fields: &[&str]) -> String {
+    let (e, r) =
+        (serde_json::to_value(expected).unwrap_or_default(), serde_json::to_value(reported).unwrap_or_default());
+    fields.iter().map(|f| format!("{f}: runs {} (desired {})", r[*f], e[*f])).collect::<Vec<_>>().join("; ")
 }
 
 fn json<T: serde::Serialize>(v: &T) -> String {
@@ -196,9 +239,18 @@ impl Fleet {
     pub async fn config_of(&self, name: &str) -> Result<ConfigView, ConfigError> {
         let r = self.config_robot(name).await?;
         let row = self.db.config_row(r.id).await?;
+        let info = info_of(&r);
+        let reported = info.as_ref().map(|i| in_force(i, row.as_ref()));
+        let expected = expected_of(row.as_ref());
+        let drift = match (&expected, &reported) {
+            (Some(e), Some(r)) => e.differing(r),
+            _ => Vec::new(),
+        };
         Ok(ConfigView {
             robot: r.name.clone(),
-            reported: info_of(&r).map(|i| i.config),
+            reported,
+            expected,
+            drift,
             desired: row.as_ref().and_then(|d| serde_json::from_str(&d.proposal).ok()),
             pending: row.as_ref().is_some_and(|d| d.pending),
             desired_by: row.as_ref().map(|d| d.actor.clone()),
@@ -225,8 +277,9 @@ impl Fleet {
         let version = row.as_ref().map_or(0, |d| d.version);
         let current = in_force(&info, row.as_ref());
         let old = json(&current);
+        // Who asked is the audit's actor column, not a value of the change.
+        let new = json(&ConfigProposal { actor: None, ..proposal.clone() });
         let proposal = ConfigProposal { actor: Some(actor.to_owned()), ..proposal.clone() };
-        let new = json(&proposal);
         let now = self.clock.now_ms();
         let base = AuditRecord {
             robot_id: Some(r.id),
@@ -238,7 +291,8 @@ impl Fleet {
             detail: "",
         };
         let audit = |outcome, new, detail| AuditRecord { outcome, new, detail, ..base.clone() };
-        if let Err(e) = validate(&proposal.to_input(), &current, &info.grid()) {
+        let grid = info.grid();
+        if let Err(e) = validate(&proposal.to_input(), &current, &grid) {
             let detail = match &e {
                 ConfigError::Invalid(f) => f.iter().map(|f| f.message.clone()).collect::<Vec<_>>().join("; "),
                 other => other.to_string(),
@@ -253,7 +307,17 @@ impl Fleet {
         {
             return Err(ConfigError::Stale { expected, current: version });
         }
-        let desired = |pending| DesiredRecord { proposal: &new, actor, t_ms: now, pending, version: version + 1 };
+        let expected = after(&current, &proposal.to_input(), &grid)
+            .ok_or_else(|| ConfigError::Reported("the change does not apply to what the robot reports".into()))?;
+        let expected_json = json(&expected);
+        let desired = |pending| DesiredRecord {
+            proposal: &new,
+            actor,
+            t_ms: now,
+            pending,
+            version: version + 1,
+            expected: Some(&expected_json),
+        };
         if !r.online {
             let detail = "robot offline: pushed when it returns";
             self.db
@@ -269,12 +333,21 @@ impl Fleet {
         }
         match self.link.push_config(&r.name, &proposal).await {
             Ok(ConfigReply::Applied { config, .. }) => {
-                // The robot's `config_applied` event is the audit row (written by the ingest).
                 let applied = json(&config);
                 let confirmed = Some((applied.as_str(), info.boot.as_str()));
-                self.db.record_change(r.id, Some(&desired(false)), confirmed, None, None).await?;
-                self.backoff.settled(r.id);
-                Ok(ChangeOutcome::Applied { config, version: version + 1 })
+                let fields = expected.differing(&config);
+                if fields.is_empty() {
+                    // The robot's `config_applied` event is the audit row (written by the ingest).
+                    self.db.record_change(r.id, Some(&desired(false)), confirmed, None, None).await?;
+                    self.backoff.settled(r.id);
+                    return Ok(ChangeOutcome::Applied { config, version: version + 1 });
+                }
+                // Not believed: kept as pending, and the reconciler pushes it again (backed off).
+                let detail = format!("answered applied, {}", drift_detail(&expected, &config, &fields));
+                let record = AuditRecord { old: Some(&expected_json), ..audit(AuditOutcome::Drift, &applied, &detail) };
+                self.db.record_change(r.id, Some(&desired(true)), confirmed, None, Some(&record)).await?;
+                self.backoff.failed(r.id, self.clock.now_ms());
+                Ok(ChangeOutcome::Drift { version: version + 1, config, fields, detail })
             }
             Ok(ConfigReply::Rejected { field, reason, .. }) => {
                 let detail = format!("{field}: {reason}");
@@ -296,6 +369,55 @@ impl Fleet {
                 Ok(ChangeOutcome::Pending { version: version + 1, detail })
             }
         }
+    }
+
+    /// Makes what the robot runs now its desired configuration (an operator's "accept what the
+    /// robot runs"): drift ends without a push. `if_match` as for a change.
+    pub async fn accept_reported(
+        &self,
+        name: &str,
+        actor: &str,
+        if_match: Option<i64>,
+    ) -> Result<ConfigView, ConfigError> {
+        let id = self.config_robot(name).await?.id;
+        let lock = self.locks.of(id);
+        {
+            let _serialised = lock.lock().await;
+            let r = self.config_robot(name).await?;
+            let info = info_of(&r).ok_or(ConfigError::NoGrid)?;
+            let row = self.db.config_row(r.id).await?;
+            let version = row.as_ref().map_or(0, |d| d.version);
+            if let Some(expected) = if_match
+                && expected != version
+            {
+                return Err(ConfigError::Stale { expected, current: version });
+            }
+            let current = in_force(&info, row.as_ref());
+            let current_json = json(&current);
+            let previous = row.as_ref().and_then(|c| c.expected.clone());
+            let proposal = json(&ConfigProposal { schema: SCHEMA_VERSION, actor: None, change: whole(&current) });
+            let now = self.clock.now_ms();
+            let desired = DesiredRecord {
+                proposal: &proposal,
+                actor,
+                t_ms: now,
+                pending: false,
+                version: version + 1,
+                expected: Some(&current_json),
+            };
+            let record = AuditRecord {
+                robot_id: Some(r.id),
+                t_ms: now,
+                actor,
+                old: previous.as_deref(),
+                new: &current_json,
+                outcome: AuditOutcome::AcceptedReported,
+                detail: "what the robot runs is now its desired configuration",
+            };
+            self.db.record_change(r.id, Some(&desired), None, None, Some(&record)).await?;
+            self.backoff.settled(r.id);
+        }
+        self.config_of(name).await
     }
 
     /// Sets the defaults robots get when they join.
@@ -322,6 +444,8 @@ impl Fleet {
     }
 
     /// Pushes one robot's pending change, under its lock; records the outcome (failures included).
+    /// With a desired state the whole of it is pushed, so that a robot that lost more than the
+    /// last change gets it all back.
     async fn push_pending(&self, name: String) -> Result<(), DbError> {
         let Some(r) = self.db.robot(&name).await? else { return Ok(()) };
         let lock = self.locks.of(r.id);
@@ -343,9 +467,11 @@ impl Fleet {
             detail: "",
         };
         let record = |outcome, new, detail| AuditRecord { outcome, new, detail, ..base.clone() };
-        let proposal = match serde_json::from_str::<ConfigProposal>(&row.proposal) {
-            Ok(p) => ConfigProposal { actor: Some(row.actor.clone()), ..p },
-            Err(e) => {
+        let expected = expected_of(Some(&row));
+        let change = match (&expected, serde_json::from_str::<ConfigProposal>(&row.proposal)) {
+            (Some(e), _) => whole(e),
+            (None, Ok(p)) => p.change,
+            (None, Err(e)) => {
                 let detail = format!("the stored change is unreadable ({e}); dropped");
                 return self
                     .db
@@ -359,15 +485,30 @@ impl Fleet {
                     .await;
             }
         };
+        let proposal = ConfigProposal { schema: SCHEMA_VERSION, actor: Some(row.actor.clone()), change };
         match self.link.push_config(&r.name, &proposal).await {
             Ok(ConfigReply::Applied { config, .. }) => {
-                self.backoff.settled(r.id);
                 let applied = json(&config);
                 let confirmed = Some((applied.as_str(), info.boot.as_str()));
-                self.db.record_change(r.id, None, confirmed, Some(false), None).await
+                let fields = expected.as_ref().map(|e| e.differing(&config)).unwrap_or_default();
+                if fields.is_empty() {
+                    self.backoff.settled(r.id);
+                    return self.db.record_change(r.id, None, confirmed, Some(false), None).await;
+                }
+                let attempt = self.backoff.failed(r.id, self.clock.now_ms());
+                let expected = expected.unwrap_or_else(|| config.clone());
+                let detail = format!(
+                    "attempt {attempt}: answered applied, {}; retried",
+                    drift_detail(&expected, &config, &fields)
+                );
+                let expected_json = json(&expected);
+                let rec = AuditRecord { old: Some(&expected_json), ..record(AuditOutcome::Drift, &applied, &detail) };
+                self.db.record_change(r.id, None, confirmed, None, Some(&rec)).await
             }
             Ok(ConfigReply::Rejected { field, reason, .. }) => {
-                self.backoff.settled(r.id);
+                // Backed off, not settled: a desired state the robot refuses is not pushed again
+                // at once when its drift is found again.
+                self.backoff.failed(r.id, self.clock.now_ms());
                 let detail = format!("{field}: {reason}");
                 self.db
                     .record_change(
@@ -398,8 +539,18 @@ impl Fleet {
                 continue;
             }
             let now = self.clock.now_ms();
-            let desired =
-                DesiredRecord { proposal: &fleet.proposal, actor: &fleet.actor, t_ms: now, pending: true, version: 1 };
+            let expected = info_of(&r).and_then(|info| {
+                let proposal = serde_json::from_str::<ConfigProposal>(&fleet.proposal).ok()?;
+                after(&info.config, &proposal.change, &info.grid()).map(|e| json(&e))
+            });
+            let desired = DesiredRecord {
+                proposal: &fleet.proposal,
+                actor: &fleet.actor,
+                t_ms: now,
+                pending: true,
+                version: 1,
+                expected: expected.as_deref(),
+            };
             let audit = AuditRecord {
                 robot_id: Some(r.id),
                 t_ms: now,
@@ -414,11 +565,53 @@ impl Fleet {
         Ok(())
     }
 
+    /// Finds online robots that run other values than their desired state (rebooted without
+    /// them, or changed by another path) and marks each pending, audited once as drift: the
+    /// pushes that follow re-apply it.
+    async fn mark_drift(&self) -> Result<(), DbError> {
+        for (r, row) in self.db.desired_online().await? {
+            if row.pending || !self.backoff.ready(r.id, self.clock.now_ms()) {
+                continue;
+            }
+            let (Some(info), Some(expected)) = (info_of(&r), expected_of(Some(&row))) else { continue };
+            let running = in_force(&info, Some(&row));
+            let fields = expected.differing(&running);
+            if fields.is_empty() {
+                continue;
+            }
+            let lock = self.locks.of(r.id);
+            let _serialised = lock.lock().await;
+            // Again under the lock: a change may have landed meanwhile.
+            let Some(row) = self.db.config_row(r.id).await? else { continue };
+            if row.pending || expected_of(Some(&row)).as_ref() != Some(&expected) {
+                continue;
+            }
+            let (running_json, expected_json) = (json(&running), json(&expected));
+            let detail =
+                format!("{}; re-applying the desired configuration", drift_detail(&expected, &running, &fields));
+            tracing::info!(robot = %r.name, %detail, "configuration drift");
+            let record = AuditRecord {
+                robot_id: Some(r.id),
+                t_ms: self.clock.now_ms(),
+                actor: RECONCILER,
+                old: Some(&expected_json),
+                new: &running_json,
+                outcome: AuditOutcome::Drift,
+                detail: &detail,
+            };
+            self.db.record_change(r.id, None, None, Some(true), Some(&record)).await?;
+        }
+        Ok(())
+    }
+
     /// One round of the reconciler: defaults for new robots, then every pending push at once
     /// (bounded concurrency, each with the link's timeout), failures audited and logged.
     pub async fn reconcile_once(&self) {
         if let Err(e) = self.defaults_for_new_robots().await {
             tracing::error!(error = %e, "reconciler: fleet defaults not given");
+        }
+        if let Err(e) = self.mark_drift().await {
+            tracing::error!(error = %e, "reconciler: drift not checked");
         }
         let pending = match self.db.pending_robots().await {
             Ok(p) => p,
