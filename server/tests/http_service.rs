@@ -130,20 +130,7 @@ async fn harness() -> Harness {
     let db = Db::open(&format!("sqlite://{}?mode=rwc", dir.path().join("http.db").display())).await.expect("db");
     let (ingest, _sink) = Ingest::start(db.clone(), IngestOptions::default()).await.expect("ingest");
     let params = ControlParams::defaults(&grid(), ControllerKind::Frontier);
-    let info = Info {
-        schema: SCHEMA_VERSION,
-        robot: "r1".into(),
-        boot: "b1".into(),
-        t_ms: proto::clock::now_ms(),
-        agent_version: "test".into(),
-        plant: "sim".into(),
-        profile: "tx2".into(),
-        app: "corners".into(),
-        freqs_khz: grid().freqs.iter().map(|f| f.0).collect(),
-        speeds_mps: grid().speeds.iter().map(|s| s.0).collect(),
-        telemetry_period_ms: 1000,
-        config: ConfigWire::from_params(&params, &grid()),
-    };
+    let info = info("b1", &params);
     let json = serde_json::to_string(&info).expect("json");
     let mut writer = BatchWriter::new(&db).expect("writer");
     writer
@@ -392,7 +379,14 @@ async fn a_robot_that_rebooted_without_its_settings_is_found_drifting_and_given_
 
 /// The robot's new boot, with `params`, as its info reports it.
 fn reboot(h: &Harness, boot: &str, params: &ControlParams) {
-    let info = Info {
+    let info = info(boot, params);
+    let json = serde_json::to_string(&info).expect("json");
+    BatchWriter::new(&h.db).expect("writer").write(&[Item::Info(info, json)]).expect("new boot");
+}
+
+/// r1's info in `boot`, running `params`.
+fn info(boot: &str, params: &ControlParams) -> Info {
+    Info {
         schema: SCHEMA_VERSION,
         robot: "r1".into(),
         boot: boot.into(),
@@ -405,7 +399,5 @@ fn reboot(h: &Harness, boot: &str, params: &ControlParams) {
         speeds_mps: grid().speeds.iter().map(|s| s.0).collect(),
         telemetry_period_ms: 1000,
         config: ConfigWire::from_params(params, &grid()),
-    };
-    let json = serde_json::to_string(&info).expect("json");
-    BatchWriter::new(&h.db).expect("writer").write(&[Item::Info(info, json)]).expect("new boot");
+    }
 }

@@ -230,7 +230,30 @@ pub fn validate_defaults(input: &ParamsInput, grids: &[(String, Grid)]) -> Resul
     if found.is_empty() { Ok(()) } else { Err(ConfigError::Invalid(found)) }
 }
 
+/// A robot's configuration read under its lock, which is held while this lives.
+struct Locked {
+    _serialised: tokio::sync::OwnedMutexGuard<()>,
+    robot: Robot,
+    info: Info,
+    row: Option<ConfigRow>,
+    version: i64,
+    /// What the robot runs as the server knows it.
+    current: ConfigWire,
+}
+
 impl Fleet {
+    /// Takes the robot's lock, then reads its state: the change before may have moved all of it.
+    async fn locked(&self, name: &str) -> Result<Locked, ConfigError> {
+        let id = self.config_robot(name).await?.id;
+        let _serialised = self.locks.of(id).lock_owned().await;
+        let robot = self.config_robot(name).await?;
+        let info = info_of(&robot).ok_or(ConfigError::NoGrid)?;
+        let row = self.db.config_row(robot.id).await?;
+        let version = row.as_ref().map_or(0, |d| d.version);
+        let current = in_force(&info, row.as_ref());
+        Ok(Locked { _serialised, robot, info, row, version, current })
+    }
+
     async fn config_robot(&self, name: &str) -> Result<Robot, ConfigError> {
         self.db.robot(name).await?.ok_or_else(|| ConfigError::UnknownRobot(name.to_owned()))
     }
@@ -267,15 +290,7 @@ impl Fleet {
         proposal: &ConfigProposal,
         if_match: Option<i64>,
     ) -> Result<ChangeOutcome, ConfigError> {
-        let id = self.config_robot(name).await?.id;
-        let lock = self.locks.of(id);
-        let _serialised = lock.lock().await;
-        // Read again under the lock: the previous change may have moved everything.
-        let r = self.config_robot(name).await?;
-        let info = info_of(&r).ok_or(ConfigError::NoGrid)?;
-        let row = self.db.config_row(r.id).await?;
-        let version = row.as_ref().map_or(0, |d| d.version);
-        let current = in_force(&info, row.as_ref());
+        let Locked { _serialised, robot: r, info, version, current, .. } = self.locked(name).await?;
         let old = json(&current);
         // Who asked is the audit's actor column, not a value of the change.
         let new = json(&ConfigProposal { actor: None, ..proposal.clone() });
@@ -379,20 +394,13 @@ impl Fleet {
         actor: &str,
         if_match: Option<i64>,
     ) -> Result<ConfigView, ConfigError> {
-        let id = self.config_robot(name).await?.id;
-        let lock = self.locks.of(id);
         {
-            let _serialised = lock.lock().await;
-            let r = self.config_robot(name).await?;
-            let info = info_of(&r).ok_or(ConfigError::NoGrid)?;
-            let row = self.db.config_row(r.id).await?;
-            let version = row.as_ref().map_or(0, |d| d.version);
+            let Locked { _serialised, robot: r, row, version, current, .. } = self.locked(name).await?;
             if let Some(expected) = if_match
                 && expected != version
             {
                 return Err(ConfigError::Stale { expected, current: version });
             }
-            let current = in_force(&info, row.as_ref());
             let current_json = json(&current);
             let previous = row.as_ref().and_then(|c| c.expected.clone());
             let proposal = json(&ConfigProposal { schema: SCHEMA_VERSION, actor: None, change: whole(&current) });
