@@ -346,7 +346,11 @@ async fn a_robot_that_rebooted_without_its_settings_is_found_drifting_and_given_
         "{}",
         drifting.body
     );
+    let robot = call(&h, "GET", "/api/v1/robots/r1", None, None).await;
+    assert_eq!(robot.body["drift"], drifting.body["drift"], "the robot's view says so too");
+    assert!(metrics(&h).await.contains("fleet_config_drift_fields{robot=\"r1\"} 3"), "{}", metrics(&h).await);
     h.state.fleet.reconcile_once().await;
+    assert!(metrics(&h).await.contains("fleet_config_drift_fields{robot=\"r1\"} 0"), "{}", metrics(&h).await);
     let rows = audit_rows(&h).await;
     let drift: Vec<_> = rows.iter().filter(|r| r.0 == "drift").collect();
     assert_eq!(drift.len(), 1, "{rows:?}");
@@ -375,6 +379,13 @@ async fn a_robot_that_rebooted_without_its_settings_is_found_drifting_and_given_
     );
     let stale = call(&h, "POST", "/api/v1/robots/r1/config/accept", None, Some("\"1\"")).await;
     assert_eq!(stale.status, StatusCode::PRECONDITION_FAILED, "{}", stale.body);
+}
+
+/// `/metrics` as text.
+async fn metrics(h: &Harness) -> String {
+    let req = Request::builder().uri("/metrics").header("authorization", format!("Bearer {}", h.token));
+    let res = app(h.state.clone()).oneshot(req.body(Body::empty()).expect("request")).await.expect("infallible");
+    String::from_utf8_lossy(&res.into_body().collect().await.expect("body").to_bytes()).into_owned()
 }
 
 /// The robot's new boot, with `params`, as its info reports it.

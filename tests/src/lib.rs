@@ -102,6 +102,8 @@ pub fn check_runs(report: &BenchReport, controller: &str, what: &str, ok: impl F
     assert!(bad.is_empty(), "{controller}: {what} fails on\n{}\n\n{}", bad.join("\n"), bench::table(report));
 }
 
+pub mod browser;
+
 pub mod fleet {
     //! A fleet on loopback: an in-process server and simulated robots, each with its own Zenoh
     //! session on 127.0.0.1, multicast scouting off, every wait under a timeout.

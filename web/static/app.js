@@ -125,6 +125,9 @@ if (fleetTable) {
         const state = el("td", { "data-label": "state" },
           el("span", { class: `badge ${r.online ? "on" : "off"}`, text: r.online ? "online" : "offline" }),
           ` ${r.phase || ""}`);
+        if (r.drift && r.drift.length) {
+          state.append(" ", el("a", { class: "badge drift", href: `/robots/${encodeURIComponent(r.id)}/config`, text: "drift", title: r.drift.join(", ") }));
+        }
         if (!r.online) state.append(" ", el("span", { class: "seen", "data-seen-ms": String(r.last_seen_ms || 0) }));
         const cell = (label, text) => el("td", { "data-label": label, text });
         return el("tr", { "data-robot": r.id, class: r.online ? "" : "offline" },
@@ -401,6 +404,16 @@ if (survey) {
   });
 }
 
+// Configuration page: "accept what the robot runs" makes the reported values the desired ones.
+const accept = document.getElementById("accept-reported");
+if (accept) {
+  accept.addEventListener("click", async () => {
+    const r = await api("POST", `/api/v1/robots/${encodeURIComponent(accept.dataset.robot)}/config/accept`);
+    if (r.status === 200) location.reload();
+    else document.getElementById("drift-note").textContent = `not accepted: ${r.data ? r.data.detail : r.status}`;
+  });
+}
+
 // Configuration page: the form, with the server's field errors beside each field.
 const form = document.getElementById("config-form");
 if (form) {
@@ -435,6 +448,9 @@ if (form) {
     if (r.status === 200) {
       state.className = "state applied";
       state.textContent = "applied";
+    } else if (r.status === 202 && r.data && r.data.outcome === "drift") {
+      state.className = "state drift";
+      state.textContent = `drift: the robot runs other ${r.data.drift.join(", ")}; pushed again`;
     } else if (r.status === 202) {
       state.className = "state pending";
       state.textContent = "pending (robot offline)";

@@ -120,6 +120,20 @@ impl Db {
         .await?)
     }
 
+    /// Every robot with a desired state: name, info, desired state, what it confirmed in which
+    /// boot (the inputs of its drift).
+    #[allow(clippy::type_complexity)]
+    pub async fn drift_inputs(
+        &self,
+    ) -> Result<Vec<(String, Option<String>, String, Option<String>, Option<String>)>, DbError> {
+        Ok(sqlx::query_as(
+            "SELECT r.name, r.info_json, d.expected, d.confirmed, d.confirmed_boot FROM desired_config d \
+             JOIN robots r ON r.id = d.robot_id WHERE d.expected IS NOT NULL ORDER BY r.name",
+        )
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
     /// Online robots with a desired state that is not pending: those whose drift the reconciler
     /// checks, each with its row, in one query.
     pub async fn desired_online(&self) -> Result<Vec<(super::queries::Robot, ConfigRow)>, DbError> {

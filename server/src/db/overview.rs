@@ -32,6 +32,10 @@ pub struct OverviewRow {
     pub day_energy_j: Option<f64>,
     pub day_energy_distance_m: Option<f64>,
     pub day_distance_m: Option<f64>,
+    /// The desired state, and what the robot confirmed in which boot (for its drift).
+    pub desired_expected: Option<String>,
+    pub desired_confirmed: Option<String>,
+    pub desired_confirmed_boot: Option<String>,
 }
 
 /// Which robots an overview holds, in name order.
@@ -61,8 +65,11 @@ impl Db {
              (SELECT SUM(energy_j) FROM telemetry WHERE robot_id = r.id AND t_ms >= ?1) AS minute_energy_j, \
              (SELECT SUM(distance_m) FROM telemetry WHERE robot_id = r.id AND t_ms >= ?1 AND energy_j IS NOT NULL) \
                AS minute_energy_distance_m, \
-             d.energy_j AS day_energy_j, d.energy_distance_m AS day_energy_distance_m, d.distance_m AS day_distance_m \
+             d.energy_j AS day_energy_j, d.energy_distance_m AS day_energy_distance_m, d.distance_m AS day_distance_m, \
+             c.expected AS desired_expected, c.confirmed AS desired_confirmed, \
+             c.confirmed_boot AS desired_confirmed_boot \
              FROM robots r \
+             LEFT JOIN desired_config c ON c.robot_id = r.id \
              LEFT JOIN telemetry l ON l.robot_id = r.id AND (l.boot_id, l.seq) = \
                (SELECT boot_id, seq FROM telemetry WHERE robot_id = r.id ORDER BY t_ms DESC LIMIT 1) \
              LEFT JOIN (SELECT robot_id, SUM(energy_j) AS energy_j, SUM(energy_distance_m) AS energy_distance_m, \

@@ -145,6 +145,16 @@ pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
         "Mean vision throughput of the last telemetry period (1 = no event lost).",
         latest.iter().filter_map(|(r, t)| t.throughput_mean.map(|v| (r.clone(), v))).collect(),
     );
+    match s.fleet.drift_by_robot().await {
+        Ok(drift) => section(
+            &mut out,
+            "fleet_config_drift_fields",
+            "gauge",
+            "Values a robot runs other than its desired configuration (0: in force; robots with nothing desired absent).",
+            drift.into_iter().map(|(r, n)| (r, n as f64)).collect(),
+        ),
+        Err(e) => tracing::error!(error = %e, "metrics: configuration drift not read"),
+    }
     section(
         &mut out,
         "fleet_ingest_stored_samples_total",

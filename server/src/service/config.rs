@@ -129,10 +129,29 @@ fn info_of(r: &Robot) -> Option<Info> {
 /// The configuration in force as the server knows it: what the robot confirmed to a push, unless
 /// it has restarted since (another boot), then what its info reports.
 fn in_force(info: &Info, row: Option<&ConfigRow>) -> ConfigWire {
-    row.filter(|c| c.confirmed_boot.as_deref() == Some(info.boot.as_str()))
-        .and_then(|c| c.confirmed.as_deref())
+    running(info, row.and_then(|c| c.confirmed.as_deref()), row.and_then(|c| c.confirmed_boot.as_deref()))
+}
+
+/// [`in_force`] from the stored columns: the confirmed configuration if it is of this boot.
+fn running(info: &Info, confirmed: Option<&str>, confirmed_boot: Option<&str>) -> ConfigWire {
+    confirmed
+        .filter(|_| confirmed_boot == Some(info.boot.as_str()))
         .and_then(|j| serde_json::from_str(j).ok())
         .unwrap_or_else(|| info.config.clone())
+}
+
+/// The fields on which a robot (its `info` and what it confirmed) runs other values than its
+/// desired state `expected` (stored JSON); none without a desired state.
+pub(crate) fn drift(
+    info: &Info,
+    expected: Option<&str>,
+    confirmed: Option<&str>,
+    confirmed_boot: Option<&str>,
+) -> Vec<&'static str> {
+    match expected.and_then(|j| serde_json::from_str::<ConfigWire>(j).ok()) {
+        Some(e) => e.differing(&running(info, confirmed, confirmed_boot)),
+        None => Vec::new(),
+    }
 }
 
 /// The desired state as stored, when there is one (rows from before it was stored have none).
@@ -252,6 +271,21 @@ impl Fleet {
         let version = row.as_ref().map_or(0, |d| d.version);
         let current = in_force(&info, row.as_ref());
         Ok(Locked { _serialised, robot, info, row, version, current })
+    }
+
+    /// Each robot with a desired state and how many of its fields drift (0: in force), by name:
+    /// from the stored rows, for `/metrics`.
+    pub async fn drift_by_robot(&self) -> Result<Vec<(String, usize)>, DbError> {
+        Ok(self
+            .db
+            .drift_inputs()
+            .await?
+            .into_iter()
+            .filter_map(|(name, info, expected, confirmed, boot)| {
+                let info: Info = serde_json::from_str(info.as_deref()?).ok()?;
+                Some((name, drift(&info, Some(&expected), confirmed.as_deref(), boot.as_deref()).len()))
+            })
+            .collect())
     }
 
     async fn config_robot(&self, name: &str) -> Result<Robot, ConfigError> {

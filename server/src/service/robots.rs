@@ -58,6 +58,9 @@ pub struct RobotView {
     /// Reported thresholds and safe values.
     #[schema(value_type = Object)]
     pub config: Option<ConfigWire>,
+    /// Fields on which the robot runs other values than its desired configuration (empty: none,
+    /// or nothing desired); the reconciler pushes them again.
+    pub drift: Vec<&'static str>,
     pub freqs_khz: Vec<u32>,
     pub speeds_mps: Vec<f64>,
 }
@@ -249,6 +252,14 @@ fn view(o: OverviewRow) -> RobotView {
         energy_total_j: o.energy_total_j,
         distance_total_m: o.distance_total_m,
         config: info.as_ref().map(|i| i.config.clone()),
+        drift: info.as_ref().map_or_else(Vec::new, |i| {
+            super::config::drift(
+                i,
+                o.desired_expected.as_deref(),
+                o.desired_confirmed.as_deref(),
+                o.desired_confirmed_boot.as_deref(),
+            )
+        }),
         freqs_khz: info.as_ref().map(|i| i.freqs_khz.clone()).unwrap_or_default(),
         speeds_mps: info.as_ref().map(|i| i.speeds_mps.clone()).unwrap_or_default(),
     }

@@ -30,10 +30,20 @@ const HISTORY_SHOWN: u32 = 50;
 
 struct AuditView {
     t_ms: i64,
+    /// Who is known to have acted, and for a robot's row who it says asked.
     actor: String,
+    claimed: Option<String>,
     outcome: String,
     changes: Vec<String>,
     detail: String,
+}
+
+/// One value, desired beside reported.
+struct CompareView {
+    label: &'static str,
+    desired: String,
+    reported: String,
+    drift: bool,
 }
 
 #[derive(Template, WebTemplate)]
@@ -44,6 +54,9 @@ pub(super) struct ConfigPage {
     operator: bool,
     id: String,
     state: String,
+    /// Desired beside reported, per value (empty while nothing is desired).
+    compare: Vec<CompareView>,
+    drift: bool,
     fields: Vec<FieldView>,
     pin_freqs: Vec<Choice>,
     pin_speeds: Vec<Choice>,
@@ -72,17 +85,17 @@ fn shown(name: &str, v: Option<&serde_json::Value>) -> String {
     }
 }
 
-/// What changed between two configurations (JSON objects): `name: old -> new` per field.
+/// What changed between two configurations (JSON objects): `name: old -> new` per field `new`
+/// names (a proposal names what it changes; a whole configuration names everything).
 fn changes(old: Option<&str>, new: &str) -> Vec<String> {
     let parse = |s: &str| serde_json::from_str::<serde_json::Map<String, serde_json::Value>>(s).ok();
     let (Some(new), old) = (parse(new), old.and_then(parse)) else { return vec![] };
     let old = old.unwrap_or_default();
-    let mut names: Vec<&String> = new.keys().chain(old.keys()).collect();
+    let mut names: Vec<&String> = new.keys().collect();
     names.sort();
-    names.dedup();
     names
         .into_iter()
-        .filter(|n| n.as_str() != "schema" && old.get(*n) != new.get(*n))
+        .filter(|n| !matches!(n.as_str(), "schema" | "actor") && old.get(*n) != new.get(*n))
         .map(|n| format!("{n}: {} → {}", shown(n, old.get(n)), shown(n, new.get(n))))
         .collect()
 }
@@ -96,13 +109,32 @@ pub(super) async fn config(
     let r = s.fleet.robot(&id).await?;
     let c = r.config.as_ref().ok_or_else(|| ReadError::NoGrid(r.id.clone()))?;
     let view = s.fleet.config_of(&r.id).await?;
-    let state = match (view.pending, view.desired.is_some()) {
-        (true, _) => "pending",
-        (false, true) => "applied",
-        (false, false) => "reported",
+    let state = match (view.drift.is_empty(), view.pending, view.desired.is_some()) {
+        (false, _, _) => "drift",
+        (true, true, _) => "pending",
+        (true, false, true) => "applied",
+        (true, false, false) => "reported",
     };
     // The form is the parameter list of the protocol crate: a new parameter appears here by itself.
-    let reported = serde_json::to_value(c).unwrap_or_default();
+    // It holds what the operator set (the desired state) where there is one, what the robot
+    // reports otherwise; the comparison shows both.
+    let reported = serde_json::to_value(view.reported.as_ref().unwrap_or(c)).unwrap_or_default();
+    let desired = view.expected.as_ref().map(|e| serde_json::to_value(e).unwrap_or_default());
+    let shown_values = desired.clone().unwrap_or_else(|| reported.clone());
+    let compare = match &desired {
+        None => Vec::new(),
+        Some(d) => fields()
+            .iter()
+            .map(|f| (f.name, f.label))
+            .chain(std::iter::once(("pinned", "Pinned configuration")))
+            .map(|(name, label)| CompareView {
+                label,
+                desired: shown(name, d.get(name)),
+                reported: shown(name, reported.get(name)),
+                drift: view.drift.contains(&name),
+            })
+            .collect(),
+    };
     let text = |v: &serde_json::Value| match v {
         serde_json::Value::String(s) => s.clone(),
         other => other.to_string(),
@@ -113,7 +145,7 @@ pub(super) async fn config(
     let fields = fields()
         .into_iter()
         .map(|f| {
-            let value = text(&reported[f.name]);
+            let value = text(&shown_values[f.name]);
             let (choices, kind): (Vec<Choice>, &'static str) = match f.kind {
                 FieldKind::Controller => (
                     ControllerKind::ALL
@@ -132,6 +164,7 @@ pub(super) async fn config(
         })
         .collect();
     let none = || std::iter::once(Choice { value: String::new(), label: "not pinned".into() });
+    let pinned = view.expected.as_ref().map_or(c.pinned.as_ref(), |e| e.pinned.as_ref());
     // The newest changes, however long the history.
     let all = s.fleet.span(Some(0), Some(crate::service::bounds::MAX_UNIX_MS), 0)?;
     let audit = s
@@ -143,6 +176,7 @@ pub(super) async fn config(
         .map(|a| AuditView {
             t_ms: a.t_ms,
             actor: a.actor,
+            claimed: a.claimed_actor,
             outcome: a.outcome.as_str().to_owned(),
             changes: changes(a.old.as_deref(), &a.new),
             detail: a.detail,
@@ -154,11 +188,13 @@ pub(super) async fn config(
         operator: v.operator(),
         id: r.id.clone(),
         state: state.into(),
+        drift: !view.drift.is_empty(),
+        compare,
         fields,
         pin_freqs: none().chain(freqs()).collect(),
         pin_speeds: none().chain(speeds()).collect(),
-        pinned_freq: c.pinned.as_ref().map(|p| p.freq_khz.to_string()).unwrap_or_default(),
-        pinned_speed: c.pinned.as_ref().map(|p| p.speed_mps.to_string()).unwrap_or_default(),
+        pinned_freq: pinned.map(|p| p.freq_khz.to_string()).unwrap_or_default(),
+        pinned_speed: pinned.map(|p| p.speed_mps.to_string()).unwrap_or_default(),
         audit,
     })
 }
@@ -180,6 +216,12 @@ mod tests {
             ]
         );
         assert_eq!(changes(None, r#"{"controller":"hs"}"#), ["controller: none → hs"]);
+        // A proposal names only what it changes: the rest of the old configuration is not
+        // shown as removed, and who asked is no value.
+        assert_eq!(
+            changes(Some(old), r#"{"schema":2,"actor":"ann","entropy_threshold":0.5}"#),
+            ["entropy_threshold: 0.25 → 0.5"]
+        );
         assert!(changes(Some(old), "not json").is_empty());
     }
 }

@@ -20,6 +20,8 @@ struct FleetRow {
     energy_today: String,
     /// Newest contact, Unix ms (0: never).
     last_seen_ms: i64,
+    /// Runs other values than its desired configuration.
+    drift: bool,
 }
 
 #[derive(Template, WebTemplate)]
@@ -50,6 +52,7 @@ pub(super) async fn fleet(State(s): State<AppState>, v: Visitor) -> Result<Fleet
             throughput: or_dash(r.throughput.map(|t| format!("{t:.3}"))),
             energy_today: format!("{:.1} kJ", r.energy_today_j / 1000.0),
             last_seen_ms: r.last_seen_ms.unwrap_or(0),
+            drift: !r.drift.is_empty(),
             id: r.id,
         })
         .collect();
