@@ -123,6 +123,9 @@ pub fn surface(freqs: &[u32], speeds: &[f64], rows: &[CellRow], throughput_min: 
 pub enum EstimateSource {
     /// The cheapest configuration measured without loss in the same app and scene.
     MeasuredOptimum,
+    /// The robot is pinned: the pinned cell as measured in the same app and scene, whatever it
+    /// costs or loses (the robot will hold it).
+    PinnedCell,
 }
 
 /// How far an estimate can be trusted, from its samples and their scatter.
@@ -154,14 +157,37 @@ pub struct Estimate {
     pub scene_probes: usize,
     pub j_per_m_stderr: Option<f64>,
     pub confidence: Confidence,
+    /// The robot holds a pinned configuration and this is it.
+    pub pinned: bool,
+    /// The cell's measured throughput (below 1: it loses events).
+    pub throughput: f64,
 }
 
-/// Estimates a leg of `distance_m` from the cells measured in one scene: the cheapest feasible one.
-pub fn estimate(distance_m: f64, scene: Scene, rows: &[CellRow], throughput_min: f64) -> Option<Estimate> {
-    let best = rows
-        .iter()
-        .filter(|c| c.throughput >= throughput_min - 1e-9 && c.speed_mps > 0.0 && c.j_per_m.is_finite())
-        .min_by(|a, b| a.j_per_m.total_cmp(&b.j_per_m))?;
+/// Estimates a leg of `distance_m` from the cells measured in one scene: the pinned cell when the
+/// robot is pinned (`pin`: frequency, speed), else the cheapest one measured without loss.
+pub fn estimate(
+    distance_m: f64,
+    scene: Scene,
+    rows: &[CellRow],
+    throughput_min: f64,
+    pin: Option<(u32, f64)>,
+) -> Option<Estimate> {
+    let measured = |c: &&CellRow| c.speed_mps > 0.0 && c.j_per_m.is_finite();
+    let (best, source) = match pin {
+        Some((freq, speed)) => (
+            rows.iter()
+                .filter(measured)
+                .find(|c| c.freq_khz == i64::from(freq) && (c.speed_mps - speed).abs() < 1e-9)?,
+            EstimateSource::PinnedCell,
+        ),
+        None => (
+            rows.iter()
+                .filter(measured)
+                .filter(|c| c.throughput >= throughput_min - 1e-9)
+                .min_by(|a, b| a.j_per_m.total_cmp(&b.j_per_m))?,
+            EstimateSource::MeasuredOptimum,
+        ),
+    };
     let n = best.samples as f64;
     let stderr = (best.samples > 1).then(|| {
         let var = (best.j_per_m_sq - best.j_per_m * best.j_per_m).max(0.0) * n / (n - 1.0);
@@ -179,13 +205,15 @@ pub fn estimate(distance_m: f64, scene: Scene, rows: &[CellRow], throughput_min:
         j_per_m: best.j_per_m,
         energy_j: best.j_per_m * distance_m,
         duration_s: distance_m / best.speed_mps,
-        source: EstimateSource::MeasuredOptimum,
+        source,
         entropy_from: scene.from,
         entropy_to: scene.to,
         samples: best.samples,
         scene_probes: scene.probes,
         j_per_m_stderr: stderr,
         confidence,
+        pinned: pin.is_some(),
+        throughput: best.throughput,
     })
 }
 
@@ -376,15 +404,22 @@ mod tests {
             },
             cell(400, 0.5, 6.0, 0.9),
         ];
-        let e = estimate(100.0, scene, &rows, 1.0).expect("measured");
+        let e = estimate(100.0, scene, &rows, 1.0, None).expect("measured");
         assert_eq!((e.freq_khz, e.energy_j, e.duration_s), (600, 800.0, 200.0));
         assert_eq!(e.source, EstimateSource::MeasuredOptimum);
         let se = e.j_per_m_stderr.expect("four samples");
         assert!((se - (0.01f64 * 4.0 / 3.0 / 4.0).sqrt()).abs() < 1e-9, "{se}");
         assert_eq!(e.confidence, Confidence::High);
         let one = [CellRow { samples: 1, ..rows[0].clone() }];
-        assert_eq!(estimate(1.0, scene, &one, 1.0).expect("one").confidence, Confidence::Low);
-        assert!(estimate(1.0, scene, &rows[1..], 1.0).is_none(), "only a lossy cell: nothing to estimate from");
+        assert_eq!(estimate(1.0, scene, &one, 1.0, None).expect("one").confidence, Confidence::Low);
+        assert!(estimate(1.0, scene, &rows[1..], 1.0, None).is_none(), "only a lossy cell: nothing to estimate from");
+        // Pinned: the pinned cell, lossy or dearer, is what the robot will spend; a pin never
+        // measured in the scene has no estimate.
+        let pinned = estimate(100.0, scene, &rows, 1.0, Some((400, 0.5))).expect("the pinned cell");
+        assert_eq!((pinned.freq_khz, pinned.j_per_m, pinned.throughput), (400, 6.0, 0.9));
+        assert_eq!((pinned.source, pinned.pinned), (EstimateSource::PinnedCell, true));
+        assert!(!e.pinned);
+        assert!(estimate(100.0, scene, &rows, 1.0, Some((600, 1.0))).is_none(), "never measured");
     }
 
     fn part(robot: &str, env: &str, phase: &str, sums: ReportRow) -> ReportPart {

@@ -266,6 +266,27 @@ async fn estimates_use_only_the_same_app_and_scene_and_say_how_sure_they_are() {
     let nothing = get("/api/v1/fleet/estimate?entropy=7.4&distance_m=100&app=corners".into()).await;
     assert_eq!(nothing.status, 422, "{}", nothing.body);
     assert!(nothing.body.contains("no robot has an estimate"), "{}", nothing.body);
+
+    // Pinned at the lossy, cheaper-looking cell: the estimate is that cell, as measured (what a
+    // pinned robot spends), not the optimum it will not move to.
+    let pin = |freq_khz: u32, speed_mps: f64| {
+        let mut i = info("ra", "corners");
+        i.config.pinned = Some(proto::params::PinnedInput { freq_khz, speed_mps });
+        let json = serde_json::to_string(&i).expect("json");
+        Item::Info(i, json)
+    };
+    w.write(&[pin(345_600, 0.2)]).expect("pinned");
+    let e = get("/api/v1/robots/ra/estimate?entropy=6.5&distance_m=100&app=corners".into()).await;
+    assert_eq!(e.status, 200, "{}", e.body);
+    let est = &e.json()["estimate"];
+    assert_eq!((est["freq_khz"].as_u64(), est["speed_mps"].as_f64()), (Some(345_600), Some(0.2)), "{est:#}");
+    assert!(close(&est["j_per_m"], 9.0) && close(&est["throughput"], 0.7), "{est:#}");
+    assert_eq!((&est["source"], &est["pinned"]), (&"pinned_cell".into(), &true.into()), "{est:#}");
+    // Pinned at a cell never measured in that scene: 422 saying so.
+    w.write(&[pin(2_035_200, 0.2)]).expect("pinned elsewhere");
+    let e = get("/api/v1/robots/ra/estimate?entropy=6.5&distance_m=100&app=corners".into()).await;
+    assert_eq!(e.status, 422, "{}", e.body);
+    assert!(e.body.contains("pinned at 2035200 kHz, 0.2 m/s, a cell never measured"), "{}", e.body);
 }
 
 #[tokio::test]

@@ -191,12 +191,20 @@ impl Fleet {
             )));
         };
         let rows = self.db.surface(r.id, &app, scene.range(), 0).await?;
-        match analysis::estimate(leg.distance_m, scene, &rows, info.config.throughput_min) {
+        // A pinned robot holds its pin whatever is cheaper: the pin is what it will spend.
+        let pin = info.config.pinned.map(|p| (p.freq_khz, p.speed_mps));
+        match analysis::estimate(leg.distance_m, scene, &rows, info.config.throughput_min, pin) {
             Some(estimate) => Ok(Ok(RobotEstimate { robot: r.name.clone(), app, online: r.online, estimate })),
-            None => Ok(Err(format!(
-                "no configuration of app {app:?} measured without loss in the scene {:.2}-{:.2} bits",
-                scene.from, scene.to
-            ))),
+            None => Ok(Err(match pin {
+                Some((f, v)) => format!(
+                    "pinned at {f} kHz, {v} m/s, a cell never measured for app {app:?} in the scene {:.2}-{:.2} bits",
+                    scene.from, scene.to
+                ),
+                None => format!(
+                    "no configuration of app {app:?} measured without loss in the scene {:.2}-{:.2} bits",
+                    scene.from, scene.to
+                ),
+            })),
         }
     }
 
