@@ -79,15 +79,15 @@ fn a_broken_profile_file_names_the_file_and_the_field() {
     assert!(stderr.contains("bad.toml") && stderr.contains("cpu.idle_w"), "{stderr}");
 }
 
-#[test]
-fn run_logs_what_the_controller_decides_and_why() {
+/// Runs `fleet-agent run` for r1 (low entropy, 50x) keeping its state in `state`, until a log
+/// line holds `until` or 30 s pass; (whether it did, the whole log).
+fn run_until(state: &std::path::Path, until: &str) -> (bool, String) {
     use std::io::{BufRead, BufReader};
     use std::sync::mpsc;
     use std::time::Duration;
-    let state = tempfile::tempdir().expect("state dir");
     let mut child = agent_cmd()
         .args(["run", "--robot-id", "r1", "--environment", "low", "--speedup", "50", "--state-dir"])
-        .arg(state.path())
+        .arg(state)
         .env("RUST_LOG", "info")
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -102,10 +102,10 @@ fn run_logs_what_the_controller_decides_and_why() {
         }
     });
     let mut seen = Vec::new();
-    let converged = loop {
+    let reached = loop {
         match rx.recv_timeout(Duration::from_secs(30)) {
             Ok(line) => {
-                let done = line.contains("converged");
+                let done = line.contains(until);
                 seen.push(line);
                 if done {
                     break true;
@@ -116,9 +116,43 @@ fn run_logs_what_the_controller_decides_and_why() {
     };
     let _ = child.kill();
     let _ = child.wait();
-    let log = seen.join("\n");
+    (reached, seen.join("\n"))
+}
+
+#[test]
+fn run_logs_what_the_controller_decides_and_why() {
+    let state = tempfile::tempdir().expect("state dir");
+    let (converged, log) = run_until(state.path(), "converged");
     assert!(converged, "no convergence logged within 30 s:\n{log}");
     assert!(log.contains("retune_started") && log.contains("probe"), "{log}");
+}
+
+#[test]
+fn a_bad_state_file_is_refused_once_and_the_robot_runs_on_its_safe_values() {
+    let good = r#"{"schema": 2, "robot": "r1", "config": {"controller": "frontier", "entropy_threshold": 0.4,
+        "energy_threshold": 0.02, "settle_ms": 500, "measure_ms": 1000, "grace_ms": 2000, "throughput_min": 1.0,
+        "safe_freq_khz": 2035200, "safe_speed_mps": 0.1, "pinned": null}}"#;
+    // (file contents, what the refusal says)
+    let table = [
+        (good[..good.len() / 2].to_owned(), "not a stored configuration"),
+        ("{{{ not json".to_owned(), "not a stored configuration"),
+        (good.replace("\"r1\"", "\"r9\""), "belongs to robot \"r9\", not \"r1\""),
+        (good.replace("2035200", "2035201"), "does not fit this robot's grid"),
+    ];
+    for (contents, reason) in table {
+        let state = tempfile::tempdir().expect("state dir");
+        std::fs::write(state.path().join("config.json"), &contents).expect("write");
+        let (converged, log) = run_until(state.path(), "converged");
+        assert!(converged, "{reason}: the robot did not run on (no convergence within 30 s):\n{log}");
+        let refusals: Vec<&str> = log.lines().filter(|l| l.contains("stored configuration refused")).collect();
+        assert_eq!(refusals.len(), 1, "{reason}: logged once:\n{log}");
+        assert!(refusals[0].contains(reason), "{reason}: {}", refusals[0]);
+    }
+    // The good file is taken: the robot starts on what it last applied.
+    let state = tempfile::tempdir().expect("state dir");
+    std::fs::write(state.path().join("config.json"), good).expect("write");
+    let (started, log) = run_until(state.path(), "starting on the configuration this robot last applied");
+    assert!(started, "{log}");
 }
 
 #[test]
