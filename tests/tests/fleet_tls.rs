@@ -357,8 +357,10 @@ async fn enrolment_revocation_changes_and_restarts_over_quic_without_restarting_
     })
     .await;
     let detail: Vec<(&str, &str)> =
-        applied.iter().filter_map(|a| Some((a["actor"].as_str()?, a["detail"].as_str()?))).collect();
-    assert!(detail.iter().all(|(actor, _)| *actor == "operator"), "{applied:?}");
+        applied.iter().filter_map(|a| Some((a["claimed_actor"].as_str()?, a["detail"].as_str()?))).collect();
+    // The robot the bus authenticated acted; who asked is its claim.
+    assert!(applied.iter().all(|a| a["actor"] == "r-late" && a["source"] == "robot"), "{applied:?}");
+    assert!(detail.iter().all(|(claimed, _)| *claimed == "operator"), "{applied:?}");
     assert!(detail.iter().any(|(_, d)| d.starts_with("config_applied")), "{applied:?}");
     assert!(detail.iter().any(|(_, d)| d.starts_with("survey_started")), "{applied:?}");
     assert_eq!(applied.len(), 2, "one row per change, from the robot's own account: {applied:?}");
@@ -495,10 +497,10 @@ async fn a_robot_reached_directly_admits_only_the_servers_identity() {
     // That change did not come through the server, and the audit holds it; mallory's did not happen.
     let rows = eventually(T, "the direct change in the audit", || async {
         let rows = audit(&srv, "r-direct", "applied").await;
-        if rows.iter().any(|a| a["actor"] == "ops-direct") { Ok(rows) } else { Err(rows) }
+        if rows.iter().any(|a| a["claimed_actor"] == "ops-direct") { Ok(rows) } else { Err(rows) }
     })
     .await;
-    assert!(rows.iter().all(|a| a["actor"] != "mallory"), "{rows:?}");
+    assert!(rows.iter().all(|a| a["actor"] == "r-direct" && a["claimed_actor"] != "mallory"), "{rows:?}");
     let events = srv.db.event_kinds_of("r-direct").await.expect("events");
     assert!(!events.iter().any(|(_, d)| d.contains("mallory")), "{events:?}");
     r.stop().await;

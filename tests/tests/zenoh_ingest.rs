@@ -368,7 +368,12 @@ async fn configuration_round_trip_applied_or_rejected_with_nothing_changed() {
     .await;
     assert_eq!(audit.len(), 1, "one change was applied: {audit:?}");
     let row = &audit[0];
-    assert_eq!(row["actor"], "test", "{row}");
+    // The robot the bus authenticated is who acted; who it says asked is a claim.
+    assert_eq!(
+        (&row["actor"], &row["claimed_actor"], &row["source"]),
+        (&"r-config".into(), &"test".into(), &"robot".into()),
+        "{row}"
+    );
     let config = |field: &str| -> serde_json::Value {
         serde_json::from_str(row[field].as_str().unwrap_or_else(|| panic!("{field} in {row}"))).expect("json")
     };

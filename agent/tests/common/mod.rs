@@ -112,13 +112,14 @@ pub fn fake_tree(root: &Path, cpu_mw: u32) {
     put(root, &format!("{rail}/in_power1_input"), &cpu_mw.to_string());
 }
 
-/// A Zenoh peer listening on a free loopback port, and its endpoint.
+/// A Zenoh peer listening on a loopback port of the kernel's choosing, and the endpoint it bound
+/// (read back from the session: the port is bound once and handed over, never guessed free).
 pub async fn hub() -> (zenoh::Session, String) {
-    let port = std::net::TcpListener::bind("127.0.0.1:0").expect("bind").local_addr().expect("addr").port();
-    let ep = format!("tcp/127.0.0.1:{port}");
-    let hub = within("the hub opens", ZenohOptions { listen: vec![ep.clone()], ..ZenohOptions::default() }.open())
-        .await
-        .expect("hub");
+    let listen = ZenohOptions { listen: vec!["tcp/127.0.0.1:0".into()], ..ZenohOptions::default() };
+    let hub = within("the hub opens", listen.open()).await.expect("hub");
+    let bound = within("the hub's locators", hub.info().locators()).await;
+    let ep =
+        bound.iter().map(ToString::to_string).find(|l| l.starts_with("tcp/127.0.0.1:")).expect("a loopback locator");
     (hub, ep)
 }
 
