@@ -41,6 +41,8 @@ struct TestRobot {
     silent: AtomicBool,
     /// Answers "applied" and changes nothing.
     lies: AtomicBool,
+    /// The last change pushed to it.
+    last: Mutex<Option<ConfigProposal>>,
     pushes: AtomicUsize,
     events: Mutex<BatchWriter>,
     clock: Arc<TestClock>,
@@ -79,6 +81,7 @@ impl FleetLink for TestRobot {
         proposal: &ConfigProposal,
     ) -> BoxFuture<'static, Result<ConfigReply, LinkError>> {
         let seq = self.pushes.fetch_add(1, Ordering::SeqCst);
+        *self.last.lock().expect("lock") = Some(proposal.clone());
         let answer = if self.silent.load(Ordering::SeqCst) {
             Err(LinkError::Timeout(Duration::from_millis(1)))
         } else if self.lies.load(Ordering::SeqCst) {
@@ -141,6 +144,7 @@ async fn harness() -> Harness {
         params: Mutex::new(params),
         silent: AtomicBool::new(false),
         lies: AtomicBool::new(false),
+        last: Mutex::new(None),
         pushes: AtomicUsize::new(0),
         events: Mutex::new(BatchWriter::new(&db).expect("event writer")),
         clock: clock.clone(),
@@ -351,6 +355,12 @@ async fn a_robot_that_rebooted_without_its_settings_is_found_drifting_and_given_
     assert!(metrics(&h).await.contains("fleet_config_drift_fields{robot=\"r1\"} 3"), "{}", metrics(&h).await);
     h.state.fleet.reconcile_once().await;
     assert!(metrics(&h).await.contains("fleet_config_drift_fields{robot=\"r1\"} 0"), "{}", metrics(&h).await);
+    let pushed = h.robot.last.lock().expect("lock").clone().expect("pushed");
+    assert_eq!(
+        pushed.change.names(),
+        ["entropy_threshold", "settle_ms", "pinned"],
+        "what drifted, not the whole configuration (an older robot refuses what it does not know)"
+    );
     let rows = audit_rows(&h).await;
     let drift: Vec<_> = rows.iter().filter(|r| r.0 == "drift").collect();
     assert_eq!(drift.len(), 1, "{rows:?}");

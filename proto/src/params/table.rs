@@ -56,6 +56,27 @@ macro_rules! parameters {
             pub pinned: Option<Option<PinnedInput>>,
         }
 
+        impl ParamsInput {
+            /// The names of the values this change sets (a pin removed included).
+            pub fn names(&self) -> Vec<&'static str> {
+                let mut names = Vec::new();
+                if self.controller.is_some() {
+                    names.push("controller");
+                }
+                $( if self.$name.is_some() { names.push(stringify!($name)); } )+
+                if self.safe_freq_khz.is_some() {
+                    names.push("safe_freq_khz");
+                }
+                if self.safe_speed_mps.is_some() {
+                    names.push("safe_speed_mps");
+                }
+                if self.pinned.is_some() {
+                    names.push("pinned");
+                }
+                names
+            }
+        }
+
         /// Validated thresholds and safe initial values.
         #[derive(Debug, Clone, PartialEq)]
         pub struct ControlParams {
@@ -293,6 +314,7 @@ mod tests {
             let proposal: crate::wire::ConfigProposal =
                 serde_json::from_value(serde_json::json!({ "schema": 2, name: value })).expect("proposal");
             assert_eq!(proposal.change, input, "{name}: the wire's proposal is the REST body");
+            assert_eq!(input.names(), [name], "{name}: the change names what it sets");
             // Validation, and the reported configuration.
             let applied = defaults.with(&input, &grid).unwrap_or_else(|e| panic!("{name}: {e}"));
             let reported = serde_json::to_value(ConfigWire::from_params(&applied, &grid)).expect("json");

@@ -172,6 +172,15 @@ fn whole(c: &ConfigWire) -> ParamsInput {
     ParamsInput { controller, ..c.to_input() }
 }
 
+/// The values of `c` named in `names` as a change (the controller too when named).
+fn only(c: &ConfigWire, names: &[&str]) -> ParamsInput {
+    let serde_json::Value::Object(mut all) = serde_json::to_value(whole(c)).unwrap_or_default() else {
+        return ParamsInput::default();
+    };
+    all.retain(|k, _| names.contains(&k.as_str()));
+    serde_json::from_value(serde_json::Value::Object(all)).unwrap_or_default()
+}
+
 /// `field: reported (desired ...)` for each drifting field.
 fn drift_detail(expected: &ConfigWire, reported: &ConfigWire, fields: &[&str]) -> String {
     let (e, r) =
@@ -511,7 +520,15 @@ impl Fleet {
         let record = |outcome, new, detail| AuditRecord { outcome, new, detail, ..base.clone() };
         let expected = expected_of(Some(&row));
         let change = match (&expected, serde_json::from_str::<ConfigProposal>(&row.proposal)) {
-            (Some(e), _) => whole(e),
+            // What the operator asked for and whatever else drifted, at their desired values:
+            // never the whole configuration, which a robot of an older build would refuse for the
+            // parameters it does not know.
+            (Some(e), Ok(p)) => {
+                let mut names = e.differing(&in_force(&info, Some(&row)));
+                names.extend(p.change.names());
+                only(e, &names)
+            }
+            (Some(e), Err(_)) => only(e, &e.differing(&in_force(&info, Some(&row)))),
             (None, Ok(p)) => p.change,
             (None, Err(e)) => {
                 let detail = format!("the stored change is unreadable ({e}); dropped");
