@@ -10,6 +10,6 @@ WHERE outcome = 'applied'
     WHERE e.outcome = 'applied_on_robot'
       AND e.robot_id = config_audit.robot_id
       AND e.new = config_audit.new
-      AND abs(e.t_ms - config_audit.t_ms) <= 60000
+      AND e.t_ms BETWEEN config_audit.t_ms - 60000 AND config_audit.t_ms + 60000
   );
 UPDATE config_audit SET outcome = 'applied' WHERE outcome = 'applied_on_robot';

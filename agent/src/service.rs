@@ -491,8 +491,17 @@ impl<P: Plant> Online<P> {
                     let config = ConfigWire::from_params(&self.params, &grid);
                     // Kept before it is confirmed: a robot that says "applied" keeps it after a
                     // reboot. A failed write keeps the change running and says so.
-                    if let Some(Err(e)) = self.spec.state.as_ref().map(|s| s.save(&self.spec.robot, &config)) {
-                        tracing::error!(error = %e, "the applied configuration will not survive a reboot");
+                    // On a blocking thread (its fsyncs may take tens of ms on flash), awaited: the
+                    // answer says "applied" only once the change would survive a reboot.
+                    if let Some(state) = self.spec.state.clone() {
+                        let (robot, kept) = (self.spec.robot.clone(), config.clone());
+                        match tokio::task::spawn_blocking(move || state.save(&robot, &kept)).await {
+                            Ok(Ok(())) => {}
+                            Ok(Err(e)) => {
+                                tracing::error!(error = %e, "the applied configuration will not survive a reboot")
+                            }
+                            Err(e) => tracing::error!(error = %e, "the applied configuration was not kept"),
+                        }
                     }
                     self.link.set_reported(config.clone());
                     if let Err(err) = self.link.publish_info().await {

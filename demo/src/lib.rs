@@ -20,8 +20,9 @@ pub const SPARE_ROBOT: &str = "my-robot";
 pub struct SecureFleet {
     pub server: ZenohOptions,
     pub robots: Vec<(SimSetup, ZenohOptions)>,
-    /// `SPARE_ROBOT`'s enrolled Zenoh file.
+    /// `SPARE_ROBOT`'s enrolled Zenoh file, and a state directory for it.
     pub spare: PathBuf,
+    pub state: PathBuf,
 }
 
 /// Makes (or reuses) the fleet PKI in `dir/pki` with the server listening on `listen`, and
@@ -47,6 +48,7 @@ pub fn secure_fleet(dir: &Path, listen: &str, robots: Vec<SimSetup>) -> Result<S
         server: ZenohOptions { config_file: Some(pki.server_config()), ..ZenohOptions::default() },
         robots: joined,
         spare,
+        state: dir.join("state").join(SPARE_ROBOT),
     })
 }
 
@@ -73,7 +75,11 @@ pub async fn run(opts: ServeOptions, fleet: SecureFleet) -> Result<(), ServeErro
     let url = format!("http://{}/", running.http_addr);
     println!("fleet-energy demo: {} simulated robots over mutual TLS", fleet.robots.len());
     println!("dashboard: {url}");
-    println!("join another robot: fleet-agent run --robot-id {SPARE_ROBOT} --zenoh-config {}", fleet.spare.display());
+    println!(
+        "join another robot: fleet-agent run --robot-id {SPARE_ROBOT} --state-dir {} --zenoh-config {}",
+        fleet.state.display(),
+        fleet.spare.display()
+    );
     let (stop_tx, stop_rx) = watch::channel(false);
     let mut tasks = Vec::new();
     for (setup, zenoh) in fleet.robots {

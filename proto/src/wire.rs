@@ -298,6 +298,15 @@ impl EventMsg {
         id("boot", &self.boot)?;
         bounded("detail", &self.detail, MAX_DETAIL_LEN)?;
         if let Some(c) = &self.change {
+            if !matches!(self.kind, EventKind::ConfigApplied | EventKind::SurveyStarted) {
+                return Err(WireError::Invalid {
+                    field: "change",
+                    problem: format!(
+                        "is carried only by config_applied and survey_started, not {}",
+                        self.kind.as_str()
+                    ),
+                });
+            }
             bounded("change.actor", &c.actor, MAX_NAME_LEN)?;
         }
         Ok(())
@@ -581,6 +590,40 @@ mod tests {
         old["schema"] = 1.into();
         let read = decode::<Telemetry>(old.to_string().as_bytes()).expect("a version-1 sender is accepted");
         assert_eq!(read.cpu_w, telemetry("r1").cpu_w);
+    }
+
+    #[test]
+    fn only_the_events_of_an_applied_change_carry_one() {
+        let grid = crate::grid::Grid {
+            freqs: vec![crate::units::Khz(1000)],
+            speeds: vec![crate::units::MetresPerSecond(0.5)],
+        };
+        let config = ConfigWire::from_params(&ControlParams::defaults(&grid, ControllerKind::Frontier), &grid);
+        let change = AppliedChange { actor: "alice".into(), old: config.clone(), new: config };
+        for (kind, ok) in [
+            (EventKind::ConfigApplied, true),
+            (EventKind::SurveyStarted, true),
+            (EventKind::Converged, false),
+            (EventKind::ConfigRejected, false),
+        ] {
+            let e = EventMsg {
+                schema: SCHEMA_VERSION,
+                robot: "r1".into(),
+                boot: "b1".into(),
+                seq: 0,
+                t_ms: 1,
+                kind,
+                detail: String::new(),
+                change: Some(change.clone()),
+            };
+            match e.validate("r1") {
+                Ok(()) => assert!(ok, "{kind:?} carried a change"),
+                Err(err) => {
+                    assert!(!ok, "{kind:?}: {err}");
+                    assert!(err.to_string().starts_with("change is carried only by"), "{err}");
+                }
+            }
+        }
     }
 
     #[test]

@@ -41,6 +41,8 @@ struct TestRobot {
     silent: AtomicBool,
     /// Answers "applied" and changes nothing.
     lies: AtomicBool,
+    /// Refuses every change.
+    refuses: AtomicBool,
     /// The last change pushed to it.
     last: Mutex<Option<ConfigProposal>>,
     pushes: AtomicUsize,
@@ -84,6 +86,12 @@ impl FleetLink for TestRobot {
         *self.last.lock().expect("lock") = Some(proposal.clone());
         let answer = if self.silent.load(Ordering::SeqCst) {
             Err(LinkError::Timeout(Duration::from_millis(1)))
+        } else if self.refuses.load(Ordering::SeqCst) {
+            Ok(ConfigReply::Rejected {
+                schema: SCHEMA_VERSION,
+                field: "pinned".into(),
+                reason: "not on this robot's grid".into(),
+            })
         } else if self.lies.load(Ordering::SeqCst) {
             let params = self.params.lock().expect("lock");
             Ok(ConfigReply::Applied { schema: SCHEMA_VERSION, config: ConfigWire::from_params(&params, &grid()) })
@@ -144,6 +152,7 @@ async fn harness() -> Harness {
         params: Mutex::new(params),
         silent: AtomicBool::new(false),
         lies: AtomicBool::new(false),
+        refuses: AtomicBool::new(false),
         last: Mutex::new(None),
         pushes: AtomicUsize::new(0),
         events: Mutex::new(BatchWriter::new(&db).expect("event writer")),
@@ -310,10 +319,15 @@ async fn an_applied_answer_with_other_values_is_drift_kept_pending_and_pushed_ag
     h.clock.0.fetch_add(2_000, Ordering::SeqCst);
     h.state.fleet.reconcile_once().await;
     assert_eq!(h.robot.pushes.load(Ordering::SeqCst), pushes + 1, "pushed again");
-    assert_eq!(audit_rows(&h).await.iter().filter(|r| r.0 == "drift").count(), 2, "each answer audited");
+    assert_eq!(audit_rows(&h).await.iter().filter(|r| r.0 == "drift").count(), 2, "the reconciler's answer audited");
+    // The same answer again is retried, not audited again.
+    h.clock.0.fetch_add(4_000, Ordering::SeqCst);
+    h.state.fleet.reconcile_once().await;
+    assert_eq!(h.robot.pushes.load(Ordering::SeqCst), pushes + 2, "pushed again");
+    assert_eq!(audit_rows(&h).await.iter().filter(|r| r.0 == "drift").count(), 2, "no row per attempt");
     // Once it runs what it says, the change is in force: no drift, nothing pending.
     h.robot.lies.store(false, Ordering::SeqCst);
-    h.clock.0.fetch_add(4_000, Ordering::SeqCst);
+    h.clock.0.fetch_add(8_000, Ordering::SeqCst);
     h.state.fleet.reconcile_once().await;
     let state = call(&h, "GET", "/api/v1/robots/r1/config", None, None).await;
     assert_eq!(
@@ -421,4 +435,69 @@ fn info(boot: &str, params: &ControlParams) -> Info {
         telemetry_period_ms: 1000,
         config: ConfigWire::from_params(params, &grid()),
     }
+}
+
+#[tokio::test]
+async fn a_second_change_to_an_offline_robot_keeps_the_first() {
+    let h = harness().await;
+    offline(&h);
+    for body in [r#"{"settle_ms": 777}"#, r#"{"entropy_threshold": 0.4}"#] {
+        let put = call(&h, "PUT", "/api/v1/robots/r1/config", Some(body), None).await;
+        assert_eq!(put.status, StatusCode::ACCEPTED, "{}", put.body);
+    }
+    let c = call(&h, "GET", "/api/v1/robots/r1/config", None, None).await;
+    assert_eq!(
+        (&c.body["expected"]["settle_ms"], &c.body["expected"]["entropy_threshold"]),
+        (&777.into(), &0.4.into()),
+        "{}",
+        c.body
+    );
+    assert_eq!(c.body["drift"], serde_json::json!(["entropy_threshold", "settle_ms"]), "{}", c.body);
+    // Back online: both pushed, in one change.
+    BatchWriter::new(&h.db)
+        .expect("writer")
+        .write(&[Item::Presence { robot: "r1".into(), online: true, t_ms: 2 }])
+        .expect("online");
+    h.state.fleet.reconcile_once().await;
+    let pushed = h.robot.last.lock().expect("lock").clone().expect("pushed");
+    assert_eq!(pushed.change.names(), ["entropy_threshold", "settle_ms"]);
+    let c = call(&h, "GET", "/api/v1/robots/r1/config", None, None).await;
+    assert_eq!((&c.body["pending"], &c.body["drift"]), (&false.into(), &serde_json::json!([])), "{}", c.body);
+}
+
+#[tokio::test]
+async fn a_desired_state_the_robot_refuses_is_not_pushed_again_until_something_changes() {
+    let h = harness().await;
+    let put = call(&h, "PUT", "/api/v1/robots/r1/config", Some(r#"{"settle_ms": 700}"#), None).await;
+    assert_eq!(put.status, StatusCode::OK, "{}", put.body);
+    let defaults = ControlParams::defaults(&grid(), ControllerKind::Frontier);
+    *h.robot.params.lock().expect("lock") = defaults.clone();
+    h.robot.refuses.store(true, Ordering::SeqCst);
+    reboot(&h, "b2", &defaults);
+    h.state.fleet.reconcile_once().await;
+    let outcomes = |rows: Vec<(String, String, serde_json::Value, serde_json::Value, String)>| -> Vec<String> {
+        rows.into_iter().map(|r| r.0).collect()
+    };
+    assert_eq!(outcomes(audit_rows(&h).await), ["applied", "drift", "rejected"]);
+    let pushes = h.robot.pushes.load(Ordering::SeqCst);
+    for _ in 0..3 {
+        h.clock.0.fetch_add(120_000, Ordering::SeqCst);
+        h.state.fleet.reconcile_once().await;
+    }
+    assert_eq!(h.robot.pushes.load(Ordering::SeqCst), pushes, "not pushed again");
+    assert_eq!(outcomes(audit_rows(&h).await), ["applied", "drift", "rejected"], "no row per round");
+    let c = call(&h, "GET", "/api/v1/robots/r1/config", None, None).await;
+    assert_eq!(c.body["drift"], serde_json::json!(["settle_ms"]), "the drift stays shown: {}", c.body);
+    // A new boot is tried once more.
+    reboot(&h, "b3", &defaults);
+    h.state.fleet.reconcile_once().await;
+    assert_eq!(h.robot.pushes.load(Ordering::SeqCst), pushes + 1, "tried on the new boot");
+}
+
+/// Marks r1 offline.
+fn offline(h: &Harness) {
+    BatchWriter::new(&h.db)
+        .expect("writer")
+        .write(&[Item::Presence { robot: "r1".into(), online: false, t_ms: 1 }])
+        .expect("offline");
 }

@@ -4,8 +4,8 @@
 //! the same port to the next `bind(0)` or to an outgoing connection's source before the test
 //! binds it, and a Zenoh endpoint has to be written into configuration files, handed to other
 //! processes and bound again after a restart, so it cannot stay a held socket. A port here is
-//! taken below the kernel's ephemeral range (`net.ipv4.ip_local_port_range`), where the kernel
-//! never picks one by itself, and is held by an exclusive lock on a file named after it for the
+//! taken outside the kernel's ephemeral range (`net.ipv4.ip_local_port_range`; below it, or above
+//! it when it starts too low), where the kernel never picks one by itself, and is held by an exclusive lock on a file named after it for the
 //! rest of the test process (released by the kernel when the process ends, however it ends), so
 //! two test processes never share one. It is also checked free for TCP and UDP (QUIC) when taken.
 
@@ -14,7 +14,7 @@ use std::net::{TcpListener, UdpSocket};
 use std::path::PathBuf;
 use std::sync::Mutex;
 
-/// Ports below the ephemeral range are taken from this many below its start.
+/// How many ports the test ports are taken from.
 const SPAN: u16 = 12_000;
 
 /// The locks held by this process: a port stays reserved until the process exits.
@@ -24,11 +24,10 @@ static HELD: Mutex<Vec<(u16, File)>> = Mutex::new(Vec::new());
 ///
 /// # Panics
 ///
-/// When no port of the span is free (the message says where the locks are).
+/// When no port outside the ephemeral range is free (the message says where the locks are).
 pub fn port() -> u16 {
-    let low = ephemeral_low();
-    let first = low.saturating_sub(SPAN).max(1024);
-    let span = low - first;
+    let (first, end) = span();
+    let span = end - first;
     let dir = lock_dir();
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("creating {}: {e}", dir.display()));
     // Each process starts at its own place in the span, so processes rarely contend.
@@ -45,16 +44,36 @@ pub fn port() -> u16 {
             return candidate;
         }
     }
-    panic!("no free port in {first}..{low} (locks in {})", dir.display())
+    panic!("no free port in {first}..{end} (locks in {})", dir.display())
 }
 
-/// The first port of the kernel's ephemeral range (32768 when it cannot be read).
-fn ephemeral_low() -> u16 {
+/// The ports taken from, `first..end`: below the kernel's ephemeral range where there is room,
+/// else above it; never inside it.
+fn span() -> (u16, u16) {
+    let (low, high) = ephemeral_range();
+    span_for(low, high)
+}
+
+fn span_for(low: u16, high: u16) -> (u16, u16) {
+    const ROOM: u32 = 2_000;
+    if u32::from(low) >= 1024 + ROOM {
+        (low.saturating_sub(SPAN).max(1024), low)
+    } else if 65_535 - u32::from(high) >= ROOM {
+        (high + 1, high.saturating_add(SPAN))
+    } else {
+        panic!("the ephemeral range {low}-{high} leaves no room for test ports: narrow net.ipv4.ip_local_port_range")
+    }
+}
+
+/// The kernel's ephemeral range (Linux's default 32768-60999 when it cannot be read).
+fn ephemeral_range() -> (u16, u16) {
     std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range")
         .ok()
-        .and_then(|s| s.split_whitespace().next().and_then(|l| l.parse().ok()))
-        .filter(|l| *l > 1024 + 1000)
-        .unwrap_or(32_768)
+        .and_then(|s| {
+            let mut it = s.split_whitespace().map(|v| v.parse::<u16>().ok());
+            Some((it.next()??, it.next()??))
+        })
+        .unwrap_or((32_768, 60_999))
 }
 
 fn lock_dir() -> PathBuf {
@@ -77,17 +96,33 @@ mod tests {
     use super::*;
 
     #[test]
-    fn ports_are_distinct_below_the_ephemeral_range_and_locked() {
+    fn ports_are_distinct_outside_the_ephemeral_range_and_locked() {
         let ports: Vec<u16> = (0..20).map(|_| port()).collect();
         let mut unique = ports.clone();
         unique.sort_unstable();
         unique.dedup();
         assert_eq!(unique.len(), ports.len(), "{ports:?}");
-        assert!(ports.iter().all(|p| *p < ephemeral_low()), "{ports:?}");
+        let (low, high) = ephemeral_range();
+        assert!(ports.iter().all(|p| *p < low || *p > high), "inside the ephemeral range: {ports:?}");
         // Another holder (here a second open file description, as another process has) cannot
         // take a port this process holds.
         for p in &ports {
             assert!(try_lock(&lock_dir(), *p).is_none(), "port {p} could be locked twice");
         }
+    }
+
+    #[test]
+    fn the_span_is_below_the_ephemeral_range_or_above_it_never_inside() {
+        // (ephemeral low, high, span)
+        let table = [
+            (32_768, 60_999, (20_768, 32_768)),
+            (10_000, 60_999, (1_024, 10_000)),
+            (1_024, 50_000, (50_001, 62_000)),
+            (2_000, 60_000, (60_001, 65_535)),
+        ];
+        for (low, high, want) in table {
+            assert_eq!(span_for(low, high), want, "{low}-{high}");
+        }
+        assert!(std::panic::catch_unwind(|| span_for(1_024, 65_000)).is_err(), "no room anywhere");
     }
 }

@@ -55,8 +55,8 @@ document.querySelectorAll("select[data-autosubmit]").forEach((e) => {
   e.addEventListener("change", () => e.form.submit());
 });
 
-async function api(method, path, body) {
-  const opts = { method, credentials: "same-origin", headers: {} };
+async function api(method, path, body, headers = {}) {
+  const opts = { method, credentials: "same-origin", headers: { ...headers } };
   if (body !== undefined) {
     opts.headers["Content-Type"] = "application/json";
     opts.body = JSON.stringify(body);
@@ -408,8 +408,11 @@ if (survey) {
 const accept = document.getElementById("accept-reported");
 if (accept) {
   accept.addEventListener("click", async () => {
-    const r = await api("POST", `/api/v1/robots/${encodeURIComponent(accept.dataset.robot)}/config/accept`);
+    // The version the page showed: what changed since is not accepted blindly (412).
+    const r = await api("POST", `/api/v1/robots/${encodeURIComponent(accept.dataset.robot)}/config/accept`,
+      undefined, { "If-Match": `"${accept.dataset.version}"` });
     if (r.status === 200) location.reload();
+    else if (r.status === 412) document.getElementById("drift-note").textContent = "the configuration changed since this page loaded: reload it";
     else document.getElementById("drift-note").textContent = `not accepted: ${r.data ? r.data.detail : r.status}`;
   });
 }

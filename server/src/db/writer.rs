@@ -8,6 +8,7 @@
 use super::config::{AuditOutcome, AuditSource};
 use super::rollup::{Inserted, ROLLUP_COLUMNS, ROLLUP_KEY, Rollup, RollupKey, hours_of};
 use super::{Db, DbError};
+use proto::vocab::EventKind;
 use proto::wire::{EventMsg, ProbeMsg, Telemetry};
 use rusqlite::{OptionalExtension, params};
 use std::collections::HashMap;
@@ -231,7 +232,8 @@ impl WriteTx<'_> {
                 "INSERT OR IGNORE INTO events (robot_id, boot_id, seq, t_ms, kind, detail) VALUES (?, ?, ?, ?, ?, ?)",
             )?
             .execute(params![robot_id, boot_id, e.seq as i64, e.t_ms, e.kind.as_str(), e.detail])?;
-        if let (1, Some(change)) = (inserted, &e.change) {
+        let applies = matches!(e.kind, EventKind::ConfigApplied | EventKind::SurveyStarted);
+        if let (1, Some(change), true) = (inserted, &e.change, applies) {
             let json = |c| serde_json::to_string(c).unwrap_or_default();
             self.tx
                 .prepare_cached(
@@ -255,11 +257,15 @@ impl WriteTx<'_> {
         Ok(())
     }
 
-    /// Records a robot's info message and what it says about the robot.
+    /// Records a robot's info message and what it says about the robot. Its configuration is
+    /// now the robot's newest report, so what it confirmed to a push before gives way to it.
     pub fn set_info(&self, robot_id: i64, json: &str, app: &str, profile: &str) -> Result<(), DbError> {
         self.tx
             .prepare_cached("UPDATE robots SET info_json = ?, app = ?, profile = ? WHERE id = ?")?
             .execute(params![json, app, profile, robot_id])?;
+        self.tx
+            .prepare_cached("UPDATE desired_config SET confirmed = NULL, confirmed_boot = NULL WHERE robot_id = ?")?
+            .execute(params![robot_id])?;
         Ok(())
     }
 

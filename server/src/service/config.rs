@@ -93,13 +93,36 @@ pub const RECONCILER: &str = "reconciler";
 /// Robots pushed to at once by the reconciler.
 const PUSH_CONCURRENCY: usize = 32;
 
-/// When the reconciler may next try each robot (robot id -> (failures, not before ms)).
+/// When the reconciler may next try each robot (robot id -> (failures, not before ms)), and what
+/// it already said of each, so that a robot that keeps refusing or keeps answering with other
+/// values is retried without an audit row per attempt. Bounded by the robots (rows) there are.
 #[derive(Debug, Default)]
 pub struct Backoff {
     next: Mutex<HashMap<i64, (u32, i64)>>,
+    /// Robot id -> the desired state (and boot) it refused: not re-applied until either changes.
+    refused: Mutex<HashMap<i64, String>>,
+    /// Robot id -> the last (desired, reported) pair audited as drift.
+    drift: Mutex<HashMap<i64, String>>,
+}
+
+fn locked<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 impl Backoff {
+    fn refuse(&self, robot_id: i64, what: String) {
+        locked(&self.refused).insert(robot_id, what);
+    }
+
+    fn was_refused(&self, robot_id: i64, what: &str) -> bool {
+        locked(&self.refused).get(&robot_id).is_some_and(|w| w == what)
+    }
+
+    /// Whether this drift is new for the robot (and remembers it).
+    fn new_drift(&self, robot_id: i64, what: String) -> bool {
+        locked(&self.drift).insert(robot_id, what.clone()).as_ref() != Some(&what)
+    }
+
     fn ready(&self, robot_id: i64, now: i64) -> bool {
         self.map().get(&robot_id).is_none_or(|(_, t)| *t <= now)
     }
@@ -115,6 +138,7 @@ impl Backoff {
 
     fn settled(&self, robot_id: i64) {
         self.map().remove(&robot_id);
+        locked(&self.drift).remove(&robot_id);
     }
 
     fn map(&self) -> std::sync::MutexGuard<'_, HashMap<i64, (u32, i64)>> {
@@ -170,6 +194,11 @@ fn after(base: &ConfigWire, input: &ParamsInput, grid: &Grid) -> Option<ConfigWi
 fn whole(c: &ConfigWire) -> ParamsInput {
     let controller = (c.controller != ControllerKind::Survey).then(|| c.controller.as_str().to_owned());
     ParamsInput { controller, ..c.to_input() }
+}
+
+/// What a refusal is remembered by: the desired state and the boot that refused it.
+fn refusal(expected: &ConfigWire, info: &Info) -> String {
+    format!("{}|{}", info.boot, json(expected))
 }
 
 /// The values of `c` named in `names` as a change (the controller too when named).
@@ -333,7 +362,7 @@ impl Fleet {
         proposal: &ConfigProposal,
         if_match: Option<i64>,
     ) -> Result<ChangeOutcome, ConfigError> {
-        let Locked { _serialised, robot: r, info, version, current, .. } = self.locked(name).await?;
+        let Locked { _serialised, robot: r, info, row, version, current } = self.locked(name).await?;
         let old = json(&current);
         // Who asked is the audit's actor column, not a value of the change.
         let new = json(&ConfigProposal { actor: None, ..proposal.clone() });
@@ -365,7 +394,12 @@ impl Fleet {
         {
             return Err(ConfigError::Stale { expected, current: version });
         }
-        let expected = after(&current, &proposal.to_input(), &grid)
+        // On top of the desired state, not of what the robot runs: an earlier change still
+        // pending (or drifted away) stays desired. Where it no longer applies (another grid),
+        // on what the robot runs.
+        let expected = expected_of(row.as_ref())
+            .and_then(|base| after(&base, &proposal.to_input(), &grid))
+            .or_else(|| after(&current, &proposal.to_input(), &grid))
             .ok_or_else(|| ConfigError::Reported("the change does not apply to what the robot reports".into()))?;
         let expected_json = json(&expected);
         let desired = |pending| DesiredRecord {
@@ -498,9 +532,11 @@ impl Fleet {
     /// With a desired state the whole of it is pushed, so that a robot that lost more than the
     /// last change gets it all back.
     async fn push_pending(&self, name: String) -> Result<(), DbError> {
-        let Some(r) = self.db.robot(&name).await? else { return Ok(()) };
-        let lock = self.locks.of(r.id);
+        let Some(id) = self.db.robot(&name).await?.map(|r| r.id) else { return Ok(()) };
+        let lock = self.locks.of(id);
         let _serialised = lock.lock().await;
+        // Read under the lock: its info (and boot) may have moved while the lock was held.
+        let Some(r) = self.db.robot(&name).await? else { return Ok(()) };
         let Some(row) = self.db.config_row(r.id).await? else { return Ok(()) };
         let now = self.clock.now_ms();
         if !row.pending || !self.backoff.ready(r.id, now) {
@@ -520,15 +556,17 @@ impl Fleet {
         let record = |outcome, new, detail| AuditRecord { outcome, new, detail, ..base.clone() };
         let expected = expected_of(Some(&row));
         let change = match (&expected, serde_json::from_str::<ConfigProposal>(&row.proposal)) {
-            // What the operator asked for and whatever else drifted, at their desired values:
-            // never the whole configuration, which a robot of an older build would refuse for the
-            // parameters it does not know.
-            (Some(e), Ok(p)) => {
-                let mut names = e.differing(&in_force(&info, Some(&row)));
-                names.extend(p.change.names());
+            // What the robot does not run as desired, at the desired values: never the whole
+            // configuration, which a robot of an older build would refuse for the parameters it
+            // does not know. Nothing of it: the robot runs it already (its answer was lost).
+            (Some(e), _) => {
+                let names = e.differing(&in_force(&info, Some(&row)));
+                if names.is_empty() {
+                    self.backoff.settled(r.id);
+                    return self.db.record_change(r.id, None, None, Some(false), None).await;
+                }
                 only(e, &names)
             }
-            (Some(e), Err(_)) => only(e, &e.differing(&in_force(&info, Some(&row)))),
             (None, Ok(p)) => p.change,
             (None, Err(e)) => {
                 let detail = format!("the stored change is unreadable ({e}); dropped");
@@ -545,6 +583,9 @@ impl Fleet {
             }
         };
         let proposal = ConfigProposal { schema: SCHEMA_VERSION, actor: Some(row.actor.clone()), change };
+        // The audit says what was pushed.
+        let pushed = json(&ConfigProposal { actor: None, ..proposal.clone() });
+        let record = |outcome, detail| record(outcome, &pushed, detail);
         match self.link.push_config(&r.name, &proposal).await {
             Ok(ConfigReply::Applied { config, .. }) => {
                 let applied = json(&config);
@@ -561,29 +602,30 @@ impl Fleet {
                     drift_detail(&expected, &config, &fields)
                 );
                 let expected_json = json(&expected);
-                let rec = AuditRecord { old: Some(&expected_json), ..record(AuditOutcome::Drift, &applied, &detail) };
-                self.db.record_change(r.id, None, confirmed, None, Some(&rec)).await
+                let rec =
+                    AuditRecord { old: Some(&expected_json), new: &applied, ..record(AuditOutcome::Drift, &detail) };
+                // Audited when it is news; the same answer again is only retried (backed off).
+                let news = self.backoff.new_drift(r.id, format!("{expected_json}|{applied}"));
+                self.db.record_change(r.id, None, confirmed, None, news.then_some(&rec)).await
             }
             Ok(ConfigReply::Rejected { field, reason, .. }) => {
-                // Backed off, not settled: a desired state the robot refuses is not pushed again
-                // at once when its drift is found again.
-                self.backoff.failed(r.id, self.clock.now_ms());
+                // Not pushed again while the desired state and the robot's boot stay as they are:
+                // its drift stays shown, and an operator changes the desired state or accepts
+                // what the robot runs.
+                self.backoff.settled(r.id);
+                if let Some(e) = &expected {
+                    self.backoff.refuse(r.id, refusal(e, &info));
+                }
                 let detail = format!("{field}: {reason}");
                 self.db
-                    .record_change(
-                        r.id,
-                        None,
-                        None,
-                        Some(false),
-                        Some(&record(AuditOutcome::Rejected, &row.proposal, &detail)),
-                    )
+                    .record_change(r.id, None, None, Some(false), Some(&record(AuditOutcome::Rejected, &detail)))
                     .await
             }
             Err(e) => {
                 let attempt = self.backoff.failed(r.id, self.clock.now_ms());
                 let detail = format!("attempt {attempt}: {e}; retried");
                 tracing::warn!(robot = %r.name, error = %e, attempt, "pending configuration not pushed yet");
-                self.db.audit(&record(AuditOutcome::PushFailed, &row.proposal, &detail)).await
+                self.db.audit(&record(AuditOutcome::PushFailed, &detail)).await
             }
         }
     }
@@ -633,16 +675,21 @@ impl Fleet {
                 continue;
             }
             let (Some(info), Some(expected)) = (info_of(&r), expected_of(Some(&row))) else { continue };
-            let running = in_force(&info, Some(&row));
-            let fields = expected.differing(&running);
-            if fields.is_empty() {
+            if expected.differing(&in_force(&info, Some(&row))).is_empty()
+                || self.backoff.was_refused(r.id, &refusal(&expected, &info))
+            {
                 continue;
             }
             let lock = self.locks.of(r.id);
             let _serialised = lock.lock().await;
-            // Again under the lock: a change may have landed meanwhile.
-            let Some(row) = self.db.config_row(r.id).await? else { continue };
-            if row.pending || expected_of(Some(&row)).as_ref() != Some(&expected) {
+            // Again under the lock: a change, a push or a new info may have landed meanwhile.
+            let (Some(r), Some(row)) = (self.db.robot(&r.name).await?, self.db.config_row(r.id).await?) else {
+                continue;
+            };
+            let (Some(info), Some(expected)) = (info_of(&r), expected_of(Some(&row))) else { continue };
+            let running = in_force(&info, Some(&row));
+            let fields = expected.differing(&running);
+            if row.pending || fields.is_empty() {
                 continue;
             }
             let (running_json, expected_json) = (json(&running), json(&expected));

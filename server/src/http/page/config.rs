@@ -57,6 +57,8 @@ pub(super) struct ConfigPage {
     /// Desired beside reported, per value (empty while nothing is desired).
     compare: Vec<CompareView>,
     drift: bool,
+    /// The configuration's version, sent back as `If-Match` by "accept what the robot runs".
+    version: i64,
     fields: Vec<FieldView>,
     pin_freqs: Vec<Choice>,
     pin_speeds: Vec<Choice>,
@@ -189,6 +191,7 @@ pub(super) async fn config(
         id: r.id.clone(),
         state: state.into(),
         drift: !view.drift.is_empty(),
+        version: view.version,
         compare,
         fields,
         pin_freqs: none().chain(freqs()).collect(),
