@@ -105,10 +105,12 @@ async fn a_robot_rebooted_while_the_server_was_down_comes_back_as_its_operator_l
     let started = Instant::now();
     let r = robot(keeping("r-keep", &fresh), peer(&ep)).await;
     let c = eventually(T, "the replaced robot given the settings back", || async {
-        let c = config_of(addr, "r-keep").await;
+        // The configuration read between two reads of the same new boot is that boot's.
         let boot = boot_of(&srv, "r-keep").await;
+        let c = config_of(addr, "r-keep").await;
+        let same_boot = boot_of(&srv, "r-keep").await == boot;
         let back = holds_settings(&c["reported"]) && c["drift"] == json!([]) && c["pending"] == false;
-        if boot != kept_boot && back { Ok(c) } else { Err((boot, c)) }
+        if boot.is_some() && boot != kept_boot && same_boot && back { Ok(c) } else { Err((boot, c)) }
     })
     .await;
     let took = started.elapsed();
