@@ -87,13 +87,14 @@ async fn a_robot_goes_online_then_offline_when_its_agent_stops() {
         let db = srv.db.clone();
         async move {
             let robots = db.robots_full().await.expect("robots");
+            // Online with its info: the presence and the info it is asked for arrive apart.
             match robots.iter().find(|r| r.name == "r-presence") {
-                Some(r) if r.online == want => Ok(r.clone()),
+                Some(r) if r.online == want && (!want || r.info_json.is_some()) => Ok(r.clone()),
                 other => Err(other.cloned()),
             }
         }
     };
-    let row = eventually(T, "the robot online", || online(true)).await;
+    let row = eventually(T, "the robot online with its info", || online(true)).await;
     assert_eq!(row.app.as_deref(), Some("reconstruction"), "info stored: {row:?}");
     r.stop().await;
     eventually(T, "the robot offline", || online(false)).await;
