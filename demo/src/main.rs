@@ -40,15 +40,21 @@ fn main() -> Result<()> {
         println!("operator token (this run only): {token}");
         let fleet = demo::secure_fleet(&cli.dir, &cli.listen, demo::robots(usize::from(cli.robots)))
             .with_context(|| format!("making the demo's fleet PKI in {}", cli.dir.display()))?;
+        // Reads without a token only where nobody else can reach them.
+        let public_read = cli.http.ip().is_loopback();
+        if !public_read {
+            println!("serving on {} (not loopback): every read needs a token, the one above", cli.http);
+        }
         let opts = ServeOptions {
             tokens: std::sync::Arc::new(tokens),
-            public_read: true,
+            public_read,
             db_url: cli.db,
             http: cli.http,
             zenoh: fleet.server.clone(),
             ingest: IngestOptions::default(),
             secure_cookie: false,
             insecure: false,
+            http_limits: server::http::HttpLimits::default(),
         };
         demo::run(opts, fleet).await.context("running the demo")
     })

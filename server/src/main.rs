@@ -164,9 +164,36 @@ struct ServeArgs {
     /// can then publish as any robot; the server warns at start and on `/readyz`.
     #[arg(long, env = "FLEET_INSECURE")]
     insecure: bool,
+    /// HTTP connections open at once (default: half the open-file limit, which `serve` raises to
+    /// its hard limit, at most 4096). At the cap a new connection closes the oldest idle one.
+    #[arg(long, env = "FLEET_HTTP_MAX_CONNECTIONS", value_parser = clap::value_parser!(u32).range(1..))]
+    http_max_connections: Option<u32>,
+    /// Longest an HTTP client may take to send a request head, or stay idle between requests, seconds.
+    #[arg(long, env = "FLEET_HTTP_HEADER_TIMEOUT_S", default_value_t = server::http::listener::HEADER_READ_TIMEOUT.as_secs(), value_parser = clap::value_parser!(u64).range(1..=3600))]
+    http_header_timeout_s: u64,
 }
 
 impl ServeArgs {
+    /// The HTTP limits, after raising the open-file limit they are sized from.
+    fn http_limits(&self) -> Result<server::http::HttpLimits> {
+        let fds = server::http::listener::raise_fd_limit().context("raising the open-file limit")?;
+        let mut limits = server::http::HttpLimits::for_fd_limit(fds);
+        if let Some(asked) = self.http_max_connections {
+            let asked = asked as usize;
+            if asked > limits.max_connections {
+                tracing::warn!(
+                    asked,
+                    fds,
+                    cap = limits.max_connections,
+                    "--http-max-connections above what the open-file limit allows: capped"
+                );
+            }
+            limits.max_connections = asked.min(limits.max_connections);
+        }
+        limits.header_read_timeout = std::time::Duration::from_secs(self.http_header_timeout_s);
+        Ok(limits)
+    }
+
     fn options(&self) -> Result<ServeOptions> {
         let tokens = server::auth::Tokens::load(&self.tokens)?;
         if tokens.is_empty() && !self.public_read {
@@ -189,6 +216,7 @@ impl ServeArgs {
             },
             secure_cookie: self.secure_cookie,
             insecure: self.insecure,
+            http_limits: self.http_limits()?,
         })
     }
 }

@@ -26,6 +26,8 @@ pub struct ServeOptions {
     pub secure_cookie: bool,
     /// Allow Zenoh listeners without TLS off loopback (anyone who reaches them is trusted).
     pub insecure: bool,
+    /// Open connections and timeouts of the HTTP listener.
+    pub http_limits: http::HttpLimits,
 }
 
 /// A server that could not start.
@@ -109,7 +111,12 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
     let bus = Arc::new(tokio::sync::Mutex::new(bus));
     let bus_watch = tokio::spawn(watch_zenoh_config(bus.clone(), ingest.stats(), opts.insecure));
     let (http_stop, stopped) = oneshot::channel::<()>();
-    let http_task = tokio::spawn(http::serve(listener, app, async {
+    tracing::info!(
+        max_connections = opts.http_limits.max_connections,
+        header_read_timeout_s = opts.http_limits.header_read_timeout.as_secs_f64(),
+        "http limits"
+    );
+    let http_task = tokio::spawn(http::serve(listener, app, opts.http_limits, async {
         let _ = stopped.await;
     }));
     tracing::info!(%http_addr, db = %opts.db_url, "fleet-server serving");

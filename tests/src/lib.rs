@@ -165,6 +165,7 @@ pub mod fleet {
             ingest: IngestOptions { batch_age: Duration::from_millis(10), ..IngestOptions::default() },
             secure_cookie: false,
             insecure: false,
+            http_limits: server::http::HttpLimits::default(),
         };
         within(Duration::from_secs(20), "the server starts", serve::start(&opts)).await.expect("server starts")
     }

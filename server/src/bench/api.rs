@@ -78,6 +78,7 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
         public_read: true,
         secure_cookie: false,
         insecure: false,
+        http_limits: crate::http::HttpLimits::default(),
     };
     let running = crate::serve::start(&opts).await.map_err(err)?;
     let addr = running.http_addr;

@@ -7,6 +7,7 @@
 mod config;
 pub mod error;
 pub mod extract;
+pub mod listener;
 pub mod live;
 mod openapi;
 mod ops;
@@ -106,14 +107,4 @@ pub fn app(state: AppState) -> Router {
         .with_state(state)
 }
 
-/// Serves `app` on `listener` until `shutdown` resolves, then finishes the requests under way.
-pub async fn serve(
-    listener: tokio::net::TcpListener,
-    app: Router,
-    shutdown: impl Future<Output = ()> + Send + 'static,
-) {
-    let app = app.into_make_service_with_connect_info::<std::net::SocketAddr>();
-    if let Err(e) = axum::serve(listener, app).with_graceful_shutdown(shutdown).await {
-        tracing::error!(error = %e, "http server stopped");
-    }
-}
+pub use listener::{HttpLimits, serve};
