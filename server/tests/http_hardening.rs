@@ -116,9 +116,10 @@ async fn pages_carry_security_headers_and_sign_in_is_throttled() {
     for _ in 0..server::http::throttle::FAILURES {
         assert_eq!(login("fe_wrong".into()).await.0, 401);
     }
-    let (status, headers) = login(token.clone()).await;
-    assert_eq!(status, 429, "even the right token waits once the address is locked");
+    let (status, headers) = login("fe_wrong".into()).await;
+    assert_eq!(status, 429, "a wrong token waits once the address is locked");
     assert!(headers.get("retry-after").is_some());
+    assert_eq!(login(token.clone()).await.0, 303, "the right token still signs in");
     // Secure cookies when served over TLS.
     let mut secure = state.clone();
     secure.web = server::http::WebSettings { secure_cookie: true, ..Default::default() };

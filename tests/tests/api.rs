@@ -329,6 +329,8 @@ async fn the_openapi_document_lists_every_route_and_the_docs_work_offline() {
     let page = request(srv.http_addr, "GET", "/api/v1/docs/", None, None).await;
     assert_eq!(page.status, 200);
     assert!(page.body.contains("swagger"), "{}", page.body);
+    let csp = page.header("content-security-policy").unwrap_or_default();
+    assert!(csp.contains("script-src 'self'") && csp.contains("frame-ancestors 'none'"), "{csp:?}");
     let css = request(srv.http_addr, "GET", "/api/v1/docs/swagger-ui.css", None, None).await;
     assert_eq!(css.status, 200, "vendored assets");
     let json = request(srv.http_addr, "GET", "/api/v1/openapi.json", None, None).await;

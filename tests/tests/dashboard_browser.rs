@@ -191,6 +191,19 @@ async fn the_dashboard_works_in_a_real_browser() {
     no_page_errors(&c, "surface, surveying").await;
     screenshot(&c, "surface-surveying").await;
 
+    // The Swagger UI runs under its own Content-Security-Policy: its scripts render the operations.
+    c.goto(&format!("{base}/api/v1/docs/")).await.expect("swagger ui");
+    let operations = eventually(T, "the Swagger UI rendered the operations", || async {
+        let n = c.execute("return document.querySelectorAll('.opblock').length", vec![]).await.ok();
+        match n.as_ref().and_then(serde_json::Value::as_u64) {
+            Some(n) if n > 0 => Ok(n),
+            _ => Err(n),
+        }
+    })
+    .await;
+    assert!(operations >= 20, "{operations} operations shown");
+    screenshot(&c, "swagger-ui").await;
+
     // The server stops: the live page says so within 10 s, and stops claiming "online".
     c.goto(&format!("{base}/robots/r-ui")).await.expect("robot page");
     eventually(T, "the stream connected", || async {

@@ -14,6 +14,8 @@ pub enum ApiError {
     Unauthorized,
     /// 403: the token's role may not do this.
     Forbidden(&'static str),
+    /// 403: a change carried by the dashboard's cookie from another site's page.
+    CrossOrigin,
     /// 404: no such thing.
     NotFound(String),
     /// 409: the robot refused.
@@ -115,6 +117,14 @@ impl ApiError {
             ApiError::Forbidden(what) => {
                 (StatusCode::FORBIDDEN, "forbidden", format!("this needs the {what} role"), vec![])
             }
+            ApiError::CrossOrigin => (
+                StatusCode::FORBIDDEN,
+                "cross_origin",
+                "a change signed in by the dashboard's cookie must come from this server's pages \
+                 (Origin or Referer naming its host); scripts send a bearer token"
+                    .into(),
+                vec![],
+            ),
             ApiError::NotFound(d) => (StatusCode::NOT_FOUND, "not_found", d, vec![]),
             ApiError::Conflict { field, reason } => (
                 StatusCode::CONFLICT,

@@ -153,22 +153,32 @@ struct LoginForm {
     token: String,
 }
 
+/// What a sign-in posted from another site is told.
+const CROSS_ORIGIN: &str = "Sign in from this server's own login page.";
+
 async fn login(
     State(s): State<AppState>,
     peer: Option<Extension<ConnectInfo<std::net::SocketAddr>>>,
+    headers: axum::http::HeaderMap,
     Form(f): Form<LoginForm>,
 ) -> Response {
     let addr = peer.map(|Extension(ConnectInfo(a))| a.ip());
     let throttle = &s.web.login_throttle;
     let now = std::time::Instant::now();
-    if let Err(wait) = throttle.check(addr, now) {
-        let error = format!("Too many failed sign-ins from your address: try again in {} s.", wait.as_secs() + 1);
-        let page = LoginPage { signed_in: false, user: String::new(), error: Some(error) };
-        let retry = (header::RETRY_AFTER, (wait.as_secs() + 1).to_string());
-        return (StatusCode::TOO_MANY_REQUESTS, [retry], page).into_response();
+    if !super::extract::same_origin_or_unsaid(&headers) {
+        let page = LoginPage { signed_in: false, user: String::new(), error: Some(CROSS_ORIGIN.into()) };
+        return (StatusCode::FORBIDDEN, page).into_response();
     }
     let token = f.token.trim();
+    // A correct token signs in even from a locked address: the lock slows guessing, it must not
+    // lock out whoever shares the address.
     if s.tokens.verify(token).is_none() {
+        if let Err(wait) = throttle.check(addr, now) {
+            let error = format!("Too many failed sign-ins from your address: try again in {} s.", wait.as_secs() + 1);
+            let page = LoginPage { signed_in: false, user: String::new(), error: Some(error) };
+            let retry = (header::RETRY_AFTER, (wait.as_secs() + 1).to_string());
+            return (StatusCode::TOO_MANY_REQUESTS, [retry], page).into_response();
+        }
         throttle.failed(addr, now);
         let page = LoginPage { signed_in: false, user: String::new(), error: Some("That token is not valid.".into()) };
         return (StatusCode::UNAUTHORIZED, page).into_response();

@@ -1,8 +1,12 @@
-//! The HTTP listener against clients that only hold connections: a real `fleet-server serve`
-//! under a 1024 open-file limit, real sockets. Idle and half-sent connections beyond the cap
-//! close the oldest idle ones instead of exhausting descriptors, so `/healthz` still answers at
-//! once and a live stream (busy, not idle) keeps streaming; a request head sent too slowly, and
-//! a keep-alive left idle, are closed after the header-read timeout.
+//! A real `fleet-server serve` (under a 1024 open-file limit) against clients that abuse HTTP,
+//! over real sockets:
+//! - idle and half-sent connections beyond the cap close the oldest idle ones instead of
+//!   exhausting descriptors, so `/healthz` still answers at once and a live stream (busy, not
+//!   idle) keeps streaming; a request head sent too slowly, and a keep-alive left idle, are closed
+//!   after the header-read timeout;
+//! - failed sign-ins from thousands of other addresses do not unlock a locked one, and the right
+//!   token signs in from a locked address;
+//! - a change carried by the dashboard's cookie from another origin is 403.
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
@@ -33,7 +37,7 @@ impl Serve {
             .args(["serve", "--public-read", "--db", &db, "--http", &format!("127.0.0.1:{port}")])
             .args(["--listen", &format!("tcp/127.0.0.1:{zenoh}")])
             .args(extra)
-            .env("FLEET_TOKENS", dir.join("no-tokens.jsonl"))
+            .env("FLEET_TOKENS", dir.join("tokens.jsonl"))
             .env("RUST_LOG", "info")
             .stdout(Stdio::null())
             .stderr(std::fs::File::create(&log).expect("log file"))
@@ -139,4 +143,108 @@ fn a_slow_request_head_and_an_idle_keep_alive_are_closed_after_the_timeout() {
     assert_eq!(&head, b"HTTP/1.1 200", "{}", String::from_utf8_lossy(&head));
     let after = closed_after(kept);
     assert!(after >= Duration::from_millis(900), "closed before the timeout: {after:?}");
+}
+
+/// An operator token in `dir/tokens.jsonl`, where [`Serve`] reads them.
+fn operator_token(dir: &Path) -> String {
+    server::auth::Tokens::load(&dir.join("tokens.jsonl"))
+        .and_then(|mut t| t.add("olivia", server::auth::Role::Operator))
+        .expect("token")
+}
+
+/// One HTTP/1.1 exchange on a new connection from `from` (a loopback address of the test's
+/// choosing): the status and the whole answer.
+async fn exchange(port: u16, from: std::net::Ipv4Addr, request: &str) -> (u16, String) {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let socket = tokio::net::TcpSocket::new_v4().expect("socket");
+    socket.bind((from, 0).into()).expect("bind the source address");
+    let answer = tokio::time::timeout(T, async {
+        let mut s = socket.connect(([127, 0, 0, 1], port).into()).await.expect("connect");
+        s.write_all(request.as_bytes()).await.expect("send");
+        let mut text = String::new();
+        s.read_to_string(&mut text).await.expect("read");
+        text
+    })
+    .await
+    .unwrap_or_else(|_| panic!("no answer within {T:?} to {request}"));
+    let status = answer.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
+    (status, answer)
+}
+
+fn login(token: &str) -> String {
+    let body = format!("token={token}");
+    format!(
+        "POST /login HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\
+         Content-Type: application/x-www-form-urlencoded\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    )
+}
+
+#[tokio::test]
+async fn other_addresses_cannot_flush_a_lock_and_the_right_token_signs_in_through_it() {
+    let dir = tempfile::tempdir().expect("dir");
+    let token = operator_token(dir.path());
+    let serve = Serve::start(dir.path(), 1024, &[]);
+    let locked = std::net::Ipv4Addr::new(127, 0, 0, 1);
+    for _ in 0..server::http::throttle::FAILURES {
+        assert_eq!(exchange(serve.port, locked, &login("fe_wrong")).await.0, 401);
+    }
+    assert_eq!(exchange(serve.port, locked, &login("fe_wrong")).await.0, 429, "locked");
+    // 4,100 failures, each from another loopback address.
+    for i in 0..4100u32 {
+        let [_, _, b, c] = (0x0002_0000 + i).to_be_bytes();
+        let from = std::net::Ipv4Addr::new(127, 1, b, c);
+        let (status, answer) = exchange(serve.port, from, &login("fe_wrong")).await;
+        assert_eq!(status, 401, "from {from}: {answer}");
+    }
+    let (status, answer) = exchange(serve.port, locked, &login("fe_wrong")).await;
+    assert_eq!(status, 429, "the lock survived the flood: {answer}");
+    assert!(answer.to_ascii_lowercase().contains("retry-after"), "{answer}");
+    let (status, answer) = exchange(serve.port, locked, &login(&token)).await;
+    assert_eq!(status, 303, "the right token signs in from a locked address: {answer}");
+    assert!(answer.contains("fe_token="), "{answer}");
+}
+
+#[tokio::test]
+async fn a_cookie_change_from_another_origin_is_refused() {
+    let dir = tempfile::tempdir().expect("dir");
+    let token = operator_token(dir.path());
+    let serve = Serve::start(dir.path(), 1024, &[]);
+    let me = std::net::Ipv4Addr::LOCALHOST;
+    let host = format!("127.0.0.1:{}", serve.port);
+    let put = |auth: String, origin: Option<String>| {
+        let body = r#"{"settle_ms": 800}"#;
+        let origin = origin.map(|o| format!("{o}\r\n")).unwrap_or_default();
+        format!(
+            "PUT /api/v1/fleet/config HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n{auth}\r\n{origin}\
+             Content-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+            body.len()
+        )
+    };
+    let cookie = format!("Cookie: fe_token={token}");
+    // (how it is signed in, where it says it comes from, status)
+    let table = [
+        (cookie.clone(), Some("Origin: http://evil.example".to_owned()), 403),
+        (cookie.clone(), Some("Origin: null".to_owned()), 403),
+        (cookie.clone(), Some("Referer: http://evil.example/form".to_owned()), 403),
+        (cookie.clone(), None, 403),
+        (cookie.clone(), Some(format!("Origin: http://{host}")), 200),
+        (cookie.clone(), Some(format!("Referer: http://{host}/robots/r1/config")), 200),
+        (format!("Authorization: Bearer {token}"), None, 200),
+    ];
+    for (auth, origin, expected) in table {
+        let (status, answer) = exchange(serve.port, me, &put(auth.clone(), origin.clone())).await;
+        assert_eq!(status, expected, "{auth:.20} {origin:?}: {answer}");
+        if expected == 403 {
+            assert!(answer.contains("cross_origin"), "{answer}");
+        }
+    }
+    // A sign-in posted from another site's page is refused too.
+    let (status, answer) = exchange(
+        serve.port,
+        me,
+        &login(&token).replace("Host: localhost", "Host: localhost\r\nOrigin: http://evil.example"),
+    )
+    .await;
+    assert_eq!(status, 403, "{answer}");
 }
