@@ -160,7 +160,7 @@ struct ServeArgs {
     /// behind a TLS-terminating proxy).
     #[arg(long, env = "FLEET_SECURE_COOKIE")]
     secure_cookie: bool,
-    /// Allow Zenoh to listen without TLS on an address other than loopback. Anyone who reaches it
+    /// Allow Zenoh to listen without mutual TLS on an address other than loopback. Anyone who reaches it
     /// can then publish as any robot; the server warns at start and on `/readyz`.
     #[arg(long, env = "FLEET_INSECURE")]
     insecure: bool,

@@ -41,6 +41,10 @@ pub enum PkiError {
     Revoked(String),
     #[error("{0} is not enrolled")]
     NotEnrolled(String),
+    #[error(
+        "{0:?} is one of the server's names: a robot's certificate must never be able to pass for the server; choose another id"
+    )]
+    Reserved(String),
 }
 
 /// The files of a fleet PKI directory.
@@ -86,6 +90,21 @@ impl PkiDir {
     /// The revoked robots, one id a line: never admitted again.
     fn revoked_file(&self) -> PathBuf {
         self.dir.join("revoked.txt")
+    }
+
+    /// The names the server's certificate was issued for (`pki init --name`), one a line.
+    fn server_names_file(&self) -> PathBuf {
+        self.dir.join("server-names.txt")
+    }
+
+    /// What no robot may be called: the server's common name, `localhost`, and every name its
+    /// certificate carries. A robot's certificate names the robot (common name and subject
+    /// alternative name), so none can pass for the server, to a robot checking the server's
+    /// name or to a robot's access control admitting [`SERVER_NAME`].
+    pub fn reserved_names(&self) -> Result<Vec<String>, PkiError> {
+        let mut names = vec![SERVER_NAME.to_owned(), "localhost".to_owned()];
+        names.extend(read_ids(&self.server_names_file())?);
+        Ok(names)
     }
 
     /// The enrolled robots.
@@ -142,6 +161,7 @@ impl PkiDir {
         let (cert, key) = leaf(&issuer, SERVER_NAME, names.to_vec(), validity)?;
         write_private(&self.server_key(), key.as_bytes())?;
         write_public(&self.server_cert(), cert.as_bytes())?;
+        write_ids(&self.server_names_file(), names)?;
         std::fs::write(self.dir.join("listen"), listen).map_err(|e| file_error(&self.dir, e))?;
         self.write_server_config()
     }
@@ -216,6 +236,9 @@ impl PkiDir {
     ) -> Result<(), PkiError> {
         if !wire::valid_robot_id(robot) {
             return Err(PkiError::RobotId(robot.to_owned()));
+        }
+        if self.reserved_names()?.iter().any(|n| n.eq_ignore_ascii_case(robot)) {
+            return Err(PkiError::Reserved(robot.to_owned()));
         }
         if self.revoked()?.iter().any(|r| r == robot) {
             return Err(PkiError::Revoked(robot.to_owned()));
@@ -451,10 +474,13 @@ mod tests {
         let bad_listen = pki.init(&[], "tcp/127.0.0.1:7448").expect_err("tcp");
         assert!(bad_listen.to_string().contains("tls/<host>:<port>"), "{bad_listen}");
         assert!(!pki.ca_cert().exists(), "nothing written");
-        pki.init(&[], "tls/127.0.0.1:7448").expect("init");
+        pki.init(&["fleet-gw".into(), "10.0.0.5".into()], "tls/127.0.0.1:7448").expect("init");
         let out = t.path().join("x.json5");
         for (robot, connect, expected) in [
             ("Robot_1", "tls/127.0.0.1:7448", "robot id must match"),
+            (SERVER_NAME, "tls/127.0.0.1:7448", "one of the server's names"),
+            ("localhost", "tls/127.0.0.1:7448", "one of the server's names"),
+            ("fleet-gw", "tls/127.0.0.1:7448", "one of the server's names"),
             ("r1", "tls/127.0.0.1", "endpoint must be"),
             ("r1", "tcp/127.0.0.1:7448", "endpoint must be"),
         ] {

@@ -24,7 +24,7 @@ pub struct ServeOptions {
     pub ingest: IngestOptions,
     /// Mark the login cookie `Secure`.
     pub secure_cookie: bool,
-    /// Allow Zenoh listeners without TLS off loopback (anyone who reaches them is trusted).
+    /// Allow Zenoh listeners without mutual TLS off loopback (anyone who reaches them is trusted).
     pub insecure: bool,
     /// Open connections and timeouts of the HTTP listener.
     pub http_limits: http::HttpLimits,
@@ -44,8 +44,9 @@ pub enum ServeError {
     #[error("cannot listen on {addr}: {source}")]
     Http { addr: SocketAddr, source: std::io::Error },
     #[error(
-        "refusing to listen without TLS on {}: anyone who reaches it could publish as any robot; listen on \
-         loopback, use the fleet's TLS configuration (fleet-server pki init), or give --insecure",
+        "refusing to listen without mutual TLS on {}: anyone who reaches it could publish as any robot; \
+         listen on loopback, use the fleet's configuration (fleet-server pki init: TLS that requires \
+         client certificates, and access control), or give --insecure",
         .0.join(", ")
     )]
     Insecure(Vec<String>),
@@ -77,7 +78,7 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
         if !opts.insecure {
             return Err(ServeError::Insecure(open));
         }
-        tracing::warn!(listeners = ?open, "--insecure: zenoh listens without TLS off loopback; anyone who reaches it is trusted");
+        tracing::warn!(listeners = ?open, "--insecure: zenoh listens without mutual TLS off loopback; anyone who reaches it is trusted");
     }
     let db = Db::open(&opts.db_url).await?;
     // The full scan runs here, once: `/readyz` stays cheap.
@@ -148,7 +149,7 @@ impl Running {
 /// Reopens the Zenoh session whenever its configuration file changes (checked every
 /// [`crate::auth::RELOAD_EVERY`]) or on SIGHUP: enrolling or revoking a robot rewrites the
 /// server's file, and this is how it takes effect without a restart. A file that is refused, or
-/// that would open a listener without TLS off loopback when `--insecure` was not given, leaves the
+/// that would open a listener without mutual TLS off loopback when `--insecure` was not given, leaves the
 /// configuration in force, and the error shows on `/api/v1/ingest`.
 async fn watch_zenoh_config(bus: Arc<tokio::sync::Mutex<Bus>>, stats: Arc<crate::ingest::Stats>, insecure: bool) {
     let mut hup = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup()).ok();

@@ -61,8 +61,10 @@ fn pki_init_and_robot_enroll_make_private_files_and_name_bad_input() {
     let acl = std::fs::read_to_string(pki.join("server.json5")).expect("server config");
     assert!(acl.contains("fleet/r1/**"), "the enrolled robot is in the server's access control: {acl}");
     // (arguments, error text)
-    let table: [(Vec<&str>, &str); 3] = [
+    let table: [(Vec<&str>, &str); 5] = [
         (vec!["pki", "init", "--dir"], "a fleet CA is never overwritten"),
+        (vec!["robot", "enroll", "fleet-server", "--out", "/dev/null", "--dir"], "one of the server's names"),
+        (vec!["robot", "enroll", "localhost", "--out", "/dev/null", "--dir"], "one of the server's names"),
         (vec!["robot", "enroll", "R 1", "--out", "/dev/null", "--dir"], "robot id must match"),
         (
             vec!["robot", "enroll", "r2", "--connect", "tcp/10.0.0.1:7447", "--out", "/dev/null", "--dir"],
@@ -110,11 +112,73 @@ fn serve_refuses_a_plain_listener_off_loopback_unless_insecure() {
     let out = serve(&[]).output().expect("runs");
     assert!(!out.status.success(), "served a plain listener on every interface");
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains(&format!("refusing to listen without TLS on tcp/0.0.0.0:{zenoh}")), "{stderr}");
+    assert!(stderr.contains(&format!("refusing to listen without mutual TLS on tcp/0.0.0.0:{zenoh}")), "{stderr}");
     assert!(stderr.contains("--insecure"), "{stderr}");
     assert!(!dir.path().join("fleet.db").exists(), "a refused start created the database");
     let child = serve(&["--insecure"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().expect("serve starts");
     let _serve = Killed(child);
     let ready = http_until(http, T, "/readyz", "readiness", |s, _| s == 200);
     assert!(ready.contains("warning: --insecure") && ready.contains(&format!("tcp/0.0.0.0:{zenoh}")), "{ready}");
+}
+
+#[test]
+fn serve_refuses_tls_without_client_certificates_off_loopback() {
+    let dir = tempfile::tempdir().expect("dir");
+    let db = format!("sqlite://{}?mode=rwc", dir.path().join("fleet.db").display());
+    let (http, zenoh) = (testkit::port(), testkit::port());
+    let pki = dir.path().join("pki");
+    let init = server_cmd()
+        .args(["pki", "init", "--dir"])
+        .arg(&pki)
+        .args(["--listen", &format!("quic/0.0.0.0:{zenoh}")])
+        .output()
+        .expect("runs");
+    assert!(init.status.success(), "{}", String::from_utf8_lossy(&init.stderr));
+    // The fleet's file without what makes it mutual: TLS that asks no client certificate, no access control.
+    let mut config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(pki.join("server.json5")).expect("read")).expect("json");
+    config["transport"]["link"]["tls"].as_object_mut().expect("tls").remove("enable_mtls");
+    config.as_object_mut().expect("object").remove("access_control");
+    let one_way = dir.path().join("one-way.json5");
+    std::fs::write(&one_way, config.to_string()).expect("write");
+    let serve = |extra: &[&str]| {
+        server_cmd()
+            .args(["serve", "--public-read", "--db", &db, "--http", &format!("127.0.0.1:{http}"), "--zenoh-config"])
+            .arg(&one_way)
+            .args(extra)
+            .env("FLEET_TOKENS", "/nonexistent/fleet-tokens.jsonl")
+            .env("RUST_LOG", "warn")
+            .output()
+            .expect("runs")
+    };
+    for extra in [vec![], vec!["--listen".to_owned(), format!("quic/0.0.0.0:{zenoh}")]] {
+        let extra: Vec<&str> = extra.iter().map(String::as_str).collect();
+        let out = serve(&extra);
+        assert!(!out.status.success(), "served one-way TLS on every interface ({extra:?})");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        let named = format!("refusing to listen without mutual TLS on quic/0.0.0.0:{zenoh}");
+        assert!(stderr.contains(&named), "{extra:?}: {stderr}");
+        assert!(!dir.path().join("fleet.db").exists(), "a refused start created the database");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_live_reload_into_one_way_tls_off_loopback_is_refused_and_the_session_stays() {
+    let dir = tempfile::tempdir().expect("dir");
+    let pki = server::pki::PkiDir::new(dir.path().join("pki"));
+    pki.init(&["127.0.0.1".into()], &format!("quic/127.0.0.1:{}", testkit::port())).expect("pki");
+    let opts = session::ZenohOptions { config_file: Some(pki.server_config()), ..Default::default() };
+    let mut bus = tokio::time::timeout(T, server::bus::Bus::open(&opts)).await.expect("in time").expect("bus opens");
+    let before = bus.locators().await;
+    let mut config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(pki.server_config()).expect("read")).expect("json");
+    config["listen"]["endpoints"] = serde_json::json!([format!("quic/0.0.0.0:{}", testkit::port())]);
+    config["transport"]["link"]["tls"].as_object_mut().expect("tls").remove("enable_mtls");
+    config.as_object_mut().expect("object").remove("access_control");
+    std::fs::write(pki.server_config(), config.to_string()).expect("rewrite");
+    let refused = tokio::time::timeout(T, bus.reload(true, false)).await.expect("in time");
+    let error = refused.expect_err("a one-way TLS listener on every interface was reloaded").to_string();
+    assert!(error.contains("without mutual TLS on quic/0.0.0.0:"), "{error}");
+    assert_eq!(bus.locators().await, before, "the session in force stays");
+    bus.close().await;
 }

@@ -206,17 +206,41 @@ pub fn listen_endpoints(c: &Config) -> Vec<String> {
     list.as_array().into_iter().flatten().filter_map(|e| e.as_str().map(str::to_owned)).collect()
 }
 
-/// The endpoints of `c` that accept anyone who can reach them: not TLS, and not on loopback.
+/// The endpoints of `c` that accept anyone who can reach them: off loopback, and neither mutual
+/// TLS (client certificates required) nor access control stands in the way. TLS that does not
+/// ask for client certificates encrypts, but admits anyone: it is as open as plain TCP.
 pub fn open_listeners(c: &Config) -> Vec<String> {
-    listen_endpoints(c).into_iter().filter(|e| !is_private_endpoint(e)).collect()
+    let checked = Checks {
+        mtls: json_is_true(c, "transport/link/tls/enable_mtls"),
+        acl: json_is_true(c, "access_control/enabled"),
+    };
+    listen_endpoints(c).into_iter().filter(|e| !is_private_endpoint(e, checked)).collect()
 }
 
-/// An endpoint that authenticates its peers (TLS; mutual TLS is the fleet's file's), or that only
-/// this machine reaches (loopback).
-fn is_private_endpoint(endpoint: &str) -> bool {
+/// What a configuration checks of every peer.
+#[derive(Debug, Clone, Copy, Default)]
+struct Checks {
+    /// Client certificates required of TLS and QUIC peers.
+    mtls: bool,
+    /// Zenoh's access control on.
+    acl: bool,
+}
+
+fn json_is_true(c: &Config, key: &str) -> bool {
+    c.get_json(key).is_ok_and(|v| v.trim() == "true")
+}
+
+/// An endpoint that authenticates its peers (TLS or QUIC with client certificates required, in
+/// the configuration or the endpoint's own `#enable_mtls=true`; or any TLS under access
+/// control), or that only this machine reaches (loopback).
+fn is_private_endpoint(endpoint: &str, checks: Checks) -> bool {
     let Some((protocol, rest)) = endpoint.split_once('/') else { return false };
     if matches!(protocol, "tls" | "quic") {
-        return true;
+        let own = rest.split_once('#').map(|(_, config)| config).unwrap_or_default();
+        let own_mtls = own.split(';').any(|kv| kv.trim().eq_ignore_ascii_case("enable_mtls=true"));
+        if checks.mtls || own_mtls || checks.acl {
+            return true;
+        }
     }
     let address = rest.split(['#', '?']).next().unwrap_or_default();
     let host = address.rsplit_once(':').map_or(address, |(h, _)| h);
@@ -270,7 +294,8 @@ mod tests {
 
     #[test]
     fn open_listeners_are_plain_ones_off_loopback() {
-        // (endpoint, open to anyone who reaches it)
+        let mutual = Checks { mtls: true, acl: false };
+        // (endpoint, open to anyone who reaches it, under mutual TLS)
         let table = [
             ("tcp/127.0.0.1:7447", false),
             ("tcp/127.9.9.9:7447", false),
@@ -286,7 +311,52 @@ mod tests {
             ("garbage", true),
         ];
         for (endpoint, open) in table {
-            assert_eq!(!is_private_endpoint(endpoint), open, "{endpoint}");
+            assert_eq!(!is_private_endpoint(endpoint, mutual), open, "{endpoint}");
+        }
+    }
+
+    #[test]
+    fn tls_without_client_certificates_or_access_control_is_open() {
+        let none = Checks::default();
+        // (endpoint, checks, open)
+        let table = [
+            ("quic/0.0.0.0:7448", none, true),
+            ("tls/0.0.0.0:7448", none, true),
+            ("tls/[::]:7448", none, true),
+            ("quic/127.0.0.1:7448", none, false),
+            ("quic/0.0.0.0:7448", Checks { mtls: true, acl: false }, false),
+            ("quic/0.0.0.0:7448", Checks { mtls: false, acl: true }, false),
+            ("tls/0.0.0.0:7448#enable_mtls=true", none, false),
+            ("tls/0.0.0.0:7448#root_ca_certificate=ca.pem;enable_mtls=true", none, false),
+            ("tls/0.0.0.0:7448#enable_mtls=false", none, true),
+            ("tcp/0.0.0.0:7447", Checks { mtls: true, acl: true }, true),
+        ];
+        for (endpoint, checks, open) in table {
+            assert_eq!(!is_private_endpoint(endpoint, checks), open, "{endpoint} {checks:?}");
+        }
+    }
+
+    #[test]
+    fn a_file_without_mutual_tls_has_open_quic_listeners() {
+        let dir = tempfile::tempdir().expect("dir");
+        // (file, open listeners)
+        let table = [
+            (r#"{ listen: { endpoints: ["quic/0.0.0.0:7448"] } }"#, vec!["quic/0.0.0.0:7448"]),
+            (
+                r#"{ listen: { endpoints: ["quic/0.0.0.0:7448"] }, transport: { link: { tls: { enable_mtls: true } } } }"#,
+                vec![],
+            ),
+            (r#"{ listen: { endpoints: ["quic/0.0.0.0:7448"] }, access_control: { enabled: true } }"#, vec![]),
+            (
+                r#"{ listen: { endpoints: ["quic/0.0.0.0:7448"] }, transport: { link: { tls: { enable_mtls: false } } } }"#,
+                vec!["quic/0.0.0.0:7448"],
+            ),
+        ];
+        for (i, (text, open)) in table.into_iter().enumerate() {
+            let file = dir.path().join(format!("{i}.json5"));
+            std::fs::write(&file, text).expect("write");
+            let opts = ZenohOptions { config_file: Some(file), ..ZenohOptions::default() };
+            assert_eq!(open_listeners(&opts.to_config().expect("config")), open, "{text}");
         }
     }
 

@@ -506,3 +506,70 @@ async fn a_robot_reached_directly_admits_only_the_servers_identity() {
     r.stop().await;
     srv.stop().await;
 }
+
+/// The certificate and key a robot's enrolled file embeds, written out as PEM files.
+fn identity_of(file: &std::path::Path, dir: &std::path::Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    use base64::Engine as _;
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(file).expect("read")).expect("json");
+    let tls = &v["transport"]["link"]["tls"];
+    let pem = |field: &str, name: &str| {
+        let b64 = tls[field].as_str().unwrap_or_else(|| panic!("{field} in {}", file.display()));
+        let path = dir.join(name);
+        std::fs::write(&path, base64::engine::general_purpose::STANDARD.decode(b64).expect("base64")).expect("write");
+        path
+    };
+    (pem("connect_certificate_base64", "impostor.pem"), pem("connect_private_key_base64", "impostor.key"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robots_certificate_presented_as_the_server_is_refused_by_a_robot() {
+    let dir = tempfile::tempdir().expect("dir");
+    let (pki, endpoint) = pki_in(dir.path());
+    let (victim, other) = (dir.path().join("r-victim.json5"), dir.path().join("r-other.json5"));
+    pki.enroll("r-victim", &endpoint, &victim).expect("enroll");
+    pki.enroll("r-other", &endpoint, &other).expect("enroll other");
+    // No robot can be enrolled under the server's names in the first place.
+    let reserved = pki.enroll(server::pki::SERVER_NAME, &endpoint, &dir.path().join("x.json5"));
+    assert!(matches!(reserved, Err(server::pki::PkiError::Reserved(_))), "{reserved:?}");
+    let srv = server_zenoh(&db_url(dir.path()), joins(pki.server_config())).await;
+    let as_client_of = |ep: &str| ZenohOptions {
+        config_file: Some(victim.clone()),
+        connect: vec![ep.to_owned()],
+        mode: Some(session::ZenohMode::Client),
+        ..ZenohOptions::default()
+    };
+    let real = within(T, "the robot's file, at the server", as_client_of(&endpoint).open()).await;
+    real.expect("the robot's file joins the real server").close().await.expect("close");
+    // A listener where the robot expects the server, presenting `identity`: with the server's
+    // own certificate the robot joins it (what differs below is the certificate alone); with
+    // r-other's (same CA, valid) it does not.
+    let listener = |(cert, key): (std::path::PathBuf, std::path::PathBuf), ep: String| {
+        let config = serde_json::json!({
+            "mode": "router",
+            "listen": { "endpoints": [ep] },
+            "scouting": { "multicast": { "enabled": false } },
+            "transport": { "link": { "tls": {
+                "root_ca_certificate": pki.ca_cert().display().to_string(),
+                "listen_certificate": cert.display().to_string(),
+                "listen_private_key": key.display().to_string(),
+                "enable_mtls": true,
+            } } },
+        });
+        zenoh::open(zenoh::Config::from_json5(&config.to_string()).expect("config")).into_future()
+    };
+    let server_identity = (pki.server_cert(), dir.path().join("pki").join("server.key"));
+    let (genuine_ep, impostor_ep) = (format!("quic/127.0.0.1:{}", port()), format!("quic/127.0.0.1:{}", port()));
+    let genuine = within(T, "a listener with the server's identity", listener(server_identity, genuine_ep.clone()))
+        .await
+        .expect("it opens");
+    let joined = within(T, "the robot's file, at the server's identity", as_client_of(&genuine_ep).open()).await;
+    joined.expect("the robot joins the server's certificate wherever it is").close().await.expect("close");
+    genuine.close().await.expect("close");
+    let impostor = within(T, "the impostor listens", listener(identity_of(&other, dir.path()), impostor_ep.clone()))
+        .await
+        .expect("the impostor opens");
+    let fooled = within(T, "the robot's file, at the impostor", as_client_of(&impostor_ep).open()).await;
+    assert!(fooled.is_err(), "the robot took r-other's certificate for the server's");
+    impostor.close().await.expect("close");
+    srv.stop().await;
+}

@@ -80,13 +80,13 @@ impl Bus {
         })
     }
 
-    /// The listeners without TLS off loopback that [`Bus::open`] would open with `opts`, to
+    /// The listeners without mutual TLS off loopback that [`Bus::open`] would open with `opts`, to
     /// check before anything listens.
     pub fn open_listeners_for(opts: &ZenohOptions) -> Result<Vec<String>, BusError> {
         Ok(session::open_listeners(&server_options(opts).to_config()?))
     }
 
-    /// The listeners without TLS off loopback of the session in force.
+    /// The listeners without mutual TLS off loopback of the session in force.
     pub fn open_listeners(&self) -> Vec<String> {
         session::open_listeners(&self.config)
     }
@@ -108,7 +108,7 @@ impl Bus {
     /// first; if it is refused, or the session it describes cannot open, the session in force
     /// stays (or is opened again as it was) and the error says why. The robots' links drop and
     /// they connect again; what they published meanwhile comes back from their caches (replay).
-    /// Unless `insecure`, a file that opens a listener without TLS off loopback is refused.
+    /// Unless `insecure`, a file that opens a listener without mutual TLS off loopback is refused.
     pub async fn reload(&mut self, force: bool, insecure: bool) -> Result<Reload, BusError> {
         // Without a file there is nothing to take: a SIGHUP (for the tokens) must not drop every
         // robot's link for nothing.
@@ -123,7 +123,7 @@ impl Bus {
         let open = session::open_listeners(&config);
         if !open.is_empty() && !insecure {
             return Err(BusError::Config(format!(
-                "the new file listens without TLS on {} (give --insecure to allow it)",
+                "the new file listens without mutual TLS on {} (give --insecure to allow it)",
                 open.join(", ")
             )));
         }

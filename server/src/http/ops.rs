@@ -53,7 +53,7 @@ fn ready_text(bus: &crate::ingest::BusStatus) -> String {
     let mut text = String::from("ready");
     if !bus.insecure_listeners.is_empty() {
         text += &format!(
-            "\nwarning: --insecure: zenoh listens without TLS on {}; anyone who reaches it is trusted as any robot",
+            "\nwarning: --insecure: zenoh listens without mutual TLS on {}; anyone who reaches it is trusted as any robot",
             bus.insecure_listeners.join(", ")
         );
     }
@@ -76,7 +76,7 @@ pub struct IngestView {
 
 /// Ingest counters: received, stored, duplicates, rejected (and the newest refusals), back-pressure,
 /// latency, per robot; whether the writer commits; messages set aside; the Zenoh session (`bus`:
-/// configuration reloads, a refused file, listeners open without TLS).
+/// configuration reloads, a refused file, listeners open without mutual TLS).
 #[utoipa::path(get, path = "/ingest", tag = "operations", responses(
     (status = 200, body = Object), (status = 401, body = ErrorBody)))]
 pub async fn ingest(State(s): State<AppState>, _r: Reader) -> Result<Json<IngestView>, ApiError> {

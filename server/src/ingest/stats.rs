@@ -107,7 +107,7 @@ pub struct BusStatus {
     pub loaded_ms: Option<i64>,
     /// Why the newest configuration file was not taken (the previous one stays in force).
     pub reload_error: Option<String>,
-    /// Listeners without TLS off loopback, allowed by `--insecure`: anyone who reaches them is
+    /// Listeners without mutual TLS off loopback, allowed by `--insecure`: anyone who reaches them is
     /// trusted as any robot.
     pub insecure_listeners: Vec<String>,
 }
