@@ -57,7 +57,7 @@ impl GeneratedFleet {
                         let row = Inserted {
                             robot_id: r + 1,
                             boot_id: r + 1,
-                            seq: s,
+                            seq: s.cast_unsigned(),
                             t_ms: start_ms + s * 1000,
                             period_ms: 1000,
                             energy_j: Some(e),
@@ -72,7 +72,7 @@ impl GeneratedFleet {
                         st.execute(rusqlite::params![
                             row.robot_id,
                             row.boot_id,
-                            row.seq,
+                            super::seq_to_sql(row.seq),
                             row.t_ms,
                             1.5 + (s % 7) as f64 * 0.1,
                             row.entropy_bits,

@@ -61,6 +61,18 @@ pub struct Db {
     path: std::path::PathBuf,
 }
 
+/// A sequence number as SQLite holds it: its 64 bits, as SQLite's signed integer. Every number a
+/// robot can send is stored exactly; one of 2^63 or more reads below 0 in SQL (`seq_from_sql`
+/// gives it back), and ordering by sequence puts those last (`ORDER BY seq < 0, seq`).
+pub fn seq_to_sql(seq: u64) -> i64 {
+    seq.cast_signed()
+}
+
+/// The sequence number a stored `seq` column holds.
+pub fn seq_from_sql(stored: i64) -> u64 {
+    stored.cast_unsigned()
+}
+
 /// A telemetry row as stored.
 #[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
 pub struct TelemetryRow {
@@ -147,7 +159,7 @@ impl Db {
              t.speed_mps, t.throughput_mean, t.throughput_min, t.entropy_bits, t.controller, t.phase, t.energy_j, t.distance_m, \
              t.energy_total_j \
              FROM telemetry t JOIN robots r ON r.id = t.robot_id JOIN boots b ON b.id = t.boot_id \
-             WHERE r.name = ? ORDER BY b.id, t.seq",
+             WHERE r.name = ? ORDER BY b.id, t.seq < 0, t.seq",
         )
         .bind(robot)
         .fetch_all(&self.pool)

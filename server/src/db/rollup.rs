@@ -11,7 +11,7 @@ use std::collections::HashMap;
 pub struct Inserted {
     pub robot_id: i64,
     pub boot_id: i64,
-    pub seq: i64,
+    pub seq: u64,
     pub t_ms: i64,
     pub period_ms: i64,
     pub energy_j: Option<f64>,

@@ -102,7 +102,7 @@ impl WriteTx<'_> {
     }
 
     /// The id of `boot` of robot `robot_id`, created if new, and the highest sequence stored for it.
-    pub fn boot_id(&self, robot_id: i64, boot: &str, t_ms: i64) -> Result<(i64, Option<i64>), DbError> {
+    pub fn boot_id(&self, robot_id: i64, boot: &str, t_ms: i64) -> Result<(i64, Option<u64>), DbError> {
         self.tx
             .prepare_cached("INSERT INTO boots (robot_id, boot, first_ms) VALUES (?, ?, ?) ON CONFLICT DO NOTHING")?
             .execute(params![robot_id, boot, t_ms])?;
@@ -110,12 +110,18 @@ impl WriteTx<'_> {
             .tx
             .prepare_cached("SELECT id FROM boots WHERE robot_id = ? AND boot = ?")?
             .query_row(params![robot_id, boot], |r| r.get(0))?;
-        let max: Option<i64> = self
-            .tx
-            .prepare_cached("SELECT MAX(seq) FROM telemetry WHERE robot_id = ? AND boot_id = ?")?
-            .query_row(params![robot_id, id], |r| r.get(0))
-            .optional()?
-            .flatten();
+        // The highest as u64: a stored value below 0 is a number of 2^63 or more (see
+        // `super::seq_to_sql`), so it is looked for first. Each is one seek of the key's index.
+        let mut max = None;
+        for half in ["seq < 0", "seq >= 0"] {
+            let sql = format!("SELECT MAX(seq) FROM telemetry WHERE robot_id = ? AND boot_id = ? AND {half}");
+            let found: Option<i64> =
+                self.tx.prepare_cached(&sql)?.query_row(params![robot_id, id], |r| r.get(0)).optional()?.flatten();
+            if let Some(v) = found {
+                max = Some(super::seq_from_sql(v));
+                break;
+            }
+        }
         Ok((id, max))
     }
 
@@ -137,7 +143,7 @@ impl WriteTx<'_> {
             let changed = st.execute(params![
                 robot_id,
                 boot_id,
-                t.seq as i64,
+                super::seq_to_sql(t.seq),
                 t.t_ms,
                 i64::from(t.period_ms),
                 i64::from(t.freq_khz),
@@ -162,7 +168,7 @@ impl WriteTx<'_> {
                 inserted.push(Inserted {
                     robot_id,
                     boot_id,
-                    seq: t.seq as i64,
+                    seq: t.seq,
                     t_ms: t.t_ms,
                     period_ms: i64::from(t.period_ms),
                     energy_j: t.energy_j,
@@ -208,7 +214,7 @@ impl WriteTx<'_> {
             .execute(params![
                 robot_id,
                 boot_id,
-                p.seq as i64,
+                super::seq_to_sql(p.seq),
                 p.t_ms,
                 p.app,
                 i64::from(p.freq_khz),
@@ -231,7 +237,7 @@ impl WriteTx<'_> {
             .prepare_cached(
                 "INSERT OR IGNORE INTO events (robot_id, boot_id, seq, t_ms, kind, detail) VALUES (?, ?, ?, ?, ?, ?)",
             )?
-            .execute(params![robot_id, boot_id, e.seq as i64, e.t_ms, e.kind.as_str(), e.detail])?;
+            .execute(params![robot_id, boot_id, super::seq_to_sql(e.seq), e.t_ms, e.kind.as_str(), e.detail])?;
         let applies = matches!(e.kind, EventKind::ConfigApplied | EventKind::SurveyStarted);
         if let (1, Some(change), true) = (inserted, &e.change, applies) {
             let json = |c| serde_json::to_string(c).unwrap_or_default();

@@ -36,7 +36,8 @@ impl Gaps {
 
     /// Missing numbers tracked.
     pub fn open(&self) -> u64 {
-        self.missing.iter().map(|(s, e)| e - s).sum()
+        // Saturating: two holes of 2^63 each must not wrap to a small count.
+        self.missing.iter().fold(0u64, |open, (s, e)| open.saturating_add(e - s))
     }
 
     /// Records that `seq` was stored.
@@ -68,7 +69,7 @@ impl Gaps {
         }
         while self.missing.len() > MAX_RANGES {
             if let Some((start, end)) = self.missing.pop_first() {
-                change.forgotten += end - start;
+                change.forgotten = change.forgotten.saturating_add(end - start);
             }
         }
         change

@@ -315,7 +315,7 @@ pub(super) struct Delta {
     /// Gaps open in the robot's newest boot after the batch, when it is tracked.
     pub gaps_open: Option<u64>,
     /// Newest (boot id, seq, boot) stored.
-    pub last: Option<(i64, i64, String)>,
+    pub last: Option<(i64, u64, String)>,
 }
 
 impl Stats {
@@ -324,13 +324,13 @@ impl Stats {
             c.stored += d.stored;
             c.energy_j += d.energy_j;
             c.distance_m += d.distance_m;
-            c.gaps_detected += d.gaps_opened;
+            c.gaps_detected = c.gaps_detected.saturating_add(d.gaps_opened);
             if let Some(open) = d.gaps_open {
                 c.gaps_open = open;
             }
             if let Some((_, seq, boot)) = d.last {
                 c.last_boot = Some(boot);
-                c.last_seq = Some(seq as u64);
+                c.last_seq = Some(seq);
             }
         });
     }

@@ -110,7 +110,7 @@ impl Ids<'_> {
             self.boot_max.clear();
         }
         self.boots.insert((robot, boot.to_owned()), id);
-        self.boot_max.entry(id).or_insert(max.map(|m| m as u64));
+        self.boot_max.entry(id).or_insert(max);
         Ok(id)
     }
 }
@@ -208,8 +208,8 @@ impl BatchWriter {
             if let Some((boot, gaps)) = self.gaps.get_mut(&row.robot_id)
                 && *boot == row.boot_id
             {
-                let ch = gaps.stored(row.seq as u64);
-                d.gaps_opened += ch.opened;
+                let ch = gaps.stored(row.seq);
+                d.gaps_opened = d.gaps_opened.saturating_add(ch.opened);
                 d.gaps_open = Some(gaps.open());
             }
         }
