@@ -8,6 +8,7 @@
 pub mod clock;
 pub mod grid;
 pub mod params;
+pub mod plausible;
 pub mod units;
 pub mod vocab;
 pub mod wire;

@@ -494,7 +494,7 @@ impl Info {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     pub(crate) fn telemetry(robot: &str) -> Telemetry {

@@ -269,6 +269,30 @@ pub struct ReportGroup {
     pub no_baseline: Option<String>,
 }
 
+impl ReportGroup {
+    /// Every figure of the group, to check they are all finite.
+    pub fn figures(&self) -> Vec<f64> {
+        let mut all = vec![self.energy_j, self.distance_m, self.duration_s, self.time_below_throughput_s];
+        all.extend(
+            [
+                self.j_per_m,
+                self.mean_throughput,
+                self.events_captured_per_m,
+                self.events_processed_per_m,
+                self.savings_pct,
+            ]
+            .into_iter()
+            .flatten(),
+        );
+        all.extend(self.activity_s.values());
+        if let Some(b) = &self.baseline_hs {
+            all.extend([b.energy_j, b.j_per_m, b.throughput]);
+            all.extend(b.events_processed_per_m);
+        }
+        all
+    }
+}
+
 /// Slices named in a "no baseline" reason before "and N more".
 const MISSING_NAMED: usize = 5;
 

@@ -171,6 +171,12 @@ struct ServeArgs {
     /// Longest an HTTP client may take to send a request head, or stay idle between requests, seconds.
     #[arg(long, env = "FLEET_HTTP_HEADER_TIMEOUT_S", default_value_t = server::http::listener::HEADER_READ_TIMEOUT.as_secs(), value_parser = clap::value_parser!(u64).range(1..=3600))]
     http_header_timeout_s: u64,
+    /// A TOML file of the fleet's plausible readings (`max_power_w`, `max_speed_mps`,
+    /// `max_period_ms`, `period_overrun`, `max_event_rate`, `max_entropy_bits`, `max_j_per_m`,
+    /// `max_energy_total_j`, `max_distance_total_m`); a bound it omits keeps its default (2 kW,
+    /// 20 m/s, ...). A message outside them is refused and counted.
+    #[arg(long, env = "FLEET_PLAUSIBLE")]
+    plausible: Option<PathBuf>,
 }
 
 impl ServeArgs {
@@ -194,6 +200,17 @@ impl ServeArgs {
         Ok(limits)
     }
 
+    /// The fleet's plausible readings: the file's, or the defaults.
+    fn plausible(&self) -> Result<proto::plausible::Plausible> {
+        let Some(path) = &self.plausible else { return Ok(Default::default()) };
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let bounds: proto::plausible::Plausible =
+            toml::from_str(&text).with_context(|| format!("{}: not a table of plausible bounds", path.display()))?;
+        bounds.check().map_err(anyhow::Error::msg).with_context(|| path.display().to_string())?;
+        tracing::info!(?bounds, file = %path.display(), "plausible readings");
+        Ok(bounds)
+    }
+
     fn options(&self) -> Result<ServeOptions> {
         let tokens = server::auth::Tokens::load(&self.tokens)?;
         if tokens.is_empty() && !self.public_read {
@@ -212,6 +229,7 @@ impl ServeArgs {
                     max_ahead: std::time::Duration::from_secs(self.max_clock_ahead_s),
                 },
                 max_db_bytes: self.max_db_bytes,
+                plausible: self.plausible()?,
                 ..IngestOptions::default()
             },
             secure_cookie: self.secure_cookie,

@@ -264,3 +264,55 @@ async fn the_clock_window_is_the_injected_clocks() {
     ingest.shutdown().await;
     assert_eq!(db.telemetry_count().await.expect("count"), 1);
 }
+
+#[tokio::test]
+async fn an_absurd_reading_is_refused_and_reports_stay_finite() {
+    let (db, _dir) = temp_db().await;
+    let (ingest, sink) = Ingest::start(db.clone(), IngestOptions::default()).await.expect("ingest");
+    let stats = ingest.stats();
+    sink.message("fleet/r1/info", Kind::Info, &bytes(&info("r1", "corners")));
+    sink.message("fleet/r1/telemetry", Kind::Telemetry, &bytes(&telemetry("r1", "b1", 0)));
+    wait_until(WAIT, "the first sample stored", || stats.stored.load(Ordering::Relaxed) == 1).await;
+    // Finite, but no rover draws it: two such rows made every sum over them infinite.
+    for seq in [1, 2] {
+        let mut t = telemetry("r1", "b1", seq);
+        t.energy_j = Some(1e308);
+        sink.message("fleet/r1/telemetry", Kind::Telemetry, &bytes(&t));
+    }
+    wait_until(WAIT, "both refused", || stats.rejected.load(Ordering::Relaxed) == 2).await;
+    let r1 = stats.snapshot().robots["r1"].clone();
+    let reason = r1.last_error.clone().unwrap_or_default();
+    assert!(reason.contains("energy_j") && reason.contains("plausible maximum"), "{reason}");
+    assert_eq!((r1.rejected, r1.stored), (2, 1), "{r1:?}");
+    let state = state(&db, stats.clone(), Tokens::in_memory());
+    let report = call(&state, "GET", "/api/v1/reports/energy?group_by=robot", None, None).await;
+    assert_eq!(report.status, 200, "{}", report.body);
+    let energy = report.json()["total"]["energy_j"].as_f64();
+    assert!(energy.is_some_and(|e| e.is_finite() && e < 1e6), "{}", report.body);
+    for uri in ["/api/v1/reports/energy?group_by=robot&format=csv", "/metrics", "/reports"] {
+        let a = call(&state, "GET", uri, None, None).await;
+        assert_eq!(a.status, 200, "{uri}: {}", a.body);
+        for bad in ["inf", "NaN"] {
+            assert!(!a.body.contains(bad), "{uri} shows {bad}:\n{}", a.body);
+        }
+    }
+
+    // Rows stored before the bound existed (written past the ingest's checks): the report says
+    // it cannot sum them and what to do, rather than showing an infinite figure.
+    let mut writer = server::ingest::BatchWriter::new(&db).expect("writer");
+    let absurd: Vec<server::ingest::Item> = [3, 4]
+        .into_iter()
+        .map(|seq| {
+            let mut t = telemetry("r1", "b1", seq);
+            t.energy_j = Some(1e308);
+            server::ingest::Item::Telemetry(t)
+        })
+        .collect();
+    writer.write(&absurd).expect("written past the checks");
+    let report = call(&state, "GET", "/api/v1/reports/energy?group_by=robot", None, None).await;
+    assert_eq!(report.status, 409, "{}", report.body);
+    assert_eq!(report.json()["error"], "not_finite", "{}", report.body);
+    assert!(report.body.contains("plausible ranges"), "{}", report.body);
+    let page = call(&state, "GET", "/reports", None, None).await;
+    assert!(!page.body.contains("inf") && !page.body.contains("NaN"), "{}", page.body);
+}

@@ -22,6 +22,8 @@ pub enum ApiError {
     Conflict { field: String, reason: String },
     /// 412: `If-Match` names a version that is no longer current.
     PreconditionFailed(String),
+    /// 409: the stored rows cannot be summed into a finite figure.
+    NotFinite(String),
     /// 413: body too large.
     TooLarge,
     /// 415: not JSON.
@@ -70,6 +72,7 @@ impl From<crate::service::ReadError> for ApiError {
             E::Invalid(problems) => ApiError::Invalid(
                 problems.into_iter().map(|p| FieldError { field: p.field, message: p.message }).collect(),
             ),
+            E::NotFinite(_) => ApiError::NotFinite(e.to_string()),
             E::Db(d) => ApiError::Internal(d.to_string()),
         }
     }
@@ -133,6 +136,7 @@ impl ApiError {
                 vec![FieldError { field, message: reason }],
             ),
             ApiError::PreconditionFailed(d) => (StatusCode::PRECONDITION_FAILED, "stale_version", d, vec![]),
+            ApiError::NotFinite(d) => (StatusCode::CONFLICT, "not_finite", d, vec![]),
             ApiError::TooLarge => (StatusCode::PAYLOAD_TOO_LARGE, "too_large", "the body is too large".into(), vec![]),
             ApiError::Unsupported(d) => (StatusCode::UNSUPPORTED_MEDIA_TYPE, "unsupported_media_type", d, vec![]),
             ApiError::Invalid(fields) => {

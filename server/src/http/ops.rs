@@ -99,7 +99,9 @@ pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
     let mut out = String::new();
     let section = |out: &mut String, name: &str, kind: &str, help: &str, values: Vec<(String, f64)>| {
         let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} {kind}");
-        for (robot, v) in values {
+        // A figure that is not a finite number is left out (Prometheus reads the series as
+        // absent) rather than written as `inf` or `NaN`.
+        for (robot, v) in values.into_iter().filter(|(_, v)| v.is_finite()) {
             let _ = writeln!(out, "{name}{{robot=\"{}\"}} {v}", label(&robot));
         }
     };

@@ -16,6 +16,7 @@ pub use writer::{BatchWriter, Committed};
 
 use crate::clock::Clock;
 use crate::db::{Db, DbError};
+use proto::plausible::Plausible;
 use proto::wire::{self, EventMsg, Info, ProbeMsg, Telemetry, WireError};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -37,6 +38,8 @@ pub struct IngestOptions {
     pub max_db_bytes: Option<u64>,
     /// The server's clock: the clock window, refusal and failure times, latencies.
     pub clock: Arc<dyn Clock>,
+    /// The physical ranges of readings: a message outside them is refused and counted.
+    pub plausible: Plausible,
 }
 
 /// How far a message's `t_ms` may be from the server's clock. Older samples are a robot's cache
@@ -77,6 +80,7 @@ impl Default for IngestOptions {
             batch_max: 50_000,
             batch_age: Duration::from_millis(5),
             window: ClockWindow::default(),
+            plausible: Plausible::default(),
             max_db_bytes: None,
             clock: crate::clock::system(),
         }
@@ -128,6 +132,7 @@ fn decode(
     kind: Kind,
     bytes: &[u8],
     window: &ClockWindow,
+    plausible: &Plausible,
     now: i64,
 ) -> Result<Item, (Option<String>, WireError)> {
     let robot = wire::robot_of_key(key, kind.segment()).filter(|r| wire::valid_robot_id(r));
@@ -136,12 +141,18 @@ fn decode(
     match kind {
         Kind::Telemetry => {
             let t: Telemetry = wire::decode(bytes).map_err(fail)?;
-            t.validate(key_robot).and_then(|()| window.check(t.t_ms, now)).map_err(fail)?;
+            t.validate(key_robot)
+                .and_then(|()| plausible.telemetry(&t))
+                .and_then(|()| window.check(t.t_ms, now))
+                .map_err(fail)?;
             Ok(Item::Telemetry(t))
         }
         Kind::Probe => {
             let p: ProbeMsg = wire::decode(bytes).map_err(fail)?;
-            p.validate(key_robot).and_then(|()| window.check(p.t_ms, now)).map_err(fail)?;
+            p.validate(key_robot)
+                .and_then(|()| plausible.probe(&p))
+                .and_then(|()| window.check(p.t_ms, now))
+                .map_err(fail)?;
             Ok(Item::Probe(p))
         }
         Kind::Event => {
@@ -164,6 +175,7 @@ pub struct Sink {
     tx: flume::Sender<Item>,
     stats: Arc<Stats>,
     window: ClockWindow,
+    plausible: Plausible,
 }
 
 impl Sink {
@@ -174,7 +186,7 @@ impl Sink {
             self.stats.received.fetch_add(1, Ordering::Relaxed);
         }
         let now = self.stats.now_ms();
-        match decode(key, kind, bytes, &self.window, now) {
+        match decode(key, kind, bytes, &self.window, &self.plausible, now) {
             Ok(item) => {
                 if let Item::Telemetry(t) = &item {
                     self.stats.arrival.record(now - t.t_ms);
@@ -187,7 +199,7 @@ impl Sink {
 
     /// The same from an async task (answers to a query).
     pub async fn message_async(&self, key: &str, kind: Kind, bytes: &[u8]) {
-        match decode(key, kind, bytes, &self.window, self.stats.now_ms()) {
+        match decode(key, kind, bytes, &self.window, &self.plausible, self.stats.now_ms()) {
             Ok(item) => {
                 if self.tx.is_full() {
                     self.stats.backpressure.fetch_add(1, Ordering::Relaxed);
@@ -249,7 +261,7 @@ impl Ingest {
             let _span = tracing_span.enter();
             writer::write_loop(batch_writer, rx, s, loop_opts)
         });
-        let sink = Sink { tx: tx.clone(), stats: stats.clone(), window: opts.window };
+        let sink = Sink { tx: tx.clone(), stats: stats.clone(), window: opts.window, plausible: opts.plausible };
         Ok((Ingest { stats, tx: Some(tx), writer: Some(writer) }, sink))
     }
 

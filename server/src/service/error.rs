@@ -20,6 +20,11 @@ pub enum ReadError {
     /// Arguments that cannot be answered, every one named.
     #[error("invalid arguments")]
     Invalid(Vec<Problem>),
+    /// Stored rows whose sum is not a finite number (stored before plausible bounds existed).
+    #[error(
+        "the rows of {0} sum to a figure that is not a finite number: readings outside the plausible ranges were stored before they were checked; ask for a range without them"
+    )]
+    NotFinite(String),
     #[error(transparent)]
     Db(#[from] DbError),
 }
