@@ -14,15 +14,22 @@ use std::time::Duration;
 
 const WAIT: Duration = Duration::from_secs(20);
 
-#[tokio::test]
-async fn hostile_messages_are_refused_counted_and_store_nothing() {
-    let (db, _dir) = temp_db().await;
+/// An ingest into a new file with robot r1 known (its info and one sample stored), so refusals of
+/// its own messages are attributed to it.
+async fn ingest_with_r1()
+-> (server::db::Db, tempfile::TempDir, Ingest, server::ingest::Sink, std::sync::Arc<server::ingest::Stats>) {
+    let (db, dir) = temp_db().await;
     let (ingest, sink) = Ingest::start(db.clone(), IngestOptions::default()).await.expect("ingest");
     let stats = ingest.stats();
-    // A robot that stored something, so refusals of its own messages are attributed to it.
     sink.message("fleet/r1/info", Kind::Info, &bytes(&info("r1", "corners")));
     sink.message("fleet/r1/telemetry", Kind::Telemetry, &bytes(&telemetry("r1", "b1", 0)));
     wait_until(WAIT, "the first sample stored", || stats.stored.load(Ordering::Relaxed) == 1).await;
+    (db, dir, ingest, sink, stats)
+}
+
+#[tokio::test]
+async fn hostile_messages_are_refused_counted_and_store_nothing() {
+    let (db, _dir, _ingest, sink, stats) = ingest_with_r1().await;
 
     let now = proto::clock::now_ms();
     let long = |n| "x".repeat(n);
@@ -267,12 +274,7 @@ async fn the_clock_window_is_the_injected_clocks() {
 
 #[tokio::test]
 async fn an_absurd_reading_is_refused_and_reports_stay_finite() {
-    let (db, _dir) = temp_db().await;
-    let (ingest, sink) = Ingest::start(db.clone(), IngestOptions::default()).await.expect("ingest");
-    let stats = ingest.stats();
-    sink.message("fleet/r1/info", Kind::Info, &bytes(&info("r1", "corners")));
-    sink.message("fleet/r1/telemetry", Kind::Telemetry, &bytes(&telemetry("r1", "b1", 0)));
-    wait_until(WAIT, "the first sample stored", || stats.stored.load(Ordering::Relaxed) == 1).await;
+    let (db, _dir, _ingest, sink, stats) = ingest_with_r1().await;
     // Finite, but no rover draws it: two such rows made every sum over them infinite.
     for seq in [1, 2] {
         let mut t = telemetry("r1", "b1", seq);
