@@ -66,6 +66,9 @@ pub struct Tokens {
     path: Option<PathBuf>,
     /// The file's identity when last read (inode, size, mtime in ns), to notice a change.
     seen: RwLock<Option<(u64, u64, i128)>>,
+    /// Bumped whenever the tokens in force change, so what holds a token open (a live stream)
+    /// checks it again at once.
+    changed: tokio::sync::watch::Sender<u64>,
 }
 
 /// How often a running server looks at the tokens file.
@@ -121,7 +124,12 @@ impl Tokens {
         {
             tracing::warn!(file = %path.display(), mode = format!("{:o}", m.permissions().mode() & 0o777), "the tokens file is readable by others: chmod 600 it");
         }
-        Ok(Tokens { entries: RwLock::new(entries), path: Some(path.to_owned()), seen: RwLock::new(seen) })
+        Ok(Tokens {
+            entries: RwLock::new(entries),
+            path: Some(path.to_owned()),
+            seen: RwLock::new(seen),
+            changed: Default::default(),
+        })
     }
 
     /// An in-memory store (tests, the demo).
@@ -194,6 +202,7 @@ impl Tokens {
         *self.seen.write().unwrap_or_else(std::sync::PoisonError::into_inner) = now;
         let entries = parse(path)?;
         *self.entries.write().unwrap_or_else(std::sync::PoisonError::into_inner) = entries;
+        self.changed.send_modify(|generation| *generation += 1);
         Ok(true)
     }
 
@@ -237,6 +246,11 @@ impl Tokens {
             }
         }
         found
+    }
+
+    /// Signals each change of the tokens in force (a reload that read the file anew).
+    pub fn changes(&self) -> tokio::sync::watch::Receiver<u64> {
+        self.changed.subscribe()
     }
 
     /// Whether any token exists.

@@ -328,6 +328,27 @@ async fn the_fleet_pages_figures_are_the_servers_before_and_after_the_first_push
     });
     assert_eq!(pushed, expected, "the cards after the first push against GET /robots");
     no_page_errors(&c, "fleet").await;
+
+    // A robot that appears later arrives in a `fleet_changes` push, in its place by name.
+    writer.write(&long_robot("r-middle")).expect("written");
+    let rows = eventually(T, "the new robot's row", || async {
+        let v = c
+            .execute(
+                "return { rows: [...document.querySelectorAll('#fleet tbody tr')].map((tr) => tr.dataset.robot), \
+                 online: document.getElementById('online-count').textContent };",
+                vec![],
+            )
+            .await
+            .expect("script");
+        if v["rows"].as_array().map(Vec::len) == Some(3) && v["online"].as_str().is_some_and(|o| o.ends_with("/ 3")) {
+            Ok(v)
+        } else {
+            Err(v)
+        }
+    })
+    .await;
+    assert_eq!(rows["rows"], serde_json::json!(["r-measured", "r-middle", "r-unmeasured"]), "{rows}");
+    no_page_errors(&c, "fleet, after a change").await;
     srv.stop().await;
 }
 

@@ -114,41 +114,62 @@ function live(url, handlers) {
   return source;
 }
 
-// Fleet page: the table and the totals follow the overview the server pushes.
+// Fleet page: the table and the totals follow the overview the server pushes: whole first
+// (`fleet`), then what changed (`fleet_changes`: the totals, the changed robots, the ids gone).
 const fleetTable = document.querySelector("table[data-live=fleet]");
 if (fleetTable) {
   const body = fleetTable.querySelector("tbody");
+  const row = (r) => {
+    const state = el("td", { "data-label": "state" },
+      el("span", { class: `badge ${r.online ? "on" : "off"}`, text: r.online ? "online" : "offline" }),
+      ` ${r.phase || ""}`);
+    if (r.drift && r.drift.length) {
+      state.append(" ", el("a", { class: "badge drift", href: `/robots/${encodeURIComponent(r.id)}/config`, text: "drift", title: r.drift.join(", ") }));
+    }
+    if (!r.online) state.append(" ", el("span", { class: "seen", "data-seen-ms": String(r.last_seen_ms || 0) }));
+    const cell = (label, text) => el("td", { "data-label": label, text });
+    return el("tr", { "data-robot": r.id, class: r.online ? "" : "offline" },
+      el("td", { "data-label": "robot", class: "key" }, el("a", { href: `/robots/${encodeURIComponent(r.id)}`, text: r.id })),
+      state,
+      cell("app", r.app || ""),
+      cell("entropy", fixed(r.entropy_bits, 2, "bit")),
+      cell("CPU", mhz(r.freq_khz)),
+      cell("speed", fixed(r.speed_mps, 2, "m/s")),
+      cell("J/m (1 min)", fixed(r.j_per_m_last_minute, 2)),
+      cell("throughput", fixed(r.throughput, 3)),
+      cell("energy today", `${((r.energy_today_j || 0) / 1000).toFixed(1)} kJ`));
+  };
+  // The server sums the fleet's figures (`totals`); the page shows them as sent.
+  const shown = (totals) => {
+    document.getElementById("online-count").textContent = `${totals.online} / ${totals.robots}`;
+    document.getElementById("energy-today").textContent = `${(totals.energy_today_j / 1000).toFixed(1)} kJ`;
+    document.getElementById("distance-today").textContent = `${totals.distance_today_m.toFixed(1)} m`;
+    document.getElementById("jpm-today").textContent = fixed(totals.j_per_m_today, 2);
+    const none = document.getElementById("no-robots");
+    if (none) none.hidden = body.children.length > 0;
+    fleetTable.dataset.updates = String(Number(fleetTable.dataset.updates || 0) + 1);
+    refreshAges();
+  };
   live("/api/v1/stream/fleet", {
-    // The server sums the fleet's figures (`totals`); the page shows them as sent.
     fleet({ totals, robots }) {
-      body.replaceChildren(...robots.map((r) => {
-        const state = el("td", { "data-label": "state" },
-          el("span", { class: `badge ${r.online ? "on" : "off"}`, text: r.online ? "online" : "offline" }),
-          ` ${r.phase || ""}`);
-        if (r.drift && r.drift.length) {
-          state.append(" ", el("a", { class: "badge drift", href: `/robots/${encodeURIComponent(r.id)}/config`, text: "drift", title: r.drift.join(", ") }));
+      body.replaceChildren(...robots.map(row));
+      shown(totals);
+    },
+    fleet_changes({ totals, changed, removed }) {
+      const rows = new Map([...body.children].map((tr) => [tr.dataset.robot, tr]));
+      for (const id of removed) rows.get(id)?.remove();
+      for (const r of changed) {
+        const fresh = row(r);
+        const old = rows.get(r.id);
+        if (old && old.isConnected) {
+          old.replaceWith(fresh);
+          continue;
         }
-        if (!r.online) state.append(" ", el("span", { class: "seen", "data-seen-ms": String(r.last_seen_ms || 0) }));
-        const cell = (label, text) => el("td", { "data-label": label, text });
-        return el("tr", { "data-robot": r.id, class: r.online ? "" : "offline" },
-          el("td", { "data-label": "robot", class: "key" }, el("a", { href: `/robots/${encodeURIComponent(r.id)}`, text: r.id })),
-          state,
-          cell("app", r.app || ""),
-          cell("entropy", fixed(r.entropy_bits, 2, "bit")),
-          cell("CPU", mhz(r.freq_khz)),
-          cell("speed", fixed(r.speed_mps, 2, "m/s")),
-          cell("J/m (1 min)", fixed(r.j_per_m_last_minute, 2)),
-          cell("throughput", fixed(r.throughput, 3)),
-          cell("energy today", `${((r.energy_today_j || 0) / 1000).toFixed(1)} kJ`));
-      }));
-      document.getElementById("online-count").textContent = `${totals.online} / ${totals.robots}`;
-      document.getElementById("energy-today").textContent = `${(totals.energy_today_j / 1000).toFixed(1)} kJ`;
-      document.getElementById("distance-today").textContent = `${totals.distance_today_m.toFixed(1)} m`;
-      document.getElementById("jpm-today").textContent = fixed(totals.j_per_m_today, 2);
-      const none = document.getElementById("no-robots");
-      if (none) none.hidden = robots.length > 0;
-      fleetTable.dataset.updates = String(Number(fleetTable.dataset.updates || 0) + 1);
-      refreshAges();
+        // A new robot, in name order as the server sends them.
+        const after = [...body.children].find((tr) => tr.dataset.robot > r.id);
+        body.insertBefore(fresh, after || null);
+      }
+      shown(totals);
     },
   });
 }

@@ -40,6 +40,11 @@ fn token(parts: &Parts) -> Option<(String, Carried)> {
         .map(|(_, v)| (v.to_owned(), Carried::Cookie))
 }
 
+/// The token a request carries, however it carries it.
+pub fn token_of(parts: &Parts) -> Option<String> {
+    token(parts).map(|(t, _)| t)
+}
+
 fn principal(parts: &Parts, state: &AppState) -> Result<Option<(Principal, Carried)>, ApiError> {
     match token(parts) {
         None => Ok(None),

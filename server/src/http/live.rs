@@ -1,8 +1,14 @@
 //! Server push for the live pages (Server-Sent Events): the fleet overview, and one robot's new
 //! samples, state and controller events, read from the database once a second. Every message is a
 //! view of the stored rows, as the REST answers are; a heartbeat each second lets a page tell a
-//! stale connection from a quiet robot. Streams are bounded ([`MAX_STREAMS`]) and end when the
-//! server stops, so a graceful stop never waits on them.
+//! stale connection from a quiet robot. Streams end when the server stops, so a graceful stop
+//! never waits on them.
+//!
+//! Streams are shared fairly: [`MAX_STREAMS`] at once, at most [`PER_HOLDER`] per token (or per
+//! address, read without one), and the last [`OPERATOR_RESERVE`] for operators, so no viewer or
+//! anonymous reader can hold them all. A stream whose token is revoked ends as soon as the server
+//! takes the revocation; a client that reads slower than it is sent is dropped after
+//! [`SLOW_CLIENT`], never buffered for.
 
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
@@ -11,13 +17,22 @@ use crate::service::robots::Followed;
 use axum::extract::{Path, State};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use futures::Stream;
+use std::collections::HashMap;
 use std::convert::Infallible;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::{OwnedSemaphorePermit, Semaphore, watch};
 
 /// Most live streams open at once (each reads the database once a second).
 pub const MAX_STREAMS: usize = 64;
+/// Most streams one token, or one address without a token, holds open (a person's tabs).
+pub const PER_HOLDER: usize = 8;
+/// Streams only an operator may open: the last ones when viewers hold the rest.
+pub const OPERATOR_RESERVE: usize = 16;
+/// How long a message may wait for a client that is not reading before the stream is dropped.
+pub const SLOW_CLIENT: Duration = Duration::from_secs(5);
+/// Messages queued per stream ahead of the client.
+const QUEUED: usize = 4;
 /// How often a stream reads and sends.
 pub const TICK: Duration = Duration::from_secs(1);
 /// Most samples or events one message carries (a robot that floods waits for the next tick).
@@ -25,16 +40,48 @@ const BATCH: i64 = 500;
 /// A stream ends after this long; the browser reconnects by itself (no connection held forever).
 const LIFETIME: Duration = Duration::from_secs(600);
 
-/// The open streams: their permits and the signal that ends them all.
+/// Who holds a stream, for [`PER_HOLDER`].
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+enum Holder {
+    Token(String),
+    Address(Option<std::net::IpAddr>),
+}
+
+/// The open streams: their permits, who holds them, and the signal that ends them all.
 #[derive(Debug)]
 pub struct Streams {
     permits: Arc<Semaphore>,
+    held: Arc<Mutex<HashMap<Holder, usize>>>,
     closing: watch::Sender<bool>,
 }
 
 impl Default for Streams {
     fn default() -> Self {
-        Streams { permits: Arc::new(Semaphore::new(MAX_STREAMS)), closing: watch::channel(false).0 }
+        Streams {
+            permits: Arc::new(Semaphore::new(MAX_STREAMS)),
+            held: Arc::default(),
+            closing: watch::channel(false).0,
+        }
+    }
+}
+
+/// One open stream's share: its permit and its holder's count, both given back when it ends.
+#[derive(Debug)]
+struct Lease {
+    _permit: OwnedSemaphorePermit,
+    holder: Holder,
+    held: Arc<Mutex<HashMap<Holder, usize>>>,
+}
+
+impl Drop for Lease {
+    fn drop(&mut self) {
+        let mut held = self.held.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(n) = held.get_mut(&self.holder) {
+            *n -= 1;
+            if *n == 0 {
+                held.remove(&self.holder);
+            }
+        }
     }
 }
 
@@ -45,13 +92,67 @@ impl Streams {
         self.permits.close();
     }
 
-    fn open(&self) -> Result<(OwnedSemaphorePermit, watch::Receiver<bool>), ApiError> {
+    /// Streams open now.
+    pub fn in_use(&self) -> usize {
+        MAX_STREAMS - self.permits.available_permits()
+    }
+
+    fn open(&self, who: &StreamReader) -> Result<(Lease, watch::Receiver<bool>), ApiError> {
+        let holder = match &who.principal {
+            Some(p) => Holder::Token(p.name.clone()),
+            None => Holder::Address(who.address),
+        };
+        let mut held = self.held.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let mine = held.get(&holder).copied().unwrap_or(0);
+        if mine >= PER_HOLDER {
+            return Err(ApiError::Unavailable(format!(
+                "you hold {PER_HOLDER} live streams already; close one (another tab) first"
+            )));
+        }
+        let operator = who.principal.as_ref().is_some_and(|p| p.role == crate::auth::Role::Operator);
+        let free = self.permits.available_permits();
+        if !operator && free <= OPERATOR_RESERVE {
+            return Err(ApiError::Unavailable(format!(
+                "{} live streams are open; the last {OPERATOR_RESERVE} are kept for operators; try again later",
+                MAX_STREAMS - free
+            )));
+        }
         let permit = self
             .permits
             .clone()
             .try_acquire_owned()
             .map_err(|_| ApiError::Unavailable(format!("{MAX_STREAMS} live streams are open; try again later")))?;
-        Ok((permit, self.closing.subscribe()))
+        *held.entry(holder.clone()).or_default() += 1;
+        Ok((Lease { _permit: permit, holder, held: self.held.clone() }, self.closing.subscribe()))
+    }
+}
+
+/// Who opens a stream: a reader as [`Reader`] admits it, with the token it came with (checked
+/// again whenever the tokens change) and its address (the holder of an anonymous stream).
+#[derive(Debug)]
+pub struct StreamReader {
+    principal: Option<crate::auth::Principal>,
+    token: Option<String>,
+    address: Option<std::net::IpAddr>,
+}
+
+impl axum::extract::FromRequestParts<AppState> for StreamReader {
+    type Rejection = ApiError;
+    async fn from_request_parts(parts: &mut axum::http::request::Parts, s: &AppState) -> Result<Self, ApiError> {
+        let Reader(principal) = Reader::from_request_parts(parts, s).await?;
+        let token = principal.as_ref().and_then(|_| super::extract::token_of(parts));
+        let address = parts.extensions.get::<axum::extract::ConnectInfo<std::net::SocketAddr>>().map(|c| c.0.ip());
+        Ok(StreamReader { principal, token, address })
+    }
+}
+
+impl StreamReader {
+    /// Whether the token this stream was opened with still names the same holder and role.
+    fn still_admitted(&self, s: &AppState) -> bool {
+        match (&self.token, &self.principal) {
+            (Some(t), Some(p)) => s.tokens.verify(t).is_some_and(|now| now == *p),
+            _ => true,
+        }
     }
 }
 
@@ -68,15 +169,18 @@ trait Feed: Send + 'static {
     fn next(&mut self, s: &AppState) -> impl Future<Output = Result<Vec<Event>, ApiError>> + Send;
 }
 
-/// Ticks `feed` once a second until the server stops or the stream's lifetime ends.
+/// Ticks `feed` once a second until the server stops, the stream's lifetime ends, its token is
+/// revoked, or its client stops reading.
 fn stream(
     s: AppState,
     mut feed: impl Feed,
-    permit: OwnedSemaphorePermit,
+    who: StreamReader,
+    lease: Lease,
     mut closing: watch::Receiver<bool>,
 ) -> impl Stream<Item = Result<Event, Infallible>> {
+    let mut tokens_changed = s.tokens.changes();
     async_stream(move |tx| async move {
-        let _permit = permit;
+        let _lease = lease;
         let end = tokio::time::Instant::now() + LIFETIME;
         let mut tick = tokio::time::interval(TICK);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -85,6 +189,13 @@ fn stream(
                 _ = tick.tick() => {}
                 _ = closing.wait_for(|c| *c) => return,
                 _ = tokio::time::sleep_until(end) => return,
+                changed = tokens_changed.changed() => {
+                    if changed.is_err() || !who.still_admitted(&s) {
+                        tracing::info!(who = ?who.principal.as_ref().map(|p| &p.name), "live stream ended: its token was revoked");
+                        return;
+                    }
+                    continue;
+                }
             }
             let events = match feed.next(&s).await {
                 Ok(events) => events,
@@ -94,8 +205,13 @@ fn stream(
                 }
             };
             for e in events.into_iter().chain(std::iter::once(heartbeat(s.fleet.now_ms()))) {
-                if tx.send(Ok(e)).await.is_err() {
-                    return;
+                match tx.send_timeout(Ok(e), SLOW_CLIENT).await {
+                    Ok(()) => {}
+                    Err(tokio::sync::mpsc::error::SendTimeoutError::Timeout(_)) => {
+                        tracing::warn!(who = ?who.principal.as_ref().map(|p| &p.name), address = ?who.address, "live stream dropped: its client reads slower than it is sent");
+                        return;
+                    }
+                    Err(tokio::sync::mpsc::error::SendTimeoutError::Closed(_)) => return,
                 }
             }
         }
@@ -108,24 +224,55 @@ where
     F: FnOnce(tokio::sync::mpsc::Sender<Result<Event, Infallible>>) -> Fut,
     Fut: Future<Output = ()> + Send + 'static,
 {
-    let (tx, rx) = tokio::sync::mpsc::channel(16);
+    let (tx, rx) = tokio::sync::mpsc::channel(QUEUED);
     tokio::spawn(body(tx));
     futures::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|e| (e, rx)) })
 }
 
-/// The fleet overview, sent when it changed.
+/// The fleet overview: whole first, then what changed (a hash of each robot's view is what a
+/// stream remembers, not the views).
+#[derive(Default)]
 struct FleetFeed {
-    last: String,
+    sent: Option<(u64, HashMap<String, u64>)>,
+}
+
+fn hash_of(json: &str) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    json.hash(&mut h);
+    h.finish()
+}
+
+/// What changed in the fleet since the last message: the totals, the robots whose view changed
+/// (or that are new), the ids of the robots gone.
+#[derive(serde::Serialize)]
+struct FleetChanges<'a> {
+    totals: &'a crate::service::robots::FleetTotals,
+    changed: Vec<&'a crate::service::robots::RobotView>,
+    removed: Vec<String>,
 }
 
 impl Feed for FleetFeed {
     async fn next(&mut self, s: &AppState) -> Result<Vec<Event>, ApiError> {
-        let json = serde_json::to_string(&s.fleet.fleet_overview().await?).unwrap_or_default();
-        if json == self.last {
-            return Ok(vec![]);
-        }
-        self.last = json.clone();
-        Ok(vec![Event::default().event("fleet").data(json)])
+        let overview = s.fleet.fleet_overview().await?;
+        let totals = hash_of(&serde_json::to_string(&overview.totals).unwrap_or_default());
+        let robots: Vec<(u64, &crate::service::robots::RobotView)> =
+            overview.robots.iter().map(|r| (hash_of(&serde_json::to_string(r).unwrap_or_default()), r)).collect();
+        let hashes: HashMap<String, u64> = robots.iter().map(|(h, r)| (r.id.clone(), *h)).collect();
+        let event = match &self.sent {
+            None => json_event("fleet", &overview),
+            Some((sent_totals, sent)) => {
+                let changed: Vec<_> =
+                    robots.iter().filter(|(h, r)| sent.get(&r.id) != Some(h)).map(|(_, r)| *r).collect();
+                let removed: Vec<String> = sent.keys().filter(|id| !hashes.contains_key(*id)).cloned().collect();
+                if changed.is_empty() && removed.is_empty() && *sent_totals == totals {
+                    return Ok(vec![]);
+                }
+                json_event("fleet_changes", &FleetChanges { totals: &overview.totals, changed, removed })
+            }
+        };
+        self.sent = Some((totals, hashes));
+        Ok(vec![event])
     }
 }
 
@@ -157,18 +304,18 @@ impl Feed for RobotFeed {
     }
 }
 
-/// The fleet overview as it changes (`event: fleet`: the totals of today and every robot, as
-/// `GET /robots` shows it), and a `heartbeat` each second.
+/// The fleet overview as it changes: first `event: fleet` (the totals of today and every robot,
+/// as `GET /robots` shows it), then `event: fleet_changes` when something changed (the totals,
+/// the robots whose view changed, the ids of the robots gone), and a `heartbeat` each second.
 #[utoipa::path(get, path = "/stream/fleet", tag = "fleet", responses(
-    (status = 200, description = "Server-Sent Events: `fleet` (`{totals, robots}`, each robot as `GET /robots` shows it) when it changes, `heartbeat` every second", content_type = "text/event-stream", body = String),
+    (status = 200, description = "Server-Sent Events: `fleet` (`{totals, robots}`, each robot as `GET /robots` shows it) first, then `fleet_changes` (`{totals, changed, removed}`) when something changed, `heartbeat` every second", content_type = "text/event-stream", body = String),
     (status = 401, body = ErrorBody), (status = 503, body = ErrorBody)))]
 pub async fn fleet_stream(
     State(s): State<AppState>,
-    _r: Reader,
+    who: StreamReader,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
-    let (permit, closing) = s.web.streams.open()?;
-    let feed = FleetFeed { last: String::new() };
-    Ok(Sse::new(stream(s, feed, permit, closing)).keep_alive(KeepAlive::default()))
+    let (lease, closing) = s.web.streams.open(&who)?;
+    Ok(Sse::new(stream(s, FleetFeed::default(), who, lease, closing)).keep_alive(KeepAlive::default()))
 }
 
 /// One robot live: `telemetry` (its samples after `after_ms`, default now, as
@@ -179,15 +326,15 @@ pub async fn fleet_stream(
     (status = 401, body = ErrorBody), (status = 404, body = ErrorBody), (status = 503, body = ErrorBody)))]
 pub async fn robot_stream(
     State(s): State<AppState>,
-    _r: Reader,
+    who: StreamReader,
     Path(id): Path<String>,
     super::extract::ApiQuery(q): super::extract::ApiQuery<StreamQuery>,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
     crate::service::bounds::Check::default().time("after_ms", q.after_ms).done()?;
     let robot = s.fleet.follow(&id).await?;
-    let (permit, closing) = s.web.streams.open()?;
+    let (lease, closing) = s.web.streams.open(&who)?;
     let feed = RobotFeed { robot, after_ms: q.after_ms.unwrap_or_else(|| s.fleet.now_ms()), last_state: String::new() };
-    Ok(Sse::new(stream(s, feed, permit, closing)).keep_alive(KeepAlive::default()))
+    Ok(Sse::new(stream(s, feed, who, lease, closing)).keep_alive(KeepAlive::default()))
 }
 
 /// Where a robot's stream starts.
