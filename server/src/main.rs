@@ -177,6 +177,13 @@ struct ServeArgs {
     /// 20 m/s, ...). A message outside them is refused and counted.
     #[arg(long, env = "FLEET_PLAUSIBLE")]
     plausible: Option<PathBuf>,
+    /// Messages per second one robot identity may send (ten seconds of it at once); beyond,
+    /// its messages are refused and counted (`fleet_ingest_over_quota_total`).
+    #[arg(long, env = "FLEET_ROBOT_MESSAGES_PER_S", default_value_t = server::ingest::quota::Quota::default().messages_per_s)]
+    robot_messages_per_s: f64,
+    /// Payload bytes per second one robot identity may send (ten seconds of it at once).
+    #[arg(long, env = "FLEET_ROBOT_BYTES_PER_S", default_value_t = server::ingest::quota::Quota::default().bytes_per_s)]
+    robot_bytes_per_s: f64,
 }
 
 impl ServeArgs {
@@ -198,6 +205,22 @@ impl ServeArgs {
         }
         limits.header_read_timeout = std::time::Duration::from_secs(self.http_header_timeout_s);
         Ok(limits)
+    }
+
+    /// The per-robot quota.
+    fn quota(&self) -> Result<server::ingest::quota::Quota> {
+        for (flag, v) in
+            [("--robot-messages-per-s", self.robot_messages_per_s), ("--robot-bytes-per-s", self.robot_bytes_per_s)]
+        {
+            if !(v.is_finite() && v > 0.0) {
+                bail!("{flag} must be a finite number above 0, got {v}");
+            }
+        }
+        Ok(server::ingest::quota::Quota {
+            messages_per_s: self.robot_messages_per_s,
+            bytes_per_s: self.robot_bytes_per_s,
+            ..Default::default()
+        })
     }
 
     /// The fleet's plausible readings: the file's, or the defaults.
@@ -230,6 +253,7 @@ impl ServeArgs {
                 },
                 max_db_bytes: self.max_db_bytes,
                 plausible: self.plausible()?,
+                quota: self.quota()?,
                 ..IngestOptions::default()
             },
             secure_cookie: self.secure_cookie,

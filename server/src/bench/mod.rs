@@ -212,7 +212,14 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     };
     let mut server = Bus::open(&ZenohOptions { mode: cfg.server_mode, ..server_opts }).await.map_err(err)?;
     let endpoint = server.locators().await.into_iter().next().ok_or_else(|| err("the server listens nowhere"))?;
-    let (ingest, sink) = Ingest::start(db.clone(), IngestOptions::default()).await.map_err(err)?;
+    // Each simulated robot is held to ten times its own rate, as `serve` holds an agent.
+    let quota = crate::ingest::quota::Quota {
+        messages_per_s: 10.0 * cfg.rate_hz.max(1.0),
+        bytes_per_s: 10.0 * cfg.rate_hz.max(1.0) * 4096.0,
+        ..Default::default()
+    };
+    let (ingest, sink) =
+        Ingest::start(db.clone(), IngestOptions { quota, ..IngestOptions::default() }).await.map_err(err)?;
     server.subscribe(sink).await.map_err(err)?;
     let stats = ingest.stats();
 

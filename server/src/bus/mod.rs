@@ -3,6 +3,7 @@
 //! configuration and surveys. Nothing else in the server names `zenoh`.
 
 pub mod load;
+pub mod pace;
 mod replay;
 
 use crate::ingest::{Kind, Sink};
@@ -205,6 +206,7 @@ impl Bus {
 
         let s = sink.clone();
         let (asker, runtime) = (session.clone(), tokio::runtime::Handle::current());
+        let pacer = Arc::new(pace::Pacer::default());
         let alive = session
             .liveliness()
             .declare_subscriber("fleet/*/alive")
@@ -215,8 +217,23 @@ impl Bus {
                 s.presence(robot, online);
                 // A robot that (re)appears may have published its info before our subscriber
                 // matched it: ask for it rather than hope to have caught it.
+                // Once per period per robot at most, however often its token comes and goes.
                 if online && wire::valid_robot_id(robot) {
-                    runtime.spawn(ask_info(asker.clone(), wire::key(robot, "info"), s.clone()));
+                    let (key, asker, s, pacer) = (wire::key(robot, "info"), asker.clone(), s.clone(), pacer.clone());
+                    match pacer.ask(robot, std::time::Instant::now()) {
+                        pace::Pace::Now => {
+                            runtime.spawn(ask_info(asker, key, s));
+                        }
+                        pace::Pace::Later(wait) => {
+                            let robot = robot.to_owned();
+                            runtime.spawn(async move {
+                                tokio::time::sleep(wait).await;
+                                pacer.done(&robot);
+                                ask_info(asker, key, s).await;
+                            });
+                        }
+                        pace::Pace::Coalesced => {}
+                    }
                 }
             })
             .await

@@ -63,12 +63,31 @@ impl Replayer {
 
 async fn run(session: Session, kind: Kind, sink: Sink, rx: flume::Receiver<(String, String)>) {
     let slots = Arc::new(tokio::sync::Semaphore::new(MAX_IN_FLIGHT));
+    // A cache is asked once per period at most: a token that churns gets one more replay at the
+    // end of the period (everything it cached meanwhile is in that one).
+    let pacer = Arc::new(super::pace::Pacer::default());
     while let Ok((token, key)) = rx.recv_async().await {
-        let Ok(permit) = slots.clone().acquire_owned().await else { return };
-        let (session, sink) = (session.clone(), sink.clone());
+        let wait = match pacer.ask(&token, std::time::Instant::now()) {
+            super::pace::Pace::Now => None,
+            super::pace::Pace::Later(wait) => Some(wait),
+            super::pace::Pace::Coalesced => continue,
+        };
+        if wait.is_none() {
+            // In turn: a fleet reconnecting after a restart is asked MAX_IN_FLIGHT at a time.
+            let Ok(permit) = slots.clone().acquire_owned().await else { return };
+            let (session, sink) = (session.clone(), sink.clone());
+            tokio::spawn(async move {
+                replay(&session, kind, &sink, &token, &key).await;
+                drop(permit);
+            });
+            continue;
+        }
+        let (session, sink, slots, pacer) = (session.clone(), sink.clone(), slots.clone(), pacer.clone());
         tokio::spawn(async move {
+            tokio::time::sleep(wait.unwrap_or_default()).await;
+            pacer.done(&token);
+            let Ok(_permit) = slots.acquire_owned().await else { return };
             replay(&session, kind, &sink, &token, &key).await;
-            drop(permit);
         });
     }
 }

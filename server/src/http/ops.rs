@@ -177,6 +177,13 @@ pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
     );
     section(
         &mut out,
+        "fleet_ingest_over_quota_total",
+        "counter",
+        "Messages refused over their robot's quota (also in fleet_ingest_rejected_messages_total), per robot that has stored something.",
+        snap.robots.iter().map(|(r, c)| (r.clone(), c.over_quota as f64)).collect(),
+    );
+    section(
+        &mut out,
         "fleet_ingest_sequence_gaps_open",
         "gauge",
         "Telemetry sequence numbers missing and not yet recovered.",

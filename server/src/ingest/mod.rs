@@ -6,6 +6,7 @@
 //! writer is tested on a real SQLite file without a network.
 
 mod gaps;
+pub mod quota;
 mod stats;
 mod writer;
 
@@ -40,6 +41,8 @@ pub struct IngestOptions {
     pub clock: Arc<dyn Clock>,
     /// The physical ranges of readings: a message outside them is refused and counted.
     pub plausible: Plausible,
+    /// What one robot identity may send: beyond it, messages are refused and counted.
+    pub quota: quota::Quota,
 }
 
 /// How far a message's `t_ms` may be from the server's clock. Older samples are a robot's cache
@@ -81,6 +84,7 @@ impl Default for IngestOptions {
             batch_age: Duration::from_millis(5),
             window: ClockWindow::default(),
             plausible: Plausible::default(),
+            quota: quota::Quota::default(),
             max_db_bytes: None,
             clock: crate::clock::system(),
         }
@@ -176,6 +180,7 @@ pub struct Sink {
     stats: Arc<Stats>,
     window: ClockWindow,
     plausible: Plausible,
+    quotas: Arc<quota::Quotas>,
 }
 
 impl Sink {
@@ -186,6 +191,12 @@ impl Sink {
             self.stats.received.fetch_add(1, Ordering::Relaxed);
         }
         let now = self.stats.now_ms();
+        // Before it is parsed: a flood costs a lookup per message.
+        if let Some(robot) = wire::robot_of_key(key, kind.segment()).filter(|r| wire::valid_robot_id(r))
+            && let Err(e) = self.quotas.admit(robot, bytes.len(), now)
+        {
+            return self.stats.refuse_over_quota(key, robot, &e);
+        }
         match decode(key, kind, bytes, &self.window, &self.plausible, now) {
             Ok(item) => {
                 if let Item::Telemetry(t) = &item {
@@ -214,7 +225,13 @@ impl Sink {
 
     /// A robot's liveliness appeared or went.
     pub fn presence(&self, robot: &str, online: bool) {
+        // A liveliness change is a message of the robot's quota: churning tokens cannot fill the
+        // presence history faster than anything else.
+        let now = self.stats.now_ms();
         if wire::valid_robot_id(robot) {
+            if let Err(e) = self.quotas.admit(robot, 0, now) {
+                return self.stats.refuse_over_quota(&wire::key(robot, "alive"), robot, &e);
+            }
             self.send(Item::Presence { robot: robot.to_owned(), online, t_ms: self.stats.now_ms() });
         }
     }
@@ -261,7 +278,13 @@ impl Ingest {
             let _span = tracing_span.enter();
             writer::write_loop(batch_writer, rx, s, loop_opts)
         });
-        let sink = Sink { tx: tx.clone(), stats: stats.clone(), window: opts.window, plausible: opts.plausible };
+        let sink = Sink {
+            tx: tx.clone(),
+            stats: stats.clone(),
+            window: opts.window,
+            plausible: opts.plausible,
+            quotas: Arc::new(quota::Quotas::new(opts.quota)),
+        };
         Ok((Ingest { stats, tx: Some(tx), writer: Some(writer) }, sink))
     }
 

@@ -3,7 +3,7 @@
 
 use super::Item;
 use crate::clock::Clock;
-use proto::wire::{Telemetry, WireError};
+use proto::wire::Telemetry;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -23,6 +23,8 @@ pub struct RobotCounters {
     pub last_seq: Option<u64>,
     /// Last refusal, for the operator.
     pub last_error: Option<String>,
+    /// Messages refused over the robot's quota (counted in `rejected` too).
+    pub over_quota: u64,
     /// Energy and distance stored since the server started (for `_total` counters).
     pub energy_j: f64,
     pub distance_m: f64,
@@ -78,6 +80,8 @@ pub struct Stats {
     pub stored: AtomicU64,
     pub duplicates: AtomicU64,
     pub rejected: AtomicU64,
+    /// Messages refused over their robot's quota (counted in `rejected` too).
+    pub over_quota: AtomicU64,
     /// Times the queue was full and a Zenoh thread had to wait.
     pub backpressure: AtomicU64,
     pub batches: AtomicU64,
@@ -146,6 +150,7 @@ pub struct StatsSnapshot {
     pub stored: u64,
     pub duplicates: u64,
     pub rejected: u64,
+    pub over_quota: u64,
     pub backpressure: u64,
     pub batches: u64,
     pub write_errors: u64,
@@ -173,6 +178,7 @@ impl Stats {
             stored: AtomicU64::new(0),
             duplicates: AtomicU64::new(0),
             rejected: AtomicU64::new(0),
+            over_quota: AtomicU64::new(0),
             backpressure: AtomicU64::new(0),
             batches: AtomicU64::new(0),
             write_errors: AtomicU64::new(0),
@@ -203,6 +209,7 @@ impl Stats {
             stored: self.stored.load(Ordering::Relaxed),
             duplicates: self.duplicates.load(Ordering::Relaxed),
             rejected: self.rejected.load(Ordering::Relaxed),
+            over_quota: self.over_quota.load(Ordering::Relaxed),
             backpressure: self.backpressure.load(Ordering::Relaxed),
             batches: self.batches.load(Ordering::Relaxed),
             write_errors: self.write_errors.load(Ordering::Relaxed),
@@ -271,7 +278,16 @@ impl Stats {
         f(lock(&self.robots).entry(robot.to_owned()).or_default())
     }
 
-    pub(super) fn refuse(&self, key: &str, robot: Option<&str>, e: &WireError) {
+    /// Refuses a message over `robot`'s quota: counted as a refusal and apart.
+    pub(super) fn refuse_over_quota(&self, key: &str, robot: &str, e: &super::quota::OverQuota) {
+        self.over_quota.fetch_add(1, Ordering::Relaxed);
+        if let Some(c) = lock(&self.robots).get_mut(robot) {
+            c.over_quota += 1;
+        }
+        self.refuse(key, Some(robot), e);
+    }
+
+    pub(super) fn refuse(&self, key: &str, robot: Option<&str>, e: &dyn std::fmt::Display) {
         self.rejected.fetch_add(1, Ordering::Relaxed);
         let reason = cut(&e.to_string(), 256);
         // Counted per robot only for robots that stored something; any other id, valid or not,
