@@ -7,7 +7,7 @@ mod common;
 
 use common::*;
 use proto::wire::{EventKind, EventMsg, SCHEMA_VERSION};
-use server::auth::Tokens;
+use server::auth::{Role, Tokens};
 use server::ingest::{Ingest, IngestOptions, Kind};
 use std::sync::atomic::Ordering;
 use std::time::Duration;
@@ -314,7 +314,54 @@ async fn an_absurd_reading_is_refused_and_reports_stay_finite() {
     let report = call(&state, "GET", "/api/v1/reports/energy?group_by=robot", None, None).await;
     assert_eq!(report.status, 409, "{}", report.body);
     assert_eq!(report.json()["error"], "not_finite", "{}", report.body);
-    assert!(report.body.contains("plausible ranges"), "{}", report.body);
+    assert!(report.body.contains("plausible ranges") && report.body.contains("set-aside"), "{}", report.body);
     let page = call(&state, "GET", "/reports", None, None).await;
     assert!(!page.body.contains("inf") && !page.body.contains("NaN"), "{}", page.body);
+
+    // The repair: an operator sets the robot's rows of that range aside (audited); the report
+    // sums what is left, the same as summing the rows left by hand.
+    let mut tokens = Tokens::in_memory();
+    let (olivia, vera) =
+        (tokens.add("olivia", Role::Operator).expect("op"), tokens.add("vera", Role::Viewer).expect("viewer"));
+    let state = server::http::AppState { tokens: std::sync::Arc::new(tokens), ..state };
+    let rows = db.telemetry_of("r1").await.expect("rows");
+    let absurd_t: Vec<i64> = rows.iter().filter(|r| r.energy_j == Some(1e308)).map(|r| r.t_ms).collect();
+    let (from, to) = (absurd_t.iter().min().copied().expect("rows"), absurd_t.iter().max().copied().expect("rows") + 1);
+    let body = |from: i64, to: i64, reason: &str| {
+        serde_json::json!({ "from_ms": from, "to_ms": to, "reason": reason }).to_string()
+    };
+    let uri = "/api/v1/robots/r1/set-aside";
+    // Refused, naming what is wrong, changing nothing.
+    for (token, body, status, named) in [
+        (Some(vera.as_str()), body(from, to, "x"), 403, "operator"),
+        (Some(olivia.as_str()), body(to, from, "x"), 422, "to_ms"),
+        (Some(olivia.as_str()), body(from, to, " "), 422, "reason"),
+        (Some(olivia.as_str()), body(-1, to, "x"), 422, "from_ms"),
+    ] {
+        let a = call(&state, "POST", uri, token, Some(&body)).await;
+        assert_eq!(a.status, status, "{body}: {}", a.body);
+        assert!(a.body.contains(named), "{body}: {}", a.body);
+    }
+    let a = call(&state, "POST", "/api/v1/robots/nobody/set-aside", Some(&olivia), Some(&body(from, to, "x"))).await;
+    assert_eq!(a.status, 404, "{}", a.body);
+    assert_eq!(db.telemetry_of("r1").await.expect("rows").len(), rows.len(), "nothing moved by a refusal");
+    let a = call(&state, "POST", uri, Some(&olivia), Some(&body(from, to, "1e308 J before the bound"))).await;
+    assert_eq!(a.status, 200, "{}", a.body);
+    // A valid row stored in the same milliseconds is in the range too, and moves with them.
+    let moved = a.json()["telemetry"].as_u64().expect("telemetry moved");
+    assert!(moved >= 2, "{}", a.body);
+    let left = db.telemetry_of("r1").await.expect("rows");
+    assert!(left.iter().all(|r| r.energy_j != Some(1e308)), "no absurd row left");
+    let report = call(&state, "GET", "/api/v1/reports/energy?group_by=robot", None, None).await;
+    assert_eq!(report.status, 200, "{}", report.body);
+    let by_hand: f64 = left.iter().filter_map(|r| r.energy_j).sum();
+    let summed = report.json()["total"]["energy_j"].as_f64().expect("energy");
+    assert!((summed - by_hand).abs() < 1e-9 * by_hand.max(1.0), "report {summed} J, rows {by_hand} J");
+    let audit = call(&state, "GET", "/api/v1/audit?robot=r1", None, None).await.json();
+    let entry = audit["items"].as_array().into_iter().flatten().find(|a| a["outcome"] == "set_aside").cloned();
+    let entry = entry.unwrap_or_else(|| panic!("a set_aside audit row: {audit}"));
+    assert_eq!(entry["actor"], "olivia", "{entry}");
+    assert!(entry["detail"].as_str().is_some_and(|d| d.contains("1e308 J before the bound")), "{entry}");
+    let ingest = call(&state, "GET", "/api/v1/ingest", None, None).await.json();
+    assert!(ingest["set_aside_kept"].as_i64().is_some_and(|n| n >= moved as i64), "kept whole: {ingest}");
 }

@@ -307,6 +307,7 @@ async fn the_openapi_document_lists_every_route_and_the_docs_work_offline() {
         ("/api/v1/robots/{id}/stream", "get"),
         ("/api/v1/audit", "get"),
         ("/api/v1/ingest", "get"),
+        ("/api/v1/robots/{id}/set-aside", "post"),
         ("/metrics", "get"),
         ("/healthz", "get"),
         ("/readyz", "get"),
@@ -315,7 +316,7 @@ async fn the_openapi_document_lists_every_route_and_the_docs_work_offline() {
         let op = &paths.get(path).unwrap_or_else(|| panic!("{path} missing from {:?}", paths.keys()))[method];
         assert!(op["responses"].as_object().is_some_and(|r| !r.is_empty()), "{method} {path} has responses");
     }
-    assert_eq!(paths.len(), 21, "no undocumented extra: {:?}", paths.keys());
+    assert_eq!(paths.len(), 22, "no undocumented extra: {:?}", paths.keys());
     // Every reference resolves.
     let text = v.to_string();
     for r in text.split("\"$ref\":\"#/components/schemas/").skip(1) {

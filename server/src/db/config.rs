@@ -27,6 +27,8 @@ pub enum AuditOutcome {
     Drift,
     /// An operator made what the robot runs the desired configuration.
     AcceptedReported,
+    /// An operator set a robot's rows of a time range aside (out of reports and rollups).
+    SetAside,
 }
 
 /// Who wrote an audit row, and so what its actor is known to be.
@@ -62,6 +64,7 @@ impl AuditOutcome {
             AuditOutcome::FleetDefault => "fleet_default",
             AuditOutcome::Drift => "drift",
             AuditOutcome::AcceptedReported => "accepted_reported",
+            AuditOutcome::SetAside => "set_aside",
         }
     }
 }

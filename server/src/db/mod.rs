@@ -5,6 +5,7 @@ pub mod config;
 pub mod overview;
 pub mod queries;
 pub mod rollup;
+pub mod set_aside;
 pub mod writer;
 
 use sqlx::SqlitePool;
@@ -23,6 +24,8 @@ pub enum DbError {
     Sql(#[from] sqlx::Error),
     #[error("database: {0}")]
     Write(#[from] rusqlite::Error),
+    #[error("database task failed: {0}")]
+    Task(String),
 }
 
 impl DbError {

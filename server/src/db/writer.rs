@@ -88,8 +88,9 @@ impl WriteConn {
 /// One batch's transaction. Dropped without [`WriteTx::commit`], nothing of it is stored.
 #[derive(Debug)]
 pub struct WriteTx<'c> {
-    tx: rusqlite::Transaction<'c>,
-    rollup_sql: &'c [String; 2],
+    pub(super) tx: rusqlite::Transaction<'c>,
+    /// The upserts of the minute and the hour rollups.
+    pub(super) rollup_sql: &'c [String; 2],
 }
 
 impl WriteTx<'_> {

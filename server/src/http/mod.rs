@@ -80,7 +80,8 @@ pub fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(config::audit))
         .routes(routes!(reports::energy))
         .routes(routes!(reports::policies))
-        .routes(routes!(ops::ingest));
+        .routes(routes!(ops::ingest))
+        .routes(routes!(ops::set_aside));
     let ops =
         OpenApiRouter::new().routes(routes!(ops::health)).routes(routes!(ops::ready)).routes(routes!(ops::metrics));
     let (router, mut doc) =

@@ -206,3 +206,20 @@ pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
     );
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")], out).into_response()
 }
+
+/// Sets a robot's telemetry and probes of `[from_ms, to_ms)` aside: out of every report and
+/// rollup (the minutes and hours they were in are summed again from the rows left), kept whole in
+/// the set-aside table with who did it and why, and audited (`set_aside`). For readings that got
+/// in before a plausible bound existed. Operators only.
+#[utoipa::path(post, path = "/robots/{id}/set-aside", tag = "operations", params(("id" = String, Path)),
+    request_body = crate::service::ops::SetAsideRequest,
+    responses((status = 200, body = crate::db::set_aside::SetAsideCounts), (status = 401, body = ErrorBody),
+        (status = 403, body = ErrorBody), (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
+pub async fn set_aside(
+    State(s): State<AppState>,
+    super::extract::Operator(op): super::extract::Operator,
+    axum::extract::Path(id): axum::extract::Path<String>,
+    super::extract::ApiJson(req): super::extract::ApiJson<crate::service::ops::SetAsideRequest>,
+) -> Result<Json<crate::db::set_aside::SetAsideCounts>, ApiError> {
+    Ok(Json(s.fleet.set_aside_rows(&id, &req, &op.name).await?))
+}

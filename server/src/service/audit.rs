@@ -19,7 +19,8 @@ pub struct AuditEntry {
     pub actor: String,
     pub old: Option<String>,
     pub new: String,
-    /// applied, rejected, invalid, pending, push_failed, fleet_default, drift, accepted_reported
+    /// applied, rejected, invalid, pending, push_failed, fleet_default, drift, accepted_reported,
+    /// set_aside
     #[schema(value_type = String)]
     pub outcome: AuditOutcome,
     pub detail: String,

@@ -22,7 +22,7 @@ pub enum ReadError {
     Invalid(Vec<Problem>),
     /// Stored rows whose sum is not a finite number (stored before plausible bounds existed).
     #[error(
-        "the rows of {0} sum to a figure that is not a finite number: readings outside the plausible ranges were stored before they were checked; ask for a range without them"
+        "the rows of {0} sum to a figure that is not a finite number: readings outside the plausible ranges were stored before they were checked; set them aside (POST /api/v1/robots/{{id}}/set-aside, audited) and ask again"
     )]
     NotFinite(String),
     #[error(transparent)]

@@ -1,8 +1,25 @@
-//! The read side of operations: whether the store answers, and what the ingest set aside.
+//! Operations: whether the store answers, what the ingest set aside, and an operator's setting
+//! aside of a robot's rows over a time range (the repair of readings stored before a bound
+//! existed).
 
+use super::bounds::Check;
 use super::{Fleet, ReadError};
-use serde::Serialize;
+use crate::db::set_aside::SetAsideCounts;
+use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
+
+/// A robot's rows to set aside: its telemetry and probes with `from_ms <= t_ms < to_ms`.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SetAsideRequest {
+    #[schema(minimum = 0, maximum = 4_102_444_800_000_i64)]
+    pub from_ms: i64,
+    #[schema(minimum = 0, maximum = 4_102_444_800_000_i64)]
+    pub to_ms: i64,
+    /// Why: kept with the rows and in the audit.
+    #[schema(min_length = 1, max_length = 256)]
+    pub reason: String,
+}
 
 /// A message the ingest's writer set aside (the database refused it for what it holds).
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
@@ -25,6 +42,45 @@ impl Fleet {
     /// A cheap readiness probe: the store hands out a connection that answers.
     pub async fn ping(&self) -> Result<(), ReadError> {
         Ok(self.db.ping().await?)
+    }
+
+    /// Sets `robot`'s rows of `[from_ms, to_ms)` aside, as `actor`: out of the tables reports
+    /// read, into the set-aside table whole, the rollups of their minutes and hours summed again
+    /// from the rows left, audited; all in one transaction.
+    pub async fn set_aside_rows(
+        &self,
+        robot: &str,
+        req: &SetAsideRequest,
+        actor: &str,
+    ) -> Result<SetAsideCounts, ReadError> {
+        let mut check = Check::default();
+        check.time("from_ms", Some(req.from_ms)).time("to_ms", Some(req.to_ms)).text("reason", Some(&req.reason), 256);
+        if req.from_ms >= req.to_ms {
+            check.fail("to_ms", format!("must be after from_ms ({}), got {}", req.from_ms, req.to_ms));
+        }
+        if req.reason.trim().is_empty() {
+            check.fail("reason", "say why: it is kept with the rows and in the audit".into());
+        }
+        check.done()?;
+        if self.db.robot(robot).await?.is_none() {
+            return Err(ReadError::UnknownRobot(robot.to_owned()));
+        }
+        let (db, name, actor, reason) = (self.db.clone(), robot.to_owned(), actor.to_owned(), req.reason.clone());
+        let (range, now) = ((req.from_ms, req.to_ms), self.now_ms());
+        let counts = tokio::task::spawn_blocking(move || -> Result<SetAsideCounts, crate::db::DbError> {
+            let mut conn = crate::db::writer::WriteConn::open(&db)?;
+            let tx = conn.transaction()?;
+            let robot_id = tx.robot_id(&name)?;
+            let note = format!("set aside by {actor}: {reason}");
+            let counts = tx.set_aside_range(robot_id, &name, range, &note, now)?;
+            tx.audit_set_aside(robot_id, &actor, now, range, &counts, &reason)?;
+            tx.commit()?;
+            Ok(counts)
+        })
+        .await
+        .map_err(|e| ReadError::Db(crate::db::DbError::Task(e.to_string())))??;
+        tracing::info!(robot, ?counts, from_ms = range.0, to_ms = range.1, "rows set aside");
+        Ok(counts)
     }
 
     /// How many messages were set aside, and the newest `limit` of them.
