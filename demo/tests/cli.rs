@@ -70,3 +70,52 @@ fn a_fleet_size_out_of_range_is_refused_by_name() {
         assert!(stderr.contains("--robots"), "--robots {robots}: {stderr}");
     }
 }
+
+#[test]
+fn off_loopback_the_demo_needs_a_token_for_reads_and_says_so() {
+    use std::io::{BufRead, BufReader, Read, Write};
+    let dir = tempfile::tempdir().expect("dir");
+    let (http, zenoh) = (testkit::port(), testkit::port());
+    let mut demo = Command::new(env!("CARGO_BIN_EXE_fleet-demo"))
+        .args(["--robots", "1", "--http", &format!("0.0.0.0:{http}")])
+        .args(["--listen", &format!("quic/127.0.0.1:{zenoh}")])
+        .arg("--db")
+        .arg(format!("sqlite://{}?mode=rwc", dir.path().join("demo.db").display()))
+        .arg("--dir")
+        .arg(dir.path().join("demo"))
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("demo starts");
+    let stdout = demo.stdout.take().expect("stdout");
+    let _demo = Killed(demo);
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                return;
+            }
+        }
+    });
+    let (mut token, mut said) = (None, false);
+    while token.is_none() || !said {
+        let line = rx.recv_timeout(T).expect("the demo's start lines");
+        if let Some(t) = line.strip_prefix("operator token (this run only): ") {
+            token = Some(t.trim().to_owned());
+        }
+        said |= line.contains("not loopback") && line.contains("every read needs a token");
+    }
+    let token = token.expect("token");
+    http_until(http, T, "/healthz", "the demo serving", |s, _| s == 200);
+    let get = |auth: Option<&str>| {
+        let mut s = std::net::TcpStream::connect(("127.0.0.1", http)).expect("connect");
+        s.set_read_timeout(Some(Duration::from_secs(10))).expect("timeout");
+        let auth = auth.map(|t| format!("Authorization: Bearer {t}\r\n")).unwrap_or_default();
+        write!(s, "GET /api/v1/robots HTTP/1.0\r\nHost: localhost\r\n{auth}\r\n").expect("send");
+        let mut text = String::new();
+        s.read_to_string(&mut text).expect("read");
+        text.split_whitespace().nth(1).and_then(|c| c.parse::<u16>().ok()).unwrap_or(0)
+    };
+    assert_eq!(get(None), 401, "a read without a token off loopback");
+    assert_eq!(get(Some(&token)), 200, "the printed token reads");
+}
