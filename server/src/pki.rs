@@ -1,6 +1,12 @@
-//! The fleet's PKI: a CA, the server's certificate, one certificate per robot whose common name
+//! The fleet's PKI: two CAs, the server's certificate, one certificate per robot whose common name
 //! is the robot's id (what Zenoh's mutual TLS authenticates and its access control matches), and
 //! the Zenoh configuration files that use them. Keys are written 0600 and never overwritten.
+//!
+//! The robots' CA (`ca.pem`) issues the robots' certificates and is what the server trusts; the
+//! server's CA (`server-ca.pem`) issues the server's certificate alone and is what the robots
+//! trust. So no robot's certificate, whatever it names, passes for the server at a robot, and the
+//! server's key admits nothing at the server. (A directory made before the split has only
+//! `ca.pem`, which then plays both parts; robot ids never take the server's names either way.)
 
 use base64::Engine as _;
 use proto::wire;
@@ -59,13 +65,24 @@ impl PkiDir {
         Self { dir: dir.into() }
     }
 
-    /// The CA's certificate: what every robot and the server trust.
+    /// The robots' CA's certificate: what issues robots' certificates, and what the server trusts.
     pub fn ca_cert(&self) -> PathBuf {
         self.dir.join("ca.pem")
     }
 
     fn ca_key(&self) -> PathBuf {
         self.dir.join("ca.key")
+    }
+
+    /// The server's CA's certificate: it issued the server's certificate alone, and it is what the
+    /// robots trust. In a directory made before the split, the one CA.
+    pub fn server_ca_cert(&self) -> PathBuf {
+        let split = self.dir.join("server-ca.pem");
+        if split.exists() { split } else { self.ca_cert() }
+    }
+
+    fn server_ca_key(&self) -> PathBuf {
+        self.dir.join("server-ca.key")
     }
 
     /// The server's certificate.
@@ -140,22 +157,30 @@ impl PkiDir {
     /// robots connect to) and a Zenoh configuration that listens on `listen` with mutual TLS.
     pub fn init(&self, names: &[String], listen: &str) -> Result<(), PkiError> {
         check_endpoint(listen)?;
-        if self.ca_key().exists() {
-            return Err(PkiError::Exists(self.ca_key()));
+        for key in [self.ca_key(), self.server_ca_key()] {
+            if key.exists() {
+                return Err(PkiError::Exists(key));
+            }
         }
         std::fs::create_dir_all(&self.dir).map_err(|e| file_error(&self.dir, e))?;
         let now = OffsetDateTime::now_utc();
-        let mut ca = CertificateParams::new(Vec::<String>::new())?;
-        ca.distinguished_name.push(DnType::CommonName, "fleet-energy CA");
-        ca.is_ca = IsCa::Ca(BasicConstraints::Constrained(0));
-        ca.key_usages = vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign, KeyUsagePurpose::DigitalSignature];
-        ca.not_before = now - Duration::minutes(5);
-        ca.not_after = now + CA_VALIDITY;
-        let ca_key = KeyPair::generate()?;
-        let ca_cert = ca.self_signed(&ca_key)?;
-        write_private(&self.ca_key(), ca_key.serialize_pem().as_bytes())?;
-        write_public(&self.ca_cert(), ca_cert.pem().as_bytes())?;
-        let issuer = Issuer::new(ca, ca_key);
+        let make_ca = |name: &str, cert: &Path, key: &Path| -> Result<Issuer<'static, KeyPair>, PkiError> {
+            let mut ca = CertificateParams::new(Vec::<String>::new())?;
+            ca.distinguished_name.push(DnType::CommonName, name);
+            ca.is_ca = IsCa::Ca(BasicConstraints::Constrained(0));
+            ca.key_usages =
+                vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign, KeyUsagePurpose::DigitalSignature];
+            ca.not_before = now - Duration::minutes(5);
+            ca.not_after = now + CA_VALIDITY;
+            let ca_key = KeyPair::generate()?;
+            let ca_cert = ca.self_signed(&ca_key)?;
+            write_private(key, ca_key.serialize_pem().as_bytes())?;
+            write_public(cert, ca_cert.pem().as_bytes())?;
+            Ok(Issuer::new(ca, ca_key))
+        };
+        // The server's CA first: a directory with the robots' CA is never initialised again.
+        let issuer = make_ca("fleet-energy server CA", &self.dir.join("server-ca.pem"), &self.server_ca_key())?;
+        make_ca("fleet-energy robot CA", &self.ca_cert(), &self.ca_key())?;
 
         let validity = (now - Duration::minutes(5), now + Duration::days(LEAF_VALIDITY_DAYS.into()));
         let (cert, key) = leaf(&issuer, SERVER_NAME, names.to_vec(), validity)?;
@@ -179,6 +204,7 @@ impl PkiDir {
                 "rx": { "max_message_size": MAX_REASSEMBLED_BYTES },
                 "tx": { "queue": { "congestion_control": { "block": { "wait_before_close": BLOCK_WAIT_US } } } },
                 "tls": {
+                // The robots' CA: only robots' certificates are admitted.
                 "root_ca_certificate": abs(&self.ca_cert()),
                 "listen_certificate": abs(&self.server_cert()),
                 "listen_private_key": abs(&self.server_key()),
@@ -250,6 +276,8 @@ impl PkiDir {
         let issuer = Issuer::from_ca_cert_pem(&ca_pem, ca_key)
             .map_err(|e| PkiError::File { path: self.ca_cert(), reason: e.to_string() })?;
         let (cert, key) = leaf(&issuer, robot, vec![robot.to_owned()], (not_before.into(), not_after.into()))?;
+        // What the robot trusts: the CA that issued the server's certificate, and only it.
+        let server_ca_pem = read(&self.server_ca_cert())?;
         let b64 = |s: &str| base64::engine::general_purpose::STANDARD.encode(s);
         let config = serde_json::json!({
             "mode": "peer",
@@ -260,11 +288,12 @@ impl PkiDir {
                 "rx": { "max_message_size": MAX_REASSEMBLED_BYTES },
                 "tx": { "queue": { "congestion_control": { "block": { "wait_before_close": BLOCK_WAIT_US } } } },
                 "tls": {
-                "root_ca_certificate_base64": b64(&ca_pem),
+                "root_ca_certificate_base64": b64(&server_ca_pem),
                 "connect_certificate_base64": b64(&cert),
                 "connect_private_key_base64": b64(&key),
                 // Only used if the robot is also told to listen (a local tool, a robot-side
-                // router): its access control then still admits only the server's identity.
+                // router): only the server's CA's certificates complete the handshake, and its
+                // access control then admits only the server's identity.
                 "listen_certificate_base64": b64(&cert),
                 "listen_private_key_base64": b64(&key),
                 "enable_mtls": true,
@@ -429,15 +458,30 @@ mod tests {
         let t = tempfile::tempdir().expect("dir");
         let pki = PkiDir::new(t.path().join("pki"));
         pki.init(&["localhost".into(), "127.0.0.1".into()], "tls/127.0.0.1:7448").expect("init");
-        for (file, mode) in [("ca.key", 0o600), ("server.key", 0o600), ("server.json5", 0o600)] {
+        for (file, mode) in
+            [("ca.key", 0o600), ("server-ca.key", 0o600), ("server.key", 0o600), ("server.json5", 0o600)]
+        {
             let m = std::fs::metadata(t.path().join("pki").join(file)).expect(file).permissions().mode() & 0o777;
             assert_eq!(m, mode, "{file}");
         }
         let again = pki.init(&[], "tls/127.0.0.1:7448").expect_err("second init");
         assert!(again.to_string().contains("ca.key exists"), "{again}");
+        // Two CAs: the server trusts the robots' one, a robot the server's one, and they differ.
+        let (robots_ca, server_ca) =
+            (read(&pki.ca_cert()).expect("ca"), read(&pki.server_ca_cert()).expect("server ca"));
+        assert_ne!(robots_ca, server_ca);
+        assert!(pki.server_ca_cert().ends_with("server-ca.pem"));
+        let server: serde_json::Value =
+            serde_json::from_str(&read(&pki.server_config()).expect("config")).expect("json");
+        let trusted = server["transport"]["link"]["tls"]["root_ca_certificate"].as_str().expect("root");
+        assert_eq!(read(Path::new(trusted)).expect("root"), robots_ca, "the server trusts the robots' CA");
         let out = t.path().join("robots").join("r1.json5");
         pki.enroll("r1", "tls/127.0.0.1:7448", &out).expect("enroll");
         assert_eq!(std::fs::metadata(&out).expect("out").permissions().mode() & 0o777, 0o600);
+        let robot: serde_json::Value = serde_json::from_str(&read(&out).expect("robot")).expect("json");
+        let root = robot["transport"]["link"]["tls"]["root_ca_certificate_base64"].as_str().expect("root");
+        let root = base64::engine::general_purpose::STANDARD.decode(root).expect("base64");
+        assert_eq!(String::from_utf8_lossy(&root), server_ca, "a robot trusts the server's CA alone");
         let text = std::fs::read_to_string(&out).expect("read");
         assert!(text.contains("connect_private_key_base64") && text.contains("tls/127.0.0.1:7448"), "{text}");
     }

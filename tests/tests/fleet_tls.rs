@@ -3,7 +3,8 @@
 //! without a certificate, with one from another CA, or on plain TCP cannot join; an enrolled
 //! robot's identity can neither publish as another robot nor query another robot's configuration
 //! (Zenoh's access control, made from the enrolled robots, refuses it where it enters), and a robot
-//! reached directly admits only the server's identity; robots enrolled or revoked while the server
+//! reached directly admits only the server's identity (of the server's own CA, which no robot's
+//! certificate is); robots enrolled or revoked while the server
 //! runs are admitted or shut out without a restart; every change a robot applies is audited.
 
 use agent::bus::ZenohOptions;
@@ -55,22 +56,38 @@ async fn enrolled_robot_joins_and_strangers_cannot(protocol: &str) {
     let r = robot(fast("r-tls"), joins(&enrolled)).await;
     stored(&srv.db, "r-tls", 3).await;
 
-    // The same client with a certificate of this fleet's CA joins: what fails below is the identity.
-    let fleet_identity = (pki.server_cert(), dir.path().join("pki").join("server.key"));
+    // The same client with a robot's certificate of this fleet joins: what fails below is the identity.
+    let robot_identity = identity_of(&enrolled, dir.path());
     let member = within(
         T,
         "a client with this fleet's certificate",
-        zenoh::open(client(&endpoint, &pki.ca_cert(), Some((&fleet_identity.0, &fleet_identity.1)))).into_future(),
+        zenoh::open(client(&endpoint, &pki.server_ca_cert(), Some((&robot_identity.0, &robot_identity.1))))
+            .into_future(),
     )
     .await
     .expect("a client with this fleet's certificate joins");
     member.close().await.expect("close");
 
     // A stranger trusting the CA but presenting no certificate: the handshake is refused.
-    let no_cert =
-        within(T, "a client without a certificate", zenoh::open(client(&endpoint, &pki.ca_cert(), None)).into_future())
-            .await;
+    let no_cert = within(
+        T,
+        "a client without a certificate",
+        zenoh::open(client(&endpoint, &pki.server_ca_cert(), None)).into_future(),
+    )
+    .await;
     assert!(no_cert.is_err(), "a client without a certificate joined");
+
+    // The server's own certificate is not a robot's: the server's CA issued it, and the server
+    // admits only what the robots' CA issued.
+    let server_identity = (pki.server_cert(), dir.path().join("pki").join("server.key"));
+    let as_server = within(
+        T,
+        "a client with the server's certificate",
+        zenoh::open(client(&endpoint, &pki.server_ca_cert(), Some((&server_identity.0, &server_identity.1))))
+            .into_future(),
+    )
+    .await;
+    assert!(as_server.is_err(), "a client holding the server's key joined the server");
 
     // A certificate from another fleet's CA.
     let other = PkiDir::new(dir.path().join("other"));
@@ -79,7 +96,8 @@ async fn enrolled_robot_joins_and_strangers_cannot(protocol: &str) {
     let foreign = within(
         T,
         "a client with another CA's certificate",
-        zenoh::open(client(&endpoint, &pki.ca_cert(), Some((&other_identity.0, &other_identity.1)))).into_future(),
+        zenoh::open(client(&endpoint, &pki.server_ca_cert(), Some((&other_identity.0, &other_identity.1))))
+            .into_future(),
     )
     .await;
     assert!(foreign.is_err(), "a client with another CA's certificate joined");
@@ -327,8 +345,8 @@ async fn enrolment_revocation_changes_and_restarts_over_quic_without_restarting_
     info_known(&srv.db, "r-late").await;
 
     // Changes over TLS: the server's own (audited as asked and as applied on the robot) and a
-    // survey command. A second process holding the server's key is not the server: the
-    // server's access control names no such subject, so its query reaches nobody.
+    // survey command. A second process holding the server's key is not the server: the server
+    // admits only certificates of the robots' CA, so it cannot even join.
     let proposal: agent::wire::ConfigProposal =
         serde_json::from_str(r#"{"schema":1,"settle_ms":700}"#).expect("proposal");
     let outcome = srv.fleet.change_config("r-late", "operator", &proposal, None).await.expect("change");
@@ -339,18 +357,13 @@ async fn enrolment_revocation_changes_and_restarts_over_quic_without_restarting_
         "a session with the server's identity",
         zenoh::open(client(
             &endpoint,
-            &pki.ca_cert(),
+            &pki.server_ca_cert(),
             Some((&pki.server_cert(), &dir.path().join("pki").join("server.key"))),
         ))
         .into_future(),
     )
-    .await
-    .expect("the server's identity joins");
-    let answered =
-        answers(&script, agent::wire::key("r-late", "config"), r#"{"schema":1,"actor":"ops-script","grace_ms":9000}"#)
-            .await;
-    assert_eq!(answered, 0, "a second holder of the server's key reconfigured r-late");
-    script.close().await.expect("close");
+    .await;
+    assert!(script.is_err(), "a second holder of the server's key joined the server");
     let applied = eventually(T, "both changes applied on r-late in the audit", || async {
         let rows = audit(&srv, "r-late", "applied").await;
         if rows.len() >= 2 { Ok(rows) } else { Err(rows) }
@@ -465,21 +478,15 @@ async fn a_robot_reached_directly_admits_only_the_servers_identity() {
     };
     let as_one =
         ZenohOptions { connect: vec![robot_ep.clone()], mode: Some(session::ZenohMode::Client), ..joins(&one) };
+    // Another robot's identity does not complete the handshake: the robot admits only what the
+    // server's CA issued (and its access control only the server's name beyond that).
     let mallory = within(
         T,
         "r-one's identity at the robot",
         zenoh::open(unverified(as_one.to_config().expect("config"))).into_future(),
     )
-    .await
-    .expect("r-one's identity completes the handshake (same CA)");
-    let refused = answers(
-        &mallory,
-        agent::wire::key("r-direct", "config"),
-        r#"{"schema":1,"actor":"mallory","controller":"paper"}"#,
-    )
     .await;
-    assert_eq!(refused, 0, "the robot answered a configuration query from r-one's identity");
-    mallory.close().await.expect("close");
+    assert!(mallory.is_err(), "r-one's identity joined r-direct directly");
     let server_identity = (pki.server_cert(), dir.path().join("pki").join("server.key"));
     let ops = within(
         T,
@@ -518,7 +525,11 @@ fn identity_of(file: &std::path::Path, dir: &std::path::Path) -> (std::path::Pat
         std::fs::write(&path, base64::engine::general_purpose::STANDARD.decode(b64).expect("base64")).expect("write");
         path
     };
-    (pem("connect_certificate_base64", "impostor.pem"), pem("connect_private_key_base64", "impostor.key"))
+    let stem = file.file_stem().and_then(|s| s.to_str()).unwrap_or("robot");
+    (
+        pem("connect_certificate_base64", &format!("{stem}.pem")),
+        pem("connect_private_key_base64", &format!("{stem}.key")),
+    )
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -542,7 +553,7 @@ async fn a_robots_certificate_presented_as_the_server_is_refused_by_a_robot() {
     real.expect("the robot's file joins the real server").close().await.expect("close");
     // A listener where the robot expects the server, presenting `identity`: with the server's
     // own certificate the robot joins it (what differs below is the certificate alone); with
-    // r-other's (same CA, valid) it does not.
+    // r-other's (valid, of the robots' CA) it does not: a robot trusts only the server's CA.
     let listener = |(cert, key): (std::path::PathBuf, std::path::PathBuf), ep: String| {
         let config = serde_json::json!({
             "mode": "router",
