@@ -92,7 +92,9 @@ async fn a_flooding_robot_is_held_to_its_quota_and_another_loses_nothing() {
     let allowed = quota.messages_per_s * (quota.burst_s + flood_s + 1.0);
     assert!(flood_stored <= allowed, "{flood_stored} stored, {allowed} allowed");
     assert!(flood.over_quota > 0 && flood.over_quota <= flood.rejected, "{flood:?}");
-    assert_eq!(snap.over_quota, flood.over_quota, "counted against the flooding robot only");
+    // The fleet's counter is read after the robots' (the flood's tail may still be arriving).
+    assert!(snap.over_quota >= flood.over_quota, "{} fleet-wide, {flood:?}", snap.over_quota);
+    assert_eq!(kept.over_quota, 0, "counted against the flooding robot only: {kept:?}");
     let state = state(&db, stats.clone(), server::auth::Tokens::in_memory());
     let metrics = call(&state, "GET", "/metrics", None, None).await.body;
     let shown = |robot: &str| {

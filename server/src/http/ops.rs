@@ -213,13 +213,13 @@ pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
 /// in before a plausible bound existed. Operators only.
 #[utoipa::path(post, path = "/robots/{id}/set-aside", tag = "operations", params(("id" = String, Path)),
     request_body = crate::service::ops::SetAsideRequest,
-    responses((status = 200, body = crate::db::set_aside::SetAsideCounts), (status = 401, body = ErrorBody),
+    responses((status = 200, body = crate::service::ops::SetAsideCounts), (status = 401, body = ErrorBody),
         (status = 403, body = ErrorBody), (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
 pub async fn set_aside(
     State(s): State<AppState>,
     super::extract::Operator(op): super::extract::Operator,
     axum::extract::Path(id): axum::extract::Path<String>,
     super::extract::ApiJson(req): super::extract::ApiJson<crate::service::ops::SetAsideRequest>,
-) -> Result<Json<crate::db::set_aside::SetAsideCounts>, ApiError> {
+) -> Result<Json<crate::service::ops::SetAsideCounts>, ApiError> {
     Ok(Json(s.fleet.set_aside_rows(&id, &req, &op.name).await?))
 }

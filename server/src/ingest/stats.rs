@@ -281,13 +281,14 @@ impl Stats {
     /// Refuses a message over `robot`'s quota: counted as a refusal and apart.
     pub(super) fn refuse_over_quota(&self, key: &str, robot: &str, e: &super::quota::OverQuota) {
         self.over_quota.fetch_add(1, Ordering::Relaxed);
-        if let Some(c) = lock(&self.robots).get_mut(robot) {
-            c.over_quota += 1;
-        }
-        self.refuse(key, Some(robot), e);
+        self.refusal(key, Some(robot), e, true);
     }
 
     pub(super) fn refuse(&self, key: &str, robot: Option<&str>, e: &dyn std::fmt::Display) {
+        self.refusal(key, robot, e, false);
+    }
+
+    fn refusal(&self, key: &str, robot: Option<&str>, e: &dyn std::fmt::Display, over_quota: bool) {
         self.rejected.fetch_add(1, Ordering::Relaxed);
         let reason = cut(&e.to_string(), 256);
         // Counted per robot only for robots that stored something; any other id, valid or not,
@@ -296,7 +297,9 @@ impl Stats {
             lock(&self.robots)
                 .get_mut(r)
                 .map(|c| {
+                    // Under one lock: a snapshot's `over_quota` never exceeds its `rejected`.
                     c.rejected += 1;
+                    c.over_quota += u64::from(over_quota);
                     c.last_error = Some(reason.clone());
                 })
                 .is_some()

@@ -4,7 +4,7 @@
 
 use super::bounds::Check;
 use super::{Fleet, ReadError};
-use crate::db::set_aside::SetAsideCounts;
+pub use crate::db::set_aside::SetAsideCounts;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
