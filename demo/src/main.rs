@@ -54,7 +54,7 @@ fn main() -> Result<()> {
             ingest: IngestOptions::default(),
             secure_cookie: false,
             insecure: false,
-            http_limits: server::http::HttpLimits::default(),
+            http_limits: server::http::HttpLimits::for_fd_limit(server::http::listener::raise_fd_limit()?),
         };
         demo::run(opts, fleet).await.context("running the demo")
     })

@@ -344,7 +344,8 @@ pub fn report_group(key: &str, parts: &[&ReportPart], baselines: &Baselines) -> 
             format!("no baseline: survey {named}")
         }
     });
-    let per_m = |x: f64, d: f64| (d > 0.0).then(|| x / d);
+    // A ratio that overflows (a distance of a few ULPs) is unknown, never `inf`.
+    let per_m = |x: f64, d: f64| (d > 0.0).then(|| x / d).filter(|r| r.is_finite());
     ReportGroup {
         key: key.to_owned(),
         energy_j: sums.energy_j,
@@ -356,7 +357,11 @@ pub fn report_group(key: &str, parts: &[&ReportPart], baselines: &Baselines) -> 
         events_captured_per_m: per_m(sums.events_captured, sums.events_distance_m),
         events_processed_per_m: per_m(sums.events_processed, sums.events_distance_m),
         activity_s: activity,
-        savings_pct: baseline.as_ref().filter(|b| b.energy_j > 0.0).map(|b| 100.0 * (1.0 - sums.energy_j / b.energy_j)),
+        savings_pct: baseline
+            .as_ref()
+            .filter(|b| b.energy_j > 0.0)
+            .map(|b| 100.0 * (1.0 - sums.energy_j / b.energy_j))
+            .filter(|s| s.is_finite()),
         baseline_hs: baseline,
         no_baseline,
     }

@@ -109,18 +109,26 @@ impl PkiDir {
         self.dir.join("revoked.txt")
     }
 
-    /// The names the server's certificate was issued for (`pki init --name`), one a line.
-    fn server_names_file(&self) -> PathBuf {
-        self.dir.join("server-names.txt")
-    }
-
     /// What no robot may be called: the server's common name, `localhost`, and every name its
     /// certificate carries. A robot's certificate names the robot (common name and subject
     /// alternative name), so none can pass for the server, to a robot checking the server's
     /// name or to a robot's access control admitting [`SERVER_NAME`].
     pub fn reserved_names(&self) -> Result<Vec<String>, PkiError> {
         let mut names = vec![SERVER_NAME.to_owned(), "localhost".to_owned()];
-        names.extend(read_ids(&self.server_names_file())?);
+        // The names are read from the certificate itself, so a directory made before they were
+        // reserved is covered too.
+        let path = self.server_cert();
+        let pem = read(&path)?;
+        let bad = |e: String| PkiError::File { path: path.clone(), reason: e };
+        let (_, pem) = x509_parser::pem::parse_x509_pem(pem.as_bytes()).map_err(|e| bad(e.to_string()))?;
+        let cert = pem.parse_x509().map_err(|e| bad(e.to_string()))?;
+        if let Ok(Some(san)) = cert.subject_alternative_name() {
+            for name in &san.value.general_names {
+                if let x509_parser::extensions::GeneralName::DNSName(dns) = name {
+                    names.push((*dns).to_owned());
+                }
+            }
+        }
         Ok(names)
     }
 
@@ -186,7 +194,6 @@ impl PkiDir {
         let (cert, key) = leaf(&issuer, SERVER_NAME, names.to_vec(), validity)?;
         write_private(&self.server_key(), key.as_bytes())?;
         write_public(&self.server_cert(), cert.as_bytes())?;
-        write_ids(&self.server_names_file(), names)?;
         std::fs::write(self.dir.join("listen"), listen).map_err(|e| file_error(&self.dir, e))?;
         self.write_server_config()
     }

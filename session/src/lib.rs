@@ -210,10 +210,11 @@ pub fn listen_endpoints(c: &Config) -> Vec<String> {
 /// TLS (client certificates required) nor access control stands in the way. TLS that does not
 /// ask for client certificates encrypts, but admits anyone: it is as open as plain TCP.
 pub fn open_listeners(c: &Config) -> Vec<String> {
-    let checked = Checks {
-        mtls: json_is_true(c, "transport/link/tls/enable_mtls"),
-        acl: json_is_true(c, "access_control/enabled"),
-    };
+    // Access control stands in the way only when what it does not name is denied: without client
+    // certificates no rule's subject matches, so the default is all that applies.
+    let acl = json_is_true(c, "access_control/enabled")
+        && c.get_json("access_control/default_permission").is_ok_and(|v| v.trim() == "\"deny\"");
+    let checked = Checks { mtls: json_is_true(c, "transport/link/tls/enable_mtls"), acl };
     listen_endpoints(c).into_iter().filter(|e| !is_private_endpoint(e, checked)).collect()
 }
 
@@ -236,9 +237,13 @@ fn json_is_true(c: &Config, key: &str) -> bool {
 fn is_private_endpoint(endpoint: &str, checks: Checks) -> bool {
     let Some((protocol, rest)) = endpoint.split_once('/') else { return false };
     if matches!(protocol, "tls" | "quic") {
+        // The endpoint's own `enable_mtls` overrides the configuration's (as Zenoh reads them).
         let own = rest.split_once('#').map(|(_, config)| config).unwrap_or_default();
-        let own_mtls = own.split(';').any(|kv| kv.trim().eq_ignore_ascii_case("enable_mtls=true"));
-        if checks.mtls || own_mtls || checks.acl {
+        let own_mtls = own.split(';').find_map(|kv| {
+            let (k, v) = kv.split_once('=')?;
+            k.trim().eq_ignore_ascii_case("enable_mtls").then(|| v.trim().eq_ignore_ascii_case("true"))
+        });
+        if own_mtls.unwrap_or(checks.mtls) || checks.acl {
             return true;
         }
     }
@@ -329,6 +334,7 @@ mod tests {
             ("tls/0.0.0.0:7448#enable_mtls=true", none, false),
             ("tls/0.0.0.0:7448#root_ca_certificate=ca.pem;enable_mtls=true", none, false),
             ("tls/0.0.0.0:7448#enable_mtls=false", none, true),
+            ("quic/0.0.0.0:7448#enable_mtls=false", Checks { mtls: true, acl: false }, true),
             ("tcp/0.0.0.0:7447", Checks { mtls: true, acl: true }, true),
         ];
         for (endpoint, checks, open) in table {
@@ -346,7 +352,14 @@ mod tests {
                 r#"{ listen: { endpoints: ["quic/0.0.0.0:7448"] }, transport: { link: { tls: { enable_mtls: true } } } }"#,
                 vec![],
             ),
-            (r#"{ listen: { endpoints: ["quic/0.0.0.0:7448"] }, access_control: { enabled: true } }"#, vec![]),
+            (
+                r#"{ listen: { endpoints: ["quic/0.0.0.0:7448"] }, access_control: { enabled: true, default_permission: "deny" } }"#,
+                vec![],
+            ),
+            (
+                r#"{ listen: { endpoints: ["quic/0.0.0.0:7448"] }, access_control: { enabled: true, default_permission: "allow" } }"#,
+                vec!["quic/0.0.0.0:7448"],
+            ),
             (
                 r#"{ listen: { endpoints: ["quic/0.0.0.0:7448"] }, transport: { link: { tls: { enable_mtls: false } } } }"#,
                 vec!["quic/0.0.0.0:7448"],

@@ -543,13 +543,20 @@ async fn a_robots_certificate_presented_as_the_server_is_refused_by_a_robot() {
     let reserved = pki.enroll(server::pki::SERVER_NAME, &endpoint, &dir.path().join("x.json5"));
     assert!(matches!(reserved, Err(server::pki::PkiError::Reserved(_))), "{reserved:?}");
     let srv = server_zenoh(&db_url(dir.path()), joins(pki.server_config())).await;
-    let as_client_of = |ep: &str| ZenohOptions {
-        config_file: Some(victim.clone()),
-        connect: vec![ep.to_owned()],
-        mode: Some(session::ZenohMode::Client),
-        ..ZenohOptions::default()
+    // The robot's own file, with the server's name left unchecked: what refuses an impostor below
+    // is the CA that issued its certificate, not the name in it.
+    let as_client_of = |ep: &str| {
+        let opts = ZenohOptions {
+            config_file: Some(victim.clone()),
+            connect: vec![ep.to_owned()],
+            mode: Some(session::ZenohMode::Client),
+            ..ZenohOptions::default()
+        };
+        let mut config = opts.to_config().expect("config");
+        config.insert_json5("transport/link/tls/verify_name_on_connect", "false").expect("verify");
+        zenoh::open(config).into_future()
     };
-    let real = within(T, "the robot's file, at the server", as_client_of(&endpoint).open()).await;
+    let real = within(T, "the robot's file, at the server", as_client_of(&endpoint)).await;
     real.expect("the robot's file joins the real server").close().await.expect("close");
     // A listener where the robot expects the server, presenting `identity`: with the server's
     // own certificate the robot joins it (what differs below is the certificate alone); with
@@ -573,13 +580,13 @@ async fn a_robots_certificate_presented_as_the_server_is_refused_by_a_robot() {
     let genuine = within(T, "a listener with the server's identity", listener(server_identity, genuine_ep.clone()))
         .await
         .expect("it opens");
-    let joined = within(T, "the robot's file, at the server's identity", as_client_of(&genuine_ep).open()).await;
+    let joined = within(T, "the robot's file, at the server's identity", as_client_of(&genuine_ep)).await;
     joined.expect("the robot joins the server's certificate wherever it is").close().await.expect("close");
     genuine.close().await.expect("close");
     let impostor = within(T, "the impostor listens", listener(identity_of(&other, dir.path()), impostor_ep.clone()))
         .await
         .expect("the impostor opens");
-    let fooled = within(T, "the robot's file, at the impostor", as_client_of(&impostor_ep).open()).await;
+    let fooled = within(T, "the robot's file, at the impostor", as_client_of(&impostor_ep)).await;
     assert!(fooled.is_err(), "the robot took r-other's certificate for the server's");
     impostor.close().await.expect("close");
     srv.stop().await;

@@ -9,7 +9,9 @@ use std::time::{Duration, Instant};
 
 /// The shortest time between two queries the same key triggers.
 pub const PERIOD: Duration = Duration::from_secs(5);
-/// Keys remembered at most (the ones whose period has passed are forgotten first).
+/// Keys remembered at most (the ones whose period has passed are forgotten first), and keys with
+/// a query due at most (past it, what more keys ask is dropped and they are served when asked
+/// again).
 const MAX_KEYS: usize = 100_000;
 
 /// When to do what a key asked for.
@@ -19,7 +21,7 @@ pub enum Pace {
     Now,
     /// After this long, once (then call [`Pacer::done`]).
     Later(Duration),
-    /// Nothing: one is already due.
+    /// Nothing: one is already due (or too many are: see [`MAX_KEYS`]).
     Coalesced,
 }
 
@@ -34,7 +36,7 @@ impl Pacer {
     /// When to serve `key`, asked at `now`.
     pub fn ask(&self, key: &str, now: Instant) -> Pace {
         let mut due = self.due.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        if due.contains(key) {
+        if due.contains(key) || due.len() >= MAX_KEYS {
             return Pace::Coalesced;
         }
         let mut last = self.last.lock().unwrap_or_else(std::sync::PoisonError::into_inner);

@@ -63,14 +63,23 @@ impl Replayer {
 
 async fn run(session: Session, kind: Kind, sink: Sink, rx: flume::Receiver<(String, String)>) {
     let slots = Arc::new(tokio::sync::Semaphore::new(MAX_IN_FLIGHT));
-    // A cache is asked once per period at most: a token that churns gets one more replay at the
-    // end of the period (everything it cached meanwhile is in that one).
+    // A robot's caches of this kind are asked once per period at most, whatever the tokens they
+    // declare (their names are the robot's to choose): one that churns gets one more replay at
+    // the end of the period, of the newest token it declared (its cache holds what it published
+    // meanwhile).
     let pacer = Arc::new(super::pace::Pacer::default());
+    let newest: Arc<std::sync::Mutex<std::collections::HashMap<String, String>>> = Arc::default();
     while let Ok((token, key)) = rx.recv_async().await {
-        let wait = match pacer.ask(&token, std::time::Instant::now()) {
+        let wait = match pacer.ask(&key, std::time::Instant::now()) {
             super::pace::Pace::Now => None,
             super::pace::Pace::Later(wait) => Some(wait),
-            super::pace::Pace::Coalesced => continue,
+            super::pace::Pace::Coalesced => {
+                // Only keys with a replay due are held (as many as the pacer holds due).
+                if let Some(t) = newest.lock().unwrap_or_else(std::sync::PoisonError::into_inner).get_mut(&key) {
+                    *t = token;
+                }
+                continue;
+            }
         };
         if wait.is_none() {
             // In turn: a fleet reconnecting after a restart is asked MAX_IN_FLIGHT at a time.
@@ -82,10 +91,14 @@ async fn run(session: Session, kind: Kind, sink: Sink, rx: flume::Receiver<(Stri
             });
             continue;
         }
-        let (session, sink, slots, pacer) = (session.clone(), sink.clone(), slots.clone(), pacer.clone());
+        newest.lock().unwrap_or_else(std::sync::PoisonError::into_inner).insert(key.clone(), token);
+        let (session, sink, slots, pacer, newest) =
+            (session.clone(), sink.clone(), slots.clone(), pacer.clone(), newest.clone());
         tokio::spawn(async move {
             tokio::time::sleep(wait.unwrap_or_default()).await;
-            pacer.done(&token);
+            pacer.done(&key);
+            let token = newest.lock().unwrap_or_else(std::sync::PoisonError::into_inner).remove(&key);
+            let Some(token) = token else { return };
             let Ok(_permit) = slots.acquire_owned().await else { return };
             replay(&session, kind, &sink, &token, &key).await;
         });

@@ -85,9 +85,13 @@ impl LoginThrottle {
         f.count = f.count.saturating_add(1);
     }
 
-    /// Forgets `addr`'s failures (it signed in).
-    pub fn succeeded(&self, addr: Option<IpAddr>) {
-        self.map().remove(&addr);
+    /// Forgets `addr`'s failures (it signed in), unless it is locked: a lock runs its window
+    /// out, so one valid token does not reset the count for whoever else shares the address.
+    pub fn succeeded(&self, addr: Option<IpAddr>, now: Instant) {
+        let mut map = self.map();
+        if map.get(&addr).is_some_and(|f| f.locked(now).is_none()) {
+            map.remove(&addr);
+        }
     }
 }
 
@@ -124,6 +128,8 @@ mod tests {
             t.failed(Some(IpAddr::from((0x7f00_0000 + i).to_be_bytes())), t0 + Duration::from_millis(1));
         }
         assert!(t.check(locked, t0 + Duration::from_secs(1)).is_err(), "still locked");
+        t.succeeded(locked, t0 + Duration::from_secs(1));
+        assert!(t.check(locked, t0 + Duration::from_secs(2)).is_err(), "a sign-in does not lift a lock");
         assert!(t.map().len() <= ADDRESSES);
         // Only locks left: an address it cannot remember waits too.
         let t = LoginThrottle::default();

@@ -229,7 +229,9 @@ impl Sink {
         // presence history faster than anything else.
         let now = self.stats.now_ms();
         if wire::valid_robot_id(robot) {
-            if let Err(e) = self.quotas.admit(robot, 0, now) {
+            // Going offline is always taken: it follows a coming online that was admitted, so it
+            // doubles the bound at most, and a robot cannot stay "online" by refusing its own end.
+            if online && let Err(e) = self.quotas.admit(robot, 0, now) {
                 return self.stats.refuse_over_quota(&wire::key(robot, "alive"), robot, &e);
             }
             self.send(Item::Presence { robot: robot.to_owned(), online, t_ms: self.stats.now_ms() });

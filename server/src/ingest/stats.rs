@@ -307,18 +307,26 @@ impl Stats {
         if !attributed {
             self.unattributed_rejected.fetch_add(1, Ordering::Relaxed);
         }
-        {
+        let who = robot.filter(|_| attributed).unwrap_or(UNATTRIBUTED);
+        let now = Instant::now();
+        let logged = {
+            let mut last = lock(&self.last_log);
+            let due = last.get(who).is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(10));
+            if due {
+                last.insert(who.to_owned(), now);
+            }
+            due
+        };
+        // A flood over quota is one refusal in the newest ones per log period, so it cannot push
+        // every other robot's refusals out of them.
+        if !over_quota || logged {
             let mut recent = lock(&self.recent_refusals);
             if recent.len() == RECENT_REFUSALS {
                 recent.pop_front();
             }
             recent.push_back(Refusal { key: cut(key, 128), error: reason.clone(), t_ms: self.clock.now_ms() });
         }
-        let who = robot.filter(|_| attributed).unwrap_or(UNATTRIBUTED);
-        let now = Instant::now();
-        let mut last = lock(&self.last_log);
-        if last.get(who).is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(10)) {
-            last.insert(who.to_owned(), now);
+        if logged {
             tracing::warn!(key = %cut(key, 128), robot = %who, error = %reason, "refused a message (logged at most every 10 s per robot)");
         }
     }

@@ -109,8 +109,8 @@ impl Fleet {
         let (surveys, operation): (Vec<&ReportPart>, Vec<&ReportPart>) = parts.iter().partition(|p| is_survey(p));
         let (groups, total) = grouped(&operation, group, &baselines);
         let (surveys, surveys_total) = grouped(&surveys, group, &baselines);
-        // The totals bound every group (sums of non-negative rows), so they are what is checked.
-        if total.figures().into_iter().chain(surveys_total.figures()).any(|f| !f.is_finite()) {
+        let every = groups.iter().chain(&surveys).chain([&total, &surveys_total]);
+        if every.flat_map(ReportGroup::figures).any(|f| !f.is_finite()) {
             return Err(ReadError::NotFinite(format!("[{from}, {to})")));
         }
         Ok(EnergyReport { groups, total, surveys, surveys_total })

@@ -183,7 +183,7 @@ async fn login(
         let page = LoginPage { signed_in: false, user: String::new(), error: Some("That token is not valid.".into()) };
         return (StatusCode::UNAUTHORIZED, page).into_response();
     }
-    throttle.succeeded(addr);
+    throttle.succeeded(addr, now);
     let secure = if s.web.secure_cookie { "; Secure" } else { "" };
     let cookie = format!("{COOKIE}={token}; HttpOnly; SameSite=Strict; Path=/; Max-Age=604800{secure}");
     ([(header::SET_COOKIE, cookie)], Redirect::to("/")).into_response()
