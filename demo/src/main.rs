@@ -55,6 +55,8 @@ fn main() -> Result<()> {
             secure_cookie: false,
             insecure: false,
             http_limits: server::http::HttpLimits::for_fd_limit(server::http::listener::raise_fd_limit()?),
+            retention: server::db::retention::Retention::default(),
+            metrics: server::http::ops::MetricsScope::default(),
         };
         demo::run(opts, fleet).await.context("running the demo")
     })

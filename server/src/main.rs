@@ -4,6 +4,7 @@
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use server::bench::IngestBench;
+use server::db::retention::{Keep, Retention};
 use server::ingest::{ClockWindow, IngestOptions};
 use server::serve::{self, ServeOptions};
 use std::net::SocketAddr;
@@ -95,6 +96,29 @@ enum DbCommand {
         #[arg(long, env = "FLEET_DB", default_value = server::db::DEFAULT_URL)]
         db: String,
     },
+    /// Deletes now what retention no longer keeps (`serve` does it hourly); safe while `serve`
+    /// runs: small transactions, paced.
+    Prune {
+        /// SQLite database URL.
+        #[arg(long, env = "FLEET_DB", default_value = server::db::DEFAULT_URL)]
+        db: String,
+        #[command(flatten)]
+        retention: RetentionArgs,
+        /// The oldest message the running server takes, seconds (its --max-sample-age-s): the
+        /// retention must be longer.
+        #[arg(long, env = "FLEET_MAX_SAMPLE_AGE_S", default_value_t = ClockWindow::default().max_behind.as_secs())]
+        max_sample_age_s: u64,
+    },
+    /// Copies the database to FILE while `serve` runs: every row committed before the copy began,
+    /// checked, then renamed over FILE. Restore: `serve --db sqlite://FILE`.
+    Backup {
+        /// SQLite database URL.
+        #[arg(long, env = "FLEET_DB", default_value = server::db::DEFAULT_URL)]
+        db: String,
+        /// The backup file (replaced whole once the new copy is checked).
+        #[arg(long)]
+        to: PathBuf,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -184,6 +208,30 @@ struct ServeArgs {
     /// Payload bytes per second one robot identity may send (ten seconds of it at once).
     #[arg(long, env = "FLEET_ROBOT_BYTES_PER_S", default_value_t = server::ingest::quota::Quota::default().bytes_per_s)]
     robot_bytes_per_s: f64,
+    #[command(flatten)]
+    retention: RetentionArgs,
+    /// Robots seen in the last hour beyond which `/metrics` gives each per-robot metric as one
+    /// robot="(fleet)" series (sum or mean) instead of one per robot; 0: always fleet-wide.
+    #[arg(long, env = "FLEET_METRICS_MAX_ROBOTS", default_value_t = server::http::ops::MetricsScope::default().max_robots)]
+    metrics_max_robots: usize,
+}
+
+/// What is kept of the raw rows (the rollups reports read, and the audit, are kept for ever).
+#[derive(Debug, Clone, clap::Args)]
+struct RetentionArgs {
+    /// Days raw telemetry is kept, or `forever`; older rows are pruned hourly (each robot keeps
+    /// its newest sample). Longer than --max-sample-age-s.
+    #[arg(long, env = "FLEET_RETAIN_RAW", default_value_t = Retention::default().raw)]
+    retain_raw: Keep,
+    /// Days probes, events, presence transitions and set-aside messages are kept, or `forever`.
+    #[arg(long, env = "FLEET_RETAIN_EVENTS", default_value_t = Retention::default().events)]
+    retain_events: Keep,
+}
+
+impl RetentionArgs {
+    fn retention(&self) -> Retention {
+        Retention { raw: self.retain_raw, events: self.retain_events }
+    }
 }
 
 impl ServeArgs {
@@ -259,6 +307,8 @@ impl ServeArgs {
             secure_cookie: self.secure_cookie,
             insecure: self.insecure,
             http_limits: self.http_limits()?,
+            retention: self.retention.retention(),
+            metrics: server::http::ops::MetricsScope { max_robots: self.metrics_max_robots },
         })
     }
 }
@@ -397,6 +447,30 @@ fn main() -> Result<()> {
                 if result != "ok" {
                     bail!("the database failed its integrity check");
                 }
+                Ok(())
+            }
+            Command::Db(DbCommand::Prune { db, retention, max_sample_age_s }) => {
+                let retention = retention.retention();
+                retention.check(std::time::Duration::from_secs(max_sample_age_s)).map_err(anyhow::Error::msg)?;
+                let db = server::db::Db::open(&db).await.context("opening the database")?;
+                let (path, now) = (db.path().to_owned(), proto::clock::now_ms());
+                db.close().await;
+                let pruned = tokio::task::spawn_blocking(move || server::db::retention::prune(&path, now, &retention))
+                    .await?
+                    .context("pruning")?;
+                println!("{}", serde_json::to_string_pretty(&pruned)?);
+                Ok(())
+            }
+            Command::Db(DbCommand::Backup { db, to }) => {
+                let path = server::db::path_of(&db)?;
+                if !path.is_file() {
+                    bail!("no database at {} (from --db {db})", path.display());
+                }
+                let target = to.clone();
+                let done = tokio::task::spawn_blocking(move || server::db::retention::backup(&path, &target))
+                    .await?
+                    .with_context(|| format!("backing up to {}", to.display()))?;
+                println!("{}", serde_json::to_string_pretty(&done)?);
                 Ok(())
             }
             Command::Bench(BenchCommand::Api(args)) => {

@@ -2,6 +2,7 @@
 //! that flushes the ingest queue before the database closes.
 
 use crate::bus::{Bus, Reload};
+use crate::db::retention::Retention;
 use crate::db::{Db, DbError};
 use crate::http::{self, AppState};
 use crate::ingest::{Ingest, IngestError, IngestOptions};
@@ -28,7 +29,14 @@ pub struct ServeOptions {
     pub insecure: bool,
     /// Open connections and timeouts of the HTTP listener.
     pub http_limits: http::HttpLimits,
+    /// What is kept of the raw rows; pruned in the background every [`PRUNE_EVERY`].
+    pub retention: Retention,
+    /// Which robots `/metrics` gives series of their own.
+    pub metrics: http::ops::MetricsScope,
 }
+
+/// How often the background pruning runs (and once at start).
+pub const PRUNE_EVERY: std::time::Duration = std::time::Duration::from_secs(3600);
 
 /// A server that could not start.
 #[derive(Debug, thiserror::Error)]
@@ -41,6 +49,8 @@ pub enum ServeError {
     Ingest(#[from] IngestError),
     #[error("the database failed its integrity check: {0}")]
     Corrupt(String),
+    #[error("{0}")]
+    Retention(String),
     #[error("cannot listen on {addr}: {source}")]
     Http { addr: SocketAddr, source: std::io::Error },
     #[error(
@@ -68,6 +78,7 @@ pub struct Running {
     reconciler: tokio::task::JoinHandle<()>,
     token_watch: tokio::task::JoinHandle<()>,
     bus_watch: tokio::task::JoinHandle<()>,
+    pruner: tokio::task::JoinHandle<()>,
 }
 
 /// Starts everything; returns once the ingest is subscribed and the HTTP port is bound.
@@ -80,6 +91,7 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
         }
         tracing::warn!(listeners = ?open, "--insecure: zenoh listens without mutual TLS off loopback; anyone who reaches it is trusted");
     }
+    opts.retention.check(opts.ingest.window.max_behind).map_err(ServeError::Retention)?;
     let db = Db::open(&opts.db_url).await?;
     // The full scan runs here, once: `/readyz` stays cheap.
     let checked = std::time::Instant::now();
@@ -98,7 +110,7 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
     let http_addr = listener.local_addr().map_err(|source| ServeError::Http { addr: opts.http, source })?;
     // One clock for the whole server: the ingest's and the service's are the same.
     let fleet = Fleet::new(db.clone(), Arc::new(bus.link()), opts.ingest.clock.clone());
-    let web = http::WebSettings { secure_cookie: opts.secure_cookie, ..Default::default() };
+    let web = http::WebSettings { secure_cookie: opts.secure_cookie, metrics: opts.metrics, ..Default::default() };
     let streams = web.streams.clone();
     let app = http::app(AppState {
         stats: ingest.stats(),
@@ -111,6 +123,7 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
     let token_watch = tokio::spawn(opts.tokens.clone().watch());
     let bus = Arc::new(tokio::sync::Mutex::new(bus));
     let bus_watch = tokio::spawn(watch_zenoh_config(bus.clone(), ingest.stats(), opts.insecure));
+    let pruner = tokio::spawn(prune_every(db.clone(), opts.ingest.clock.clone(), opts.retention));
     let (http_stop, stopped) = oneshot::channel::<()>();
     tracing::info!(
         max_connections = opts.http_limits.max_connections,
@@ -121,7 +134,20 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
         let _ = stopped.await;
     }));
     tracing::info!(%http_addr, db = %opts.db_url, "fleet-server serving");
-    Ok(Running { db, http_addr, fleet, bus, ingest, streams, http_stop, http_task, reconciler, token_watch, bus_watch })
+    Ok(Running {
+        db,
+        http_addr,
+        fleet,
+        bus,
+        ingest,
+        streams,
+        http_stop,
+        http_task,
+        reconciler,
+        token_watch,
+        bus_watch,
+        pruner,
+    })
 }
 
 impl Running {
@@ -138,6 +164,8 @@ impl Running {
         self.reconciler.abort();
         self.token_watch.abort();
         self.bus_watch.abort();
+        // A pass in progress finishes its current transaction (it runs on a blocking thread).
+        self.pruner.abort();
         // Unsubscribing drops the bus's sinks, so the ingest's queue closes once it is written.
         self.bus.lock().await.close().await;
         self.ingest.shutdown().await;
@@ -180,6 +208,31 @@ async fn watch_zenoh_config(bus: Arc<tokio::sync::Mutex<Bus>>, stats: Arc<crate:
                 tracing::error!(error = %e, "zenoh configuration not reloaded: the one in force stays");
                 stats.bus_reload_failed(e.to_string());
             }
+        }
+    }
+}
+
+/// Prunes what `retention` no longer keeps, at start and every [`PRUNE_EVERY`], by the server's
+/// clock. A failed pass is logged and tried again at the next.
+async fn prune_every(db: Db, clock: Arc<dyn crate::clock::Clock>, retention: Retention) {
+    let mut tick = tokio::time::interval(PRUNE_EVERY);
+    loop {
+        tick.tick().await;
+        let (path, now) = (db.path().to_owned(), clock.now_ms());
+        match tokio::task::spawn_blocking(move || crate::db::retention::prune(&path, now, &retention)).await {
+            Ok(Ok(p)) => tracing::info!(
+                telemetry = p.telemetry,
+                probes = p.probes,
+                events = p.events,
+                presence = p.presence,
+                set_aside = p.set_aside,
+                transactions = p.transactions,
+                longest_transaction_ms = p.longest_transaction_ms,
+                seconds = p.seconds,
+                "pruned what retention no longer keeps"
+            ),
+            Ok(Err(e)) => tracing::error!(error = %e, "pruning failed; trying again in an hour"),
+            Err(e) => tracing::error!(error = %e, "pruning task failed"),
         }
     }
 }

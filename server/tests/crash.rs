@@ -5,44 +5,16 @@
 use proto::wire::{self, SCHEMA_VERSION, Telemetry};
 use server::db::Db;
 use session::ZenohOptions;
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 use testkit::http_get;
 use zenoh::qos::CongestionControl;
 use zenoh_ext::{AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
 
+mod common;
+
+use common::serve_process as start_server;
+
 const T: Duration = Duration::from_secs(60);
-
-struct Server {
-    child: Child,
-    http: u16,
-}
-
-impl Drop for Server {
-    // A failing test must not leave a server behind.
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn start_server(db: &str, zenoh: &str) -> Server {
-    let http = testkit::port();
-    let child = Command::new(env!("CARGO_BIN_EXE_fleet-server"))
-        .args(["serve", "--public-read", "--db", db, "--http", &format!("127.0.0.1:{http}"), "--listen", zenoh])
-        .env("FLEET_TOKENS", "/nonexistent/fleet-tokens.jsonl")
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("server starts");
-    let start = Instant::now();
-    while !matches!(http_get(http, "/readyz"), Ok((200, _))) {
-        assert!(start.elapsed() < T, "server not ready within {T:?}");
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    Server { child, http }
-}
 
 fn sample(robot: &str, seq: u64) -> Telemetry {
     Telemetry {

@@ -166,6 +166,8 @@ pub mod fleet {
             secure_cookie: false,
             insecure: false,
             http_limits: server::http::HttpLimits::default(),
+            retention: server::db::retention::Retention::default(),
+            metrics: server::http::ops::MetricsScope::default(),
         };
         within(Duration::from_secs(20), "the server starts", serve::start(&opts)).await.expect("server starts")
     }

@@ -246,7 +246,7 @@ if (traces) {
   function push(p) {
     const parts = [p.cpu_w, p.motor_w, p.base_w];
     const total = parts.every((x) => x !== null && x !== undefined) ? parts.reduce((a, b) => a + b, 0) : null;
-    const row = [p.t_ms / 1000, p.freq_khz / 1000, num(p.cpu_w), num(p.motor_w), num(p.base_w), total,
+    const row = [p.t_ms / 1000, p.freq_khz == null ? null : p.freq_khz / 1000, num(p.cpu_w), num(p.motor_w), num(p.base_w), total,
       num(p.j_per_m), num(p.throughput), num(p.entropy_bits), num(p.speed_mps)];
     row.forEach((v, i) => cols[i].push(v));
   }

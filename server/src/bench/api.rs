@@ -79,6 +79,8 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
         secure_cookie: false,
         insecure: false,
         http_limits: crate::http::HttpLimits::default(),
+        retention: crate::db::retention::Retention::default(),
+        metrics: crate::http::ops::MetricsScope::default(),
     };
     let running = crate::serve::start(&opts).await.map_err(err)?;
     let addr = running.http_addr;

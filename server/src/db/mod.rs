@@ -4,6 +4,7 @@ pub mod bench;
 pub mod config;
 pub mod overview;
 pub mod queries;
+pub mod retention;
 pub mod rollup;
 pub mod set_aside;
 pub mod writer;
@@ -96,6 +97,13 @@ pub struct TelemetryRow {
     pub energy_j: Option<f64>,
     pub distance_m: f64,
     pub energy_total_j: f64,
+}
+
+/// The file a database URL names (`sqlite://PATH?...`).
+pub fn path_of(url: &str) -> Result<std::path::PathBuf, DbError> {
+    let options =
+        SqliteConnectOptions::from_str(url).map_err(|source| DbError::Open { url: url.to_owned(), source })?;
+    Ok(options.get_filename().to_owned())
 }
 
 impl Db {

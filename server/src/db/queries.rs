@@ -51,7 +51,8 @@ pub struct SeriesPoint {
     pub throughput: Option<f64>,
     pub throughput_min: Option<f64>,
     pub entropy_bits: Option<f64>,
-    pub freq_khz: f64,
+    /// `None` from the rollups, which do not keep it.
+    pub freq_khz: Option<f64>,
     /// Energy of the samples that measured it, and their distance.
     pub energy_j: Option<f64>,
     pub energy_distance_m: Option<f64>,
@@ -264,6 +265,39 @@ impl Db {
         .bind(to)
         .bind(from)
         .bind(step_ms)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// A robot's series in `[from, to)` from its minute rollups (where the raw rows were pruned):
+    /// buckets of `step_ms` (a whole number of minutes) from `from` (a whole minute). Powers and
+    /// frequency are not in the rollups (`None`); speed is distance over time, the lowest
+    /// throughput is unknown.
+    pub async fn series_from_rollups(
+        &self,
+        robot_id: i64,
+        from: i64,
+        to: i64,
+        step_ms: i64,
+    ) -> Result<Vec<SeriesPoint>, DbError> {
+        Ok(sqlx::query_as(
+            "SELECT ?1 + ((minute * 60000 - ?1) / ?2) * ?2 AS t_ms, SUM(samples) AS samples, NULL AS cpu_w, \
+             NULL AS motor_w, NULL AS base_w, \
+             CASE WHEN SUM(duration_ms) > 0 THEN SUM(distance_m) * 1000.0 / SUM(duration_ms) END AS speed_mps, \
+             CASE WHEN SUM(throughput_samples) > 0 THEN SUM(throughput_sum) / SUM(throughput_samples) END AS throughput, \
+             NULL AS throughput_min, \
+             CASE WHEN SUM(entropy_samples) > 0 THEN SUM(entropy_sum) / SUM(entropy_samples) END AS entropy_bits, \
+             NULL AS freq_khz, \
+             CASE WHEN SUM(energy_distance_m) > 0 OR SUM(energy_j) <> 0 THEN SUM(energy_j) END AS energy_j, \
+             CASE WHEN SUM(energy_distance_m) > 0 OR SUM(energy_j) <> 0 THEN SUM(energy_distance_m) END AS energy_distance_m, \
+             SUM(distance_m) AS distance_m \
+             FROM rollup_minute WHERE robot_id = ?3 AND minute >= ?1 / 60000 AND minute < ?4 / 60000 \
+             GROUP BY 1 ORDER BY 1",
+        )
+        .bind(from)
+        .bind(step_ms)
+        .bind(robot_id)
+        .bind(to)
         .fetch_all(&self.pool)
         .await?)
     }
@@ -506,25 +540,32 @@ impl Db {
     }
 
     /// Every robot's probes at its HS cell (its grid's top frequency and speed, from its info) per
-    /// app and environment: robot, app, environment, mean J/m, mean throughput, count. One query:
-    /// the `(robot_id, freq_khz)` index finds each robot's HS probes.
+    /// app and environment: robot, app, environment, mean J/m, mean throughput, count. Read from
+    /// the probe rollups (`probe_cells`), which pruning does not touch.
     pub async fn hs_probes_by_scene(&self) -> Result<Vec<(String, String, String, f64, f64, i64)>, DbError> {
-        let (lo, hi) = ENV_BOUNDS;
         Ok(sqlx::query_as(
             "WITH hs AS (SELECT id, name, \
                CASE WHEN json_valid(info_json) THEN json_extract(info_json, '$.freqs_khz[#-1]') END AS f, \
                CASE WHEN json_valid(info_json) THEN json_extract(info_json, '$.speeds_mps[#-1]') END AS v \
                FROM robots WHERE info_json IS NOT NULL) \
-             SELECT hs.name, p.app, \
-             CASE WHEN p.entropy_bits < ? THEN 'low' WHEN p.entropy_bits < ? THEN 'medium' ELSE 'high' END, \
-             AVG(p.j_per_m), AVG(p.throughput), COUNT(*) FROM hs \
-             JOIN probes p ON p.robot_id = hs.id AND p.freq_khz = hs.f AND ABS(p.speed_mps - hs.v) < 1e-6 \
-             AND p.entropy_bits IS NOT NULL AND p.j_per_m IS NOT NULL AND p.throughput IS NOT NULL \
-             GROUP BY 1, 2, 3 ORDER BY 1, 2, 3",
+             SELECT hs.name, p.app, p.environment, SUM(p.j_per_m_sum) / SUM(p.probes), \
+             SUM(p.throughput_sum) / SUM(p.probes), SUM(p.probes) FROM hs \
+             JOIN probe_cells p ON p.robot_id = hs.id AND p.freq_khz = hs.f AND ABS(p.speed_mps - hs.v) < 1e-6 \
+             WHERE p.probes > 0 GROUP BY 1, 2, 3 ORDER BY 1, 2, 3",
         )
-        .bind(lo)
-        .bind(hi)
         .fetch_all(&self.pool)
         .await?)
+    }
+}
+
+/// The environment of an entropy: `low`, `medium` or `high` (see [`ENV_BOUNDS`]).
+pub fn environment_of(entropy_bits: f64) -> &'static str {
+    let (lo, hi) = ENV_BOUNDS;
+    if entropy_bits < lo {
+        "low"
+    } else if entropy_bits < hi {
+        "medium"
+    } else {
+        "high"
     }
 }

@@ -103,6 +103,21 @@ impl WriteTx<'_> {
              WHERE p.robot_id = ?4 AND p.t_ms >= ?5 AND p.t_ms < ?6",
             params![now_ms, robot, note, robot_id, from, to],
         )?;
+        // Their part of the probe rollups goes with them.
+        let (lo, hi) = super::queries::ENV_BOUNDS;
+        tx.execute(
+            "INSERT INTO probe_cells (robot_id, app, freq_khz, speed_mps, environment, probes, j_per_m_sum, throughput_sum) \
+             SELECT robot_id, app, freq_khz, speed_mps, \
+             CASE WHEN entropy_bits < ?4 THEN 'low' WHEN entropy_bits < ?5 THEN 'medium' ELSE 'high' END, \
+             -COUNT(*), -SUM(j_per_m), -SUM(throughput) FROM probes \
+             WHERE robot_id = ?1 AND t_ms >= ?2 AND t_ms < ?3 \
+             AND entropy_bits IS NOT NULL AND j_per_m IS NOT NULL AND throughput IS NOT NULL \
+             GROUP BY 1, 2, 3, 4, 5 ORDER BY 1, 2, 3, 4, 5 \
+             ON CONFLICT DO UPDATE SET probes = probes + excluded.probes, \
+             j_per_m_sum = j_per_m_sum + excluded.j_per_m_sum, throughput_sum = throughput_sum + excluded.throughput_sum",
+            params![robot_id, from, to, lo, hi],
+        )?;
+        tx.execute("DELETE FROM probe_cells WHERE robot_id = ? AND probes <= 0", [robot_id])?;
         tx.execute("DELETE FROM probes WHERE robot_id = ? AND t_ms >= ? AND t_ms < ?", params![robot_id, from, to])?;
         self.resum(robot_id, &minutes, &apps)?;
         Ok(SetAsideCounts { telemetry: telemetry as u64, probes: probes as u64, minutes: minutes.len() as u64 })

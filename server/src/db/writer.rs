@@ -94,6 +94,11 @@ pub struct WriteTx<'c> {
 }
 
 impl WriteTx<'_> {
+    /// The horizons pruning recorded: rows older than them are not taken again.
+    pub fn horizons(&self) -> Result<super::retention::Horizons, DbError> {
+        super::retention::horizons(&self.tx)
+    }
+
     /// The id of robot `name`, created if new.
     pub fn robot_id(&self, name: &str) -> Result<i64, DbError> {
         self.tx
@@ -205,9 +210,11 @@ impl WriteTx<'_> {
         Ok(())
     }
 
-    /// Inserts one probe (a recovered duplicate is ignored).
+    /// Inserts one probe (a recovered duplicate is ignored) and adds a stored one that measured
+    /// its cell's cost to the probe rollups.
     pub fn insert_probe(&self, robot_id: i64, boot_id: i64, p: &ProbeMsg) -> Result<(), DbError> {
-        self.tx
+        let stored = self
+            .tx
             .prepare_cached(
                 "INSERT OR IGNORE INTO probes (robot_id, boot_id, seq, t_ms, app, freq_khz, speed_mps, entropy_bits, \
                  j_per_m, throughput, feasible, accepted) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
@@ -226,6 +233,24 @@ impl WriteTx<'_> {
                 p.feasible,
                 p.accepted
             ])?;
+        if let (1, Some(h), Some(j), Some(thr)) = (stored, p.entropy_bits, p.j_per_m, p.throughput) {
+            self.tx
+                .prepare_cached(
+                    "INSERT INTO probe_cells (robot_id, app, freq_khz, speed_mps, environment, probes, j_per_m_sum, \
+                     throughput_sum) VALUES (?, ?, ?, ?, ?, 1, ?, ?) ON CONFLICT DO UPDATE SET \
+                     probes = probes + 1, j_per_m_sum = j_per_m_sum + excluded.j_per_m_sum, \
+                     throughput_sum = throughput_sum + excluded.throughput_sum",
+                )?
+                .execute(params![
+                    robot_id,
+                    p.app,
+                    i64::from(p.freq_khz),
+                    p.speed_mps,
+                    super::queries::environment_of(h),
+                    j,
+                    thr
+                ])?;
+        }
         Ok(())
     }
 

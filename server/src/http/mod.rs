@@ -10,7 +10,7 @@ pub mod extract;
 pub mod listener;
 pub mod live;
 mod openapi;
-mod ops;
+pub mod ops;
 mod page;
 mod reports;
 mod robots;
@@ -45,11 +45,13 @@ pub struct AppState {
     pub web: WebSettings,
 }
 
-/// How the dashboard signs people in.
+/// How the dashboard signs people in, and what the operations routes show.
 #[derive(Debug, Clone, Default)]
 pub struct WebSettings {
     /// Mark the login cookie `Secure` (served over HTTPS).
     pub secure_cookie: bool,
+    /// Which robots `/metrics` gives series of their own.
+    pub metrics: ops::MetricsScope,
     pub login_throttle: Arc<throttle::LoginThrottle>,
     /// The live pages' server-push streams.
     pub streams: Arc<live::Streams>,

@@ -89,22 +89,79 @@ fn label(v: &str) -> String {
     v.replace('\\', "\\\\").replace('"', "\\\"").replace('\n', "\\n")
 }
 
+/// Which robots `/metrics` writes series of their own for: those seen in the last
+/// [`MetricsScope::SEEN_WITHIN_MS`], as long as there are at most `max_robots` of them (a
+/// scrape stays under a megabyte); beyond, and with `max_robots` 0, each per-robot metric is
+/// one series labelled `robot="(fleet)"`: the sum of the counters, the mean of the gauges.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MetricsScope {
+    pub max_robots: usize,
+}
+
+impl MetricsScope {
+    /// A robot keeps its own series while its newest sample is this recent.
+    pub const SEEN_WITHIN_MS: i64 = 3_600_000;
+    /// The label of the fleet-wide series.
+    pub const FLEET: &str = "(fleet)";
+}
+
+impl Default for MetricsScope {
+    fn default() -> Self {
+        MetricsScope { max_robots: 1000 }
+    }
+}
+
+/// How the per-robot values of a metric fold into its fleet-wide series.
+#[derive(Debug, Clone, Copy)]
+enum Fold {
+    Sum,
+    Mean,
+}
+
 /// Prometheus text format: energy and distance as `_total` counters per robot, power gauges in
-/// watts, throughput, and the ingest's counters.
+/// watts, throughput, and the ingest's counters; per robot for the robots seen in the last hour
+/// (see [`MetricsScope`]), else fleet-wide. `fleet_metrics_per_robot` says which.
 #[utoipa::path(get, path = "/metrics", tag = "operations", responses(
     (status = 200, body = String, content_type = "text/plain"), (status = 401, body = ErrorBody)))]
 pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
     let snap = s.stats.snapshot();
     let latest = s.stats.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone();
+    let now = s.stats.now_ms();
+    let recent: std::collections::HashSet<&str> =
+        latest.iter().filter(|(_, t)| t.t_ms >= now - MetricsScope::SEEN_WITHIN_MS).map(|(r, _)| r.as_str()).collect();
+    let per_robot = recent.len() <= s.web.metrics.max_robots;
     let mut out = String::new();
     let section = |out: &mut String, name: &str, kind: &str, help: &str, values: Vec<(String, f64)>| {
         let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} {kind}");
         // A figure that is not a finite number is left out (Prometheus reads the series as
         // absent) rather than written as `inf` or `NaN`.
-        for (robot, v) in values.into_iter().filter(|(_, v)| v.is_finite()) {
-            let _ = writeln!(out, "{name}{{robot=\"{}\"}} {v}", label(&robot));
+        let values = values.into_iter().filter(|(_, v)| v.is_finite());
+        if per_robot {
+            for (robot, v) in values.filter(|(r, _)| recent.contains(r.as_str())) {
+                let _ = writeln!(out, "{name}{{robot=\"{}\"}} {v}", label(&robot));
+            }
+            return;
+        }
+        let fold = if kind == "counter" { Fold::Sum } else { Fold::Mean };
+        let (n, sum) = values.fold((0usize, 0.0), |(n, sum), (_, v)| (n + 1, sum + v));
+        let v = match fold {
+            Fold::Sum => Some(sum),
+            Fold::Mean => (n > 0).then(|| sum / n as f64),
+        };
+        if let Some(v) = v.filter(|v| v.is_finite()) {
+            let _ = writeln!(out, "{name}{{robot=\"{}\"}} {v}", MetricsScope::FLEET);
         }
     };
+    let _ = writeln!(
+        out,
+        "# HELP fleet_robots_reporting Robots whose newest sample is less than an hour old.\n# TYPE fleet_robots_reporting gauge\nfleet_robots_reporting {}",
+        recent.len()
+    );
+    let _ = writeln!(
+        out,
+        "# HELP fleet_metrics_per_robot 1 when the per-robot metrics have a series per robot seen in the last hour, 0 when they are one robot=\"(fleet)\" series (more robots than --metrics-max-robots).\n# TYPE fleet_metrics_per_robot gauge\nfleet_metrics_per_robot {}",
+        u8::from(per_robot)
+    );
     section(
         &mut out,
         "fleet_energy_joules_total",
@@ -169,11 +226,13 @@ pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
         "fleet_ingest_rejected_messages_total",
         "counter",
         "Messages refused, per robot that has stored something; every other key under robot=\"(unattributed)\".",
-        snap.robots
-            .iter()
-            .map(|(r, c)| (r.clone(), c.rejected as f64))
-            .chain([(crate::ingest::UNATTRIBUTED.to_owned(), snap.unattributed_rejected as f64)])
-            .collect(),
+        snap.robots.iter().map(|(r, c)| (r.clone(), c.rejected as f64)).collect(),
+    );
+    let _ = writeln!(
+        out,
+        "fleet_ingest_rejected_messages_total{{robot=\"{}\"}} {}",
+        crate::ingest::UNATTRIBUTED,
+        snap.unattributed_rejected
     );
     section(
         &mut out,

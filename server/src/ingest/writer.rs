@@ -35,7 +35,8 @@ const BOOT_CACHE: usize = 65_536;
 #[derive(Debug, Default, Clone, PartialEq)]
 pub struct Committed {
     pub telemetry: Vec<Inserted>,
-    /// Telemetry samples in the batch already stored (a recovered or repeated sample).
+    /// Telemetry samples in the batch already stored (a recovered or repeated sample), or older
+    /// than the telemetry horizon (they may have been stored and pruned).
     pub duplicates: u64,
 }
 
@@ -134,9 +135,17 @@ impl BatchWriter {
         let w = self.conn.transaction()?;
         let mut ids = Ids { robots: &mut self.robots, boots: &mut self.boots, boot_max: &mut self.boot_max };
         let mut rows = Vec::new();
+        let mut rows_refused = 0u64;
         let mut last_seen: HashMap<i64, i64> = HashMap::new();
+        // Rows older than a horizon may have been stored and pruned: taken again, a sample would
+        // be summed twice. They count as duplicates.
+        let horizons = w.horizons()?;
+        let kept = |t_ms: i64, horizon: Option<i64>| horizon.is_none_or(|h| t_ms >= h);
         for item in batch {
             match item {
+                Item::Telemetry(t) if !kept(t.t_ms, horizons.telemetry) => rows_refused += 1,
+                Item::Probe(p) if !kept(p.t_ms, horizons.events) => {}
+                Item::Event(e) if !kept(e.t_ms, horizons.events) => {}
                 Item::Telemetry(t) => {
                     let r = ids.robot_id(&w, &t.robot)?;
                     let b = ids.boot_id(&w, r, &t.boot, t.t_ms)?;
@@ -181,15 +190,13 @@ impl BatchWriter {
         w.touch(&seen)?;
         w.commit()?;
         self.apps = apps;
-        Ok(Committed { duplicates: (rows.len() - inserted.len()) as u64, telemetry: inserted })
+        Ok(Committed { duplicates: (rows.len() - inserted.len()) as u64 + rows_refused, telemetry: inserted })
     }
 
     /// Updates the counters after a commit: stored, duplicates, gaps, latency, the newest sample.
     pub fn count(&mut self, batch: &[Item], committed: &Committed, stats: &Stats) {
         let committed_at = stats.now_ms();
-        stats.batches.fetch_add(1, Ordering::Relaxed);
-        stats.stored.fetch_add(committed.telemetry.len() as u64, Ordering::Relaxed);
-        stats.duplicates.fetch_add(committed.duplicates, Ordering::Relaxed);
+        stats.note_latest(batch);
         let names: HashMap<i64, &str> = self.robots.iter().map(|(n, id)| (*id, n.as_str())).collect();
         let mut per_robot: HashMap<i64, super::stats::Delta> = HashMap::new();
         for row in &committed.telemetry {
@@ -225,7 +232,11 @@ impl BatchWriter {
                 stats.apply(name, delta);
             }
         }
-        stats.note_latest(batch);
+        // The totals last: whoever sees `stored` move sees the robots' counters and newest
+        // samples of the same rows.
+        stats.batches.fetch_add(1, Ordering::Relaxed);
+        stats.duplicates.fetch_add(committed.duplicates, Ordering::Relaxed);
+        stats.stored.fetch_add(committed.telemetry.len() as u64, Ordering::Release);
     }
 }
 

@@ -61,6 +61,15 @@ impl Fleet {
         if req.reason.trim().is_empty() {
             check.fail("reason", "say why: it is kept with the rows and in the audit".into());
         }
+        // Before the horizon the raw rows may be gone, and the rollups could not be summed again.
+        if let Some(h) = self.db.horizons().await?.telemetry
+            && req.from_ms < h
+        {
+            check.fail(
+                "from_ms",
+                format!("the raw rows before {h} were pruned (retention): that range cannot be set aside"),
+            );
+        }
         check.done()?;
         if self.db.robot(robot).await?.is_none() {
             return Err(ReadError::UnknownRobot(robot.to_owned()));

@@ -121,17 +121,31 @@ pub struct Point {
     pub throughput: Option<f64>,
     pub throughput_min: Option<f64>,
     pub entropy_bits: Option<f64>,
-    pub freq_khz: f64,
+    /// Mean frequency; `null` from the rollups, which do not keep it (nor the powers and the lowest
+    /// throughput).
+    pub freq_khz: Option<f64>,
     /// Energy of the bucket's samples that measured it; `null` when none did.
     pub energy_j: Option<f64>,
     pub distance_m: f64,
     /// Energy over the distance of the samples that measured it.
     pub j_per_m: Option<f64>,
+    /// The time the point sums: the step asked for, or, before the raw rows' horizon (they were
+    /// pruned), the whole minutes of the rollups it was read from; 0 for one sample (the live
+    /// stream's).
+    pub resolution_ms: i64,
+}
+
+impl Point {
+    /// A point of a series, summing `resolution_ms`.
+    fn of(p: SeriesPoint, resolution_ms: i64) -> Point {
+        Point { resolution_ms, ..Point::from(p) }
+    }
 }
 
 impl From<SeriesPoint> for Point {
     fn from(p: SeriesPoint) -> Point {
         Point {
+            resolution_ms: 0,
             t_ms: p.t_ms,
             samples: p.samples,
             cpu_w: p.cpu_w,
@@ -326,7 +340,24 @@ impl Fleet {
             ));
         }
         let r = self.robot_row(name).await?;
-        Ok(self.db.series(r.id, span.from, span.to, step).await?.into_iter().map(Point::from).collect())
+        // Before the horizon (rounded up to a minute: the rollup of the minute it falls in holds
+        // that minute's kept rows too), the raw rows may be gone: the minute rollups answer.
+        let raw_from = match self.db.horizons().await?.telemetry {
+            Some(h) if span.from < h => (h + MINUTE_MS - 1).div_euclid(MINUTE_MS) * MINUTE_MS,
+            _ => span.from,
+        };
+        let mut points = Vec::new();
+        if raw_from > span.from {
+            let from = span.from.div_euclid(MINUTE_MS) * MINUTE_MS;
+            let rstep = ((step + MINUTE_MS - 1) / MINUTE_MS).max(1) * MINUTE_MS;
+            let rows = self.db.series_from_rollups(r.id, from, raw_from.min(span.to), rstep).await?;
+            points.extend(rows.into_iter().map(|p| Point::of(p, rstep)));
+        }
+        if raw_from < span.to {
+            let rows = self.db.series(r.id, raw_from.max(span.from), span.to, step).await?;
+            points.extend(rows.into_iter().map(|p| Point::of(p, step)));
+        }
+        Ok(points)
     }
 
     /// A robot's probes over `span`, newest first.

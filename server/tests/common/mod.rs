@@ -172,3 +172,39 @@ pub fn rss_bytes() -> u64 {
         .expect("VmRSS in /proc/self/status");
     kb * 1024
 }
+
+/// A `fleet-server serve` process (reads open to all, no tokens), killed when dropped so a
+/// failing test leaves none behind.
+pub struct ServeProcess {
+    pub child: std::process::Child,
+    pub http: u16,
+}
+
+impl Drop for ServeProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Starts `serve` on the database `db` listening for Zenoh on `zenoh`, and waits (at most a
+/// minute) until `/readyz` answers 200.
+pub fn serve_process(db: &str, zenoh: &str) -> ServeProcess {
+    use std::process::{Command, Stdio};
+    let timeout = Duration::from_secs(60);
+    let http = testkit::port();
+    let child = Command::new(env!("CARGO_BIN_EXE_fleet-server"))
+        .args(["serve", "--public-read", "--db", db, "--http", &format!("127.0.0.1:{http}"), "--listen", zenoh])
+        .env("FLEET_TOKENS", "/nonexistent/fleet-tokens.jsonl")
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("server starts");
+    let start = Instant::now();
+    while !matches!(testkit::http_get(http, "/readyz"), Ok((200, _))) {
+        assert!(start.elapsed() < timeout, "server on {db} not ready within {timeout:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    ServeProcess { child, http }
+}

@@ -1,0 +1,34 @@
+-- Retention: raw rows older than what the fleet keeps are deleted (the rollups and the audit are
+-- kept for ever). `before_ms` is the horizon of each family: its rows older than it may be gone,
+-- so the writer refuses any that arrive (a replayed sample could otherwise be summed twice) and a
+-- telemetry series before it is read from the rollups. It only moves forward.
+CREATE TABLE pruned (
+    what       TEXT PRIMARY KEY CHECK (what IN ('telemetry', 'events')),
+    before_ms  INTEGER NOT NULL
+) WITHOUT ROWID;
+
+-- The set-aside table is pruned with the events, by time.
+CREATE INDEX ingest_set_aside_time ON ingest_set_aside (t_ms);
+
+-- The probes each robot measured, summed per cell and environment, kept for ever: a report's HS
+-- baseline (the probes at a robot's top frequency and speed) reads these, so pruning the probes
+-- does not change a report. The environment is the probe's entropy bin (bounds as
+-- `ENV_BOUNDS` in server/src/db/queries.rs: 6.135 and 6.965 bits). A probe that did not measure
+-- its entropy, J/m or throughput says nothing of a cell's cost and is not summed.
+CREATE TABLE probe_cells (
+    robot_id        INTEGER NOT NULL,
+    app             TEXT NOT NULL,
+    freq_khz        INTEGER NOT NULL,
+    speed_mps       REAL NOT NULL,
+    environment     TEXT NOT NULL,
+    probes          INTEGER NOT NULL,
+    j_per_m_sum     REAL NOT NULL,
+    throughput_sum  REAL NOT NULL,
+    PRIMARY KEY (robot_id, app, freq_khz, speed_mps, environment)
+) WITHOUT ROWID;
+INSERT INTO probe_cells
+SELECT robot_id, app, freq_khz, speed_mps,
+       CASE WHEN entropy_bits < 6.135 THEN 'low' WHEN entropy_bits < 6.965 THEN 'medium' ELSE 'high' END,
+       COUNT(*), SUM(j_per_m), SUM(throughput)
+FROM probes WHERE entropy_bits IS NOT NULL AND j_per_m IS NOT NULL AND throughput IS NOT NULL
+GROUP BY 1, 2, 3, 4, 5;

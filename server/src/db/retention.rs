@@ -1,0 +1,357 @@
+//! Retention and backup. Raw rows older than what the fleet keeps are deleted in small
+//! transactions, paced so that the ingest's writer never waits long for the file; the rollups
+//! (what reports read) and the configuration audit are kept for ever, so a report over a pruned
+//! period is the report it was. Each family's horizon is recorded (`pruned`): the writer refuses
+//! rows older than it, and a telemetry series before it is read from the rollups. A backup is
+//! `VACUUM INTO` a temporary file beside the target, checked, then renamed over it.
+
+use super::DbError;
+use rusqlite::{OptionalExtension, params};
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::time::{Duration, Instant};
+
+/// A day in ms.
+const DAY_MS: i64 = 86_400_000;
+
+/// Rows one pruning transaction deletes at most: a few milliseconds of the writer's time.
+pub const CHUNK_ROWS: i64 = 1000;
+
+/// The least pause between two pruning transactions; each pause is also at least as long as the
+/// transaction before it, so pruning holds the file at most half of the time.
+pub const MIN_PAUSE: Duration = Duration::from_millis(5);
+
+/// How long a family of rows is kept.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Keep {
+    Days(u32),
+    Forever,
+}
+
+impl Keep {
+    /// The oldest time kept at `now_ms` (`None`: everything is).
+    pub fn cutoff(self, now_ms: i64) -> Option<i64> {
+        match self {
+            Keep::Days(d) => Some(now_ms - i64::from(d) * DAY_MS),
+            Keep::Forever => None,
+        }
+    }
+}
+
+impl FromStr for Keep {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Keep, String> {
+        if s == "forever" {
+            return Ok(Keep::Forever);
+        }
+        match s.parse::<u32>() {
+            Ok(d) if (1..=36_500).contains(&d) => Ok(Keep::Days(d)),
+            _ => Err(format!("expected a number of days from 1 to 36500, or `forever`, got {s:?}")),
+        }
+    }
+}
+
+impl std::fmt::Display for Keep {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Keep::Days(d) => write!(f, "{d}"),
+            Keep::Forever => f.write_str("forever"),
+        }
+    }
+}
+
+/// What the fleet keeps of its raw rows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Retention {
+    /// Telemetry rows.
+    pub raw: Keep,
+    /// Probes, events, presence transitions and the messages the ingest set aside.
+    pub events: Keep,
+}
+
+impl Default for Retention {
+    fn default() -> Self {
+        Retention { raw: Keep::Days(14), events: Keep::Days(90) }
+    }
+}
+
+impl Retention {
+    /// Refuses a retention shorter than the oldest message the ingest takes (`max_age`): a robot's
+    /// cache replayed after its rows were pruned would be stored, and summed, a second time.
+    pub fn check(&self, max_age: Duration) -> Result<(), String> {
+        let age_ms = max_age.as_millis().min(i64::MAX as u128) as i64;
+        for (flag, keep) in [("--retain-raw", self.raw), ("--retain-events", self.events)] {
+            if let Keep::Days(d) = keep
+                && i64::from(d) * DAY_MS <= age_ms
+            {
+                return Err(format!(
+                    "{flag} {d} days must be longer than the oldest message the ingest takes ({} s, \
+                     --max-sample-age-s): a replayed message older than what is kept would be stored twice",
+                    max_age.as_secs()
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What one pruning pass deleted, and how it held the file.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct Pruned {
+    pub telemetry: u64,
+    pub probes: u64,
+    pub events: u64,
+    pub presence: u64,
+    pub set_aside: u64,
+    /// Pruning transactions, and the longest of them.
+    pub transactions: u64,
+    pub longest_transaction_ms: f64,
+    pub seconds: f64,
+}
+
+/// The horizons recorded: (telemetry, events) — rows older than them may have been pruned.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Horizons {
+    pub telemetry: Option<i64>,
+    pub events: Option<i64>,
+}
+
+/// Reads the horizons through `conn`.
+pub fn horizons(conn: &rusqlite::Connection) -> Result<Horizons, DbError> {
+    let mut st = conn.prepare_cached("SELECT what, before_ms FROM pruned")?;
+    let mut h = Horizons::default();
+    for row in st.query_map([], |r| Ok((r.get::<_, String>(0)?, r.get::<_, i64>(1)?)))? {
+        match row? {
+            (w, t) if w == "telemetry" => h.telemetry = Some(t),
+            (_, t) => h.events = Some(t),
+        }
+    }
+    Ok(h)
+}
+
+fn open(path: &Path) -> Result<rusqlite::Connection, DbError> {
+    let conn = rusqlite::Connection::open(path)?;
+    conn.busy_timeout(Duration::from_secs(5))?;
+    Ok(conn)
+}
+
+/// Deletes what `retention` no longer keeps at `now_ms` from the database at `path` (migrated).
+/// Each robot keeps its newest sample whatever its age (the overview shows a silent robot's last
+/// state). The horizon is recorded first, so the writer refuses older rows from then on.
+pub fn prune(path: &Path, now_ms: i64, retention: &Retention) -> Result<Pruned, DbError> {
+    use rusqlite::types::Value::Integer;
+    let started = Instant::now();
+    let conn = open(path)?;
+    let mut out = Pruned::default();
+    let robots: Vec<i64> = {
+        let mut st = conn.prepare("SELECT id FROM robots ORDER BY id")?;
+        st.query_map([], |r| r.get(0))?.collect::<Result<_, _>>()?
+    };
+    let per_robot = |cut: i64| robots.iter().map(|&id| vec![Integer(id), Integer(cut), Integer(CHUNK_ROWS)]).collect();
+    if let Some(cut) = retention.raw.cutoff(now_ms) {
+        record_horizon(&conn, "telemetry", cut)?;
+        out.telemetry = chunked(
+            &conn,
+            &mut out,
+            "DELETE FROM telemetry WHERE (robot_id, boot_id, seq) IN (SELECT robot_id, boot_id, seq FROM telemetry \
+             WHERE robot_id = ?1 AND t_ms < ?2 AND t_ms < (SELECT MAX(t_ms) FROM telemetry WHERE robot_id = ?1) \
+             ORDER BY t_ms LIMIT ?3)",
+            per_robot(cut),
+        )?;
+    }
+    if let Some(cut) = retention.events.cutoff(now_ms) {
+        record_horizon(&conn, "events", cut)?;
+        let by_robot = |table: &str| {
+            format!(
+                "DELETE FROM {table} WHERE id IN (SELECT id FROM {table} WHERE robot_id = ?1 AND t_ms < ?2 \
+                 ORDER BY t_ms LIMIT ?3)"
+            )
+        };
+        out.probes = chunked(&conn, &mut out, &by_robot("probes"), per_robot(cut))?;
+        out.events = chunked(&conn, &mut out, &by_robot("events"), per_robot(cut))?;
+        out.presence = chunked(&conn, &mut out, &by_robot("presence"), per_robot(cut))?;
+        out.set_aside = chunked(
+            &conn,
+            &mut out,
+            "DELETE FROM ingest_set_aside WHERE id IN (SELECT id FROM ingest_set_aside WHERE t_ms < ?1 \
+             ORDER BY t_ms LIMIT ?2)",
+            vec![vec![Integer(cut), Integer(CHUNK_ROWS)]],
+        )?;
+    }
+    out.seconds = started.elapsed().as_secs_f64();
+    Ok(out)
+}
+
+/// Runs `sql` (a delete of at most [`CHUNK_ROWS`] rows) with each of `args` until it deletes
+/// fewer, one transaction each, pausing after each as long as it took (at least [`MIN_PAUSE`]).
+/// Returns the rows deleted.
+fn chunked(
+    conn: &rusqlite::Connection,
+    out: &mut Pruned,
+    sql: &str,
+    args: Vec<Vec<rusqlite::types::Value>>,
+) -> Result<u64, DbError> {
+    let mut st = conn.prepare(sql)?;
+    let mut total = 0u64;
+    for a in args {
+        loop {
+            let t = Instant::now();
+            let n = st.execute(rusqlite::params_from_iter(a.iter()))?;
+            let took = t.elapsed();
+            out.transactions += 1;
+            out.longest_transaction_ms = out.longest_transaction_ms.max(took.as_secs_f64() * 1000.0);
+            total += n as u64;
+            if (n as i64) < CHUNK_ROWS {
+                break;
+            }
+            std::thread::sleep(took.max(MIN_PAUSE));
+        }
+    }
+    Ok(total)
+}
+
+/// Moves `what`'s horizon forward to `before_ms` (never back).
+fn record_horizon(conn: &rusqlite::Connection, what: &str, before_ms: i64) -> Result<(), DbError> {
+    conn.execute(
+        "INSERT INTO pruned (what, before_ms) VALUES (?, ?) \
+         ON CONFLICT (what) DO UPDATE SET before_ms = MAX(before_ms, excluded.before_ms)",
+        params![what, before_ms],
+    )?;
+    Ok(())
+}
+
+/// What a backup holds.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Backup {
+    pub file: PathBuf,
+    pub bytes: u64,
+    pub telemetry_rows: i64,
+    pub robots: i64,
+    pub seconds: f64,
+}
+
+/// Why a backup was not made.
+#[derive(Debug, thiserror::Error)]
+pub enum BackupError {
+    #[error("{0}")]
+    Db(#[from] DbError),
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("the copy failed its integrity check ({0}); the previous backup, if any, is untouched")]
+    Corrupt(String),
+}
+
+/// Copies the database at `path` to `to` while it is in use: `VACUUM INTO` reads one snapshot,
+/// so the copy holds every row committed before it began, compacted. The copy is written beside
+/// `to`, passes `integrity_check`, is synced, then renamed over `to`: a failed backup leaves the
+/// previous one whole.
+pub fn backup(path: &Path, to: &Path) -> Result<Backup, BackupError> {
+    let started = Instant::now();
+    let io = |path: &Path| {
+        let path = path.to_owned();
+        move |source| BackupError::Io { path, source }
+    };
+    let name = to.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "backup".into());
+    let dir = match to.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_owned(),
+        _ => PathBuf::from("."),
+    };
+    let tmp = dir.join(format!(".{name}.{}.partial", std::process::id()));
+    let _ = std::fs::remove_file(&tmp);
+    let result = (|| {
+        let conn = open(path).map_err(BackupError::Db)?;
+        let target = tmp.to_str().ok_or_else(|| BackupError::Io {
+            path: tmp.clone(),
+            source: std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a UTF-8 path"),
+        })?;
+        conn.execute("VACUUM INTO ?1", [target]).map_err(|e| BackupError::Db(e.into()))?;
+        drop(conn);
+        let copy = rusqlite::Connection::open(&tmp).map_err(|e| BackupError::Db(e.into()))?;
+        let check: String =
+            copy.query_row("PRAGMA integrity_check", [], |r| r.get(0)).map_err(|e| BackupError::Db(e.into()))?;
+        if check != "ok" {
+            return Err(BackupError::Corrupt(check));
+        }
+        let count = |sql: &str| copy.query_row(sql, [], |r| r.get::<_, i64>(0)).optional();
+        let telemetry_rows = count("SELECT COUNT(*) FROM telemetry").map_err(|e| BackupError::Db(e.into()))?;
+        let robots = count("SELECT COUNT(*) FROM robots").map_err(|e| BackupError::Db(e.into()))?;
+        drop(copy);
+        std::fs::File::open(&tmp).and_then(|f| f.sync_all()).map_err(io(&tmp))?;
+        Ok((telemetry_rows.unwrap_or(0), robots.unwrap_or(0)))
+    })();
+    let (telemetry_rows, robots) = match result {
+        Ok(v) => v,
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(e);
+        }
+    };
+    std::fs::rename(&tmp, to).map_err(io(to))?;
+    std::fs::File::open(&dir).and_then(|d| d.sync_all()).map_err(io(&dir))?;
+    let bytes = std::fs::metadata(to).map_err(io(to))?.len();
+    Ok(Backup { file: to.to_owned(), bytes, telemetry_rows, robots, seconds: started.elapsed().as_secs_f64() })
+}
+
+impl super::Db {
+    /// The horizons recorded by pruning.
+    pub async fn horizons(&self) -> Result<Horizons, DbError> {
+        let rows: Vec<(String, i64)> =
+            sqlx::query_as("SELECT what, before_ms FROM pruned").fetch_all(&self.pool).await?;
+        let mut h = Horizons::default();
+        for (w, t) in rows {
+            match w.as_str() {
+                "telemetry" => h.telemetry = Some(t),
+                _ => h.events = Some(t),
+            }
+        }
+        Ok(h)
+    }
+
+    /// The file this pool reads (for pruning and backups, which open their own connection).
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keep_parses_days_or_forever_and_names_what_is_wrong() {
+        let cases: [(&str, Result<Keep, ()>); 6] = [
+            ("14", Ok(Keep::Days(14))),
+            ("forever", Ok(Keep::Forever)),
+            ("0", Err(())),
+            ("-1", Err(())),
+            ("2w", Err(())),
+            ("36501", Err(())),
+        ];
+        for (text, want) in cases {
+            let got = text.parse::<Keep>();
+            assert_eq!(got.clone().map_err(|_| ()), want, "{text}");
+            if let Err(e) = got {
+                assert!(e.contains(text), "the error names the value: {e}");
+            }
+        }
+    }
+
+    #[test]
+    fn retention_must_outlast_the_oldest_message_taken() {
+        let day = Duration::from_secs(86_400);
+        let r = |raw, events| Retention { raw, events };
+        assert!(Retention::default().check(day).is_ok());
+        assert!(r(Keep::Forever, Keep::Forever).check(day * 1000).is_ok());
+        let e = r(Keep::Days(1), Keep::Days(90)).check(day).expect_err("one day is not longer than one day");
+        assert!(e.contains("--retain-raw 1") && e.contains("86400"), "{e}");
+        let e = r(Keep::Days(30), Keep::Days(3)).check(day * 3).expect_err("events too");
+        assert!(e.contains("--retain-events 3"), "{e}");
+    }
+
+    #[test]
+    fn a_cutoff_is_now_less_the_days_kept() {
+        assert_eq!(Keep::Days(2).cutoff(10 * DAY_MS), Some(8 * DAY_MS));
+        assert_eq!(Keep::Forever.cutoff(10 * DAY_MS), None);
+    }
+}
