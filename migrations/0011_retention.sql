@@ -32,3 +32,34 @@ SELECT robot_id, app, freq_khz, speed_mps,
        COUNT(*), SUM(j_per_m), SUM(throughput)
 FROM probes WHERE entropy_bits IS NOT NULL AND j_per_m IS NOT NULL AND throughput IS NOT NULL
 GROUP BY 1, 2, 3, 4, 5;
+
+-- Day rollups beside the hour and minute ones (same columns, same meaning; a day is the sum of
+-- its hours), maintained by the ingest in the same transaction: the fleet overview's "today" is
+-- one row a robot, not a scan of every minute since midnight.
+CREATE TABLE rollup_day (
+    day                INTEGER NOT NULL,
+    robot_id           INTEGER NOT NULL,
+    app                TEXT NOT NULL,
+    controller         TEXT NOT NULL,
+    phase              TEXT NOT NULL,
+    samples            INTEGER NOT NULL,
+    distance_m         REAL NOT NULL,
+    duration_ms        INTEGER NOT NULL,
+    energy_j           REAL NOT NULL,
+    energy_distance_m  REAL NOT NULL,
+    throughput_sum     REAL NOT NULL,
+    throughput_samples INTEGER NOT NULL,
+    below_ms           INTEGER NOT NULL,
+    throughput_ms      INTEGER NOT NULL,
+    entropy_sum        REAL NOT NULL,
+    entropy_samples    INTEGER NOT NULL,
+    events_captured    REAL NOT NULL,
+    events_processed   REAL NOT NULL,
+    events_distance_m  REAL NOT NULL,
+    PRIMARY KEY (day, robot_id, app, controller, phase)
+) WITHOUT ROWID;
+INSERT INTO rollup_day
+SELECT hour / 24, robot_id, app, controller, phase, SUM(samples), SUM(distance_m), SUM(duration_ms), SUM(energy_j),
+       SUM(energy_distance_m), SUM(throughput_sum), SUM(throughput_samples), SUM(below_ms), SUM(throughput_ms),
+       SUM(entropy_sum), SUM(entropy_samples), SUM(events_captured), SUM(events_processed), SUM(events_distance_m)
+FROM rollup_hour GROUP BY hour / 24, robot_id, app, controller, phase;

@@ -357,6 +357,12 @@ async fn an_absurd_reading_is_refused_and_reports_stay_finite() {
     let by_hand: f64 = left.iter().filter_map(|r| r.energy_j).sum();
     let summed = report.json()["total"]["energy_j"].as_f64().expect("energy");
     assert!((summed - by_hand).abs() < 1e-9 * by_hand.max(1.0), "report {summed} J, rows {by_hand} J");
+    // Today's figure (the day rollups, summed again from the hours) too.
+    let day = proto::clock::now_ms().div_euclid(86_400_000) * 86_400_000;
+    let today_by_hand: f64 = left.iter().filter(|r| r.t_ms >= day).filter_map(|r| r.energy_j).sum();
+    let today = call(&state, "GET", "/api/v1/robots/r1", None, None).await.json();
+    let today = today["energy_today_j"].as_f64().expect("energy today");
+    assert!((today - today_by_hand).abs() < 1e-9 * today_by_hand.max(1.0), "today {today} J, rows {today_by_hand} J");
     let audit = call(&state, "GET", "/api/v1/audit?robot=r1", None, None).await.json();
     let entry = audit["items"].as_array().into_iter().flatten().find(|a| a["outcome"] == "set_aside").cloned();
     let entry = entry.unwrap_or_else(|| panic!("a set_aside audit row: {audit}"));

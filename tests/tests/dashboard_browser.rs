@@ -557,3 +557,148 @@ async fn every_page_fits_1400_and_390_px_with_long_strings_light_and_dark() {
     r.stop().await;
     srv.stop().await;
 }
+
+/// A generated fleet of `n` robots, `fleet-0000` on: each with its info and one sample; every
+/// 33rd offline, every 50th (from the 7th) losing events, every 97th (from the 3rd) in fallback.
+fn generated_fleet(n: usize) -> Vec<server::ingest::Item> {
+    use server::ingest::Item;
+    let now = proto::clock::now_ms();
+    let mut items = Vec::new();
+    for i in 0..n {
+        let id = format!("fleet-{i:04}");
+        let mut robot = long_robot(&id);
+        robot.retain(|item| matches!(item, Item::Info(..) | Item::Presence { .. } | Item::Telemetry(_)));
+        for item in &mut robot {
+            match item {
+                Item::Presence { online, .. } => *online = i % 33 != 0,
+                Item::Telemetry(t) => {
+                    t.throughput_mean = Some(if i % 50 == 7 { 0.8 } else { 1.0 });
+                    if i % 97 == 3 {
+                        t.phase = agent::wire::Phase::Fallback;
+                    }
+                    t.energy_j = Some(1.0 + (i % 13) as f64);
+                    t.t_ms = t.t_ms.min(now);
+                }
+                _ => {}
+            }
+        }
+        items.extend(robot);
+    }
+    items
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_thousand_robots_page_sort_and_filter_with_attention_first() {
+    let dir = tempfile::tempdir().expect("dir");
+    let Some((_driver, c)) = browser(&dir.path().join("chromium-profile"), false).await else { return };
+    let ep = endpoint();
+    let srv = server_with(&db_url(dir.path()), &[], std::slice::from_ref(&ep), Tokens::in_memory(), true).await;
+    let base = format!("http://{}", srv.http_addr);
+    let mut writer = server::ingest::BatchWriter::new(&srv.db).expect("writer");
+    writer.write(&generated_fleet(1000)).expect("the fleet written");
+    let offline: Vec<String> = (0..1000).filter(|i| i % 33 == 0).map(|i| format!("fleet-{i:04}")).collect();
+
+    // What the page weighs, as the browser loaded it: the document and what it fetched.
+    for width in [1400, 390] {
+        c.set_window_size(width, if width > 1000 { 1000 } else { 844 }).await.expect("window");
+        check_page(&c, &base, "/", "fleet-1000", width, false).await;
+        let weight = c
+            .execute(
+                "const n = performance.getEntriesByType('navigation')[0]; \
+                 const r = performance.getEntriesByType('resource').filter((e) => !e.name.includes('/stream/')); \
+                 return { document: n.decodedBodySize, resources: r.reduce((s, e) => s + e.decodedBodySize, 0), \
+                   rows: document.querySelectorAll('#fleet tbody tr').length, \
+                   first: [...document.querySelectorAll('#fleet tbody tr')].slice(0, 3).map((tr) => tr.dataset.robot), \
+                   matched: document.getElementById('matched').textContent, \
+                   attention: document.querySelector('#attention [data-attention=offline] .count').textContent };",
+                vec![],
+            )
+            .await
+            .expect("weight script");
+        eprintln!("fleet page, 1000 robots, {width} px: {weight}");
+        let bytes = weight["document"].as_u64().unwrap_or(u64::MAX) + weight["resources"].as_u64().unwrap_or(u64::MAX);
+        assert!(bytes < 200_000, "the page weighs {bytes} bytes: {weight}");
+        assert_eq!(weight["rows"], 50, "one page of robots: {weight}");
+        assert_eq!(weight["matched"], "1000 robots, page 1 of 20", "{weight}");
+        assert_eq!(weight["attention"], offline.len().to_string(), "{weight}");
+        // Offline robots first (by name), as rendered and after the first push.
+        assert_eq!(weight["first"], serde_json::json!(&offline[..3]), "attention first: {weight}");
+    }
+    let rows = || async {
+        c.execute("return [...document.querySelectorAll('#fleet tbody tr')].map((tr) => tr.dataset.robot)", vec![])
+            .await
+            .expect("rows")
+    };
+    let pushed = || async {
+        eventually(T, "the first push", || async {
+            let n = c.execute("return Number(document.getElementById('fleet').dataset.updates || 0)", vec![]).await;
+            if n.as_ref().ok().and_then(|n| n.as_u64()).is_some_and(|n| n >= 1) { Ok(()) } else { Err(n.ok()) }
+        })
+        .await
+    };
+    pushed().await;
+    let first = rows().await;
+    assert_eq!(first.as_array().map(Vec::len), Some(50), "the push keeps the page: {first}");
+    assert_eq!(first[0], "fleet-0000", "{first}");
+    // After the 31 offline, the robots in fallback, then those losing events.
+    assert_eq!(first[31], "fleet-0003", "fallback after offline: {first}");
+
+    // The next page, by its link.
+    c.find(Locator::Css("#next")).await.expect("a next link").click().await.expect("click");
+    let page2 = eventually(T, "page 2", || async {
+        let m = text(&c, "#matched").await;
+        if m.contains("page 2 of 20") { Ok(m) } else { Err(m) }
+    })
+    .await;
+    assert_eq!(page2, "1000 robots, page 2 of 20");
+    no_page_errors(&c, "fleet page 2").await;
+
+    // Filtered to those losing events: 20 of them, each with its badge.
+    c.goto(&format!("{base}/?show=losing_events")).await.expect("filtered");
+    pushed().await;
+    let losing = c
+        .execute(
+            "return [...document.querySelectorAll('#fleet tbody tr')].map((tr) => tr.querySelector('[data-label=state]').textContent)",
+            vec![],
+        )
+        .await
+        .expect("states");
+    let losing = losing.as_array().expect("rows").clone();
+    assert_eq!(losing.len(), 20, "{losing:?}");
+    assert!(losing.iter().all(|s| s.as_str().is_some_and(|s| s.contains("losing events"))), "{losing:?}");
+    assert_eq!(text(&c, "#matched").await, "20 robots of 1000, page 1 of 1");
+
+    // The order menu and the name search, through the form.
+    c.goto(&format!("{base}/")).await.expect("fleet");
+    c.find(Locator::Css("#q")).await.expect("search").send_keys("FLEET-09").await.expect("typed");
+    c.find(Locator::Css("#sort option[value=name]")).await.expect("sort by name").click().await.expect("chosen");
+    c.find(Locator::Css("#fleet-filter button")).await.expect("apply").click().await.expect("applied");
+    let named = eventually(T, "the search", || async {
+        let m = text(&c, "#matched").await;
+        if m.starts_with("100 robots") { Ok(rows().await) } else { Err(m) }
+    })
+    .await;
+    assert_eq!(named[0], "fleet-0900", "by name: {named}");
+    assert!(c.current_url().await.expect("url").as_str().contains("sort=name"), "the query is in the address");
+
+    // A robot on page 2 that goes offline comes onto page 1 by push, in its place.
+    c.goto(&format!("{base}/")).await.expect("fleet");
+    pushed().await;
+    let now = proto::clock::now_ms();
+    writer
+        .write(&[server::ingest::Item::Presence { robot: "fleet-0500".into(), online: false, t_ms: now }])
+        .expect("offline");
+    let moved = eventually(T, "fleet-0500 on page 1", || async {
+        let r = rows().await;
+        let ids: Vec<String> =
+            r.as_array().into_iter().flatten().filter_map(|v| v.as_str().map(str::to_owned)).collect();
+        if ids.iter().any(|id| id == "fleet-0500") { Ok(ids) } else { Err(r) }
+    })
+    .await;
+    assert_eq!(moved.len(), 50, "{moved:?}");
+    let at = moved.iter().position(|id| id == "fleet-0500").expect("there");
+    assert_eq!((moved[at - 1].as_str(), moved[at + 1].as_str()), ("fleet-0495", "fleet-0528"), "{moved:?}");
+    assert_eq!(text(&c, "#attention [data-attention=offline] .count").await, (offline.len() + 1).to_string());
+    no_page_errors(&c, "fleet after a robot went offline").await;
+    srv.stop().await;
+}

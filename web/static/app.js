@@ -114,15 +114,20 @@ function live(url, handlers) {
   return source;
 }
 
-// Fleet page: the table and the totals follow the overview the server pushes: whole first
-// (`fleet`), then what changed (`fleet_changes`: the totals, the changed robots, the ids gone).
+// Fleet page: the table, the totals and the attention counts follow the page of the fleet the
+// server pushes (the page's own query: filter, order, page): whole first (`fleet`), then what
+// changed (`fleet_changes`: the totals, the changed robots, the ids gone, the order if it moved).
 const fleetTable = document.querySelector("table[data-live=fleet]");
 if (fleetTable) {
   const body = fleetTable.querySelector("tbody");
+  const badge = (text) => el("span", { class: "badge drift", text });
   const row = (r) => {
+    const why = r.attention || [];
     const state = el("td", { "data-label": "state" },
       el("span", { class: `badge ${r.online ? "on" : "off"}`, text: r.online ? "online" : "offline" }),
       ` ${r.phase || ""}`);
+    if (why.includes("fallback")) state.append(" ", badge("fallback"));
+    if (why.includes("losing_events")) state.append(" ", badge("losing events"));
     if (r.drift && r.drift.length) {
       state.append(" ", el("a", { class: "badge drift", href: `/robots/${encodeURIComponent(r.id)}/config`, text: "drift", title: r.drift.join(", ") }));
     }
@@ -139,37 +144,50 @@ if (fleetTable) {
       cell("throughput", fixed(r.throughput, 3)),
       cell("energy today", `${((r.energy_today_j || 0) / 1000).toFixed(1)} kJ`));
   };
-  // The server sums the fleet's figures (`totals`); the page shows them as sent.
-  const shown = (totals) => {
+  // The server sums the fleet's figures (`totals`, `attention`); the page shows them as sent.
+  const shown = ({ totals, attention, matched, page, pages }) => {
     document.getElementById("online-count").textContent = `${totals.online} / ${totals.robots}`;
     document.getElementById("energy-today").textContent = `${(totals.energy_today_j / 1000).toFixed(1)} kJ`;
     document.getElementById("distance-today").textContent = `${totals.distance_today_m.toFixed(1)} m`;
     document.getElementById("jpm-today").textContent = fixed(totals.j_per_m_today, 2);
+    for (const a of document.querySelectorAll("#attention a[data-attention]")) {
+      const n = attention ? attention[a.dataset.attention] : undefined;
+      if (n === undefined) continue;
+      a.querySelector(".count").textContent = String(n);
+      a.classList.toggle("alert", n > 0);
+    }
+    const m = document.getElementById("matched");
+    if (m && matched !== undefined) {
+      const of = matched !== totals.robots ? ` of ${totals.robots}` : "";
+      m.textContent = `${matched} robot${matched === 1 ? "" : "s"}${of}, page ${page} of ${pages}`;
+    }
     const none = document.getElementById("no-robots");
-    if (none) none.hidden = body.children.length > 0;
+    if (none) none.hidden = totals.robots > 0;
     fleetTable.dataset.updates = String(Number(fleetTable.dataset.updates || 0) + 1);
     refreshAges();
   };
-  live("/api/v1/stream/fleet", {
-    fleet({ totals, robots }) {
-      body.replaceChildren(...robots.map(row));
-      shown(totals);
+  const query = fleetTable.dataset.query || "";
+  live(`/api/v1/stream/fleet${query ? `?${query}` : ""}`, {
+    fleet(view) {
+      body.replaceChildren(...view.robots.map(row));
+      shown(view);
     },
-    fleet_changes({ totals, changed, removed }) {
+    fleet_changes(changes) {
       const rows = new Map([...body.children].map((tr) => [tr.dataset.robot, tr]));
-      for (const id of removed) rows.get(id)?.remove();
-      for (const r of changed) {
+      for (const id of changes.removed) {
+        rows.get(id)?.remove();
+        rows.delete(id);
+      }
+      for (const r of changes.changed) {
         const fresh = row(r);
         const old = rows.get(r.id);
-        if (old && old.isConnected) {
-          old.replaceWith(fresh);
-          continue;
-        }
-        // A new robot, in name order as the server sends them.
-        const after = [...body.children].find((tr) => tr.dataset.robot > r.id);
-        body.insertBefore(fresh, after || null);
+        if (old && old.isConnected) old.replaceWith(fresh);
+        else body.append(fresh);
+        rows.set(r.id, fresh);
       }
-      shown(totals);
+      // The page's order, as the server sorted it, when it moved.
+      if (changes.order) body.replaceChildren(...changes.order.map((id) => rows.get(id)).filter(Boolean));
+      shown(changes);
     },
   });
 }

@@ -2,7 +2,7 @@
 //! is compared with, and a generated fleet's history for the API bench (its rollups summed with
 //! the ingest's own formula, [`Rollup::add`]).
 
-use super::rollup::{Inserted, ROLLUP_COLUMNS, ROLLUP_KEY, Rollup, RollupKey, hours_of};
+use super::rollup::{Inserted, ROLLUP_COLUMNS, ROLLUP_KEY, Rollup, RollupKey, days_of, hours_of};
 use std::collections::HashMap;
 use std::path::Path;
 use std::time::Instant;
@@ -87,9 +87,11 @@ impl GeneratedFleet {
             }
             tx.commit()?;
         }
-        let hours = hours_of(&minutes);
+        let (hours, days) = (hours_of(&minutes), days_of(&minutes));
         let tx = conn.transaction()?;
-        for (table, key, rows) in [("rollup_minute", "minute", &minutes), ("rollup_hour", "hour", &hours)] {
+        for (table, key, rows) in
+            [("rollup_minute", "minute", &minutes), ("rollup_hour", "hour", &hours), ("rollup_day", "day", &days)]
+        {
             let marks = vec!["?"; 1 + ROLLUP_KEY.len() + ROLLUP_COLUMNS.len()].join(", ");
             let sql = format!(
                 "INSERT INTO {table} ({key}, {}, {}) VALUES ({marks})",

@@ -1,5 +1,5 @@
 //! The fleet overview in one query: each robot with its newest sample, the energy and distance of
-//! its last minute, and of today (from the minute rollups). REST (`GET /robots`) and the fleet
+//! its last minute, and of today (from the day rollups). REST (`GET /robots`) and the fleet
 //! page are both views of it.
 
 use super::queries::Robot;
@@ -51,7 +51,8 @@ pub struct Robots<'a> {
 
 impl Db {
     /// The robots `which` names, each with its newest sample and its energy since `minute_from`
-    /// (raw rows, through the (robot, time) index) and since `day_from` (minute rollups).
+    /// (raw rows, through the (robot, time) index) and of the UTC day `day_from` falls in (the
+    /// day rollups: one row a robot).
     pub async fn overview(
         &self,
         which: Robots<'_>,
@@ -73,12 +74,12 @@ impl Db {
              LEFT JOIN telemetry l ON l.robot_id = r.id AND (l.boot_id, l.seq) = \
                (SELECT boot_id, seq FROM telemetry WHERE robot_id = r.id ORDER BY t_ms DESC LIMIT 1) \
              LEFT JOIN (SELECT robot_id, SUM(energy_j) AS energy_j, SUM(energy_distance_m) AS energy_distance_m, \
-               SUM(distance_m) AS distance_m FROM rollup_minute WHERE minute >= ?2 GROUP BY robot_id) d \
+               SUM(distance_m) AS distance_m FROM rollup_day WHERE day = ?2 GROUP BY robot_id) d \
                ON d.robot_id = r.id \
              WHERE (?3 IS NULL OR r.name = ?3) AND (?4 IS NULL OR r.name > ?4) ORDER BY r.name LIMIT ?5",
         )
         .bind(minute_from)
-        .bind(day_from.div_euclid(60_000))
+        .bind(day_from.div_euclid(86_400_000))
         .bind(which.name)
         .bind(which.after)
         .bind(which.limit.unwrap_or(-1))

@@ -1,4 +1,4 @@
-//! The rollups that sum the telemetry rows: what one stored row adds ([`Rollup::add`], the one
+//! The rollups that sum the telemetry rows (per minute, hour and UTC day): what one stored row adds ([`Rollup::add`], the one
 //! definition of the formula), and the columns of the rollup tables. The writer (`super::writer`)
 //! adds exactly the rows SQLite stored, in the transaction that stored them.
 
@@ -177,9 +177,19 @@ impl RollupKey {
 
 /// The hourly rollups of per-minute ones.
 pub fn hours_of(minutes: &HashMap<RollupKey, Rollup>) -> HashMap<RollupKey, Rollup> {
-    let mut hours: HashMap<RollupKey, Rollup> = HashMap::new();
-    for (k, r) in minutes {
-        hours.entry(RollupKey { bucket: k.bucket.div_euclid(60), ..k.clone() }).or_default().merge(r);
+    coarser(minutes, 60)
+}
+
+/// The daily rollups of per-minute ones (UTC days).
+pub fn days_of(minutes: &HashMap<RollupKey, Rollup>) -> HashMap<RollupKey, Rollup> {
+    coarser(minutes, 1440)
+}
+
+/// Rollups of buckets `per` times as long.
+fn coarser(fine: &HashMap<RollupKey, Rollup>, per: i64) -> HashMap<RollupKey, Rollup> {
+    let mut out: HashMap<RollupKey, Rollup> = HashMap::new();
+    for (k, r) in fine {
+        out.entry(RollupKey { bucket: k.bucket.div_euclid(per), ..k.clone() }).or_default().merge(r);
     }
-    hours
+    out
 }

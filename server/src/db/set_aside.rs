@@ -1,6 +1,6 @@
 //! An operator's repair: a robot's telemetry and probes over a time range are moved out of the
 //! tables reports read into `ingest_set_aside` (whole, as JSON, with who did it and why), and the
-//! rollups of every minute and hour they were in are summed again from the rows that are left,
+//! rollups of every minute, hour and day they were in are summed again from the rows that are left,
 //! with [`Rollup::add`] as the ingest sums them. One transaction: all of it or none.
 
 use super::rollup::{Inserted, ROLLUP_COLUMNS, Rollup, RollupKey};
@@ -187,17 +187,23 @@ impl WriteTx<'_> {
         // recorded included).
         let columns = ROLLUP_COLUMNS.join(", ");
         let sums_of = ROLLUP_COLUMNS.map(|c| format!("SUM({c})")).join(", ");
-        let hours: BTreeSet<i64> = minutes.iter().map(|m| m.div_euclid(60)).collect();
-        let mut delete = tx.prepare("DELETE FROM rollup_hour WHERE robot_id = ? AND hour = ?")?;
-        let mut insert = tx.prepare(&format!(
-            "INSERT INTO rollup_hour (hour, robot_id, app, controller, phase, {columns}) \
-             SELECT ?1, robot_id, app, controller, phase, {sums_of} FROM rollup_minute \
-             WHERE robot_id = ?2 AND minute >= ?1 * 60 AND minute < (?1 + 1) * 60 \
-             GROUP BY robot_id, app, controller, phase"
-        ))?;
-        for h in hours {
-            delete.execute(params![robot_id, h])?;
-            insert.execute(params![h, robot_id])?;
+        // Then each day from all of its hours, the same way.
+        let mut buckets = minutes.clone();
+        for (table, key, finer, finer_key, per) in
+            [("rollup_hour", "hour", "rollup_minute", "minute", 60), ("rollup_day", "day", "rollup_hour", "hour", 24)]
+        {
+            buckets = buckets.iter().map(|b| b.div_euclid(per)).collect();
+            let mut delete = tx.prepare(&format!("DELETE FROM {table} WHERE robot_id = ? AND {key} = ?"))?;
+            let mut insert = tx.prepare(&format!(
+                "INSERT INTO {table} ({key}, robot_id, app, controller, phase, {columns}) \
+                 SELECT ?1, robot_id, app, controller, phase, {sums_of} FROM {finer} \
+                 WHERE robot_id = ?2 AND {finer_key} >= ?1 * {per} AND {finer_key} < (?1 + 1) * {per} \
+                 GROUP BY robot_id, app, controller, phase"
+            ))?;
+            for &b in &buckets {
+                delete.execute(params![robot_id, b])?;
+                insert.execute(params![b, robot_id])?;
+            }
         }
         Ok(())
     }

@@ -6,7 +6,7 @@
 //! or none, and only the rows it stored are summed into the rollups, in the same transaction.
 
 use super::config::{AuditOutcome, AuditSource};
-use super::rollup::{Inserted, ROLLUP_COLUMNS, ROLLUP_KEY, Rollup, RollupKey, hours_of};
+use super::rollup::{Inserted, ROLLUP_COLUMNS, ROLLUP_KEY, Rollup, RollupKey, days_of, hours_of};
 use super::{Db, DbError};
 use proto::vocab::EventKind;
 use proto::wire::{EventMsg, ProbeMsg, Telemetry};
@@ -21,7 +21,7 @@ const STATEMENT_CACHE: usize = 32;
 #[derive(Debug)]
 pub struct WriteConn {
     conn: rusqlite::Connection,
-    rollup_sql: [String; 2],
+    rollup_sql: [String; 3],
 }
 
 /// A row to insert: robot id, boot id, the sample.
@@ -48,7 +48,10 @@ impl WriteConn {
                  ON CONFLICT ({key}, {keys}) DO UPDATE SET {updates}"
             )
         };
-        Ok(WriteConn { conn, rollup_sql: [sql("rollup_minute", "minute"), sql("rollup_hour", "hour")] })
+        Ok(WriteConn {
+            conn,
+            rollup_sql: [sql("rollup_minute", "minute"), sql("rollup_hour", "hour"), sql("rollup_day", "day")],
+        })
     }
 
     /// Lets the file grow to at most `bytes` (rounded down to whole pages) through this
@@ -89,8 +92,8 @@ impl WriteConn {
 #[derive(Debug)]
 pub struct WriteTx<'c> {
     pub(super) tx: rusqlite::Transaction<'c>,
-    /// The upserts of the minute and the hour rollups.
-    pub(super) rollup_sql: &'c [String; 2],
+    /// The upserts of the minute, hour and day rollups.
+    pub(super) rollup_sql: &'c [String; 3],
 }
 
 impl WriteTx<'_> {
@@ -198,10 +201,10 @@ impl WriteTx<'_> {
         Ok(inserted)
     }
 
-    /// Adds sums to the per-minute rollups, key -> sums, and to the hourly ones.
+    /// Adds sums to the per-minute rollups, key -> sums, and to the hourly and daily ones.
     fn upsert_rollups(&self, minutes: &HashMap<RollupKey, Rollup>) -> Result<(), DbError> {
-        let hours = hours_of(minutes);
-        for (sql, rows) in self.rollup_sql.iter().zip([minutes, &hours]) {
+        let (hours, days) = (hours_of(minutes), days_of(minutes));
+        for (sql, rows) in self.rollup_sql.iter().zip([minutes, &hours, &days]) {
             let mut st = self.tx.prepare_cached(sql)?;
             for (key, r) in rows {
                 st.execute(rusqlite::params_from_iter(r.row(key)))?;

@@ -13,6 +13,7 @@
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
 use super::extract::Reader;
+use crate::service::fleet_page::FleetQuery;
 use crate::service::robots::Followed;
 use axum::extract::{Path, State};
 use axum::response::sse::{Event, KeepAlive, Sse};
@@ -229,11 +230,12 @@ where
     futures::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|e| (e, rx)) })
 }
 
-/// The fleet overview: whole first, then what changed (a hash of each robot's view is what a
-/// stream remembers, not the views).
+/// A page of the fleet (its query as the fleet page's): whole first, then what changed (a hash of
+/// each robot's view is what a stream remembers, not the views).
 #[derive(Default)]
 struct FleetFeed {
-    sent: Option<(u64, HashMap<String, u64>)>,
+    query: FleetQuery,
+    sent: Option<(u64, HashMap<String, u64>, Vec<String>)>,
 }
 
 fn hash_of(json: &str) -> u64 {
@@ -243,35 +245,56 @@ fn hash_of(json: &str) -> u64 {
     h.finish()
 }
 
-/// What changed in the fleet since the last message: the totals, the robots whose view changed
-/// (or that are new), the ids of the robots gone.
+/// What changed in the page since the last message: the fleet's totals and attention, what the
+/// query matches, the robots whose view changed (or that came onto the page), the ids that left
+/// it, and the page's order when it moved.
 #[derive(serde::Serialize)]
 struct FleetChanges<'a> {
     totals: &'a crate::service::robots::FleetTotals,
+    attention: &'a crate::service::fleet_page::AttentionCounts,
+    matched: usize,
+    page: u32,
+    pages: u32,
     changed: Vec<&'a crate::service::robots::RobotView>,
     removed: Vec<String>,
+    /// The page's robots in order, when it is not the order sent before.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    order: Option<Vec<String>>,
 }
 
 impl Feed for FleetFeed {
     async fn next(&mut self, s: &AppState) -> Result<Vec<Event>, ApiError> {
-        let overview = s.fleet.fleet_overview().await?;
-        let totals = hash_of(&serde_json::to_string(&overview.totals).unwrap_or_default());
+        let view = s.fleet.fleet_page(&self.query).await?;
+        let summary = (&view.totals, &view.attention, view.matched, view.page, view.pages);
+        let totals = hash_of(&serde_json::to_string(&summary).unwrap_or_default());
         let robots: Vec<(u64, &crate::service::robots::RobotView)> =
-            overview.robots.iter().map(|r| (hash_of(&serde_json::to_string(r).unwrap_or_default()), r)).collect();
+            view.robots.iter().map(|r| (hash_of(&serde_json::to_string(r).unwrap_or_default()), r)).collect();
         let hashes: HashMap<String, u64> = robots.iter().map(|(h, r)| (r.id.clone(), *h)).collect();
+        let order: Vec<String> = view.robots.iter().map(|r| r.id.clone()).collect();
         let event = match &self.sent {
-            None => json_event("fleet", &overview),
-            Some((sent_totals, sent)) => {
+            None => json_event("fleet", &view),
+            Some((sent_totals, sent, sent_order)) => {
                 let changed: Vec<_> =
                     robots.iter().filter(|(h, r)| sent.get(&r.id) != Some(h)).map(|(_, r)| *r).collect();
                 let removed: Vec<String> = sent.keys().filter(|id| !hashes.contains_key(*id)).cloned().collect();
-                if changed.is_empty() && removed.is_empty() && *sent_totals == totals {
+                let moved = *sent_order != order;
+                if changed.is_empty() && removed.is_empty() && !moved && *sent_totals == totals {
                     return Ok(vec![]);
                 }
-                json_event("fleet_changes", &FleetChanges { totals: &overview.totals, changed, removed })
+                let changes = FleetChanges {
+                    totals: &view.totals,
+                    attention: &view.attention,
+                    matched: view.matched,
+                    page: view.page,
+                    pages: view.pages,
+                    changed,
+                    removed,
+                    order: moved.then(|| order.clone()),
+                };
+                json_event("fleet_changes", &changes)
             }
         };
-        self.sent = Some((totals, hashes));
+        self.sent = Some((totals, hashes, order));
         Ok(vec![event])
     }
 }
@@ -304,18 +327,24 @@ impl Feed for RobotFeed {
     }
 }
 
-/// The fleet overview as it changes: first `event: fleet` (the totals of today and every robot,
-/// as `GET /robots` shows it), then `event: fleet_changes` when something changed (the totals,
-/// the robots whose view changed, the ids of the robots gone), and a `heartbeat` each second.
-#[utoipa::path(get, path = "/stream/fleet", tag = "fleet", responses(
-    (status = 200, description = "Server-Sent Events: `fleet` (`{totals, robots}`, each robot as `GET /robots` shows it) first, then `fleet_changes` (`{totals, changed, removed}`) when something changed, `heartbeat` every second", content_type = "text/event-stream", body = String),
-    (status = 401, body = ErrorBody), (status = 503, body = ErrorBody)))]
+/// A page of the fleet as it changes (the fleet page's query: filter, order, page; default the
+/// first 50 robots, those needing attention first): first `event: fleet` (the fleet's totals
+/// and attention, what the query matched and the page's robots, each as `GET /robots` shows
+/// it), then `event: fleet_changes` when something changed (the totals and attention, the
+/// robots whose view changed or that came onto the page, the ids that left it, the page's order
+/// when it moved), and a `heartbeat` each second.
+#[utoipa::path(get, path = "/stream/fleet", tag = "fleet", params(FleetQuery), responses(
+    (status = 200, description = "Server-Sent Events: `fleet` (`{totals, attention, matched, page, pages, per_page, robots}`, each robot as `GET /robots` shows it) first, then `fleet_changes` (`{totals, attention, matched, page, pages, changed, removed, order?}`) when something changed, `heartbeat` every second", content_type = "text/event-stream", body = String),
+    (status = 401, body = ErrorBody), (status = 422, body = ErrorBody), (status = 503, body = ErrorBody)))]
 pub async fn fleet_stream(
     State(s): State<AppState>,
     who: StreamReader,
+    super::extract::ApiQuery(query): super::extract::ApiQuery<FleetQuery>,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
+    query.check()?;
     let (lease, closing) = s.web.streams.open(&who)?;
-    Ok(Sse::new(stream(s, FleetFeed::default(), who, lease, closing)).keep_alive(KeepAlive::default()))
+    let feed = FleetFeed { query, sent: None };
+    Ok(Sse::new(stream(s, feed, who, lease, closing)).keep_alive(KeepAlive::default()))
 }
 
 /// One robot live: `telemetry` (its samples after `after_ms`, default now, as

@@ -131,26 +131,32 @@ pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
         latest.iter().filter(|(_, t)| t.t_ms >= now - MetricsScope::SEEN_WITHIN_MS).map(|(r, _)| r.as_str()).collect();
     let per_robot = recent.len() <= s.web.metrics.max_robots;
     let mut out = String::new();
-    let section = |out: &mut String, name: &str, kind: &str, help: &str, values: Vec<(String, f64)>| {
-        let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} {kind}");
-        // A figure that is not a finite number is left out (Prometheus reads the series as
-        // absent) rather than written as `inf` or `NaN`.
-        let values = values.into_iter().filter(|(_, v)| v.is_finite());
-        if per_robot {
-            for (robot, v) in values.filter(|(r, _)| recent.contains(r.as_str())) {
-                let _ = writeln!(out, "{name}{{robot=\"{}\"}} {v}", label(&robot));
+    // `recent_only`: a robot's series only while it reports (drift is kept for every robot an
+    // operator gave a desired configuration, reporting or not).
+    let write =
+        |out: &mut String, name: &str, kind: &str, help: &str, values: Vec<(String, f64)>, recent_only: bool| {
+            let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} {kind}");
+            // A figure that is not a finite number is left out (Prometheus reads the series as
+            // absent) rather than written as `inf` or `NaN`.
+            let values = values.into_iter().filter(|(_, v)| v.is_finite());
+            if per_robot {
+                for (robot, v) in values.filter(|(r, _)| !recent_only || recent.contains(r.as_str())) {
+                    let _ = writeln!(out, "{name}{{robot=\"{}\"}} {v}", label(&robot));
+                }
+                return;
             }
-            return;
-        }
-        let fold = if kind == "counter" { Fold::Sum } else { Fold::Mean };
-        let (n, sum) = values.fold((0usize, 0.0), |(n, sum), (_, v)| (n + 1, sum + v));
-        let v = match fold {
-            Fold::Sum => Some(sum),
-            Fold::Mean => (n > 0).then(|| sum / n as f64),
+            let fold = if kind == "counter" || !recent_only { Fold::Sum } else { Fold::Mean };
+            let (n, sum) = values.fold((0usize, 0.0), |(n, sum), (_, v)| (n + 1, sum + v));
+            let v = match fold {
+                Fold::Sum => Some(sum),
+                Fold::Mean => (n > 0).then(|| sum / n as f64),
+            };
+            if let Some(v) = v.filter(|v| v.is_finite()) {
+                let _ = writeln!(out, "{name}{{robot=\"{}\"}} {v}", MetricsScope::FLEET);
+            }
         };
-        if let Some(v) = v.filter(|v| v.is_finite()) {
-            let _ = writeln!(out, "{name}{{robot=\"{}\"}} {v}", MetricsScope::FLEET);
-        }
+    let section = |out: &mut String, name: &str, kind: &str, help: &str, values: Vec<(String, f64)>| {
+        write(out, name, kind, help, values, true)
     };
     let _ = writeln!(
         out,
@@ -205,12 +211,13 @@ pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
         latest.iter().filter_map(|(r, t)| t.throughput_mean.map(|v| (r.clone(), v))).collect(),
     );
     match s.fleet.drift_by_robot().await {
-        Ok(drift) => section(
+        Ok(drift) => write(
             &mut out,
             "fleet_config_drift_fields",
             "gauge",
-            "Values a robot runs other than its desired configuration (0: in force; robots with nothing desired absent).",
+            "Values a robot runs other than its desired configuration (0: in force; robots with nothing desired absent; robot=\"(fleet)\": their sum).",
             drift.into_iter().map(|(r, n)| (r, n as f64)).collect(),
+            false,
         ),
         Err(e) => tracing::error!(error = %e, "metrics: configuration drift not read"),
     }

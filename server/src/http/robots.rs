@@ -15,34 +15,28 @@ use axum::http::StatusCode;
 use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 
-/// Which page of a list.
+/// Which page of the robots.
 #[derive(Debug, Deserialize, IntoParams)]
 #[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
-pub struct ListQuery {
+pub struct RobotListQuery {
     /// The `next` of the previous page (opaque); default the first page.
     #[param(max_length = 64)]
     pub cursor: Option<String>,
-    /// Rows per page: default 1000, at most 10,000.
-    #[param(minimum = 1, maximum = 10_000)]
+    /// Robots per page: default 100, at most 1000.
+    #[param(minimum = 1, maximum = 1000)]
     pub limit: Option<u32>,
 }
 
-impl ListQuery {
-    fn page(&self) -> PageArgs {
-        PageArgs { cursor: self.cursor.clone(), limit: self.limit }
-    }
-}
-
-/// Robots in name order, a page at a time.
-#[utoipa::path(get, path = "/robots", tag = "fleet", params(ListQuery), responses(
+/// Robots in name order, a page at a time (100 by default).
+#[utoipa::path(get, path = "/robots", tag = "fleet", params(RobotListQuery), responses(
     (status = 200, body = RobotPage), (status = 401, body = ErrorBody), (status = 422, body = ErrorBody)))]
 pub async fn list(
     State(s): State<AppState>,
     _r: Reader,
-    ApiQuery(q): ApiQuery<ListQuery>,
+    ApiQuery(q): ApiQuery<RobotListQuery>,
 ) -> Result<Json<RobotPage>, ApiError> {
-    Ok(Json(s.fleet.robots(&q.page()).await?))
+    Ok(Json(s.fleet.robots(&PageArgs { cursor: q.cursor, limit: q.limit }).await?))
 }
 
 /// One robot.

@@ -6,6 +6,7 @@ pub mod audit;
 pub mod bounds;
 pub mod config;
 mod error;
+pub mod fleet_page;
 pub mod ops;
 pub mod page;
 pub mod reports;

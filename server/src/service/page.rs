@@ -31,9 +31,14 @@ impl PageArgs {
 
     /// The rows asked for, checked against the maximum.
     pub(super) fn limit(&self) -> Result<u32, ReadError> {
-        match self.limit.unwrap_or(DEFAULT_PAGE) {
-            n @ 1..=MAX_PAGE => Ok(n),
-            n => Err(ReadError::invalid("limit", format!("must be 1 to {MAX_PAGE} rows, got {n}"))),
+        self.limit_within(DEFAULT_PAGE, MAX_PAGE)
+    }
+
+    /// The rows asked for (`default` when not said), checked against `max`.
+    pub(super) fn limit_within(&self, default: u32, max: u32) -> Result<u32, ReadError> {
+        match self.limit.unwrap_or(default) {
+            n if (1..=max).contains(&n) => Ok(n),
+            n => Err(ReadError::invalid("limit", format!("must be 1 to {max} rows, got {n}"))),
         }
     }
 

@@ -22,11 +22,14 @@ pub const MINUTE_MS: i64 = 60_000;
 pub const MAX_POINTS: i64 = 5000;
 /// Points a series aims at when the client gives no step.
 pub const DEFAULT_POINTS: i64 = 500;
+/// Robots a page of `GET /robots` holds by default, and at most.
+pub const ROBOTS_PAGE: u32 = 100;
+pub const MAX_ROBOTS_PAGE: u32 = 1000;
 /// The range a series or a list covers when the client gives no `from`.
 pub const DEFAULT_SPAN_MS: i64 = 3_600_000;
 
 /// A robot as the fleet overview shows it.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, ToSchema)]
 pub struct RobotView {
     pub id: String,
     pub online: bool,
@@ -61,6 +64,8 @@ pub struct RobotView {
     /// Fields on which the robot runs other values than its desired configuration (empty: none,
     /// or nothing desired); the reconciler pushes them again.
     pub drift: Vec<&'static str>,
+    /// Why it needs an operator's attention, most urgent first (empty: it does not).
+    pub attention: Vec<super::fleet_page::Attention>,
     pub freqs_khz: Vec<u32>,
     pub speeds_mps: Vec<f64>,
 }
@@ -239,7 +244,7 @@ fn view(o: OverviewRow) -> RobotView {
     let info = info_of(&o.robot);
     let r = o.robot;
     let (e, d) = (o.minute_energy_j.unwrap_or(0.0), o.minute_energy_distance_m.unwrap_or(0.0));
-    RobotView {
+    let mut v = RobotView {
         id: r.name,
         online: r.online,
         last_seen_ms: r.last_seen_ms,
@@ -276,7 +281,10 @@ fn view(o: OverviewRow) -> RobotView {
         }),
         freqs_khz: info.as_ref().map(|i| i.freqs_khz.clone()).unwrap_or_default(),
         speeds_mps: info.as_ref().map(|i| i.speeds_mps.clone()).unwrap_or_default(),
-    }
+        attention: Vec::new(),
+    };
+    v.attention = super::fleet_page::Attention::of(&v);
+    v
 }
 
 impl Fleet {
@@ -308,9 +316,9 @@ impl Fleet {
         Ok(FleetOverview { totals: FleetTotals::of(&robots), robots })
     }
 
-    /// A page of robots in name order.
+    /// A page of robots in name order ([`ROBOTS_PAGE`] by default, at most [`MAX_ROBOTS_PAGE`]).
     pub async fn robots(&self, page: &PageArgs) -> Result<RobotPage, ReadError> {
-        let limit = page.limit()?;
+        let limit = page.limit_within(ROBOTS_PAGE, MAX_ROBOTS_PAGE)?;
         if let Some(c) = &page.cursor {
             Check::default().text("cursor", Some(c), proto::wire::MAX_ID_LEN).done()?;
         }
