@@ -323,12 +323,18 @@ enum BenchCommand {
 
 #[derive(Debug, clap::Args)]
 struct ApiArgs {
-    /// Telemetry rows to generate.
+    /// Telemetry rows to generate, spread over the last day.
     #[arg(long, default_value_t = 10_000_000)]
     rows: usize,
-    /// Robots they belong to (1 Hz each).
+    /// Robots they belong to.
     #[arg(long, default_value_t = 100)]
     robots: usize,
+    /// Days of history in the rollups (the last one also as raw rows).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=3650))]
+    days: u32,
+    /// Keep the database at FILE: generated there when absent, served as it is when present.
+    #[arg(long)]
+    db: Option<PathBuf>,
     /// Requests per route.
     #[arg(long, default_value_t = 200)]
     requests: usize,
@@ -479,7 +485,13 @@ fn main() -> Result<()> {
                 }
                 let tmp = tempfile::tempdir().context("creating a temporary directory")?;
                 let dir = args.dir.clone().unwrap_or_else(|| tmp.path().to_owned());
-                let cfg = server::bench::ApiBench { rows: args.rows, robots: args.robots, requests: args.requests };
+                let cfg = server::bench::ApiBench {
+                    rows: args.rows,
+                    robots: args.robots,
+                    days: args.days as usize,
+                    requests: args.requests,
+                    db: args.db.clone(),
+                };
                 let report = server::bench::api(&cfg, &dir).await?;
                 let text = serde_json::to_string_pretty(&report)?;
                 println!("{text}");

@@ -207,15 +207,16 @@ fn a_dropout_is_unknown_not_zero() {
         assert_eq!(g.time_below_throughput_s, 0.0, "nor a period that lost events: {g:?}");
         assert_eq!(g.distance_m, 1.0, "distance is still all of it");
         let env = served(&db, from, to, GroupBy::Environment).await;
-        let keys: Vec<&str> = env.iter().map(|r| r.0.as_str()).collect();
-        // 5.6 bits measured: low; the minute's bin is the mean of what was measured, not 2.8.
-        assert_eq!(keys, ["low"], "{env:?}");
+        // Each period is in its own scene: 5.6 bits measured is low; the dropout measured none,
+        // so its scene is unknown (a 0 would have made it low), with its distance and no energy.
+        let groups: Vec<(&str, f64, f64)> = env.iter().map(|r| (r.0.as_str(), r.2, r.3)).collect();
+        assert_eq!(groups, [("low", 2.0, 0.5), ("unknown", 0.0, 0.5)], "{env:?}");
         let mut all_dropped = sample(1, 0, 1, 0, None, 0.5);
         all_dropped.entropy_bits = None;
         writer.write(&[Item::Telemetry(all_dropped)]).expect("written");
         let env = served(&db, from, to, GroupBy::Environment).await;
-        let keys: Vec<&str> = env.iter().map(|r| r.0.as_str()).collect();
-        assert_eq!(keys, ["low", "unknown"], "no entropy measured: the environment is unknown, not low: {env:?}");
+        let groups: Vec<(&str, f64)> = env.iter().map(|r| (r.0.as_str(), r.3)).collect();
+        assert_eq!(groups, [("low", 0.5), ("unknown", 1.0)], "no entropy measured: unknown, not low: {env:?}");
         db.close().await;
     });
 }

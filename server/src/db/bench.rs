@@ -2,25 +2,38 @@
 //! is compared with, and a generated fleet's history for the API bench (its rollups summed with
 //! the ingest's own formula, [`Rollup::add`]).
 
-use super::rollup::{Inserted, ROLLUP_COLUMNS, ROLLUP_KEY, Rollup, RollupKey, days_of, hours_of};
+use super::rollup::{Inserted, ROLLUP_COLUMNS, ROLLUP_KEY, Rollup, RollupKey};
 use std::collections::HashMap;
 use std::path::Path;
 use std::time::Instant;
 
-/// A fleet's history to generate: 1 Hz per robot, `per_robot` samples each, ending at `end_ms`.
+/// A fleet's history to generate: each robot a sample every `period_ms` over `days` days ending
+/// at `end_ms`; the last day's samples stored as telemetry rows, every day's summed into the
+/// rollups (minutes, hours, days) with the ingest's formula.
 #[derive(Debug, Clone, Copy)]
 pub struct GeneratedFleet {
     pub robots: usize,
-    pub per_robot: i64,
+    pub period_ms: i64,
+    pub days: i64,
     pub end_ms: i64,
 }
 
+/// The paper's three scenes, in bits: a generated robot changes scene every 20 minutes.
+const SCENES: [f64; 3] = [5.73, 6.54, 7.39];
+const DAY_MS: i64 = 86_400_000;
+
 impl GeneratedFleet {
-    /// Writes robots (with `info(name)` as their info), boots, telemetry and rollups into the
-    /// database at `path`, whose schema the server's migrations made.
+    /// Telemetry rows it stores (the last day's).
+    pub fn raw_rows(&self) -> i64 {
+        self.robots as i64 * DAY_MS.min(self.days * DAY_MS) / self.period_ms.max(1)
+    }
+
+    /// Writes robots (with `info(name)` as their info), boots, the last day's telemetry and every
+    /// day's rollups into the database at `path`, whose schema the server's migrations made.
     pub fn write(&self, path: &Path, info: impl Fn(&str) -> String) -> Result<(), rusqlite::Error> {
-        let (per_robot, end_ms) = (self.per_robot, self.end_ms);
-        let start_ms = end_ms - per_robot * 1000;
+        let (period, end_ms) = (self.period_ms.max(1), self.end_ms);
+        let start_ms = end_ms - self.days * DAY_MS;
+        let raw_from = end_ms - DAY_MS;
         let mut conn = rusqlite::Connection::open(path)?;
         conn.pragma_update(None, "journal_mode", "WAL")?;
         conn.pragma_update(None, "synchronous", "NORMAL")?;
@@ -28,80 +41,117 @@ impl GeneratedFleet {
         for r in 0..self.robots {
             let name = format!("bench-{r}");
             tx.execute(
-                    "INSERT INTO robots (id, name, online, last_seen_ms, info_json, app, profile) VALUES (?, ?, 1, ?, ?, 'corners', 'tx2')",
-                    rusqlite::params![r as i64 + 1, name, end_ms, info(&name)],
-                )
-                ?;
+                "INSERT INTO robots (id, name, online, last_seen_ms, info_json, app, profile) VALUES (?, ?, 1, ?, ?, 'corners', 'tx2')",
+                rusqlite::params![r as i64 + 1, name, end_ms, info(&name)],
+            )?;
             tx.execute(
                 "INSERT INTO boots (id, robot_id, boot, first_ms) VALUES (?, ?, 'bench', ?)",
                 rusqlite::params![r as i64 + 1, r as i64 + 1, start_ms],
             )?;
         }
         tx.commit()?;
-        // Time-major, as a fleet produces it: every robot's sample of second s, then s + 1. The
-        // rollups are summed with the ingest's own formula (`Rollup::add`) from the rows written.
-        let mut minutes: HashMap<RollupKey, Rollup> = HashMap::new();
-        let mut s = 0i64;
-        while s < per_robot {
-            let tx = conn.transaction()?;
-            {
-                let mut st = tx
-                        .prepare("INSERT INTO telemetry VALUES (?, ?, ?, ?, 1000, 1267200, 0.5, ?, 2.5, 0.5, 0.49, 1.0, 1.0, ?, 84000.0, 'frontier', 'converged', ?, 0.49, ?, ?)")
-                        ?;
-                for _ in 0..(20_000 / self.robots.max(1)).max(1) {
-                    if s >= per_robot {
-                        break;
-                    }
-                    for r in 0..self.robots as i64 {
-                        let e = 4.0 + (s % 17) as f64 * 0.1;
-                        let row = Inserted {
-                            robot_id: r + 1,
-                            boot_id: r + 1,
-                            seq: s.cast_unsigned(),
-                            t_ms: start_ms + s * 1000,
-                            period_ms: 1000,
-                            energy_j: Some(e),
-                            distance_m: 0.49,
-                            throughput_mean: Some(1.0),
-                            throughput_min: Some(1.0),
-                            entropy_bits: Some(5.5 + (s % 400) as f64 * 0.005),
-                            event_rate: Some(84_000.0),
-                            controller: proto::params::ControllerKind::Frontier,
-                            phase: proto::vocab::Phase::Converged,
-                        };
-                        st.execute(rusqlite::params![
-                            row.robot_id,
-                            row.boot_id,
-                            super::seq_to_sql(row.seq),
-                            row.t_ms,
-                            1.5 + (s % 7) as f64 * 0.1,
-                            row.entropy_bits,
-                            row.energy_j,
-                            e * s as f64,
-                            0.49 * s as f64
-                        ])?;
-                        minutes.entry(RollupKey::minute_of(&row, "corners")).or_default().add(&row);
-                    }
-                    s += 1;
-                }
-            }
-            tx.commit()?;
-        }
-        let (hours, days) = (hours_of(&minutes), days_of(&minutes));
-        let tx = conn.transaction()?;
-        for (table, key, rows) in
-            [("rollup_minute", "minute", &minutes), ("rollup_hour", "hour", &hours), ("rollup_day", "day", &days)]
-        {
-            let marks = vec!["?"; 1 + ROLLUP_KEY.len() + ROLLUP_COLUMNS.len()].join(", ");
-            let sql = format!(
+        let marks = vec!["?"; 1 + ROLLUP_KEY.len() + ROLLUP_COLUMNS.len()].join(", ");
+        let insert_rollup = |table: &str, key: &str| {
+            format!(
                 "INSERT INTO {table} ({key}, {}, {}) VALUES ({marks})",
                 ROLLUP_KEY.join(", "),
                 ROLLUP_COLUMNS.join(", ")
-            );
-            let mut st = tx.prepare(&sql)?;
-            for (row_key, r) in rows {
-                st.execute(rusqlite::params_from_iter(r.row(row_key)))?;
+            )
+        };
+        let rollup_sql = [
+            insert_rollup("rollup_minute", "minute"),
+            insert_rollup("rollup_hour", "hour"),
+            insert_rollup("rollup_day", "day"),
+        ];
+        // Time-major, as a fleet produces it: every robot's sample k, then k + 1. Each minute's
+        // rollups are written when the next minute starts, hours and days likewise.
+        let mut minutes: HashMap<RollupKey, Rollup> = HashMap::new();
+        let mut hours: HashMap<RollupKey, Rollup> = HashMap::new();
+        let mut days: HashMap<RollupKey, Rollup> = HashMap::new();
+        let (mut minute, mut hour, mut day) =
+            (start_ms.div_euclid(60_000), start_ms.div_euclid(3_600_000), start_ms.div_euclid(DAY_MS));
+        let flush = |tx: &rusqlite::Transaction<'_>, sql: &str, rows: &mut HashMap<RollupKey, Rollup>| {
+            let mut st = tx.prepare_cached(sql)?;
+            for (k, r) in rows.drain() {
+                st.execute(rusqlite::params_from_iter(r.row(&k)))?;
             }
+            Ok::<(), rusqlite::Error>(())
+        };
+        let mut tx = conn.transaction()?;
+        let mut in_tx = 0usize;
+        let mut k = 0i64;
+        loop {
+            let t = start_ms + k * period;
+            let done = t >= end_ms;
+            let (m, h, d) = (t.div_euclid(60_000), t.div_euclid(3_600_000), t.div_euclid(DAY_MS));
+            if done || m != minute {
+                for (key, r) in &minutes {
+                    hours.entry(RollupKey { bucket: minute.div_euclid(60), ..key.clone() }).or_default().merge(r);
+                }
+                in_tx += minutes.len();
+                flush(&tx, &rollup_sql[0], &mut minutes)?;
+                minute = m;
+            }
+            if done || h != hour {
+                for (key, r) in &hours {
+                    days.entry(RollupKey { bucket: hour.div_euclid(24), ..key.clone() }).or_default().merge(r);
+                }
+                flush(&tx, &rollup_sql[1], &mut hours)?;
+                hour = h;
+            }
+            if done || d != day {
+                flush(&tx, &rollup_sql[2], &mut days)?;
+                day = d;
+            }
+            if in_tx >= 200_000 || done {
+                tx.commit()?;
+                tx = conn.transaction()?;
+                in_tx = 0;
+            }
+            if done {
+                break;
+            }
+            let mut st = tx.prepare_cached(
+                "INSERT INTO telemetry VALUES (?, ?, ?, ?, ?, 1267200, 0.5, ?, 2.5, 0.5, 0.49, 1.0, 1.0, ?, 84000.0, 'frontier', 'converged', ?, ?, ?, ?)",
+            )?;
+            for r in 0..self.robots as i64 {
+                let e = (4.0 + (k % 17) as f64 * 0.1) * period as f64 / 1000.0;
+                let distance = 0.49 * period as f64 / 1000.0;
+                let scene = SCENES[((t / 1_200_000 + r) % 3) as usize];
+                let row = Inserted {
+                    robot_id: r + 1,
+                    boot_id: r + 1,
+                    seq: k.cast_unsigned(),
+                    t_ms: t,
+                    period_ms: period,
+                    energy_j: Some(e),
+                    distance_m: distance,
+                    throughput_mean: Some(1.0),
+                    throughput_min: Some(1.0),
+                    entropy_bits: Some(scene + (k % 11) as f64 * 0.003),
+                    event_rate: Some(84_000.0),
+                    controller: proto::params::ControllerKind::Frontier,
+                    phase: proto::vocab::Phase::Converged,
+                };
+                if t >= raw_from {
+                    st.execute(rusqlite::params![
+                        row.robot_id,
+                        row.boot_id,
+                        super::seq_to_sql(row.seq),
+                        row.t_ms,
+                        row.period_ms,
+                        1.5 + (k % 7) as f64 * 0.1,
+                        row.entropy_bits,
+                        row.energy_j,
+                        row.distance_m,
+                        e * k as f64,
+                        distance * k as f64
+                    ])?;
+                    in_tx += 1;
+                }
+                minutes.entry(RollupKey::minute_of(&row, "corners")).or_default().add(&row);
+            }
+            k += 1;
         }
         tx.commit()?;
         Ok(())

@@ -177,6 +177,11 @@ impl Db {
         .await?)
     }
 
+    /// The newest telemetry sample's time (`None`: there is none).
+    pub async fn newest_sample_ms(&self) -> Result<Option<i64>, DbError> {
+        Ok(sqlx::query_scalar("SELECT MAX(t_ms) FROM telemetry").fetch_one(&self.pool).await?)
+    }
+
     /// Number of telemetry rows.
     pub async fn telemetry_count(&self) -> Result<i64, DbError> {
         Ok(sqlx::query_scalar("SELECT COUNT(*) FROM telemetry").fetch_one(&self.pool).await?)

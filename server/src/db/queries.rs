@@ -1,7 +1,7 @@
 //! Reads and writes of the REST API: robot state, series, the surface, configuration and audit,
 //! reports over the rollups.
 
-use super::rollup::{ROLLUP_COLUMNS, ROLLUP_KEY};
+use super::rollup::{ROLLUP_COLUMNS, ROLLUP_KEY, Tiers};
 use super::{Db, DbError};
 use proto::params::ControllerKind;
 use proto::vocab::Phase;
@@ -195,8 +195,7 @@ pub struct ReportPart {
     pub sums: ReportRow,
 }
 
-/// Entropy bounds between the paper's environments (midpoints of 5.73, 6.54, 7.39 bits).
-pub const ENV_BOUNDS: (f64, f64) = (6.135, 6.965);
+pub use super::rollup::ENV_BOUNDS;
 
 /// Where a newest-first page continues: rows strictly older than this row (time, then id).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -507,36 +506,42 @@ impl Db {
     }
 
     /// The rollups in `[from, to)` (rounded out to whole minutes) summed per robot, app,
-    /// environment, controller, phase and day. Whole hours come from the hourly rollups, the
-    /// partial hours at either end from the minute rollups.
+    /// environment, controller, phase and day. Whole UTC days come from the day rollups, whole
+    /// hours of what is left from the hour rollups, the minutes at the edges from the minute ones
+    /// ([`Tiers`]); each row's environment is its periods' own, so the tiers agree.
     pub async fn report_parts(&self, from: i64, to: i64) -> Result<Vec<ReportPart>, DbError> {
-        let (lo, hi) = ENV_BOUNDS;
-        let m0 = from.div_euclid(60_000);
-        let m1 = (to + 59_999).div_euclid(60_000);
-        let (h0, h1) = ((m0 + 59).div_euclid(60), m1.div_euclid(60));
-        // Minute ranges [a, b) and [c, d); hours [h0, h1) when there is a whole hour inside.
-        let (hours, a, b, c, d) = if h0 < h1 { ((h0, h1), m0, h0 * 60, h1 * 60, m1) } else { ((0, 0), m0, m1, 0, 0) };
+        let tiers = Tiers::of(from.div_euclid(60_000), (to + 59_999).div_euclid(60_000));
         let columns = ROLLUP_COLUMNS.join(", ");
         let keys = ROLLUP_KEY.join(", ");
-        let sums = ROLLUP_COLUMNS.iter().map(|c| format!("SUM(u.{c}) AS {c}")).collect::<Vec<_>>().join(", ");
-        // The environment of a rollup row is the mean of the entropies measured in its minute (or
-        // hour) by that robot and app, whatever it was doing; none measured: unknown.
+        let sums = ROLLUP_COLUMNS.iter().map(|c| format!("SUM({c}) AS {c}")).collect::<Vec<_>>().join(", ");
+        let picked = ROLLUP_COLUMNS.map(|c| format!("g.{c}")).join(", ");
+        let mut binds: Vec<i64> = Vec::new();
+        let mut tier = |table: &str, key: &str, per: i64, ranges: &[(i64, i64)]| {
+            let mut cond = String::from("0");
+            for &(lo, hi) in ranges {
+                cond.push_str(&format!(" OR ({key} >= ? AND {key} < ?)"));
+                binds.extend([lo, hi]);
+            }
+            format!("SELECT ({key} * {per}) / 1440 AS d, {keys}, {columns} FROM {table} WHERE {cond}")
+        };
+        let union = [
+            tier("rollup_day", "day", 1440, &tiers.days),
+            tier("rollup_hour", "hour", 60, &tiers.hours),
+            tier("rollup_minute", "minute", 1, &tiers.minutes),
+        ]
+        .join(" UNION ALL ");
         let sql = format!(
-            "WITH u AS (SELECT hour * 60 AS minute, {keys}, {columns} FROM rollup_hour WHERE hour >= ? AND hour < ? \
-             UNION ALL SELECT minute, {keys}, {columns} FROM rollup_minute \
-             WHERE (minute >= ? AND minute < ?) OR (minute >= ? AND minute < ?)), \
-             v AS (SELECT u.*, SUM(u.entropy_sum) OVER w AS scene_sum, SUM(u.entropy_samples) OVER w AS scene_n \
-             FROM u WINDOW w AS (PARTITION BY u.minute, u.robot_id, u.app)) \
-             SELECT r.name AS robot, u.app AS app, \
-             CASE WHEN u.scene_n = 0 THEN 'unknown' \
-             WHEN u.scene_sum / u.scene_n < ? THEN 'low' \
-             WHEN u.scene_sum / u.scene_n < ? THEN 'medium' ELSE 'high' END AS environment, \
-             u.controller AS controller, u.phase AS phase, \
-             strftime('%Y-%m-%d', u.minute * 60, 'unixepoch') AS day, '' AS key, {sums} \
-             FROM v u JOIN robots r ON r.id = u.robot_id GROUP BY 1, 2, 3, 4, 5, 6 ORDER BY 1, 2, 3, 4, 5, 6"
+            "WITH g AS (SELECT robot_id, app, environment, controller, phase, d, {sums} FROM ({union}) \
+             GROUP BY robot_id, app, environment, controller, phase, d) \
+             SELECT r.name AS robot, g.app AS app, g.environment AS environment, g.controller AS controller, \
+             g.phase AS phase, strftime('%Y-%m-%d', g.d * 86400, 'unixepoch') AS day, '' AS key, {picked} \
+             FROM g JOIN robots r ON r.id = g.robot_id ORDER BY 1, 2, 3, 4, 5, 6"
         );
-        let q = sqlx::query_as(sqlx::AssertSqlSafe(sql)).bind(hours.0).bind(hours.1).bind(a).bind(b).bind(c).bind(d);
-        Ok(q.bind(lo).bind(hi).fetch_all(&self.pool).await?)
+        let mut q = sqlx::query_as(sqlx::AssertSqlSafe(sql));
+        for b in binds {
+            q = q.bind(b);
+        }
+        Ok(q.fetch_all(&self.pool).await?)
     }
 
     /// Every robot's probes at its HS cell (its grid's top frequency and speed, from its info) per
@@ -555,17 +560,5 @@ impl Db {
         )
         .fetch_all(&self.pool)
         .await?)
-    }
-}
-
-/// The environment of an entropy: `low`, `medium` or `high` (see [`ENV_BOUNDS`]).
-pub fn environment_of(entropy_bits: f64) -> &'static str {
-    let (lo, hi) = ENV_BOUNDS;
-    if entropy_bits < lo {
-        "low"
-    } else if entropy_bits < hi {
-        "medium"
-    } else {
-        "high"
     }
 }

@@ -120,12 +120,48 @@ pub const ROLLUP_COLUMNS: [&str; 14] = [
 ];
 
 /// The rollup tables' key columns after the time bucket, in the order [`Rollup::row`] gives them.
-pub const ROLLUP_KEY: [&str; 4] = ["robot_id", "app", "controller", "phase"];
+pub const ROLLUP_KEY: [&str; 5] = ["robot_id", "app", "controller", "phase", "environment"];
+
+/// Entropy bounds between the paper's environments (midpoints of 5.73, 6.54, 7.39 bits).
+pub const ENV_BOUNDS: (f64, f64) = (6.135, 6.965);
+
+/// The scene a period or a probe was measured in: its entropy's bin (see [`ENV_BOUNDS`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Environment {
+    Low,
+    Medium,
+    High,
+    /// No entropy measured.
+    Unknown,
+}
+
+impl Environment {
+    /// The bin of `entropy_bits` (none measured: unknown).
+    pub fn of(entropy_bits: Option<f64>) -> Environment {
+        let (lo, hi) = ENV_BOUNDS;
+        match entropy_bits {
+            None => Environment::Unknown,
+            Some(h) if h < lo => Environment::Low,
+            Some(h) if h < hi => Environment::Medium,
+            Some(_) => Environment::High,
+        }
+    }
+
+    /// Its name in the tables and the reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Environment::Low => "low",
+            Environment::Medium => "medium",
+            Environment::High => "high",
+            Environment::Unknown => "unknown",
+        }
+    }
+}
 
 impl Rollup {
-    /// One row of a rollup table: the key (minute or hour, then [`ROLLUP_KEY`]), then
+    /// One row of a rollup table: the key (minute, hour or day, then [`ROLLUP_KEY`]), then
     /// [`ROLLUP_COLUMNS`].
-    pub fn row(&self, k: &RollupKey) -> [rusqlite::types::Value; 19] {
+    pub fn row(&self, k: &RollupKey) -> [rusqlite::types::Value; 20] {
         use rusqlite::types::Value::{Integer, Real, Text};
         [
             Integer(k.bucket),
@@ -133,6 +169,7 @@ impl Rollup {
             Text(k.app.clone()),
             Text(k.controller.as_str().to_owned()),
             Text(k.phase.as_str().to_owned()),
+            Text(k.environment.as_str().to_owned()),
             Integer(self.samples),
             Real(self.distance_m),
             Integer(self.duration_ms),
@@ -151,8 +188,9 @@ impl Rollup {
     }
 }
 
-/// What one rollup row sums: a time bucket (minute or hour), a robot, the app it ran, and what it
-/// was doing (its configured controller and the phase: a survey's periods are `surveying`).
+/// What one rollup row sums: a time bucket (minute, hour or day), a robot, the app it ran, what
+/// it was doing (its configured controller and the phase: a survey's periods are `surveying`)
+/// and where (each period's own environment).
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct RollupKey {
     pub bucket: i64,
@@ -160,6 +198,7 @@ pub struct RollupKey {
     pub app: String,
     pub controller: ControllerKind,
     pub phase: Phase,
+    pub environment: Environment,
 }
 
 impl RollupKey {
@@ -171,6 +210,7 @@ impl RollupKey {
             app: app.to_owned(),
             controller: row.controller,
             phase: row.phase,
+            environment: Environment::of(row.entropy_bits),
         }
     }
 }
@@ -192,4 +232,105 @@ fn coarser(fine: &HashMap<RollupKey, Rollup>, per: i64) -> HashMap<RollupKey, Ro
         out.entry(RollupKey { bucket: k.bucket.div_euclid(per), ..k.clone() }).or_default().merge(r);
     }
     out
+}
+
+/// The rollup rows a range of whole minutes `[m0, m1)` is read from: whole UTC days inside it,
+/// whole hours in what is left, minutes at the edges. Each range is `[lo, hi)` in its own unit.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Tiers {
+    pub days: Vec<(i64, i64)>,
+    pub hours: Vec<(i64, i64)>,
+    pub minutes: Vec<(i64, i64)>,
+}
+
+impl Tiers {
+    /// The tiers of `[m0, m1)` (empty when `m1 <= m0`): at most one day range, two hour ranges
+    /// and four minute ranges, which tile it exactly.
+    pub fn of(m0: i64, m1: i64) -> Tiers {
+        let mut t = Tiers::default();
+        if m1 <= m0 {
+            return t;
+        }
+        let (d0, d1) = (div_ceil(m0, 1440), m1.div_euclid(1440));
+        if d0 < d1 {
+            t.days.push((d0, d1));
+            t.hours_and_minutes(m0, d0 * 1440);
+            t.hours_and_minutes(d1 * 1440, m1);
+        } else {
+            t.hours_and_minutes(m0, m1);
+        }
+        t
+    }
+
+    fn hours_and_minutes(&mut self, m0: i64, m1: i64) {
+        if m1 <= m0 {
+            return;
+        }
+        let (h0, h1) = (div_ceil(m0, 60), m1.div_euclid(60));
+        if h0 < h1 {
+            self.hours.push((h0, h1));
+            for (a, b) in [(m0, h0 * 60), (h1 * 60, m1)] {
+                if a < b {
+                    self.minutes.push((a, b));
+                }
+            }
+        } else {
+            self.minutes.push((m0, m1));
+        }
+    }
+}
+
+fn div_ceil(a: i64, b: i64) -> i64 {
+    -((-a).div_euclid(b))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The minutes a tiling covers, each once.
+    fn covered(t: &Tiers) -> Vec<i64> {
+        let mut m: Vec<i64> = t.days.iter().flat_map(|&(a, b)| a * 1440..b * 1440).collect();
+        m.extend(t.hours.iter().flat_map(|&(a, b)| a * 60..b * 60));
+        m.extend(t.minutes.iter().flat_map(|&(a, b)| a..b));
+        m.sort_unstable();
+        m
+    }
+
+    #[test]
+    fn tiers_tile_the_range_exactly_with_the_fewest_rows() {
+        let day = 1440;
+        let cases: [(i64, i64, usize, usize, usize); 9] = [
+            (0, 0, 0, 0, 0),
+            (10, 5, 0, 0, 0),
+            (5, 59, 0, 0, 1),
+            (5, 130, 0, 1, 2),
+            (0, day, 1, 0, 0),
+            (day + 17, 3 * day + 61, 1, 2, 2),
+            (-day - 5, 2 * day, 1, 0, 1),
+            (-day - 65, 2 * day, 1, 1, 1),
+            (7, day + 3, 0, 1, 2),
+        ];
+        for (m0, m1, days, hours, minutes) in cases {
+            let t = Tiers::of(m0, m1);
+            assert_eq!((t.days.len(), t.hours.len(), t.minutes.len()), (days, hours, minutes), "[{m0}, {m1}): {t:?}");
+            assert_eq!(covered(&t), (m0..m1.max(m0)).collect::<Vec<_>>(), "[{m0}, {m1}): {t:?}");
+        }
+    }
+
+    #[test]
+    fn an_environment_is_its_entropy_bin() {
+        let cases = [
+            (None, "unknown"),
+            (Some(0.0), "low"),
+            (Some(6.134), "low"),
+            (Some(6.135), "medium"),
+            (Some(6.964), "medium"),
+            (Some(6.965), "high"),
+            (Some(64.0), "high"),
+        ];
+        for (h, want) in cases {
+            assert_eq!(Environment::of(h).as_str(), want, "{h:?}");
+        }
+    }
 }

@@ -195,10 +195,10 @@ impl WriteTx<'_> {
             buckets = buckets.iter().map(|b| b.div_euclid(per)).collect();
             let mut delete = tx.prepare(&format!("DELETE FROM {table} WHERE robot_id = ? AND {key} = ?"))?;
             let mut insert = tx.prepare(&format!(
-                "INSERT INTO {table} ({key}, robot_id, app, controller, phase, {columns}) \
-                 SELECT ?1, robot_id, app, controller, phase, {sums_of} FROM {finer} \
+                "INSERT INTO {table} ({key}, robot_id, app, controller, phase, environment, {columns}) \
+                 SELECT ?1, robot_id, app, controller, phase, environment, {sums_of} FROM {finer} \
                  WHERE robot_id = ?2 AND {finer_key} >= ?1 * {per} AND {finer_key} < (?1 + 1) * {per} \
-                 GROUP BY robot_id, app, controller, phase"
+                 GROUP BY robot_id, app, controller, phase, environment"
             ))?;
             for &b in &buckets {
                 delete.execute(params![robot_id, b])?;

@@ -249,7 +249,7 @@ impl WriteTx<'_> {
                     p.app,
                     i64::from(p.freq_khz),
                     p.speed_mps,
-                    super::queries::environment_of(h),
+                    super::rollup::Environment::of(Some(h)).as_str(),
                     j,
                     thr
                 ])?;
