@@ -377,6 +377,10 @@ struct IngestArgs {
     /// The same over QUIC (`quic/` endpoints) instead of TLS over TCP.
     #[arg(long)]
     quic: bool,
+    /// Write this many raw telemetry rows of a 30-day history older than the retention first,
+    /// and prune them while the robots publish (the writer's latency and loss beside pruning).
+    #[arg(long, default_value_t = 0)]
+    prune_rows: usize,
     /// Also write the figures as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -515,6 +519,7 @@ fn main() -> Result<()> {
                     mode: args.client.then_some(session::ZenohMode::Client),
                     server_mode: args.server_peer.then_some(session::ZenohMode::Peer),
                     secure: if args.quic { Some("quic") } else { args.tls.then_some("tls") },
+                    prune_rows: args.prune_rows,
                 };
                 let report = server::bench::run(&cfg, dir.path()).await?;
                 let text = serde_json::to_string_pretty(&report)?;

@@ -62,22 +62,10 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
     Db::open(&url).await.map_err(err)?.close().await;
     let started = Instant::now();
     let end_ms = now_ms() - now_ms() % 1000;
-    let info = move |name: &str| {
-        let grid = tx2_grid();
-        let params = proto::params::ControlParams::defaults(&grid, proto::params::ControllerKind::Frontier);
-        serde_json::json!({
-            "schema": SCHEMA_VERSION, "robot": name, "boot": "bench", "t_ms": end_ms, "agent_version": "bench",
-            "plant": "sim", "profile": "tx2", "app": "corners",
-            "freqs_khz": grid.freqs.iter().map(|f| f.0).collect::<Vec<_>>(),
-            "speeds_mps": grid.speeds.iter().map(|s| s.0).collect::<Vec<_>>(),
-            "telemetry_period_ms": 1000,
-            "config": serde_json::to_value(proto::wire::ConfigWire::from_params(&params, &grid)).unwrap_or_default(),
-        })
-        .to_string()
-    };
+    let info = move |name: &str| info_json(name, end_ms);
     let period_ms = (86_400_000 * cfg.robots as i64 / cfg.rows.max(1) as i64).max(10);
     let fleet =
-        crate::db::bench::GeneratedFleet { robots: cfg.robots, period_ms, days: cfg.days.max(1) as i64, end_ms };
+        crate::db::bench::GeneratedFleet { robots: cfg.robots, period_ms, days: cfg.days.max(1) as i64, raw_days: 1, end_ms };
     if generated {
         let gen_path = path.clone();
         tokio::task::spawn_blocking(move || fleet.write(&gen_path, info)).await.map_err(err)?.map_err(err)?;
@@ -182,6 +170,22 @@ fn http_status(addr: std::net::SocketAddr, path: &str) -> std::io::Result<(u16, 
     s.read_to_end(&mut body)?;
     let text = String::from_utf8_lossy(&body[..body.len().min(64)]);
     Ok((text.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or(0), body.len()))
+}
+
+/// The info of a generated robot `name`, sent at `t_ms`: a TX2 running `corners` under
+/// `frontier` with its defaults.
+pub(super) fn info_json(name: &str, t_ms: i64) -> String {
+    let grid = tx2_grid();
+    let params = proto::params::ControlParams::defaults(&grid, proto::params::ControllerKind::Frontier);
+    serde_json::json!({
+        "schema": SCHEMA_VERSION, "robot": name, "boot": "bench", "t_ms": t_ms, "agent_version": "bench",
+        "plant": "sim", "profile": "tx2", "app": "corners",
+        "freqs_khz": grid.freqs.iter().map(|f| f.0).collect::<Vec<_>>(),
+        "speeds_mps": grid.speeds.iter().map(|s| s.0).collect::<Vec<_>>(),
+        "telemetry_period_ms": 1000,
+        "config": serde_json::to_value(proto::wire::ConfigWire::from_params(&params, &grid)).unwrap_or_default(),
+    })
+    .to_string()
 }
 
 /// A Jetson TX2's grid (its 12 A57 OPPs, a small rover's 13 speeds: the agent's `tx2` profile),

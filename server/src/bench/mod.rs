@@ -35,6 +35,9 @@ pub struct IngestBench {
     /// Mutual TLS with the fleet's PKI and access control, as `serve --zenoh-config` runs it:
     /// `Some("tls")` over TCP, `Some("quic")` over QUIC; `None` is plain TCP.
     pub secure: Option<&'static str>,
+    /// Raw telemetry rows of a 30-day history older than the retention (ending 15 days ago),
+    /// written first and pruned while the robots publish (0: none).
+    pub prune_rows: usize,
 }
 
 /// Latency quantiles, publish to committed.
@@ -77,6 +80,10 @@ pub struct IngestReport {
     pub publisher_blocked: u64,
     /// Times a publishing session lost its transport to the server: must be 0.
     pub transport_closed: u64,
+    /// What pruning deleted beside the ingest (with `prune_rows`), and whether it ended before
+    /// the robots stopped publishing.
+    pub pruned: Option<crate::db::retention::Pruned>,
+    pub pruned_while_publishing: Option<bool>,
     pub batches: u64,
     /// The writer alone (rows and rollups, the ingest's code on a fresh file, no network), rows/s.
     pub writer_rows_per_s: f64,
@@ -203,6 +210,15 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
 
     let url = format!("sqlite://{}?mode=rwc", dir.join("bench.db").display());
     let db = Db::open(&url).await.map_err(err)?;
+    if cfg.prune_rows > 0 {
+        // Thirty days of history, all older than the fourteen days kept.
+        let days = 30;
+        let period_ms = (days * 86_400_000 * cfg.robots as i64 / cfg.prune_rows as i64).max(10);
+        let end_ms = now_ms() - 15 * 86_400_000;
+        let old = crate::db::bench::GeneratedFleet { robots: cfg.robots, period_ms, days, raw_days: days, end_ms };
+        let path = db.path().to_owned();
+        tokio::task::spawn_blocking(move || old.write(&path, |name| api::info_json(name, end_ms))).await.map_err(err)?.map_err(err)?;
+    }
     let sessions = cfg.publisher_sessions.clamp(1, cfg.robots.max(1));
     let (server_opts, load_files) = if let Some(protocol) = cfg.secure {
         tls_fleet(dir, sessions, protocol)?
@@ -309,10 +325,26 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
         }));
     }
     let started = Instant::now();
+    // Pruning runs beside the publishing robots, as `serve`'s hourly pass would.
+    let pruning = (cfg.prune_rows > 0).then(|| {
+        let (path, now) = (db.path().to_owned(), now_ms());
+        tokio::task::spawn_blocking(move || {
+            let p = crate::db::retention::prune(&path, now, &crate::db::retention::Retention::default());
+            (p, Instant::now())
+        })
+    });
     for t in tasks {
         t.await.map_err(err)?;
     }
     let publishing = started.elapsed();
+    let published_until = Instant::now();
+    let (pruned, pruned_while_publishing) = match pruning {
+        Some(task) => {
+            let (p, ended) = task.await.map_err(err)?;
+            (Some(p.map_err(err)?), Some(ended <= published_until))
+        }
+        None => (None, None),
+    };
     let total = published.load(Ordering::Relaxed);
     let stored = || stats.stored.load(Ordering::Relaxed) - stored_before;
     // Wait for the queue to drain: bounded, but generous, since a slowed run ends late. The rate
@@ -363,6 +395,8 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
         backpressure: snap.backpressure - backpressure_before,
         publisher_blocked: blocked.load(Ordering::Relaxed),
         transport_closed: closed.load(Ordering::Relaxed),
+        pruned,
+        pruned_while_publishing,
         batches: snap.batches - batches_before,
         writer_rows_per_s: writer_rate,
         raw_sqlite_rows_per_s: raw,

@@ -8,13 +8,14 @@ use std::path::Path;
 use std::time::Instant;
 
 /// A fleet's history to generate: each robot a sample every `period_ms` over `days` days ending
-/// at `end_ms`; the last day's samples stored as telemetry rows, every day's summed into the
-/// rollups (minutes, hours, days) with the ingest's formula.
+/// at `end_ms`; the last `raw_days` days' samples stored as telemetry rows, every day's summed
+/// into the rollups (minutes, hours, days) with the ingest's formula.
 #[derive(Debug, Clone, Copy)]
 pub struct GeneratedFleet {
     pub robots: usize,
     pub period_ms: i64,
     pub days: i64,
+    pub raw_days: i64,
     pub end_ms: i64,
 }
 
@@ -23,17 +24,12 @@ const SCENES: [f64; 3] = [5.73, 6.54, 7.39];
 const DAY_MS: i64 = 86_400_000;
 
 impl GeneratedFleet {
-    /// Telemetry rows it stores (the last day's).
-    pub fn raw_rows(&self) -> i64 {
-        self.robots as i64 * DAY_MS.min(self.days * DAY_MS) / self.period_ms.max(1)
-    }
-
-    /// Writes robots (with `info(name)` as their info), boots, the last day's telemetry and every
+    /// Writes robots (with `info(name)` as their info), boots, the last days' telemetry and every
     /// day's rollups into the database at `path`, whose schema the server's migrations made.
     pub fn write(&self, path: &Path, info: impl Fn(&str) -> String) -> Result<(), rusqlite::Error> {
         let (period, end_ms) = (self.period_ms.max(1), self.end_ms);
         let start_ms = end_ms - self.days * DAY_MS;
-        let raw_from = end_ms - DAY_MS;
+        let raw_from = end_ms - self.raw_days.min(self.days) * DAY_MS;
         let mut conn = rusqlite::Connection::open(path)?;
         conn.pragma_update(None, "journal_mode", "WAL")?;
         conn.pragma_update(None, "synchronous", "NORMAL")?;
@@ -45,7 +41,7 @@ impl GeneratedFleet {
                 rusqlite::params![r as i64 + 1, name, end_ms, info(&name)],
             )?;
             tx.execute(
-                "INSERT INTO boots (id, robot_id, boot, first_ms) VALUES (?, ?, 'bench', ?)",
+                "INSERT INTO boots (id, robot_id, boot, first_ms) VALUES (?, ?, 'history', ?)",
                 rusqlite::params![r as i64 + 1, r as i64 + 1, start_ms],
             )?;
         }
