@@ -515,21 +515,26 @@ impl Db {
         let keys = ROLLUP_KEY.join(", ");
         let sums = ROLLUP_COLUMNS.iter().map(|c| format!("SUM({c}) AS {c}")).collect::<Vec<_>>().join(", ");
         let picked = ROLLUP_COLUMNS.map(|c| format!("g.{c}")).join(", ");
+        // One select per range, so that each is a search of its table's primary key (an `OR` of
+        // ranges with a constant makes SQLite scan the table).
         let mut binds: Vec<i64> = Vec::new();
-        let mut tier = |table: &str, key: &str, per: i64, ranges: &[(i64, i64)]| {
-            let mut cond = String::from("0");
+        let mut selects: Vec<String> = Vec::new();
+        for (table, key, per, ranges) in [
+            ("rollup_day", "day", 1440, &tiers.days),
+            ("rollup_hour", "hour", 60, &tiers.hours),
+            ("rollup_minute", "minute", 1, &tiers.minutes),
+        ] {
             for &(lo, hi) in ranges {
-                cond.push_str(&format!(" OR ({key} >= ? AND {key} < ?)"));
+                selects.push(format!(
+                    "SELECT ({key} * {per}) / 1440 AS d, {keys}, {columns} FROM {table} WHERE {key} >= ? AND {key} < ?"
+                ));
                 binds.extend([lo, hi]);
             }
-            format!("SELECT ({key} * {per}) / 1440 AS d, {keys}, {columns} FROM {table} WHERE {cond}")
-        };
-        let union = [
-            tier("rollup_day", "day", 1440, &tiers.days),
-            tier("rollup_hour", "hour", 60, &tiers.hours),
-            tier("rollup_minute", "minute", 1, &tiers.minutes),
-        ]
-        .join(" UNION ALL ");
+        }
+        if selects.is_empty() {
+            return Ok(Vec::new());
+        }
+        let union = selects.join(" UNION ALL ");
         let sql = format!(
             "WITH g AS (SELECT robot_id, app, environment, controller, phase, d, {sums} FROM ({union}) \
              GROUP BY robot_id, app, environment, controller, phase, d) \
