@@ -137,7 +137,7 @@ async fn sigkill_mid_ingest_loses_no_committed_sample_and_the_file_stays_sound()
     }
     // The rollups the reports read sum exactly the rows, across the kill and the recovery.
     let now = proto::clock::now_ms();
-    let parts = db.report_parts(now - 3_600_000, now + 3_600_000).await.expect("report");
+    let parts = db.report_parts(now - 3_600_000, now + 3_600_000, true).await.expect("report");
     for robot in &robots {
         let (n, energy, distance) = db.row_sums(robot).await.expect("sums");
         let of: Vec<_> = parts.iter().filter(|p| &p.robot == robot).map(|p| p.sums.clone()).collect();

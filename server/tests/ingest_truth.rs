@@ -199,7 +199,7 @@ fn a_dropout_is_unknown_not_zero() {
         let rows = db.telemetry_of(ROBOTS[0]).await.expect("rows");
         assert_eq!((rows[1].entropy_bits, rows[1].throughput_min, rows[1].energy_j), (None, None, None), "{rows:?}");
         let (from, to) = (T0 - 3_600_000, T0 + 3_600_000);
-        let parts = db.report_parts(from, to).await.expect("report");
+        let parts = db.report_parts(from, to, true).await.expect("report");
         let parts: Vec<_> = parts.iter().collect();
         let g = server::analysis::report_group(ROBOTS[0], &parts, &Default::default());
         assert_eq!(g.j_per_m, Some(2.0 / 0.5), "J/m over the distance whose energy was measured: {g:?}");

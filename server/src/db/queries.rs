@@ -508,8 +508,10 @@ impl Db {
     /// The rollups in `[from, to)` (rounded out to whole minutes) summed per robot, app,
     /// environment, controller, phase and day. Whole UTC days come from the day rollups, whole
     /// hours of what is left from the hour rollups, the minutes at the edges from the minute ones
-    /// ([`Tiers`]); each row's environment is its periods' own, so the tiers agree.
-    pub async fn report_parts(&self, from: i64, to: i64) -> Result<Vec<ReportPart>, DbError> {
+    /// ([`Tiers`]); each row's environment is its periods' own, so the tiers agree. Without
+    /// `by_day` the parts are not split by day (their `day` is empty): a month is one part per
+    /// robot, app, environment, controller and phase, not thirty.
+    pub async fn report_parts(&self, from: i64, to: i64, by_day: bool) -> Result<Vec<ReportPart>, DbError> {
         let tiers = Tiers::of(from.div_euclid(60_000), (to + 59_999).div_euclid(60_000));
         let columns = ROLLUP_COLUMNS.join(", ");
         let keys = ROLLUP_KEY.join(", ");
@@ -525,8 +527,9 @@ impl Db {
             ("rollup_minute", "minute", 1, &tiers.minutes),
         ] {
             for &(lo, hi) in ranges {
+                let d = if by_day { format!("({key} * {per}) / 1440") } else { "NULL".to_owned() };
                 selects.push(format!(
-                    "SELECT ({key} * {per}) / 1440 AS d, {keys}, {columns} FROM {table} WHERE {key} >= ? AND {key} < ?"
+                    "SELECT {d} AS d, {keys}, {columns} FROM {table} WHERE {key} >= ? AND {key} < ?"
                 ));
                 binds.extend([lo, hi]);
             }
@@ -539,7 +542,7 @@ impl Db {
             "WITH g AS (SELECT robot_id, app, environment, controller, phase, d, {sums} FROM ({union}) \
              GROUP BY robot_id, app, environment, controller, phase, d) \
              SELECT r.name AS robot, g.app AS app, g.environment AS environment, g.controller AS controller, \
-             g.phase AS phase, strftime('%Y-%m-%d', g.d * 86400, 'unixepoch') AS day, '' AS key, {picked} \
+             g.phase AS phase, COALESCE(strftime('%Y-%m-%d', g.d * 86400, 'unixepoch'), '') AS day, '' AS key, {picked} \
              FROM g JOIN robots r ON r.id = g.robot_id ORDER BY 1, 2, 3, 4, 5, 6"
         );
         let mut q = sqlx::query_as(sqlx::AssertSqlSafe(sql));

@@ -105,7 +105,7 @@ impl Fleet {
     /// operation apart from surveys.
     pub async fn energy_report(&self, from: i64, to: i64, group: GroupBy) -> Result<EnergyReport, ReadError> {
         let baselines = self.hs_baselines().await?;
-        let parts = self.db.report_parts(from, to).await?;
+        let parts = self.db.report_parts(from, to, group == GroupBy::Day).await?;
         let (surveys, operation): (Vec<&ReportPart>, Vec<&ReportPart>) = parts.iter().partition(|p| is_survey(p));
         let (groups, total) = grouped(&operation, group, &baselines);
         let (surveys, surveys_total) = grouped(&surveys, group, &baselines);
@@ -136,7 +136,7 @@ impl Fleet {
     /// The paper's comparison from the fleet's own operation (surveys excluded): throughput and
     /// J/m per controller x app x environment over `[from, to)`.
     pub async fn policy_comparison(&self, from: i64, to: i64) -> Result<Vec<PolicyRow>, ReadError> {
-        let parts = self.db.report_parts(from, to).await?;
+        let parts = self.db.report_parts(from, to, false).await?;
         let operation: Vec<&ReportPart> = parts.iter().filter(|p| !is_survey(p)).collect();
         let rows: Vec<PolicyRow> =
             by_key(&operation, |p| (p.app.as_str(), p.environment.as_str(), p.controller.as_str()))
