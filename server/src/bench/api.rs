@@ -64,8 +64,13 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
     let end_ms = now_ms() - now_ms() % 1000;
     let info = move |name: &str| info_json(name, end_ms);
     let period_ms = (86_400_000 * cfg.robots as i64 / cfg.rows.max(1) as i64).max(10);
-    let fleet =
-        crate::db::bench::GeneratedFleet { robots: cfg.robots, period_ms, days: cfg.days.max(1) as i64, raw_days: 1, end_ms };
+    let fleet = crate::db::bench::GeneratedFleet {
+        robots: cfg.robots,
+        period_ms,
+        days: cfg.days.max(1) as i64,
+        raw_days: 1,
+        end_ms,
+    };
     if generated {
         let gen_path = path.clone();
         tokio::task::spawn_blocking(move || fleet.write(&gen_path, info)).await.map_err(err)?.map_err(err)?;

@@ -217,7 +217,10 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
         let end_ms = now_ms() - 15 * 86_400_000;
         let old = crate::db::bench::GeneratedFleet { robots: cfg.robots, period_ms, days, raw_days: days, end_ms };
         let path = db.path().to_owned();
-        tokio::task::spawn_blocking(move || old.write(&path, |name| api::info_json(name, end_ms))).await.map_err(err)?.map_err(err)?;
+        tokio::task::spawn_blocking(move || old.write(&path, |name| api::info_json(name, end_ms)))
+            .await
+            .map_err(err)?
+            .map_err(err)?;
     }
     let sessions = cfg.publisher_sessions.clamp(1, cfg.robots.max(1));
     let (server_opts, load_files) = if let Some(protocol) = cfg.secure {
@@ -338,13 +341,6 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     }
     let publishing = started.elapsed();
     let published_until = Instant::now();
-    let (pruned, pruned_while_publishing) = match pruning {
-        Some(task) => {
-            let (p, ended) = task.await.map_err(err)?;
-            (Some(p.map_err(err)?), Some(ended <= published_until))
-        }
-        None => (None, None),
-    };
     let total = published.load(Ordering::Relaxed);
     let stored = || stats.stored.load(Ordering::Relaxed) - stored_before;
     // Wait for the queue to drain: bounded, but generous, since a slowed run ends late. The rate
@@ -358,6 +354,14 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
             (last, elapsed) = (now, started.elapsed());
         }
     }
+    // Pruning is waited for after the queue drained, so that the rate above is the ingest's.
+    let (pruned, pruned_while_publishing) = match pruning {
+        Some(task) => {
+            let (p, ended) = task.await.map_err(err)?;
+            (Some(p.map_err(err)?), Some(ended <= published_until))
+        }
+        None => (None, None),
+    };
     let _ = done_tx.send(true);
     for w in watchers {
         let _ = w.await;

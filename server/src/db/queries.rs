@@ -528,9 +528,7 @@ impl Db {
         ] {
             for &(lo, hi) in ranges {
                 let d = if by_day { format!("({key} * {per}) / 1440") } else { "NULL".to_owned() };
-                selects.push(format!(
-                    "SELECT {d} AS d, {keys}, {columns} FROM {table} WHERE {key} >= ? AND {key} < ?"
-                ));
+                selects.push(format!("SELECT {d} AS d, {keys}, {columns} FROM {table} WHERE {key} >= ? AND {key} < ?"));
                 binds.extend([lo, hi]);
             }
         }

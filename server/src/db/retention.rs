@@ -15,11 +15,11 @@ use std::time::{Duration, Instant};
 const DAY_MS: i64 = 86_400_000;
 
 /// Rows one pruning transaction deletes at most: a few milliseconds of the writer's time.
-pub const CHUNK_ROWS: i64 = 1000;
+pub const CHUNK_ROWS: i64 = 500;
 
-/// The least pause between two pruning transactions; each pause is also at least as long as the
-/// transaction before it, so pruning holds the file at most half of the time.
-pub const MIN_PAUSE: Duration = Duration::from_millis(5);
+/// The least pause between two pruning transactions; each pause is also at least twice as long
+/// as the transaction before it, so pruning holds the file at most a third of the time.
+pub const MIN_PAUSE: Duration = Duration::from_millis(10);
 
 /// How long a family of rows is kept.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -184,7 +184,8 @@ pub fn prune(path: &Path, now_ms: i64, retention: &Retention) -> Result<Pruned, 
 }
 
 /// Runs `sql` (a delete of at most [`CHUNK_ROWS`] rows) with each of `args` until it deletes
-/// fewer, one transaction each, pausing after each as long as it took (at least [`MIN_PAUSE`]).
+/// fewer, one transaction each, pausing after each twice as long as it took (at least
+/// [`MIN_PAUSE`]).
 /// Returns the rows deleted.
 fn chunked(
     conn: &rusqlite::Connection,
@@ -205,7 +206,7 @@ fn chunked(
             if (n as i64) < CHUNK_ROWS {
                 break;
             }
-            std::thread::sleep(took.max(MIN_PAUSE));
+            std::thread::sleep((took * 2).max(MIN_PAUSE));
         }
     }
     Ok(total)
