@@ -4,6 +4,7 @@ pub mod bench;
 pub mod config;
 pub mod overview;
 pub mod queries;
+pub mod report_read;
 pub mod retention;
 pub mod rollup;
 pub mod set_aside;

@@ -1,7 +1,6 @@
 //! Reads and writes of the REST API: robot state, series, the surface, configuration and audit,
 //! reports over the rollups.
 
-use super::rollup::{ROLLUP_COLUMNS, ROLLUP_KEY, Tiers};
 use super::{Db, DbError};
 use proto::params::ControllerKind;
 use proto::vocab::Phase;
@@ -503,51 +502,6 @@ impl Db {
         .bind(limit)
         .fetch_all(&self.pool)
         .await?)
-    }
-
-    /// The rollups in `[from, to)` (rounded out to whole minutes) summed per robot, app,
-    /// environment, controller, phase and day. Whole UTC days come from the day rollups, whole
-    /// hours of what is left from the hour rollups, the minutes at the edges from the minute ones
-    /// ([`Tiers`]); each row's environment is its periods' own, so the tiers agree. Without
-    /// `by_day` the parts are not split by day (their `day` is empty): a month is one part per
-    /// robot, app, environment, controller and phase, not thirty.
-    pub async fn report_parts(&self, from: i64, to: i64, by_day: bool) -> Result<Vec<ReportPart>, DbError> {
-        let tiers = Tiers::of(from.div_euclid(60_000), (to + 59_999).div_euclid(60_000));
-        let columns = ROLLUP_COLUMNS.join(", ");
-        let keys = ROLLUP_KEY.join(", ");
-        let sums = ROLLUP_COLUMNS.iter().map(|c| format!("SUM({c}) AS {c}")).collect::<Vec<_>>().join(", ");
-        let picked = ROLLUP_COLUMNS.map(|c| format!("g.{c}")).join(", ");
-        // One select per range, so that each is a search of its table's primary key (an `OR` of
-        // ranges with a constant makes SQLite scan the table).
-        let mut binds: Vec<i64> = Vec::new();
-        let mut selects: Vec<String> = Vec::new();
-        for (table, key, per, ranges) in [
-            ("rollup_day", "day", 1440, &tiers.days),
-            ("rollup_hour", "hour", 60, &tiers.hours),
-            ("rollup_minute", "minute", 1, &tiers.minutes),
-        ] {
-            for &(lo, hi) in ranges {
-                let d = if by_day { format!("({key} * {per}) / 1440") } else { "NULL".to_owned() };
-                selects.push(format!("SELECT {d} AS d, {keys}, {columns} FROM {table} WHERE {key} >= ? AND {key} < ?"));
-                binds.extend([lo, hi]);
-            }
-        }
-        if selects.is_empty() {
-            return Ok(Vec::new());
-        }
-        let union = selects.join(" UNION ALL ");
-        let sql = format!(
-            "WITH g AS (SELECT robot_id, app, environment, controller, phase, d, {sums} FROM ({union}) \
-             GROUP BY robot_id, app, environment, controller, phase, d) \
-             SELECT r.name AS robot, g.app AS app, g.environment AS environment, g.controller AS controller, \
-             g.phase AS phase, COALESCE(strftime('%Y-%m-%d', g.d * 86400, 'unixepoch'), '') AS day, '' AS key, {picked} \
-             FROM g JOIN robots r ON r.id = g.robot_id ORDER BY 1, 2, 3, 4, 5, 6"
-        );
-        let mut q = sqlx::query_as(sqlx::AssertSqlSafe(sql));
-        for b in binds {
-            q = q.bind(b);
-        }
-        Ok(q.fetch_all(&self.pool).await?)
     }
 
     /// Every robot's probes at its HS cell (its grid's top frequency and speed, from its info) per

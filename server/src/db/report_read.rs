@@ -1,0 +1,143 @@
+//! A report's parts, summed here from the rollup rows its range reads ([`Tiers`]): one primary-key
+//! search per range on a read-only connection of its own, each row added to its part with
+//! [`Rollup::merge`]. SQLite's `GROUP BY` of the same rows cost about ten times as much (its
+//! sort and its aggregate functions, measured in BENCHMARKS.md).
+
+use super::queries::{ReportPart, ReportRow};
+use super::rollup::{ROLLUP_COLUMNS, ROLLUP_KEY, Rollup, Tiers};
+use super::{Db, DbError};
+use std::collections::HashMap;
+use std::path::Path;
+
+/// What a part is keyed by beyond its robot and day: app, environment, controller, phase.
+type Activity = (String, String, String, String);
+
+/// The parts of `[from, to)` (rounded out to whole minutes) in the database at `path`, per robot,
+/// app, environment, controller, phase, and day when `by_day`; sorted by those.
+pub fn report_parts(path: &Path, from: i64, to: i64, by_day: bool) -> Result<Vec<ReportPart>, DbError> {
+    let conn = rusqlite::Connection::open_with_flags(
+        path,
+        rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY | rusqlite::OpenFlags::SQLITE_OPEN_NO_MUTEX,
+    )?;
+    conn.busy_timeout(std::time::Duration::from_secs(5))?;
+    let tiers = Tiers::of(from.div_euclid(60_000), (to + 59_999).div_euclid(60_000));
+    let columns = format!("{}, {}", ROLLUP_KEY.join(", "), ROLLUP_COLUMNS.join(", "));
+    // A few distinct activities in a fleet: found by comparing the row's text, not allocated.
+    let mut activities: Vec<Activity> = Vec::new();
+    let mut parts: HashMap<(i64, usize, Option<i64>), Rollup> = HashMap::new();
+    // One read transaction: every range sees the same committed state.
+    conn.execute_batch("BEGIN")?;
+    for (table, key, per, ranges) in [
+        ("rollup_day", "day", 1440, &tiers.days),
+        ("rollup_hour", "hour", 60, &tiers.hours),
+        ("rollup_minute", "minute", 1, &tiers.minutes),
+    ] {
+        let mut st =
+            conn.prepare_cached(&format!("SELECT {key}, {columns} FROM {table} WHERE {key} >= ? AND {key} < ?"))?;
+        for &(lo, hi) in ranges {
+            let mut rows = st.query([lo, hi])?;
+            while let Some(r) = rows.next()? {
+                let text = |i: usize| r.get_ref(i).map(|v| v.as_str().unwrap_or(""));
+                let (app, controller, phase, env) = (text(2)?, text(3)?, text(4)?, text(5)?);
+                let at = match activities.iter().position(|a| {
+                    (a.0.as_str(), a.1.as_str(), a.2.as_str(), a.3.as_str()) == (app, env, controller, phase)
+                }) {
+                    Some(i) => i,
+                    None => {
+                        activities.push((app.to_owned(), env.to_owned(), controller.to_owned(), phase.to_owned()));
+                        activities.len() - 1
+                    }
+                };
+                let day = by_day.then(|| r.get::<_, i64>(0).map(|b| (b * per).div_euclid(1440))).transpose()?;
+                let sums = Rollup {
+                    samples: r.get(6)?,
+                    distance_m: r.get(7)?,
+                    duration_ms: r.get(8)?,
+                    energy_j: r.get(9)?,
+                    energy_distance_m: r.get(10)?,
+                    throughput_sum: r.get(11)?,
+                    throughput_samples: r.get(12)?,
+                    below_ms: r.get(13)?,
+                    throughput_ms: r.get(14)?,
+                    entropy_sum: r.get(15)?,
+                    entropy_samples: r.get(16)?,
+                    events_captured: r.get(17)?,
+                    events_processed: r.get(18)?,
+                    events_distance_m: r.get(19)?,
+                };
+                parts.entry((r.get(1)?, at, day)).or_default().merge(&sums);
+            }
+        }
+    }
+    conn.execute_batch("COMMIT")?;
+    let names: HashMap<i64, String> = {
+        let mut st = conn.prepare("SELECT id, name FROM robots")?;
+        st.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))?.collect::<Result<_, _>>()?
+    };
+    let mut out = Vec::with_capacity(parts.len());
+    for ((robot_id, at, day), s) in parts {
+        let (Some(robot), (app, env, controller, phase)) = (names.get(&robot_id), &activities[at]) else { continue };
+        // A name this build does not know was refused at ingest; a stored one always parses.
+        let (Ok(controller), Ok(phase)) = (controller.parse(), phase.parse()) else { continue };
+        out.push(ReportPart {
+            robot: robot.clone(),
+            app: app.clone(),
+            environment: env.clone(),
+            controller,
+            phase,
+            day: day.map(utc_day).unwrap_or_default(),
+            sums: ReportRow {
+                key: String::new(),
+                samples: s.samples,
+                distance_m: s.distance_m,
+                duration_ms: s.duration_ms,
+                energy_j: s.energy_j,
+                energy_distance_m: s.energy_distance_m,
+                throughput_sum: s.throughput_sum,
+                throughput_samples: s.throughput_samples,
+                below_ms: s.below_ms,
+                throughput_ms: s.throughput_ms,
+                events_captured: s.events_captured,
+                events_processed: s.events_processed,
+                events_distance_m: s.events_distance_m,
+            },
+        });
+    }
+    let key = |p: &ReportPart| {
+        (p.robot.clone(), p.app.clone(), p.environment.clone(), p.controller.as_str(), p.phase.as_str(), p.day.clone())
+    };
+    out.sort_by_key(key);
+    Ok(out)
+}
+
+/// `YYYY-MM-DD` of the UTC day `d` days after 1970-01-01.
+fn utc_day(d: i64) -> String {
+    match time::Date::from_julian_day((d + 2_440_588).clamp(i32::MIN as i64, i32::MAX as i64) as i32) {
+        Ok(date) => format!("{:04}-{:02}-{:02}", date.year(), u8::from(date.month()), date.day()),
+        Err(_) => String::new(),
+    }
+}
+
+impl Db {
+    /// The rollups in `[from, to)` (rounded out to whole minutes) summed per robot, app,
+    /// environment, controller, phase, and day when `by_day` (without, `day` is empty: a month is
+    /// one part per robot and activity, not thirty). Whole UTC days come from the day rollups,
+    /// whole hours of what is left from the hour rollups, the minutes at the edges from the
+    /// minute ones ([`Tiers`]); each row's environment is its periods' own, so the tiers agree.
+    pub async fn report_parts(&self, from: i64, to: i64, by_day: bool) -> Result<Vec<ReportPart>, DbError> {
+        let path = self.path.clone();
+        tokio::task::spawn_blocking(move || report_parts(&path, from, to, by_day))
+            .await
+            .map_err(|e| DbError::Task(e.to_string()))?
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn days_are_utc_dates() {
+        assert_eq!(super::utc_day(0), "1970-01-01");
+        assert_eq!(super::utc_day(20_804), "2026-12-17");
+        assert_eq!(super::utc_day(-1), "1969-12-31");
+    }
+}
