@@ -39,7 +39,10 @@ fn sample(r: usize, k: i64, start: i64) -> Telemetry {
     s.entropy_bits = Some(SCENES[((k / 360) % 3) as usize] + (k % 11) as f64 * 0.003);
     s.throughput_min = Some(if k % 17 == 0 { 0.93 } else { 1.0 });
     s.controller = if r == 1 { "paper".parse().expect("controller") } else { s.controller };
-    s.phase = if (600..630).contains(&(k % 1440)) { Phase::Surveying } else { Phase::Converged };
+    // A survey's periods, as an agent sends them: the `survey` controller, surveying.
+    if (600..630).contains(&(k % 1440)) {
+        (s.controller, s.phase) = (proto::params::ControllerKind::Survey, Phase::Surveying);
+    }
     s
 }
 
@@ -153,6 +156,8 @@ async fn a_month_pruned_leaves_every_report_as_it_was() {
     }
     let by_robot = &before.iter().find(|(u, ..)| u.contains("group_by=robot&format=json")).expect("report").2;
     assert!(by_robot.contains("\"ra\"") && by_robot.contains("\"rc\""), "the month has its robots: {by_robot}");
+    let surveys: serde_json::Value = serde_json::from_str(by_robot).expect("json");
+    assert_eq!(surveys["surveys"].as_array().map(Vec::len), Some(3), "each robot's surveys, apart: {by_robot}");
     // A pruned stretch's series, minute by minute, from the raw rows.
     let series_uri =
         format!("/api/v1/robots/ra/telemetry?from={}&to={}&step=60000", start + DAY, start + DAY + 3 * 3_600_000);

@@ -289,7 +289,7 @@ impl Db {
              CASE WHEN SUM(energy_distance_m) > 0 OR SUM(energy_j) <> 0 THEN SUM(energy_j) END AS energy_j, \
              CASE WHEN SUM(energy_distance_m) > 0 OR SUM(energy_j) <> 0 THEN SUM(energy_distance_m) END AS energy_distance_m, \
              SUM(distance_m) AS distance_m \
-             FROM rollup_minute WHERE robot_id = ?3 AND minute >= ?1 / 60000 AND minute < ?4 / 60000 \
+             FROM rollup_minute WHERE robot_id = ?3 AND minute >= ?1 / 60000 AND minute < (?4 + 59999) / 60000 \
              GROUP BY 1 ORDER BY 1",
         )
         .bind(from)

@@ -77,8 +77,12 @@ pub fn report_parts(path: &Path, from: i64, to: i64, by_day: bool) -> Result<Vec
     let mut out = Vec::with_capacity(parts.len());
     for ((robot_id, at, day), s) in parts {
         let (Some(robot), (app, env, controller, phase)) = (names.get(&robot_id), &activities[at]) else { continue };
-        // A name this build does not know was refused at ingest; a stored one always parses.
-        let (Ok(controller), Ok(phase)) = (controller.parse(), phase.parse()) else { continue };
+        // As stored: a survey's periods name the `survey` controller. A name this build does not
+        // know was refused at ingest, so one here is a fault to report, not a row to drop.
+        let unknown = |what: &str, name: &str| DbError::Task(format!("a rollup row names the {what} {name:?}"));
+        let controller =
+            proto::params::ControllerKind::named(controller).map_err(|_| unknown("controller", controller))?;
+        let phase = phase.parse().map_err(|_| unknown("phase", phase))?;
         out.push(ReportPart {
             robot: robot.clone(),
             app: app.clone(),

@@ -151,62 +151,55 @@ pub fn prune(path: &Path, now_ms: i64, retention: &Retention) -> Result<Pruned, 
     let per_robot = |cut: i64| robots.iter().map(|&id| vec![Integer(id), Integer(cut), Integer(CHUNK_ROWS)]).collect();
     if let Some(cut) = retention.raw.cutoff(now_ms) {
         record_horizon(&conn, "telemetry", cut)?;
-        out.telemetry = chunked(
-            &conn,
-            &mut out,
-            "DELETE FROM telemetry WHERE (robot_id, boot_id, seq) IN (SELECT robot_id, boot_id, seq FROM telemetry \
-             WHERE robot_id = ?1 AND t_ms < ?2 AND t_ms < (SELECT MAX(t_ms) FROM telemetry WHERE robot_id = ?1) \
-             ORDER BY t_ms LIMIT ?3)",
-            per_robot(cut),
-        )?;
+        let oldest = "SELECT robot_id, boot_id, seq FROM telemetry WHERE robot_id = ?1 AND t_ms < ?2 \
+                      AND t_ms < (SELECT MAX(t_ms) FROM telemetry WHERE robot_id = ?1) ORDER BY t_ms LIMIT ?3";
+        out.telemetry = chunked(&conn, &mut out, ("telemetry", "(robot_id, boot_id, seq)"), oldest, per_robot(cut))?;
     }
     if let Some(cut) = retention.events.cutoff(now_ms) {
         record_horizon(&conn, "events", cut)?;
-        let by_robot = |table: &str| {
-            format!(
-                "DELETE FROM {table} WHERE id IN (SELECT id FROM {table} WHERE robot_id = ?1 AND t_ms < ?2 \
-                 ORDER BY t_ms LIMIT ?3)"
-            )
-        };
-        out.probes = chunked(&conn, &mut out, &by_robot("probes"), per_robot(cut))?;
-        out.events = chunked(&conn, &mut out, &by_robot("events"), per_robot(cut))?;
-        out.presence = chunked(&conn, &mut out, &by_robot("presence"), per_robot(cut))?;
-        out.set_aside = chunked(
-            &conn,
-            &mut out,
-            "DELETE FROM ingest_set_aside WHERE id IN (SELECT id FROM ingest_set_aside WHERE t_ms < ?1 \
-             ORDER BY t_ms LIMIT ?2)",
-            vec![vec![Integer(cut), Integer(CHUNK_ROWS)]],
-        )?;
+        for table in ["probes", "events", "presence"] {
+            let oldest = format!("SELECT id FROM {table} WHERE robot_id = ?1 AND t_ms < ?2 ORDER BY t_ms LIMIT ?3");
+            let n = chunked(&conn, &mut out, (table, "id"), &oldest, per_robot(cut))?;
+            match table {
+                "probes" => out.probes = n,
+                "events" => out.events = n,
+                _ => out.presence = n,
+            }
+        }
+        let oldest = "SELECT id FROM ingest_set_aside WHERE t_ms < ?1 ORDER BY t_ms LIMIT ?2";
+        let args = vec![vec![Integer(cut), Integer(CHUNK_ROWS)]];
+        out.set_aside = chunked(&conn, &mut out, ("ingest_set_aside", "id"), oldest, args)?;
     }
     out.seconds = started.elapsed().as_secs_f64();
     Ok(out)
 }
 
-/// Runs `sql` (a delete of at most [`CHUNK_ROWS`] rows) with each of `args` until it deletes
-/// fewer, one transaction each, pausing after each twice as long as it took (at least
-/// [`MIN_PAUSE`]).
-/// Returns the rows deleted.
+/// Deletes from `table` the rows whose `key` the select `oldest` finds (at most [`CHUNK_ROWS`]),
+/// with each of `args`, until it finds none: one transaction each, then a pause twice as long as
+/// it took (at least [`MIN_PAUSE`]). Whether there is anything to delete is read first, without
+/// the write lock: most robots of an hourly pass have one chunk or none. Returns the rows deleted.
 fn chunked(
     conn: &rusqlite::Connection,
     out: &mut Pruned,
-    sql: &str,
+    (table, key): (&str, &str),
+    oldest: &str,
     args: Vec<Vec<rusqlite::types::Value>>,
 ) -> Result<u64, DbError> {
-    let mut st = conn.prepare(sql)?;
+    let mut any = conn.prepare(&format!("SELECT EXISTS ({oldest})"))?;
+    let mut delete = conn.prepare(&format!("DELETE FROM {table} WHERE {key} IN ({oldest})"))?;
     let mut total = 0u64;
     for a in args {
-        loop {
+        while any.query_row(rusqlite::params_from_iter(a.iter()), |r| r.get::<_, bool>(0))? {
             let t = Instant::now();
-            let n = st.execute(rusqlite::params_from_iter(a.iter()))?;
+            let n = delete.execute(rusqlite::params_from_iter(a.iter()))?;
             let took = t.elapsed();
             out.transactions += 1;
             out.longest_transaction_ms = out.longest_transaction_ms.max(took.as_secs_f64() * 1000.0);
             total += n as u64;
-            if (n as i64) < CHUNK_ROWS {
+            std::thread::sleep((took * 2).max(MIN_PAUSE));
+            if n == 0 {
                 break;
             }
-            std::thread::sleep((took * 2).max(MIN_PAUSE));
         }
     }
     Ok(total)
@@ -288,7 +281,17 @@ pub fn backup(path: &Path, to: &Path) -> Result<Backup, BackupError> {
             return Err(e);
         }
     };
-    std::fs::rename(&tmp, to).map_err(io(to))?;
+    // A WAL left beside an earlier copy (a restore served from it) must not be replayed onto
+    // this one.
+    for suffix in ["-wal", "-shm"] {
+        let mut side = to.as_os_str().to_owned();
+        side.push(suffix);
+        let _ = std::fs::remove_file(PathBuf::from(side));
+    }
+    if let Err(e) = std::fs::rename(&tmp, to) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(BackupError::Io { path: to.to_owned(), source: e });
+    }
     std::fs::File::open(&dir).and_then(|d| d.sync_all()).map_err(io(&dir))?;
     let bytes = std::fs::metadata(to).map_err(io(to))?.len();
     Ok(Backup { file: to.to_owned(), bytes, telemetry_rows, robots, seconds: started.elapsed().as_secs_f64() })

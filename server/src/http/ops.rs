@@ -129,7 +129,7 @@ pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
     let now = s.stats.now_ms();
     let recent: std::collections::HashSet<&str> =
         latest.iter().filter(|(_, t)| t.t_ms >= now - MetricsScope::SEEN_WITHIN_MS).map(|(r, _)| r.as_str()).collect();
-    let per_robot = recent.len() <= s.web.metrics.max_robots;
+    let per_robot = s.web.metrics.max_robots > 0 && recent.len() <= s.web.metrics.max_robots;
     let mut out = String::new();
     // `recent_only`: a robot's series only while it reports (drift is kept for every robot an
     // operator gave a desired configuration, reporting or not).
@@ -145,7 +145,11 @@ pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
                 }
                 return;
             }
-            let fold = if kind == "counter" || !recent_only { Fold::Sum } else { Fold::Mean };
+            // Counters and counts sum over every robot (a counter must not go back); the gauges'
+            // mean is over the robots reporting.
+            let fold =
+                if kind == "counter" || !recent_only || name.ends_with("_open") { Fold::Sum } else { Fold::Mean };
+            let values = values.filter(|(r, _)| matches!(fold, Fold::Sum) || recent.contains(r.as_str()));
             let (n, sum) = values.fold((0usize, 0.0), |(n, sum), (_, v)| (n + 1, sum + v));
             let v = match fold {
                 Fold::Sum => Some(sum),

@@ -38,6 +38,16 @@ pub struct SetAside {
     pub newest: Vec<SetAsideEntry>,
 }
 
+/// The first time a set-aside can start at, given the telemetry horizon `h`: the minute after the
+/// one it falls in (`h` itself when it is a whole minute).
+fn repairable_from(h: i64) -> i64 {
+    (h + 59_999).div_euclid(60_000) * 60_000
+}
+
+fn pruned_before(h: i64) -> String {
+    format!("the raw rows before {} were pruned (retention): a set-aside must start there or later", repairable_from(h))
+}
+
 impl Fleet {
     /// A cheap readiness probe: the store hands out a connection that answers.
     pub async fn ping(&self) -> Result<(), ReadError> {
@@ -61,14 +71,13 @@ impl Fleet {
         if req.reason.trim().is_empty() {
             check.fail("reason", "say why: it is kept with the rows and in the audit".into());
         }
-        // Before the horizon the raw rows may be gone, and the rollups could not be summed again.
+        // Before the horizon (its minute included: that minute's rollup holds pruned rows) the raw
+        // rows may be gone, and the rollups could not be summed again. Checked again in the
+        // transaction, where pruning cannot move it.
         if let Some(h) = self.db.horizons().await?.telemetry
-            && req.from_ms < h
+            && req.from_ms < repairable_from(h)
         {
-            check.fail(
-                "from_ms",
-                format!("the raw rows before {h} were pruned (retention): that range cannot be set aside"),
-            );
+            check.fail("from_ms", pruned_before(h));
         }
         check.done()?;
         if self.db.robot(robot).await?.is_none() {
@@ -76,18 +85,24 @@ impl Fleet {
         }
         let (db, name, actor, reason) = (self.db.clone(), robot.to_owned(), actor.to_owned(), req.reason.clone());
         let (range, now) = ((req.from_ms, req.to_ms), self.now_ms());
-        let counts = tokio::task::spawn_blocking(move || -> Result<SetAsideCounts, crate::db::DbError> {
+        let counts = tokio::task::spawn_blocking(move || -> Result<Result<SetAsideCounts, i64>, crate::db::DbError> {
             let mut conn = crate::db::writer::WriteConn::open(&db)?;
             let tx = conn.transaction()?;
+            if let Some(h) = tx.horizons()?.telemetry
+                && range.0 < repairable_from(h)
+            {
+                return Ok(Err(h));
+            }
             let robot_id = tx.robot_id(&name)?;
             let note = format!("set aside by {actor}: {reason}");
             let counts = tx.set_aside_range(robot_id, &name, range, &note, now)?;
             tx.audit_set_aside(robot_id, &actor, now, range, &counts, &reason)?;
             tx.commit()?;
-            Ok(counts)
+            Ok(Ok(counts))
         })
         .await
-        .map_err(|e| ReadError::Db(crate::db::DbError::Task(e.to_string())))??;
+        .map_err(|e| ReadError::Db(crate::db::DbError::Task(e.to_string())))??
+        .map_err(|h| ReadError::invalid("from_ms", pruned_before(h)))?;
         tracing::info!(robot, ?counts, from_ms = range.0, to_ms = range.1, "rows set aside");
         Ok(counts)
     }
