@@ -107,10 +107,10 @@ pub fn report_parts(path: &Path, from: i64, to: i64, by_day: bool) -> Result<Vec
             },
         });
     }
-    let key = |p: &ReportPart| {
-        (p.robot.clone(), p.app.clone(), p.environment.clone(), p.controller.as_str(), p.phase.as_str(), p.day.clone())
-    };
-    out.sort_by_key(key);
+    fn key(p: &ReportPart) -> (&str, &str, &str, &str, &str, &str) {
+        (&p.robot, &p.app, &p.environment, p.controller.as_str(), p.phase.as_str(), &p.day)
+    }
+    out.sort_by(|a, b| key(a).cmp(&key(b)));
     Ok(out)
 }
 

@@ -117,17 +117,28 @@ pub struct Horizons {
     pub events: Option<i64>,
 }
 
+/// The horizons' table, as read by either connection.
+const HORIZONS: &str = "SELECT what, before_ms FROM pruned";
+
+impl Horizons {
+    /// The horizons of the `pruned` table's rows (`what`, `before_ms`).
+    fn of(rows: impl IntoIterator<Item = (String, i64)>) -> Horizons {
+        let mut h = Horizons::default();
+        for (what, t) in rows {
+            match what.as_str() {
+                "telemetry" => h.telemetry = Some(t),
+                _ => h.events = Some(t),
+            }
+        }
+        h
+    }
+}
+
 /// Reads the horizons through `conn`.
 pub fn horizons(conn: &rusqlite::Connection) -> Result<Horizons, DbError> {
-    let mut st = conn.prepare_cached("SELECT what, before_ms FROM pruned")?;
-    let mut h = Horizons::default();
-    for row in st.query_map([], |r| Ok((r.get::<_, String>(0)?, r.get::<_, i64>(1)?)))? {
-        match row? {
-            (w, t) if w == "telemetry" => h.telemetry = Some(t),
-            (_, t) => h.events = Some(t),
-        }
-    }
-    Ok(h)
+    let mut st = conn.prepare_cached(HORIZONS)?;
+    let rows = st.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))?.collect::<Result<Vec<_>, _>>()?;
+    Ok(Horizons::of(rows))
 }
 
 fn open(path: &Path) -> Result<rusqlite::Connection, DbError> {
@@ -300,16 +311,7 @@ pub fn backup(path: &Path, to: &Path) -> Result<Backup, BackupError> {
 impl super::Db {
     /// The horizons recorded by pruning.
     pub async fn horizons(&self) -> Result<Horizons, DbError> {
-        let rows: Vec<(String, i64)> =
-            sqlx::query_as("SELECT what, before_ms FROM pruned").fetch_all(&self.pool).await?;
-        let mut h = Horizons::default();
-        for (w, t) in rows {
-            match w.as_str() {
-                "telemetry" => h.telemetry = Some(t),
-                _ => h.events = Some(t),
-            }
-        }
-        Ok(h)
+        Ok(Horizons::of(sqlx::query_as::<_, (String, i64)>(HORIZONS).fetch_all(&self.pool).await?))
     }
 
     /// The file this pool reads (for pruning and backups, which open their own connection).

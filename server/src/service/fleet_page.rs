@@ -260,8 +260,7 @@ impl FleetQuery {
         match self.sort.unwrap_or_default() {
             // Fewer than four reasons sort after more urgent ones: compare the reasons as lists.
             Sort::Attention => rows.sort_by(|(a, x), (b, y)| {
-                let key = |why: &[Attention]| (why.is_empty(), why.to_vec());
-                key(a).cmp(&key(b)).then_with(|| x.id.cmp(&y.id))
+                (a.is_empty(), a.as_slice()).cmp(&(b.is_empty(), b.as_slice())).then_with(|| x.id.cmp(&y.id))
             }),
             Sort::Name => rows.sort_by(|(_, x), (_, y)| x.id.cmp(&y.id)),
             Sort::JPerM => rows.sort_by(|(_, x), (_, y)| {
