@@ -463,11 +463,12 @@ fn main() -> Result<()> {
                 let retention = retention.retention();
                 retention.check(std::time::Duration::from_secs(max_sample_age_s)).map_err(anyhow::Error::msg)?;
                 let db = server::db::Db::open(&db).await.context("opening the database")?;
-                let (path, now) = (db.path().to_owned(), proto::clock::now_ms());
+                let (path, gate, now) = (db.path().to_owned(), db.write_gate().clone(), proto::clock::now_ms());
                 db.close().await;
-                let pruned = tokio::task::spawn_blocking(move || server::db::retention::prune(&path, now, &retention))
-                    .await?
-                    .context("pruning")?;
+                let pruned =
+                    tokio::task::spawn_blocking(move || server::db::retention::prune(&path, &gate, now, &retention))
+                        .await?
+                        .context("pruning")?;
                 println!("{}", serde_json::to_string_pretty(&pruned)?);
                 Ok(())
             }

@@ -218,8 +218,8 @@ async fn prune_every(db: Db, clock: Arc<dyn crate::clock::Clock>, retention: Ret
     let mut tick = tokio::time::interval(PRUNE_EVERY);
     loop {
         tick.tick().await;
-        let (path, now) = (db.path().to_owned(), clock.now_ms());
-        match tokio::task::spawn_blocking(move || crate::db::retention::prune(&path, now, &retention)).await {
+        let (path, gate, now) = (db.path().to_owned(), db.write_gate().clone(), clock.now_ms());
+        match tokio::task::spawn_blocking(move || crate::db::retention::prune(&path, &gate, now, &retention)).await {
             Ok(Ok(p)) => tracing::info!(
                 telemetry = p.telemetry,
                 probes = p.probes,

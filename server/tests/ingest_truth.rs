@@ -92,6 +92,60 @@ fn close(a: f64, b: f64) -> bool {
     (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0)
 }
 
+/// Ranges inside the history, whole minutes or not, read as two cumulative rows a series: each
+/// robot's samples, energy and distance are those of its rows in the range (rounded out to whole
+/// minutes), and the same as the day, hour and minute tiers give by day.
+async fn ranges_match_rows(db: &Db) -> Result<(), TestCaseError> {
+    for (a, b) in [(0, 60_000), (59_999, 3_600_001), (1_234_567, 7_654_321), (3_600_000, 10_800_000), (90_000, 90_001)]
+    {
+        let (from, to) = (T0 + a, T0 + b);
+        let (m0, m1) = (from.div_euclid(60_000) * 60_000, (to + 59_999).div_euclid(60_000) * 60_000);
+        let parts = db.report_parts(from, to, false).await.expect("parts");
+        let by_day = db.report_parts(from, to, true).await.expect("parts by day");
+        for robot in ROBOTS {
+            let rows = db.telemetry_of(robot).await.expect("rows");
+            let inside = rows.iter().filter(|r| r.t_ms >= m0 && r.t_ms < m1);
+            let (n, e, d) =
+                inside.fold((0i64, 0.0, 0.0), |(n, e, d), r| (n + 1, e + r.energy_j.unwrap_or(0.0), d + r.distance_m));
+            for (how, parts) in [("cumulative", &parts), ("tiers", &by_day)] {
+                let of = parts.iter().filter(|p| p.robot == robot);
+                let (pn, pe, pd) = of.fold((0i64, 0.0, 0.0), |(n, e, d), p| {
+                    (n + p.sums.samples, e + p.sums.energy_j, d + p.sums.distance_m)
+                });
+                prop_assert_eq!(pn, n, "{} [{}, {}) {}: samples", robot, from, to, how);
+                prop_assert!(
+                    close(pe, e) && close(pd, d),
+                    "{} [{}, {}) {}: {} J {} m vs rows {} J {} m",
+                    robot,
+                    from,
+                    to,
+                    how,
+                    pe,
+                    pd,
+                    e,
+                    d
+                );
+            }
+        }
+        let keys = |parts: &[server::db::queries::ReportPart]| -> BTreeSet<(String, String, String, String, String)> {
+            parts
+                .iter()
+                .map(|p| {
+                    (
+                        p.robot.clone(),
+                        p.app.clone(),
+                        p.environment.clone(),
+                        p.controller.as_str().to_owned(),
+                        p.phase.as_str().to_owned(),
+                    )
+                })
+                .collect()
+        };
+        prop_assert_eq!(keys(&parts), keys(&by_day), "[{}, {}): the same series either way", from, to);
+    }
+    Ok(())
+}
+
 async fn check(ops: Vec<Op>) -> Result<(), TestCaseError> {
     let dir = tempfile::tempdir().expect("temp dir");
     let url = format!("sqlite://{}?mode=rwc", dir.path().join("truth.db").display());
@@ -135,6 +189,7 @@ async fn check(ops: Vec<Op>) -> Result<(), TestCaseError> {
         prop_assert!(close(ge, e), "{}: report energy {} vs rows {}", robot, ge, e);
         prop_assert!(close(gd, d), "{}: report distance {} vs rows {}", robot, gd, d);
     }
+    ranges_match_rows(&db).await?;
     for group in GroupBy::ALL {
         let rows = served(&db, from, to, group).await;
         let s: f64 = rows.iter().map(|g| g.1).sum();
@@ -156,6 +211,70 @@ proptest! {
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
         rt.block_on(check(ops))?;
     }
+}
+
+/// A set-aside of a robot's middle hour sums the cumulative rollups again from its minutes: the
+/// ranges before, across and after it still equal the rows left.
+#[test]
+fn a_set_aside_leaves_every_range_equal_to_the_rows() {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
+    rt.block_on(async {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let db = Db::open(&format!("sqlite://{}?mode=rwc", dir.path().join("aside.db").display())).await.expect("db");
+        let mut writer = BatchWriter::new(&db).expect("writer");
+        // Three hours of each robot, one sample every 7 s, written an hour at a time, late ones last.
+        let mut items: Vec<Item> = Vec::new();
+        for (r, _) in ROBOTS.iter().enumerate() {
+            for k in 0..(3 * 3600 / 7) {
+                items.push(Item::Telemetry(sample(r, 0, k, k as i64 * 7000, Some(1.0 + k as f64 * 0.01), 0.25)));
+            }
+        }
+        items.reverse();
+        for chunk in items.chunks(400) {
+            writer.write(chunk).expect("written");
+        }
+        ranges_match_rows(&db).await.expect("before the set-aside");
+        let mut conn = server::db::writer::WriteConn::open(&db).expect("write connection");
+        let tx = conn.transaction().expect("tx");
+        let robot_id = tx.robot_id(ROBOTS[1]).expect("robot");
+        let moved =
+            tx.set_aside_range(robot_id, ROBOTS[1], (T0 + 3_600_000, T0 + 7_200_000), "test", T0).expect("aside");
+        tx.commit().expect("commit");
+        assert!(moved.telemetry > 500, "{moved:?}");
+        ranges_match_rows(&db).await.expect("after the set-aside");
+        db.close().await;
+    });
+}
+
+/// A reading that swamps its series' sums (1e300 J, written by the writer itself: the ingest's
+/// plausibility bounds refuse it on the wire) leaves a later range equal to its rows: the
+/// difference of two such sums would be 0, so that range is read from the tiers.
+#[test]
+fn an_absurd_reading_does_not_swamp_later_ranges() {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
+    rt.block_on(async {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let db = Db::open(&format!("sqlite://{}?mode=rwc", dir.path().join("absurd.db").display())).await.expect("db");
+        let mut writer = BatchWriter::new(&db).expect("writer");
+        // One series: the same controller, phase and scene throughout.
+        let one = |k: u64, energy: f64| {
+            let mut s = sample(0, 0, k, k as i64 * 7000, Some(energy), 0.25);
+            (s.controller, s.phase, s.entropy_bits) =
+                (ControllerKind::Frontier, proto::wire::Phase::Converged, Some(6.5));
+            Item::Telemetry(s)
+        };
+        let items: Vec<Item> = (0..200).map(|k| one(k, if k == 0 { 1e300 } else { 2.0 })).collect();
+        writer.write(&items).expect("written");
+        // Whole minutes, after the absurd one.
+        let from = (T0 / 60_000 + 10) * 60_000;
+        let to = from + 600_000;
+        let parts = db.report_parts(from, to, false).await.expect("parts");
+        let energy: f64 = parts.iter().map(|p| p.sums.energy_j).sum();
+        let rows = db.telemetry_of(ROBOTS[0]).await.expect("rows");
+        let by_hand: f64 = rows.iter().filter(|r| r.t_ms >= from && r.t_ms < to).filter_map(|r| r.energy_j).sum();
+        assert!(by_hand > 100.0 && close(energy, by_hand), "report {energy} J, rows {by_hand} J: {parts:?}");
+        db.close().await;
+    });
 }
 
 /// The cases the issue reproduced, as fixed examples.

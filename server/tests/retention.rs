@@ -164,9 +164,9 @@ async fn a_month_pruned_leaves_every_report_as_it_was() {
     let raw_series = call(&state, "GET", &series_uri, None, None).await.json();
 
     let retention = Retention { raw: Keep::Days(keep_raw as u32), events: Keep::Days(keep_events as u32) };
-    let path = db.path().to_owned();
+    let (path, gate) = (db.path().to_owned(), db.write_gate().clone());
     let pruned =
-        tokio::task::spawn_blocking(move || prune(&path, end, &retention)).await.expect("task").expect("pruned");
+        tokio::task::spawn_blocking(move || prune(&path, &gate, end, &retention)).await.expect("task").expect("pruned");
     let rows_before_horizon = |r: usize| (0..30 * 1440).filter(|&k| sample(r, k, start).t_ms < horizon).count();
     let expected: usize = (0..ROBOTS.len()).map(rows_before_horizon).sum();
     assert_eq!(pruned.telemetry as usize, expected, "every raw row older than {keep_raw} days: {pruned:?}");
@@ -219,9 +219,9 @@ async fn a_month_pruned_leaves_every_report_as_it_was() {
     assert!(refused.body.contains("pruned"), "{}", refused.body);
 
     // Pruning again at the same time deletes nothing more.
-    let path = db.path().to_owned();
+    let (path, gate) = (db.path().to_owned(), db.write_gate().clone());
     let twice =
-        tokio::task::spawn_blocking(move || prune(&path, end, &retention)).await.expect("task").expect("pruned");
+        tokio::task::spawn_blocking(move || prune(&path, &gate, end, &retention)).await.expect("task").expect("pruned");
     assert_eq!((twice.telemetry, twice.probes, twice.events), (0, 0, 0), "{twice:?}");
     db.close().await;
 }

@@ -330,9 +330,9 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     let started = Instant::now();
     // Pruning runs beside the publishing robots, as `serve`'s hourly pass would.
     let pruning = (cfg.prune_rows > 0).then(|| {
-        let (path, now) = (db.path().to_owned(), now_ms());
+        let (path, gate, now) = (db.path().to_owned(), db.write_gate().clone(), now_ms());
         tokio::task::spawn_blocking(move || {
-            let p = crate::db::retention::prune(&path, now, &crate::db::retention::Retention::default());
+            let p = crate::db::retention::prune(&path, &gate, now, &crate::db::retention::Retention::default());
             (p, Instant::now())
         })
     });

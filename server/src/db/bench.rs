@@ -26,7 +26,7 @@ const DAY_MS: i64 = 86_400_000;
 impl GeneratedFleet {
     /// Writes robots (with `info(name)` as their info), boots, the last days' telemetry and every
     /// day's rollups into the database at `path`, whose schema the server's migrations made.
-    pub fn write(&self, path: &Path, info: impl Fn(&str) -> String) -> Result<(), rusqlite::Error> {
+    pub fn write(&self, path: &Path, info: impl Fn(&str) -> String) -> Result<(), super::DbError> {
         let (period, end_ms) = (self.period_ms.max(1), self.end_ms);
         let start_ms = end_ms - self.days * DAY_MS;
         let raw_from = end_ms - self.raw_days.min(self.days) * DAY_MS;
@@ -84,7 +84,8 @@ impl GeneratedFleet {
                 for (key, r) in &minutes {
                     hours.entry(RollupKey { bucket: minute.div_euclid(60), ..key.clone() }).or_default().merge(r);
                 }
-                in_tx += minutes.len();
+                in_tx += 2 * minutes.len();
+                super::cumulative::add(&tx, &minutes)?;
                 flush(&tx, &rollup_sql[0], &mut minutes)?;
                 minute = m;
             }

@@ -1,7 +1,9 @@
 //! The only code that holds SQL: the SQLite store of the fleet (sqlx, WAL, migrations at start).
 
 pub mod bench;
+pub mod checkpoint;
 pub mod config;
+pub mod cumulative;
 pub mod overview;
 pub mod queries;
 pub mod report_read;
@@ -64,6 +66,9 @@ pub struct Db {
     pool: SqlitePool,
     /// The file, for the ingest's own writing connection.
     path: std::path::PathBuf,
+    /// Taken by this process's rusqlite writers (the ingest, pruning, a set-aside) for each of
+    /// their transactions.
+    writes: writer::WriteGate,
 }
 
 /// A sequence number as SQLite holds it: its 64 bits, as SQLite's signed integer. Every number a
@@ -124,7 +129,12 @@ impl Db {
         let path = options.get_filename().to_owned();
         let pool = SqlitePoolOptions::new().max_connections(4).connect_with(options).await.map_err(open_err)?;
         sqlx::migrate!("../migrations").run(&pool).await?;
-        Ok(Db { pool, path })
+        Ok(Db { pool, path, writes: writer::WriteGate::default() })
+    }
+
+    /// The gate this process's rusqlite writers take turns through.
+    pub fn write_gate(&self) -> &writer::WriteGate {
+        &self.writes
     }
 
     /// The connection pool (readers use it directly).

@@ -1,7 +1,9 @@
-//! A report's parts, summed here from the rollup rows its range reads ([`Tiers`]): one primary-key
-//! search per range on a read-only connection of its own, each row added to its part with
-//! [`Rollup::merge`]. SQLite's `GROUP BY` of the same rows cost about ten times as much (its
-//! sort and its aggregate functions, measured in BENCHMARKS.md).
+//! A report's parts, on a read-only connection of its own. Over a range, each series' sums are its
+//! cumulative rollups at the range's end less those at its start (`super::cumulative`: two rows a
+//! series). By day, each day's part is summed here from the rollup rows the range reads
+//! ([`Tiers`]): one primary-key search per range, each row added to its part with
+//! [`Rollup::merge`]. SQLite's `GROUP BY` of the same rows cost about ten times as much (its sort
+//! and its aggregate functions, measured in BENCHMARKS.md).
 
 use super::queries::{ReportPart, ReportRow};
 use super::rollup::{ROLLUP_COLUMNS, ROLLUP_KEY, Rollup, Tiers};
@@ -20,13 +22,27 @@ pub fn report_parts(path: &Path, from: i64, to: i64, by_day: bool) -> Result<Vec
         rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY | rusqlite::OpenFlags::SQLITE_OPEN_NO_MUTEX,
     )?;
     conn.busy_timeout(std::time::Duration::from_secs(5))?;
-    let tiers = Tiers::of(from.div_euclid(60_000), (to + 59_999).div_euclid(60_000));
     let columns = format!("{}, {}", ROLLUP_KEY.join(", "), ROLLUP_COLUMNS.join(", "));
     // A few distinct activities in a fleet: found by comparing the row's text, not allocated.
     let mut activities: Vec<Activity> = Vec::new();
     let mut parts: HashMap<(i64, usize, Option<i64>), Rollup> = HashMap::new();
     // One read transaction: every range sees the same committed state.
     conn.execute_batch("BEGIN")?;
+    let (m0, m1) = (from.div_euclid(60_000), (to + 59_999).div_euclid(60_000));
+    let cumulative = if by_day { None } else { super::cumulative::range(&conn, m0, m1)? };
+    let read_tiers = cumulative.is_none();
+    for (robot_id, [app, controller, phase, env], sums) in cumulative.into_iter().flatten() {
+        let key = (app, env, controller, phase);
+        let at = match activities.iter().position(|a| *a == key) {
+            Some(i) => i,
+            None => {
+                activities.push(key);
+                activities.len() - 1
+            }
+        };
+        parts.entry((robot_id, at, None)).or_default().merge(&sums);
+    }
+    let tiers = if read_tiers { Tiers::of(m0, m1) } else { Tiers::default() };
     for (table, key, per, ranges) in [
         ("rollup_day", "day", 1440, &tiers.days),
         ("rollup_hour", "hour", 60, &tiers.hours),
@@ -49,22 +65,7 @@ pub fn report_parts(path: &Path, from: i64, to: i64, by_day: bool) -> Result<Vec
                     }
                 };
                 let day = by_day.then(|| r.get::<_, i64>(0).map(|b| (b * per).div_euclid(1440))).transpose()?;
-                let sums = Rollup {
-                    samples: r.get(6)?,
-                    distance_m: r.get(7)?,
-                    duration_ms: r.get(8)?,
-                    energy_j: r.get(9)?,
-                    energy_distance_m: r.get(10)?,
-                    throughput_sum: r.get(11)?,
-                    throughput_samples: r.get(12)?,
-                    below_ms: r.get(13)?,
-                    throughput_ms: r.get(14)?,
-                    entropy_sum: r.get(15)?,
-                    entropy_samples: r.get(16)?,
-                    events_captured: r.get(17)?,
-                    events_processed: r.get(18)?,
-                    events_distance_m: r.get(19)?,
-                };
+                let sums = Rollup::read(r, 6)?;
                 parts.entry((r.get(1)?, at, day)).or_default().merge(&sums);
             }
         }

@@ -6,6 +6,7 @@
 //! `VACUUM INTO` a temporary file beside the target, checked, then renamed over it.
 
 use super::DbError;
+use super::writer::WriteGate;
 use rusqlite::{OptionalExtension, params};
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
@@ -20,6 +21,11 @@ pub const CHUNK_ROWS: i64 = 500;
 /// The least pause between two pruning transactions; each pause is also at least twice as long
 /// as the transaction before it, so pruning holds the file at most a third of the time.
 pub const MIN_PAUSE: Duration = Duration::from_millis(10);
+
+/// How long one pruning transaction waits for the lock (its busy timeout) before it pauses and
+/// tries again, and how long it tries before pruning fails.
+const BUSY_FOR: Duration = Duration::from_secs(5);
+const GIVE_UP: Duration = Duration::from_secs(600);
 
 /// How long a family of rows is kept.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -107,6 +113,9 @@ pub struct Pruned {
     /// Pruning transactions, and the longest of them.
     pub transactions: u64,
     pub longest_transaction_ms: f64,
+    /// Times a transaction found the database locked (the ingest's writer between two of its
+    /// batches) and was tried again after a pause.
+    pub busy_retries: u64,
     pub seconds: f64,
 }
 
@@ -143,17 +152,20 @@ pub fn horizons(conn: &rusqlite::Connection) -> Result<Horizons, DbError> {
 
 fn open(path: &Path) -> Result<rusqlite::Connection, DbError> {
     let conn = rusqlite::Connection::open(path)?;
-    conn.busy_timeout(Duration::from_secs(5))?;
+    conn.busy_timeout(BUSY_FOR)?;
     Ok(conn)
 }
 
 /// Deletes what `retention` no longer keeps at `now_ms` from the database at `path` (migrated).
 /// Each robot keeps its newest sample whatever its age (the overview shows a silent robot's last
 /// state). The horizon is recorded first, so the writer refuses older rows from then on.
-pub fn prune(path: &Path, now_ms: i64, retention: &Retention) -> Result<Pruned, DbError> {
+pub fn prune(path: &Path, gate: &WriteGate, now_ms: i64, retention: &Retention) -> Result<Pruned, DbError> {
     use rusqlite::types::Value::Integer;
     let started = Instant::now();
-    let conn = open(path)?;
+    let mut conn = open(path)?;
+    // Its commits' checkpoints off its thread too: pruning never holds the turn through a copy.
+    let checkpointer = super::checkpoint::Checkpointer::start(path)?;
+    checkpointer.hook(&mut conn)?;
     let mut out = Pruned::default();
     let robots: Vec<i64> = {
         let mut st = conn.prepare("SELECT id FROM robots ORDER BY id")?;
@@ -161,16 +173,17 @@ pub fn prune(path: &Path, now_ms: i64, retention: &Retention) -> Result<Pruned, 
     };
     let per_robot = |cut: i64| robots.iter().map(|&id| vec![Integer(id), Integer(cut), Integer(CHUNK_ROWS)]).collect();
     if let Some(cut) = retention.raw.cutoff(now_ms) {
-        record_horizon(&conn, "telemetry", cut)?;
+        record_horizon(&conn, gate, "telemetry", cut)?;
         let oldest = "SELECT robot_id, boot_id, seq FROM telemetry WHERE robot_id = ?1 AND t_ms < ?2 \
                       AND t_ms < (SELECT MAX(t_ms) FROM telemetry WHERE robot_id = ?1) ORDER BY t_ms LIMIT ?3";
-        out.telemetry = chunked(&conn, &mut out, ("telemetry", "(robot_id, boot_id, seq)"), oldest, per_robot(cut))?;
+        out.telemetry =
+            chunked(&conn, gate, &mut out, ("telemetry", "(robot_id, boot_id, seq)"), oldest, per_robot(cut))?;
     }
     if let Some(cut) = retention.events.cutoff(now_ms) {
-        record_horizon(&conn, "events", cut)?;
+        record_horizon(&conn, gate, "events", cut)?;
         for table in ["probes", "events", "presence"] {
             let oldest = format!("SELECT id FROM {table} WHERE robot_id = ?1 AND t_ms < ?2 ORDER BY t_ms LIMIT ?3");
-            let n = chunked(&conn, &mut out, (table, "id"), &oldest, per_robot(cut))?;
+            let n = chunked(&conn, gate, &mut out, (table, "id"), &oldest, per_robot(cut))?;
             match table {
                 "probes" => out.probes = n,
                 "events" => out.events = n,
@@ -179,7 +192,7 @@ pub fn prune(path: &Path, now_ms: i64, retention: &Retention) -> Result<Pruned, 
         }
         let oldest = "SELECT id FROM ingest_set_aside WHERE t_ms < ?1 ORDER BY t_ms LIMIT ?2";
         let args = vec![vec![Integer(cut), Integer(CHUNK_ROWS)]];
-        out.set_aside = chunked(&conn, &mut out, ("ingest_set_aside", "id"), oldest, args)?;
+        out.set_aside = chunked(&conn, gate, &mut out, ("ingest_set_aside", "id"), oldest, args)?;
     }
     out.seconds = started.elapsed().as_secs_f64();
     Ok(out)
@@ -191,6 +204,7 @@ pub fn prune(path: &Path, now_ms: i64, retention: &Retention) -> Result<Pruned, 
 /// the write lock: most robots of an hourly pass have one chunk or none. Returns the rows deleted.
 fn chunked(
     conn: &rusqlite::Connection,
+    gate: &WriteGate,
     out: &mut Pruned,
     (table, key): (&str, &str),
     oldest: &str,
@@ -201,9 +215,26 @@ fn chunked(
     let mut total = 0u64;
     for a in args {
         while any.query_row(rusqlite::params_from_iter(a.iter()), |r| r.get::<_, bool>(0))? {
-            let t = Instant::now();
-            let n = delete.execute(rusqlite::params_from_iter(a.iter()))?;
-            let took = t.elapsed();
+            let waiting = Instant::now();
+            let (n, took) = loop {
+                // The turn is taken before the clock starts: what is timed is the transaction.
+                let turn = gate.enter();
+                let t = Instant::now();
+                let deleted = delete.execute(rusqlite::params_from_iter(a.iter()));
+                let took = t.elapsed();
+                drop(turn);
+                match deleted {
+                    // Another process's writer (SQLite's lock is not fair) can hold the lock
+                    // through the busy timeout: pruning waits its turn rather than give up.
+                    Err(rusqlite::Error::SqliteFailure(e, _))
+                        if e.code == rusqlite::ErrorCode::DatabaseBusy && waiting.elapsed() < GIVE_UP =>
+                    {
+                        out.busy_retries += 1;
+                        std::thread::sleep(MIN_PAUSE);
+                    }
+                    done => break (done?, took),
+                }
+            };
             out.transactions += 1;
             out.longest_transaction_ms = out.longest_transaction_ms.max(took.as_secs_f64() * 1000.0);
             total += n as u64;
@@ -217,7 +248,8 @@ fn chunked(
 }
 
 /// Moves `what`'s horizon forward to `before_ms` (never back).
-fn record_horizon(conn: &rusqlite::Connection, what: &str, before_ms: i64) -> Result<(), DbError> {
+fn record_horizon(conn: &rusqlite::Connection, gate: &WriteGate, what: &str, before_ms: i64) -> Result<(), DbError> {
+    let _turn = gate.enter();
     conn.execute(
         "INSERT INTO pruned (what, before_ms) VALUES (?, ?) \
          ON CONFLICT (what) DO UPDATE SET before_ms = MAX(before_ms, excluded.before_ms)",

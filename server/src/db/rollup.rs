@@ -101,6 +101,48 @@ impl Rollup {
     }
 }
 
+impl Rollup {
+    /// The sums of a row whose [`ROLLUP_COLUMNS`] start at column `i`.
+    pub fn read(r: &rusqlite::Row<'_>, i: usize) -> rusqlite::Result<Rollup> {
+        Ok(Rollup {
+            samples: r.get(i)?,
+            distance_m: r.get(i + 1)?,
+            duration_ms: r.get(i + 2)?,
+            energy_j: r.get(i + 3)?,
+            energy_distance_m: r.get(i + 4)?,
+            throughput_sum: r.get(i + 5)?,
+            throughput_samples: r.get(i + 6)?,
+            below_ms: r.get(i + 7)?,
+            throughput_ms: r.get(i + 8)?,
+            entropy_sum: r.get(i + 9)?,
+            entropy_samples: r.get(i + 10)?,
+            events_captured: r.get(i + 11)?,
+            events_processed: r.get(i + 12)?,
+            events_distance_m: r.get(i + 13)?,
+        })
+    }
+
+    /// These sums less `o`'s, column by column: what was added after `o` was summed.
+    pub fn less(&self, o: &Rollup) -> Rollup {
+        Rollup {
+            samples: self.samples - o.samples,
+            distance_m: self.distance_m - o.distance_m,
+            duration_ms: self.duration_ms - o.duration_ms,
+            energy_j: self.energy_j - o.energy_j,
+            energy_distance_m: self.energy_distance_m - o.energy_distance_m,
+            throughput_sum: self.throughput_sum - o.throughput_sum,
+            throughput_samples: self.throughput_samples - o.throughput_samples,
+            below_ms: self.below_ms - o.below_ms,
+            throughput_ms: self.throughput_ms - o.throughput_ms,
+            entropy_sum: self.entropy_sum - o.entropy_sum,
+            entropy_samples: self.entropy_samples - o.entropy_samples,
+            events_captured: self.events_captured - o.events_captured,
+            events_processed: self.events_processed - o.events_processed,
+            events_distance_m: self.events_distance_m - o.events_distance_m,
+        }
+    }
+}
+
 /// The rollup tables' sum columns, in the order [`Rollup::row`] gives them (after the key).
 pub const ROLLUP_COLUMNS: [&str; 14] = [
     "samples",

@@ -1,6 +1,7 @@
 //! An operator's repair: a robot's telemetry and probes over a time range are moved out of the
 //! tables reports read into `ingest_set_aside` (whole, as JSON, with who did it and why), and the
-//! rollups of every minute, hour and day they were in are summed again from the rows that are left,
+//! rollups of every minute, hour and day they were in are summed again from the rows that are left
+//! (and the cumulative ones from those minutes on),
 //! with [`Rollup::add`] as the ingest sums them. One transaction: all of it or none.
 
 use super::rollup::{Inserted, ROLLUP_COLUMNS, Rollup, RollupKey};
@@ -120,6 +121,9 @@ impl WriteTx<'_> {
         tx.execute("DELETE FROM probe_cells WHERE robot_id = ? AND probes <= 0", [robot_id])?;
         tx.execute("DELETE FROM probes WHERE robot_id = ? AND t_ms >= ? AND t_ms < ?", params![robot_id, from, to])?;
         self.resum(robot_id, &minutes, &apps)?;
+        if let Some(&first) = minutes.first() {
+            super::cumulative::rebuild(&self.tx, robot_id, first)?;
+        }
         Ok(SetAsideCounts { telemetry: telemetry as u64, probes: probes as u64, minutes: minutes.len() as u64 })
     }
 

@@ -5,6 +5,7 @@
 //! Whether a sample counts in the rollups is what SQLite says: `INSERT OR IGNORE` changes one row
 //! or none, and only the rows it stored are summed into the rollups, in the same transaction.
 
+use super::checkpoint::Checkpointer;
 use super::config::{AuditOutcome, AuditSource};
 use super::rollup::{Inserted, ROLLUP_COLUMNS, ROLLUP_KEY, Rollup, RollupKey, days_of, hours_of};
 use super::{Db, DbError};
@@ -17,11 +18,30 @@ use std::time::Duration;
 /// Prepared statements kept per connection: the handful the writer uses, with room to spare.
 const STATEMENT_CACHE: usize = 32;
 
+/// Turns at writing, for the writers of one process. SQLite's own lock is polled: a writer that
+/// finds it taken sleeps, up to 100 ms at a time, and one committing back to back can keep it for
+/// seconds (pruning beside a busy ingest waited 4.9 s, and the ingest up to hundreds of ms after
+/// each of pruning's transactions). Taken for every transaction, this hands the turn over the
+/// moment it is free; SQLite's lock still guards against other processes.
+#[derive(Debug, Clone, Default)]
+pub struct WriteGate(std::sync::Arc<std::sync::Mutex<()>>);
+
+impl WriteGate {
+    /// Waits for the turn; it is held until the guard drops.
+    pub fn enter(&self) -> std::sync::MutexGuard<'_, ()> {
+        // Nothing is kept under the lock: a writer that panicked left no state to distrust.
+        self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+}
+
 /// The writer's connection.
 #[derive(Debug)]
 pub struct WriteConn {
     conn: rusqlite::Connection,
+    gate: WriteGate,
     rollup_sql: [String; 3],
+    /// Held for its thread, which checkpoints what this connection commits.
+    _checkpointer: Checkpointer,
 }
 
 /// A row to insert: robot id, boot id, the sample.
@@ -31,13 +51,16 @@ impl WriteConn {
     /// Opens the writing connection on `db`'s file (already migrated by [`Db::open`]), with the
     /// same durability settings as the pool.
     pub fn open(db: &Db) -> Result<WriteConn, DbError> {
-        let conn = rusqlite::Connection::open(&db.path)?;
+        let mut conn = rusqlite::Connection::open(&db.path)?;
         conn.busy_timeout(Duration::from_secs(5))?;
         conn.pragma_update(None, "journal_mode", "WAL")?;
         conn.pragma_update(None, "synchronous", "NORMAL")?;
         conn.pragma_update(None, "foreign_keys", "ON")?;
         conn.pragma_update(None, "cache_size", "-65536")?;
         conn.set_prepared_statement_cache_capacity(STATEMENT_CACHE);
+        // In place of SQLite's autocheckpoint, which would copy the WAL inside this thread's commits.
+        let checkpointer = Checkpointer::start(&db.path)?;
+        checkpointer.hook(&mut conn)?;
         let columns = ROLLUP_COLUMNS.join(", ");
         let keys = ROLLUP_KEY.join(", ");
         let marks = vec!["?"; 1 + ROLLUP_KEY.len() + ROLLUP_COLUMNS.len()].join(", ");
@@ -51,6 +74,8 @@ impl WriteConn {
         Ok(WriteConn {
             conn,
             rollup_sql: [sql("rollup_minute", "minute"), sql("rollup_hour", "hour"), sql("rollup_day", "day")],
+            gate: db.write_gate().clone(),
+            _checkpointer: checkpointer,
         })
     }
 
@@ -66,6 +91,7 @@ impl WriteConn {
     /// Keeps a message the writer could not store (see [`DbError::is_data_error`]), in its own
     /// transaction.
     pub fn set_aside(&mut self, kind: &str, robot: &str, payload: &str, error: &str, t_ms: i64) -> Result<(), DbError> {
+        let _turn = self.gate.enter();
         self.conn
             .prepare_cached("INSERT INTO ingest_set_aside (t_ms, kind, robot, payload, error) VALUES (?, ?, ?, ?, ?)")?
             .execute(params![t_ms, kind, robot, payload, error])?;
@@ -83,8 +109,9 @@ impl WriteConn {
     /// upgrades it).
     pub fn transaction(&mut self) -> Result<WriteTx<'_>, DbError> {
         let rollup_sql = &self.rollup_sql;
+        let turn = self.gate.enter();
         let tx = self.conn.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
-        Ok(WriteTx { tx, rollup_sql })
+        Ok(WriteTx { tx, rollup_sql, _turn: turn })
     }
 }
 
@@ -94,6 +121,9 @@ pub struct WriteTx<'c> {
     pub(super) tx: rusqlite::Transaction<'c>,
     /// The upserts of the minute, hour and day rollups.
     pub(super) rollup_sql: &'c [String; 3],
+    /// This process's turn at writing, given back after the transaction ends (fields drop in
+    /// order).
+    _turn: std::sync::MutexGuard<'c, ()>,
 }
 
 impl WriteTx<'_> {
@@ -210,7 +240,7 @@ impl WriteTx<'_> {
                 st.execute(rusqlite::params_from_iter(r.row(key)))?;
             }
         }
-        Ok(())
+        super::cumulative::add(&self.tx, minutes)
     }
 
     /// Inserts one probe (a recovered duplicate is ignored) and adds a stored one that measured
