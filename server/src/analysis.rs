@@ -304,14 +304,19 @@ pub fn report_group(key: &str, parts: &[&ReportPart], baselines: &Baselines) -> 
     for p in parts {
         sums.add(&p.sums);
     }
-    let mut activity = std::collections::BTreeMap::new();
+    let mut activity: std::collections::BTreeMap<&'static str, f64> = std::collections::BTreeMap::new();
     for p in parts {
-        *activity.entry(p.phase.as_str().to_owned()).or_insert(0.0) += p.sums.duration_ms as f64 / 1000.0;
+        *activity.entry(p.phase.as_str()).or_insert(0.0) += p.sums.duration_ms as f64 / 1000.0;
     }
+    // Looked up by reference: a month by day is about 100,000 parts.
+    let baseline_of: std::collections::HashMap<(&str, &str, &str), &Baseline> =
+        baselines.iter().map(|((r, a, e), b)| ((r.as_str(), a.as_str(), e.as_str()), b)).collect();
     let (mut energy, mut thr_distance, mut processed, mut events_distance, mut probes) = (0.0, 0.0, 0.0, 0.0, 0);
-    let mut missing: Vec<String> = Vec::new();
+    let mut missing: Vec<(&str, &str, &str)> = Vec::new();
+    let mut seen_missing = std::collections::HashSet::new();
     for p in parts.iter().filter(|p| p.sums.energy_distance_m > 0.0) {
-        match baselines.get(&(p.robot.clone(), p.app.clone(), p.environment.clone())) {
+        let slice = (p.robot.as_str(), p.app.as_str(), p.environment.as_str());
+        match baseline_of.get(&slice) {
             Some(b) => {
                 energy += b.j_per_m * p.sums.energy_distance_m;
                 thr_distance += b.throughput * p.sums.energy_distance_m;
@@ -320,9 +325,8 @@ pub fn report_group(key: &str, parts: &[&ReportPart], baselines: &Baselines) -> 
                 probes += b.probes;
             }
             None => {
-                let name = format!("{} ({}, {})", p.robot, p.app, p.environment);
-                if !missing.contains(&name) {
-                    missing.push(name);
+                if seen_missing.insert(slice) {
+                    missing.push(slice);
                 }
             }
         }
@@ -337,7 +341,12 @@ pub fn report_group(key: &str, parts: &[&ReportPart], baselines: &Baselines) -> 
     });
     let no_baseline = (!missing.is_empty()).then(|| {
         let more = missing.len().saturating_sub(MISSING_NAMED);
-        let named = missing.iter().take(MISSING_NAMED).cloned().collect::<Vec<_>>().join(", ");
+        let named = missing
+            .iter()
+            .take(MISSING_NAMED)
+            .map(|(robot, app, env)| format!("{robot} ({app}, {env})"))
+            .collect::<Vec<_>>()
+            .join(", ");
         if more > 0 {
             format!("no baseline: survey {named} and {more} more")
         } else {
@@ -356,7 +365,7 @@ pub fn report_group(key: &str, parts: &[&ReportPart], baselines: &Baselines) -> 
         time_below_throughput_s: sums.below_ms as f64 / 1000.0,
         events_captured_per_m: per_m(sums.events_captured, sums.events_distance_m),
         events_processed_per_m: per_m(sums.events_processed, sums.events_distance_m),
-        activity_s: activity,
+        activity_s: activity.into_iter().map(|(phase, s)| (phase.to_owned(), s)).collect(),
         savings_pct: baseline
             .as_ref()
             .filter(|b| b.energy_j > 0.0)

@@ -94,7 +94,7 @@ fn close(a: f64, b: f64) -> bool {
 
 /// Ranges inside the history, whole minutes or not, read as two cumulative rows a series: each
 /// robot's samples, energy and distance are those of its rows in the range (rounded out to whole
-/// minutes), and the same as the day, hour and minute tiers give by day.
+/// minutes), and the same by day (whole days from the day rollups, the edges as differences).
 async fn ranges_match_rows(db: &Db) -> Result<(), TestCaseError> {
     for (a, b) in [(0, 60_000), (59_999, 3_600_001), (1_234_567, 7_654_321), (3_600_000, 10_800_000), (90_000, 90_001)]
     {
@@ -107,7 +107,7 @@ async fn ranges_match_rows(db: &Db) -> Result<(), TestCaseError> {
             let inside = rows.iter().filter(|r| r.t_ms >= m0 && r.t_ms < m1);
             let (n, e, d) =
                 inside.fold((0i64, 0.0, 0.0), |(n, e, d), r| (n + 1, e + r.energy_j.unwrap_or(0.0), d + r.distance_m));
-            for (how, parts) in [("cumulative", &parts), ("tiers", &by_day)] {
+            for (how, parts) in [("over the range", &parts), ("by day", &by_day)] {
                 let of = parts.iter().filter(|p| p.robot == robot);
                 let (pn, pe, pd) = of.fold((0i64, 0.0, 0.0), |(n, e, d), p| {
                     (n + p.sums.samples, e + p.sums.energy_j, d + p.sums.distance_m)

@@ -52,7 +52,7 @@ pub struct Robots<'a> {
 impl Db {
     /// The robots `which` names, each with its newest sample and its energy since `minute_from`
     /// (raw rows, through the (robot, time) index) and of the UTC day `day_from` falls in (the
-    /// day rollups: one row a robot).
+    /// day rollups: a few rows a robot, found by key for the robots of the page only).
     pub async fn overview(
         &self,
         which: Robots<'_>,
@@ -66,16 +66,15 @@ impl Db {
              (SELECT SUM(energy_j) FROM telemetry WHERE robot_id = r.id AND t_ms >= ?1) AS minute_energy_j, \
              (SELECT SUM(distance_m) FROM telemetry WHERE robot_id = r.id AND t_ms >= ?1 AND energy_j IS NOT NULL) \
                AS minute_energy_distance_m, \
-             d.energy_j AS day_energy_j, d.energy_distance_m AS day_energy_distance_m, d.distance_m AS day_distance_m, \
+             (SELECT SUM(energy_j) FROM rollup_day WHERE day = ?2 AND robot_id = r.id) AS day_energy_j, \
+             (SELECT SUM(energy_distance_m) FROM rollup_day WHERE day = ?2 AND robot_id = r.id) AS day_energy_distance_m, \
+             (SELECT SUM(distance_m) FROM rollup_day WHERE day = ?2 AND robot_id = r.id) AS day_distance_m, \
              c.expected AS desired_expected, c.confirmed AS desired_confirmed, \
              c.confirmed_boot AS desired_confirmed_boot \
              FROM robots r \
              LEFT JOIN desired_config c ON c.robot_id = r.id \
              LEFT JOIN telemetry l ON l.robot_id = r.id AND (l.boot_id, l.seq) = \
                (SELECT boot_id, seq FROM telemetry WHERE robot_id = r.id ORDER BY t_ms DESC LIMIT 1) \
-             LEFT JOIN (SELECT robot_id, SUM(energy_j) AS energy_j, SUM(energy_distance_m) AS energy_distance_m, \
-               SUM(distance_m) AS distance_m FROM rollup_day WHERE day = ?2 GROUP BY robot_id) d \
-               ON d.robot_id = r.id \
              WHERE (?3 IS NULL OR r.name = ?3) AND (?4 IS NULL OR r.name > ?4) ORDER BY r.name LIMIT ?5",
         )
         .bind(minute_from)

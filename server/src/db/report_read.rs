@@ -1,9 +1,10 @@
 //! A report's parts, on a read-only connection of its own. Over a range, each series' sums are its
 //! cumulative rollups at the range's end less those at its start (`super::cumulative`: two rows a
-//! series). By day, each day's part is summed here from the rollup rows the range reads
-//! ([`Tiers`]): one primary-key search per range, each row added to its part with
-//! [`Rollup::merge`]. SQLite's `GROUP BY` of the same rows cost about ten times as much (its sort
-//! and its aggregate functions, measured in BENCHMARKS.md).
+//! series). By day, whole days are the day rollups' rows and the days at the edges such
+//! differences. When a difference would lose precision, the range is read from the tiers
+//! ([`Tiers`]: whole days, whole hours, edge minutes), one primary-key search per range, each row
+//! added to its part with [`Rollup::merge`]. SQLite's `GROUP BY` of the same rows cost about ten
+//! times as much (its sort and its aggregate functions, measured in BENCHMARKS.md).
 
 use super::queries::{ReportPart, ReportRow};
 use super::rollup::{ROLLUP_COLUMNS, ROLLUP_KEY, Rollup, Tiers};
@@ -29,20 +30,36 @@ pub fn report_parts(path: &Path, from: i64, to: i64, by_day: bool) -> Result<Vec
     // One read transaction: every range sees the same committed state.
     conn.execute_batch("BEGIN")?;
     let (m0, m1) = (from.div_euclid(60_000), (to + 59_999).div_euclid(60_000));
-    let cumulative = if by_day { None } else { super::cumulative::range(&conn, m0, m1)? };
-    let read_tiers = cumulative.is_none();
-    for (robot_id, [app, controller, phase, env], sums) in cumulative.into_iter().flatten() {
-        let key = (app, env, controller, phase);
-        let at = match activities.iter().position(|a| *a == key) {
-            Some(i) => i,
-            None => {
-                activities.push(key);
-                activities.len() - 1
-            }
+    // By day, whole days are the day rollups' rows, and the edges are differences of cumulative
+    // rows like a range; without, the whole range is one difference.
+    let ((d0, d1), edges) = if by_day { super::rollup::by_day(m0, m1) } else { ((0, 0), vec![(m0, m1)]) };
+    let mut read_tiers = false;
+    for (lo, hi) in edges {
+        let Some(sums) = super::cumulative::range(&conn, lo, hi)? else {
+            read_tiers = true;
+            break;
         };
-        parts.entry((robot_id, at, None)).or_default().merge(&sums);
+        let day = by_day.then(|| lo.div_euclid(1440));
+        for (robot_id, [app, controller, phase, env], sums) in sums {
+            let key = (app, env, controller, phase);
+            let at = match activities.iter().position(|a| *a == key) {
+                Some(i) => i,
+                None => {
+                    activities.push(key);
+                    activities.len() - 1
+                }
+            };
+            parts.entry((robot_id, at, day)).or_default().merge(&sums);
+        }
     }
-    let tiers = if read_tiers { Tiers::of(m0, m1) } else { Tiers::default() };
+    // A difference that would have lost precision: the whole range from the tiers.
+    let tiers = match read_tiers {
+        true => {
+            parts.clear();
+            Tiers::of(m0, m1)
+        }
+        false => Tiers { days: (d0 < d1).then_some((d0, d1)).into_iter().collect(), ..Tiers::default() },
+    };
     for (table, key, per, ranges) in [
         ("rollup_day", "day", 1440, &tiers.days),
         ("rollup_hour", "hour", 60, &tiers.hours),

@@ -322,6 +322,21 @@ impl Tiers {
     }
 }
 
+/// A range of whole minutes `[m0, m1)` by UTC day: the whole days inside it (`[d0, d1)`, empty
+/// when none) and the parts of days at its edges, each `[lo, hi)` minutes within one day.
+pub fn by_day(m0: i64, m1: i64) -> ((i64, i64), Vec<(i64, i64)>) {
+    if m1 <= m0 {
+        return ((0, 0), Vec::new());
+    }
+    let (d0, d1) = (div_ceil(m0, 1440), m1.div_euclid(1440));
+    if d0 > d1 {
+        // Inside one day.
+        return ((0, 0), vec![(m0, m1)]);
+    }
+    let edges = [(m0, d0 * 1440), (d1 * 1440, m1)].into_iter().filter(|(lo, hi)| lo < hi).collect();
+    ((d0, d1.max(d0)), edges)
+}
+
 fn div_ceil(a: i64, b: i64) -> i64 {
     -((-a).div_euclid(b))
 }
@@ -329,6 +344,28 @@ fn div_ceil(a: i64, b: i64) -> i64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_range_by_day_is_whole_days_and_edges_within_a_day() {
+        const D: i64 = 1440;
+        for (m0, m1, days, edges) in [
+            (0, D, (0, 1), vec![]),
+            (10, 20, (0, 0), vec![(10, 20)]),
+            (D - 5, D + 5, (1, 1), vec![(D - 5, D), (D, D + 5)]),
+            (D - 5, 3 * D + 7, (1, 3), vec![(D - 5, D), (3 * D, 3 * D + 7)]),
+            (D, 2 * D + 1, (1, 2), vec![(2 * D, 2 * D + 1)]),
+            (-7, 3, (0, 0), vec![(-7, 0), (0, 3)]),
+            (5, 5, (0, 0), vec![]),
+        ] {
+            let got = by_day(m0, m1);
+            assert_eq!(got, (days, edges.clone()), "[{m0}, {m1})");
+            // Every minute once, and each edge within one day.
+            let whole = (got.0.1 - got.0.0) * D;
+            let edge_minutes: i64 = edges.iter().map(|(lo, hi)| hi - lo).sum();
+            assert_eq!(whole + edge_minutes, (m1 - m0).max(0), "[{m0}, {m1})");
+            assert!(edges.iter().all(|(lo, hi)| lo.div_euclid(D) == (hi - 1).div_euclid(D)), "{edges:?}");
+        }
+    }
 
     /// The minutes a tiling covers, each once.
     fn covered(t: &Tiers) -> Vec<i64> {
