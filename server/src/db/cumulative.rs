@@ -22,8 +22,10 @@ struct Sql {
     at: String,
     /// A series' rows from minute ?2 on summed again from its minute rollups.
     rebuild: String,
-    /// Per series active in `[?1, ?2)`: its key, then its sums before ?2 and before ?1.
-    range: String,
+    /// The series active in `[?1, ?2)`: id, key, first and last minute.
+    series: String,
+    /// A series' (?1) sums before minute ?2: its latest row before it.
+    before: String,
 }
 
 static SQL: LazyLock<Sql> = LazyLock::new(|| {
@@ -31,14 +33,10 @@ static SQL: LazyLock<Sql> = LazyLock::new(|| {
     let plus = ROLLUP_COLUMNS.iter().enumerate().map(|(i, c)| format!("{c} = {c} + ?{}", i + 3)).collect::<Vec<_>>();
     let base = ROLLUP_COLUMNS.iter().enumerate().map(|(i, c)| format!("IFNULL(p.{c}, 0) + ?{}", i + 3));
     let running = ROLLUP_COLUMNS.iter().map(|c| format!("IFNULL(p.{c}, 0) + SUM(m.{c}) OVER w"));
-    let prefixed = |t: &str| ROLLUP_COLUMNS.map(|c| format!("{t}.{c}")).join(", ");
     let before = |m: &str| {
         format!(
             "(SELECT * FROM rollup_cumulative WHERE series_id = {{id}} AND minute < {m} ORDER BY minute DESC LIMIT 1)"
         )
-    };
-    let latest = |id: &str, m: &str| {
-        format!("(SELECT MAX(minute) FROM rollup_cumulative WHERE series_id = {id} AND minute < {m})")
     };
     Sql {
         later: format!("UPDATE rollup_cumulative SET {} WHERE series_id = ?1 AND minute >= ?2", plus.join(", ")),
@@ -58,15 +56,11 @@ static SQL: LazyLock<Sql> = LazyLock::new(|| {
             running.collect::<Vec<_>>().join(", "),
             before("?2").replace("{id}", "?1"),
         ),
-        range: format!(
-            "SELECT s.robot_id, s.app, s.controller, s.phase, s.environment, {}, {} FROM rollup_series s \
-             JOIN rollup_cumulative t ON t.series_id = s.id AND t.minute = {} \
-             LEFT JOIN rollup_cumulative f ON f.series_id = s.id AND f.minute = {} \
-             WHERE s.first_minute < ?2 AND s.last_minute >= ?1",
-            prefixed("t"),
-            prefixed("f"),
-            latest("s.id", "?2"),
-            latest("s.id", "?1"),
+        series: "SELECT id, robot_id, app, controller, phase, environment, first_minute, last_minute \
+                 FROM rollup_series WHERE first_minute < ?2 AND last_minute >= ?1"
+            .to_owned(),
+        before: format!(
+            "SELECT {cols} FROM rollup_cumulative WHERE series_id = ?1 AND minute < ?2 ORDER BY minute DESC LIMIT 1"
         ),
     }
 });
@@ -189,19 +183,20 @@ const ABSOLUTE_EVENTS: f64 = 100.0;
 /// Each series' sums over the whole minutes `[m0, m1)`, for the series with a sample in them;
 /// `None` when a difference could be less precise than [`RELATIVE`] and [`ABSOLUTE`] allow.
 pub fn range(conn: &rusqlite::Connection, m0: i64, m1: i64) -> Result<Option<Vec<SeriesSums>>, DbError> {
-    let mut st = conn.prepare_cached(&SQL.range)?;
-    let mut rows = st.query(params![m0, m1])?;
+    use rusqlite::OptionalExtension;
+    let mut series = conn.prepare_cached(&SQL.series)?;
+    let mut before = conn.prepare_cached(&SQL.before)?;
+    // One search of the primary key per side, none before a series' first minute: a statement
+    // run per series costs less than SQLite's correlated subqueries for the same searches.
+    let mut sums_before = |id: i64, m: i64| -> Result<Rollup, DbError> {
+        Ok(before.query_row(params![id, m], |r| Rollup::read(r, 0)).optional()?.unwrap_or_default())
+    };
+    let mut rows = series.query(params![m0, m1])?;
     let mut out = Vec::new();
     while let Some(r) = rows.next()? {
-        let at = |i: usize| -> rusqlite::Result<Rollup> {
-            // Before the range's start the series may have nothing: it starts inside.
-            if r.get_ref(i)?.data_type() == rusqlite::types::Type::Null {
-                return Ok(Rollup::default());
-            }
-            Rollup::read(r, i)
-        };
-        let n = ROLLUP_COLUMNS.len();
-        let (end, start) = (at(5)?, at(5 + n)?);
+        let (id, first, last): (i64, i64, i64) = (r.get(0)?, r.get(6)?, r.get(7)?);
+        let end = sums_before(id, m1.min(last + 1))?;
+        let start = if first >= m0 { Rollup::default() } else { sums_before(id, m0)? };
         let sums = end.less(&start);
         // Active before and after the range but not in it.
         if sums.samples == 0 {
@@ -211,7 +206,7 @@ pub fn range(conn: &rusqlite::Connection, m0: i64, m1: i64) -> Result<Option<Vec
             return Ok(None);
         }
         let text = |i: usize| r.get::<_, String>(i);
-        out.push((r.get(0)?, [text(1)?, text(2)?, text(3)?, text(4)?], sums));
+        out.push((r.get(1)?, [text(2)?, text(3)?, text(4)?, text(5)?], sums));
     }
     Ok(Some(out))
 }

@@ -69,6 +69,8 @@ pub struct Db {
     /// Taken by this process's rusqlite writers (the ingest, pruning, a set-aside) for each of
     /// their transactions.
     writes: writer::WriteGate,
+    /// The reports' own read-only connections.
+    readers: report_read::ReadConns,
 }
 
 /// A sequence number as SQLite holds it: its 64 bits, as SQLite's signed integer. Every number a
@@ -129,7 +131,7 @@ impl Db {
         let path = options.get_filename().to_owned();
         let pool = SqlitePoolOptions::new().max_connections(4).connect_with(options).await.map_err(open_err)?;
         sqlx::migrate!("../migrations").run(&pool).await?;
-        Ok(Db { pool, path, writes: writer::WriteGate::default() })
+        Ok(Db { pool, path, writes: writer::WriteGate::default(), readers: report_read::ReadConns::default() })
     }
 
     /// The gate this process's rusqlite writers take turns through.

@@ -1,4 +1,5 @@
-//! A report's parts, on a read-only connection of its own. Over a range, each series' sums are its
+//! A report's parts, on a read-only connection of its own (kept between reports, so the pages it
+//! read stay in its cache: [`ReadConns`]). Over a range, each series' sums are its
 //! cumulative rollups at the range's end less those at its start (`super::cumulative`: two rows a
 //! series). By day, whole days are the day rollups' rows and the days at the edges such
 //! differences. When a difference would lose precision, the range is read from the tiers
@@ -15,14 +16,54 @@ use std::path::Path;
 /// What a part is keyed by beyond its robot and day: app, environment, controller, phase.
 type Activity = (String, String, String, String);
 
+/// Read-only connections kept for reports: at most [`KEPT_READERS`], each with its own page cache
+/// of [`READER_CACHE_KIB`].
+#[derive(Debug, Clone, Default)]
+pub struct ReadConns(std::sync::Arc<std::sync::Mutex<Vec<rusqlite::Connection>>>);
+
+const KEPT_READERS: usize = 2;
+const READER_CACHE_KIB: i64 = 65_536;
+
+impl ReadConns {
+    fn take(&self, path: &Path) -> Result<rusqlite::Connection, DbError> {
+        if let Some(conn) = self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner).pop() {
+            return Ok(conn);
+        }
+        let conn = rusqlite::Connection::open_with_flags(
+            path,
+            rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY | rusqlite::OpenFlags::SQLITE_OPEN_NO_MUTEX,
+        )?;
+        conn.busy_timeout(std::time::Duration::from_secs(5))?;
+        conn.pragma_update(None, "cache_size", -READER_CACHE_KIB)?;
+        Ok(conn)
+    }
+
+    /// Keeps `conn` for the next report (only one that ended its read transaction).
+    fn give(&self, conn: rusqlite::Connection) {
+        let mut kept = self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        if kept.len() < KEPT_READERS && conn.is_autocommit() {
+            kept.push(conn);
+        }
+    }
+}
+
 /// The parts of `[from, to)` (rounded out to whole minutes) in the database at `path`, per robot,
 /// app, environment, controller, phase, and day when `by_day`; sorted by those.
-pub fn report_parts(path: &Path, from: i64, to: i64, by_day: bool) -> Result<Vec<ReportPart>, DbError> {
-    let conn = rusqlite::Connection::open_with_flags(
-        path,
-        rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY | rusqlite::OpenFlags::SQLITE_OPEN_NO_MUTEX,
-    )?;
-    conn.busy_timeout(std::time::Duration::from_secs(5))?;
+pub fn report_parts(
+    readers: &ReadConns,
+    path: &Path,
+    from: i64,
+    to: i64,
+    by_day: bool,
+) -> Result<Vec<ReportPart>, DbError> {
+    let conn = readers.take(path)?;
+    // A connection that failed is dropped (its transaction with it), not kept.
+    let parts = parts_on(&conn, from, to, by_day)?;
+    readers.give(conn);
+    Ok(parts)
+}
+
+fn parts_on(conn: &rusqlite::Connection, from: i64, to: i64, by_day: bool) -> Result<Vec<ReportPart>, DbError> {
     let columns = format!("{}, {}", ROLLUP_KEY.join(", "), ROLLUP_COLUMNS.join(", "));
     // A few distinct activities in a fleet: found by comparing the row's text, not allocated.
     let mut activities: Vec<Activity> = Vec::new();
@@ -35,7 +76,7 @@ pub fn report_parts(path: &Path, from: i64, to: i64, by_day: bool) -> Result<Vec
     let ((d0, d1), edges) = if by_day { super::rollup::by_day(m0, m1) } else { ((0, 0), vec![(m0, m1)]) };
     let mut read_tiers = false;
     for (lo, hi) in edges {
-        let Some(sums) = super::cumulative::range(&conn, lo, hi)? else {
+        let Some(sums) = super::cumulative::range(conn, lo, hi)? else {
             read_tiers = true;
             break;
         };
@@ -147,8 +188,8 @@ impl Db {
     /// whole hours of what is left from the hour rollups, the minutes at the edges from the
     /// minute ones ([`Tiers`]); each row's environment is its periods' own, so the tiers agree.
     pub async fn report_parts(&self, from: i64, to: i64, by_day: bool) -> Result<Vec<ReportPart>, DbError> {
-        let path = self.path.clone();
-        tokio::task::spawn_blocking(move || report_parts(&path, from, to, by_day))
+        let (path, readers) = (self.path.clone(), self.readers.clone());
+        tokio::task::spawn_blocking(move || report_parts(&readers, &path, from, to, by_day))
             .await
             .map_err(|e| DbError::Task(e.to_string()))?
     }

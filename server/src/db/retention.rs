@@ -116,6 +116,8 @@ pub struct Pruned {
     /// Times a transaction found the database locked (the ingest's writer between two of its
     /// batches) and was tried again after a pause.
     pub busy_retries: u64,
+    /// Times a transaction waited for the ingest's queue to drain first.
+    pub yielded: u64,
     pub seconds: f64,
 }
 
@@ -217,8 +219,10 @@ fn chunked(
         while any.query_row(rusqlite::params_from_iter(a.iter()), |r| r.get::<_, bool>(0))? {
             let waiting = Instant::now();
             let (n, took) = loop {
-                // The turn is taken before the clock starts: what is timed is the transaction.
-                let turn = gate.enter();
+                // The turn is taken, after the ingest's backlog, before the clock starts: what
+                // is timed is the transaction.
+                let (turn, yielded) = gate.enter_after_ingest();
+                out.yielded += u64::from(yielded);
                 let t = Instant::now();
                 let deleted = delete.execute(rusqlite::params_from_iter(a.iter()));
                 let took = t.elapsed();

@@ -55,6 +55,11 @@ impl BatchWriter {
         })
     }
 
+    /// Tells background writers what the queue holds (see [`crate::db::writer::WriteGate`]).
+    pub fn note_backlog(&self, queued: usize) {
+        self.conn.gate().note_backlog(queued);
+    }
+
     /// Caps the database at `bytes` for this writer (see [`WriteConn::limit_size`]).
     pub fn limit_size(&self, bytes: u64) -> Result<(), DbError> {
         self.conn.limit_size(bytes)
@@ -277,6 +282,7 @@ pub fn write_loop(mut writer: BatchWriter, rx: flume::Receiver<Item>, stats: std
             }
         }
         batch.clear();
+        writer.note_backlog(rx.len());
     }
 }
 
