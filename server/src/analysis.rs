@@ -300,6 +300,19 @@ const MISSING_NAMED: usize = 5;
 /// and the savings are over the distance whose energy was measured; the mean throughput over the
 /// samples that measured it (an unmeasured reading is unknown, never 0).
 pub fn report_group(key: &str, parts: &[&ReportPart], baselines: &Baselines) -> ReportGroup {
+    report_group_indexed(key, parts, &baseline_index(baselines))
+}
+
+/// Baselines by reference to their key, for [`report_group_indexed`]: built once per report.
+pub type BaselineIndex<'a> = std::collections::HashMap<(&'a str, &'a str, &'a str), &'a Baseline>;
+
+/// The index of `baselines`.
+pub fn baseline_index(baselines: &Baselines) -> BaselineIndex<'_> {
+    baselines.iter().map(|((r, a, e), b)| ((r.as_str(), a.as_str(), e.as_str()), b)).collect()
+}
+
+/// [`report_group`] with its baselines indexed (a report of thousands of groups builds it once).
+pub fn report_group_indexed(key: &str, parts: &[&ReportPart], baseline_of: &BaselineIndex<'_>) -> ReportGroup {
     let mut sums = ReportRow::default();
     for p in parts {
         sums.add(&p.sums);
@@ -308,9 +321,6 @@ pub fn report_group(key: &str, parts: &[&ReportPart], baselines: &Baselines) -> 
     for p in parts {
         *activity.entry(p.phase.as_str()).or_insert(0.0) += p.sums.duration_ms as f64 / 1000.0;
     }
-    // Looked up by reference: a month by day is about 100,000 parts.
-    let baseline_of: std::collections::HashMap<(&str, &str, &str), &Baseline> =
-        baselines.iter().map(|((r, a, e), b)| ((r.as_str(), a.as_str(), e.as_str()), b)).collect();
     let (mut energy, mut thr_distance, mut processed, mut events_distance, mut probes) = (0.0, 0.0, 0.0, 0.0, 0);
     let mut missing: Vec<(&str, &str, &str)> = Vec::new();
     let mut seen_missing = std::collections::HashSet::new();

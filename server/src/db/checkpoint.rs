@@ -6,6 +6,7 @@
 //! `PASSIVE` checkpoint, which never blocks the writer or a reader.
 
 use super::DbError;
+use super::writer::WriteGate;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -13,51 +14,62 @@ use std::sync::atomic::{AtomicU64, Ordering};
 /// WAL frames (pages) after a commit that ask for a checkpoint: SQLite's own default threshold.
 pub const CHECKPOINT_FRAMES: i32 = 1000;
 
+/// WAL frames past which the checkpoint takes the process's turn at writing ([`WriteGate`]): a
+/// writer committing back to back never lets a concurrent checkpoint reach the WAL's end, and
+/// SQLite starts the WAL over only once one has, so without it the WAL would grow for as long as
+/// the writer stays busy.
+pub const CEILING_FRAMES: i32 = 10 * CHECKPOINT_FRAMES;
+
 /// A checkpointing thread; dropping it (with every connection it hooked) ends the thread.
 #[derive(Debug)]
 pub struct Checkpointer {
     wake: flume::Sender<()>,
     done: Arc<AtomicU64>,
+    /// The WAL's frames after the latest hooked commit.
+    frames: Arc<std::sync::atomic::AtomicI32>,
 }
 
 impl Checkpointer {
-    /// Starts the thread on its own connection to the database at `path`.
-    pub fn start(path: &Path) -> Result<Checkpointer, DbError> {
+    /// Starts the thread on its own connection to the database at `path`; past
+    /// [`CEILING_FRAMES`] it checkpoints during a turn of `gate`.
+    pub fn start(path: &Path, gate: WriteGate) -> Result<Checkpointer, DbError> {
         let conn = rusqlite::Connection::open(path)?;
         conn.busy_timeout(std::time::Duration::from_secs(5))?;
         // A wake-up pending is enough: commits while a checkpoint runs ask for the next one once.
         let (wake, woken) = flume::bounded::<()>(1);
         let done = Arc::new(AtomicU64::new(0));
-        let count = done.clone();
+        let frames = Arc::new(std::sync::atomic::AtomicI32::new(0));
+        let (count, seen) = (done.clone(), frames.clone());
         std::thread::Builder::new()
             .name("wal-checkpoint".into())
             .spawn(move || {
                 while woken.recv().is_ok() {
+                    let turn = (seen.load(Ordering::Relaxed) >= CEILING_FRAMES).then(|| gate.enter());
                     let result = conn.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |r| {
-                        Ok((r.get::<_, i64>(0)?, r.get::<_, i64>(1)?, r.get::<_, i64>(2)?))
+                        Ok((r.get::<_, i64>(0)? != 0, r.get::<_, i64>(1)?, r.get::<_, i64>(2)?))
                     });
+                    drop(turn);
                     match result {
-                        Ok((_, log, copied)) => {
+                        // Another connection's checkpoint was running: it copies the same WAL.
+                        Ok((true, _, _)) => tracing::debug!("a checkpoint is already running"),
+                        Ok((false, log, copied)) => {
                             tracing::debug!(wal_frames = log, copied, "checkpoint");
                             count.fetch_add(1, Ordering::Relaxed);
-                        }
-                        // Another connection's checkpoint is running: it copies the same WAL.
-                        Err(rusqlite::Error::SqliteFailure(e, _)) if e.code == rusqlite::ErrorCode::DatabaseBusy => {
-                            tracing::debug!("a checkpoint is already running")
                         }
                         Err(e) => tracing::warn!(error = %e, "WAL checkpoint failed; the next commit asks again"),
                     }
                 }
             })
             .map_err(|e| DbError::Task(format!("cannot start the checkpoint thread: {e}")))?;
-        Ok(Checkpointer { wake, done })
+        Ok(Checkpointer { wake, done, frames })
     }
 
     /// Hands `conn`'s checkpoints to this thread: after each commit that leaves at least
     /// [`CHECKPOINT_FRAMES`] in the WAL, the thread is woken and the commit returns at once.
     pub fn hook(&self, conn: &mut rusqlite::Connection) -> Result<(), DbError> {
-        let wake = self.wake.clone();
+        let (wake, seen) = (self.wake.clone(), self.frames.clone());
         conn.wal_hook(Some(move |_: &mut rusqlite::hooks::Wal, frames: std::ffi::c_int| {
+            seen.store(frames, Ordering::Relaxed);
             if frames >= CHECKPOINT_FRAMES {
                 let _ = wake.try_send(());
             }
@@ -95,7 +107,7 @@ mod tests {
         let mut conn = rusqlite::Connection::open(&path).expect("open");
         conn.pragma_update(None, "journal_mode", "WAL").expect("wal");
         conn.execute_batch("CREATE TABLE t (k INTEGER PRIMARY KEY, v BLOB)").expect("schema");
-        let checkpointer = Checkpointer::start(&path).expect("thread");
+        let checkpointer = Checkpointer::start(&path, WriteGate::default()).expect("thread");
         checkpointer.hook(&mut conn).expect("hooked");
         let wal = path.with_extension("db-wal");
         let wal_bytes = || std::fs::metadata(&wal).map(|m| m.len()).unwrap_or(0);

@@ -5,7 +5,8 @@
 //! rows a robot for a day and 217 for a month at 1,000 robots (BENCHMARKS.md).
 //!
 //! The minute rollups stay the definition ([`Rollup::add`]); the writer adds to these in the same
-//! transaction what it adds to those, and a set-aside sums them again from the minutes.
+//! transaction what it adds to those, and a set-aside adds what it changed in them (new sums less
+//! old), so nothing here reads the minute rollups of other robots.
 
 use super::DbError;
 use super::rollup::{ROLLUP_COLUMNS, Rollup, RollupKey};
@@ -20,8 +21,6 @@ struct Sql {
     later: String,
     /// The row of minute ?2 when it has none yet: the sums before it plus ?3...
     at: String,
-    /// A series' rows from minute ?2 on summed again from its minute rollups.
-    rebuild: String,
     /// The series active in `[?1, ?2)`: id, key, first and last minute.
     series: String,
     /// A series' (?1) sums before minute ?2: its latest row before it.
@@ -32,7 +31,6 @@ static SQL: LazyLock<Sql> = LazyLock::new(|| {
     let cols = ROLLUP_COLUMNS.join(", ");
     let plus = ROLLUP_COLUMNS.iter().enumerate().map(|(i, c)| format!("{c} = {c} + ?{}", i + 3)).collect::<Vec<_>>();
     let base = ROLLUP_COLUMNS.iter().enumerate().map(|(i, c)| format!("IFNULL(p.{c}, 0) + ?{}", i + 3));
-    let running = ROLLUP_COLUMNS.iter().map(|c| format!("IFNULL(p.{c}, 0) + SUM(m.{c}) OVER w"));
     let before = |m: &str| {
         format!(
             "(SELECT * FROM rollup_cumulative WHERE series_id = {{id}} AND minute < {m} ORDER BY minute DESC LIMIT 1)"
@@ -46,16 +44,6 @@ static SQL: LazyLock<Sql> = LazyLock::new(|| {
             base.collect::<Vec<_>>().join(", "),
             before("?2").replace("{id}", "?1"),
         ),
-        rebuild: format!(
-            "INSERT INTO rollup_cumulative (series_id, minute, {cols}) SELECT s.id, m.minute, {} \
-             FROM rollup_series s JOIN rollup_minute m ON m.robot_id = s.robot_id AND m.app = s.app \
-             AND m.controller = s.controller AND m.phase = s.phase AND m.environment = s.environment \
-             LEFT JOIN {} p ON 1 \
-             WHERE s.id = ?1 AND m.minute >= ?2 \
-             WINDOW w AS (ORDER BY m.minute ROWS UNBOUNDED PRECEDING)",
-            running.collect::<Vec<_>>().join(", "),
-            before("?2").replace("{id}", "?1"),
-        ),
         series: "SELECT id, robot_id, app, controller, phase, environment, first_minute, last_minute \
                  FROM rollup_series WHERE first_minute < ?2 AND last_minute >= ?1"
             .to_owned(),
@@ -65,27 +53,30 @@ static SQL: LazyLock<Sql> = LazyLock::new(|| {
     }
 });
 
+/// A series (robot id; app, controller, phase and environment as stored) at one minute.
+pub type SeriesMinute<'a> = (i64, [&'a str; 4], i64);
+
 /// The series of `key`, created if new, its span stretched to the key's minute.
-fn series_id(conn: &rusqlite::Connection, key: &RollupKey) -> Result<i64, DbError> {
-    let names = params![key.robot_id, key.app, key.controller.as_str(), key.phase.as_str(), key.environment.as_str()];
+fn series_id(conn: &rusqlite::Connection, (robot_id, names, minute): SeriesMinute<'_>) -> Result<i64, DbError> {
+    let [app, controller, phase, environment] = names;
     let found: Option<(i64, i64, i64)> = {
         use rusqlite::OptionalExtension;
         conn.prepare_cached(
             "SELECT id, first_minute, last_minute FROM rollup_series \
              WHERE robot_id = ? AND app = ? AND controller = ? AND phase = ? AND environment = ?",
         )?
-        .query_row(names, |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+        .query_row(params![robot_id, app, controller, phase, environment], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
         .optional()?
     };
     match found {
         // Most batches add to a minute inside the span: the series' row is only read.
-        Some((id, first, last)) if (first..=last).contains(&key.bucket) => Ok(id),
+        Some((id, first, last)) if (first..=last).contains(&minute) => Ok(id),
         Some((id, _, _)) => {
             conn.prepare_cached(
                 "UPDATE rollup_series SET first_minute = MIN(first_minute, ?2), last_minute = MAX(last_minute, ?2) \
                  WHERE id = ?1",
             )?
-            .execute(params![id, key.bucket])?;
+            .execute(params![id, minute])?;
             Ok(id)
         }
         None => {
@@ -93,14 +84,7 @@ fn series_id(conn: &rusqlite::Connection, key: &RollupKey) -> Result<i64, DbErro
                 "INSERT INTO rollup_series (robot_id, app, controller, phase, environment, first_minute, last_minute) \
                  VALUES (?, ?, ?, ?, ?, ?6, ?6)",
             )?
-            .execute(params![
-                key.robot_id,
-                key.app,
-                key.controller.as_str(),
-                key.phase.as_str(),
-                key.environment.as_str(),
-                key.bucket
-            ])?;
+            .execute(params![robot_id, app, controller, phase, environment, minute])?;
             Ok(conn.last_insert_rowid())
         }
     }
@@ -109,17 +93,30 @@ fn series_id(conn: &rusqlite::Connection, key: &RollupKey) -> Result<i64, DbErro
 /// Adds per-minute sums (key -> sums, the key's bucket a minute) to the cumulative rollups, in
 /// the caller's transaction: what the minute rollups were just given.
 pub fn add(conn: &rusqlite::Connection, minutes: &HashMap<RollupKey, Rollup>) -> Result<(), DbError> {
-    let mut keys: Vec<&RollupKey> = minutes.keys().collect();
+    let names = |k: &RollupKey| [k.controller.as_str(), k.phase.as_str(), k.environment.as_str()];
+    add_all(
+        conn,
+        minutes.iter().map(|(k, r)| {
+            let [controller, phase, env] = names(k);
+            ((k.robot_id, [k.app.as_str(), controller, phase, env], k.bucket), r)
+        }),
+    )
+}
+
+/// Adds each sum (which may be negative: what a set-aside took away) at its series and minute.
+pub fn add_all<'a>(
+    conn: &rusqlite::Connection,
+    sums: impl Iterator<Item = (SeriesMinute<'a>, &'a Rollup)>,
+) -> Result<(), DbError> {
+    let mut sums: Vec<(SeriesMinute<'a>, &Rollup)> = sums.collect();
     // Each series in minute order: a batch's later minutes build on its earlier ones.
-    keys.sort_by_key(|k| {
-        (k.robot_id, k.app.as_str(), k.controller.as_str(), k.phase.as_str(), k.environment, k.bucket)
-    });
+    sums.sort_by_key(|(key, _)| *key);
     let mut later = conn.prepare_cached(&SQL.later)?;
     let mut at = conn.prepare_cached(&SQL.at)?;
-    for key in keys {
+    for (key, r) in sums {
         let id = series_id(conn, key)?;
-        let sums = minutes[key].row(key);
-        let args = || [Value::Integer(id), Value::Integer(key.bucket)].into_iter().chain(sums[6..].iter().cloned());
+        let values = r.sums();
+        let args = || [Value::Integer(id), Value::Integer(key.2)].into_iter().chain(values.iter().cloned());
         // The minute's own row (when it has one) and every later one move by the sums; a minute
         // without a row gets one: the sums before it plus these.
         later.execute(rusqlite::params_from_iter(args()))?;
@@ -128,24 +125,47 @@ pub fn add(conn: &rusqlite::Connection, minutes: &HashMap<RollupKey, Rollup>) ->
     Ok(())
 }
 
-/// Sums `robot_id`'s cumulative rollups again from its minute rollups, from `from_minute` on (a
-/// set-aside changed its minutes there). A series left without a minute is removed.
+/// Sums `robot_id`'s cumulative rollups again from its minute rollups, from `from_minute` on: the
+/// repair of a series whose sums a difference cannot mend (an absurd or non-finite minute set
+/// aside). Its minutes are copied once (the minute rollups are keyed by time first, so this reads
+/// every robot's minutes since `from_minute`), then each series is summed again from the copy. A
+/// series left without a minute is removed.
 pub fn rebuild(conn: &rusqlite::Connection, robot_id: i64, from_minute: i64) -> Result<(), DbError> {
+    let cols = ROLLUP_COLUMNS.join(", ");
+    conn.execute_batch(&format!(
+        "DROP TABLE IF EXISTS temp.robot_minutes; \
+         CREATE TEMP TABLE robot_minutes AS SELECT minute, app, controller, phase, environment, {cols} \
+         FROM rollup_minute WHERE 0"
+    ))?;
+    conn.execute(
+        &format!(
+            "INSERT INTO temp.robot_minutes SELECT minute, app, controller, phase, environment, {cols} \
+             FROM rollup_minute WHERE robot_id = ?1 AND minute >= ?2"
+        ),
+        params![robot_id, from_minute],
+    )?;
     // A minute summed under a key the robot had no series for yet gets one.
     conn.execute(
         "INSERT INTO rollup_series (robot_id, app, controller, phase, environment, first_minute, last_minute) \
-         SELECT robot_id, app, controller, phase, environment, MIN(minute), MAX(minute) FROM rollup_minute \
-         WHERE robot_id = ?1 AND minute >= ?2 GROUP BY app, controller, phase, environment \
-         ON CONFLICT DO NOTHING",
-        params![robot_id, from_minute],
+         SELECT ?1, app, controller, phase, environment, MIN(minute), MAX(minute) FROM temp.robot_minutes \
+         GROUP BY app, controller, phase, environment ON CONFLICT DO NOTHING",
+        [robot_id],
     )?;
     let ids: Vec<i64> = conn
         .prepare("SELECT id FROM rollup_series WHERE robot_id = ?")?
         .query_map([robot_id], |r| r.get(0))?
         .collect::<Result<_, _>>()?;
+    let running = ROLLUP_COLUMNS.map(|c| format!("IFNULL(p.{c}, 0) + SUM(m.{c}) OVER w")).join(", ");
+    let rebuild = format!(
+        "INSERT INTO rollup_cumulative (series_id, minute, {cols}) SELECT s.id, m.minute, {running} \
+         FROM rollup_series s JOIN temp.robot_minutes m ON m.app = s.app AND m.controller = s.controller \
+         AND m.phase = s.phase AND m.environment = s.environment \
+         LEFT JOIN (SELECT * FROM rollup_cumulative WHERE series_id = ?1 AND minute < ?2 ORDER BY minute DESC LIMIT 1) p \
+         ON 1 WHERE s.id = ?1 WINDOW w AS (ORDER BY m.minute ROWS UNBOUNDED PRECEDING)"
+    );
     for id in ids {
         conn.execute("DELETE FROM rollup_cumulative WHERE series_id = ? AND minute >= ?", params![id, from_minute])?;
-        conn.execute(&SQL.rebuild, params![id, from_minute])?;
+        conn.execute(&rebuild, params![id, from_minute])?;
         conn.execute(
             "UPDATE rollup_series SET \
              first_minute = IFNULL((SELECT MIN(minute) FROM rollup_cumulative WHERE series_id = ?1), first_minute), \
@@ -159,6 +179,7 @@ pub fn rebuild(conn: &rusqlite::Connection, robot_id: i64, from_minute: i64) -> 
          AND NOT EXISTS (SELECT 1 FROM rollup_cumulative WHERE series_id = rollup_series.id)",
         [robot_id],
     )?;
+    conn.execute_batch("DROP TABLE temp.robot_minutes")?;
     Ok(())
 }
 
@@ -166,9 +187,10 @@ pub fn rebuild(conn: &rusqlite::Connection, robot_id: i64, from_minute: i64) -> 
 /// stored), and the sums.
 pub type SeriesSums = (i64, [String; 4], Rollup);
 
-/// What a sum may have lost to rounding, as a fraction of its magnitude: 1,024 units of the last
-/// place of an f64 (the sum's own additions and the difference's).
-const ROUNDING: f64 = 1.0 / (1u64 << 42) as f64;
+/// What a sum may have lost to rounding, in units of the last place of its magnitude: at least
+/// this many, and more the more additions it took (each minute of each batch is one; rounding
+/// errors add up as a random walk, about their number's square root, counted here four times).
+const ROUNDING_ULPS: f64 = 1024.0;
 
 /// The error a range's sum may carry: a millionth of it, or [`ABSOLUTE`] of its unit when that is
 /// more. A larger one (an absurd reading earlier in the series) reads the range from the tiers.
@@ -211,10 +233,25 @@ pub fn range(conn: &rusqlite::Connection, m0: i64, m1: i64) -> Result<Option<Vec
     Ok(Some(out))
 }
 
+/// Sums a difference can add or take back without losing another's digits: finite and below
+/// this (no plausible reading comes near: 1e12 J is a 2 kW robot running for 16 years).
+const MENDABLE: f64 = 1e12;
+
 impl Rollup {
+    /// Whether adding these to cumulative sums, or taking them away, leaves the sums exact to
+    /// rounding (see [`MENDABLE`]; camera events are counted up to 1e18).
+    pub fn mendable(&self) -> bool {
+        let small = |v: &f64, most: f64| v.is_finite() && v.abs() < most;
+        [self.distance_m, self.energy_j, self.energy_distance_m, self.throughput_sum, self.entropy_sum]
+            .iter()
+            .chain([&self.events_distance_m])
+            .all(|v| small(v, MENDABLE))
+            && [self.events_captured, self.events_processed].iter().all(|v| small(v, 1e18))
+    }
+
     /// Whether these sums, a difference whose later side is `end`, are as precise as
-    /// [`RELATIVE`] or the column's absolute floor say, with `end` rounded by at most
-    /// [`ROUNDING`].
+    /// [`RELATIVE`] or the column's absolute floor say, with `end` rounded as [`ROUNDING_ULPS`]
+    /// says.
     fn trusted_from(&self, end: &Rollup) -> bool {
         let pairs = [
             (self.distance_m, end.distance_m, ABSOLUTE),
@@ -226,8 +263,10 @@ impl Rollup {
             (self.events_processed, end.events_processed, ABSOLUTE_EVENTS),
             (self.events_distance_m, end.events_distance_m, ABSOLUTE),
         ];
+        // Samples bound the additions: every one added at least one sample.
+        let ulps = ROUNDING_ULPS.max(4.0 * (end.samples.max(0) as f64).sqrt());
         pairs.iter().all(|&(d, e, floor)| {
-            d.is_finite() && e.is_finite() && e.abs() * ROUNDING <= (d.abs() * RELATIVE).max(floor)
+            d.is_finite() && e.is_finite() && e.abs() * f64::EPSILON * ulps <= (d.abs() * RELATIVE).max(floor)
         })
     }
 }

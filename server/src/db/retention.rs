@@ -15,8 +15,15 @@ use std::time::{Duration, Instant};
 /// A day in ms.
 const DAY_MS: i64 = 86_400_000;
 
-/// Rows one pruning transaction deletes at most: a few milliseconds of the writer's time.
+/// Rows one pruning transaction deletes at first; then as many as take about [`CHUNK_TIME`]
+/// (halved after a longer one, doubled after one under a quarter of it), within
+/// [`CHUNK_ROWS_LEAST`] and [`CHUNK_ROWS`].
 pub const CHUNK_ROWS: i64 = 500;
+const CHUNK_ROWS_LEAST: i64 = 25;
+
+/// What one pruning transaction aims to take: the ingest's writer waits at most about this for
+/// its turn (a transaction of 500 rows took up to 294 ms beside 1,000 robots at 10 Hz).
+pub const CHUNK_TIME: Duration = Duration::from_millis(20);
 
 /// The least pause between two pruning transactions; each pause is also at least twice as long
 /// as the transaction before it, so pruning holds the file at most a third of the time.
@@ -166,7 +173,7 @@ pub fn prune(path: &Path, gate: &WriteGate, now_ms: i64, retention: &Retention) 
     let started = Instant::now();
     let mut conn = open(path)?;
     // Its commits' checkpoints off its thread too: pruning never holds the turn through a copy.
-    let checkpointer = super::checkpoint::Checkpointer::start(path)?;
+    let checkpointer = super::checkpoint::Checkpointer::start(path, gate.clone())?;
     checkpointer.hook(&mut conn)?;
     let mut out = Pruned::default();
     let robots: Vec<i64> = {
@@ -200,7 +207,8 @@ pub fn prune(path: &Path, gate: &WriteGate, now_ms: i64, retention: &Retention) 
     Ok(out)
 }
 
-/// Deletes from `table` the rows whose `key` the select `oldest` finds (at most [`CHUNK_ROWS`]),
+/// Deletes from `table` the rows whose `key` the select `oldest` finds (at most its last argument,
+/// set to the chunk's rows: see [`CHUNK_ROWS`]),
 /// with each of `args`, until it finds none: one transaction each, then a pause twice as long as
 /// it took (at least [`MIN_PAUSE`]). Whether there is anything to delete is read first, without
 /// the write lock: most robots of an hourly pass have one chunk or none. Returns the rows deleted.
@@ -215,8 +223,13 @@ fn chunked(
     let mut any = conn.prepare(&format!("SELECT EXISTS ({oldest})"))?;
     let mut delete = conn.prepare(&format!("DELETE FROM {table} WHERE {key} IN ({oldest})"))?;
     let mut total = 0u64;
-    for a in args {
+    let mut rows = CHUNK_ROWS;
+    for mut a in args {
         while any.query_row(rusqlite::params_from_iter(a.iter()), |r| r.get::<_, bool>(0))? {
+            // The limit is each select's last argument.
+            if let Some(limit) = a.last_mut() {
+                *limit = rusqlite::types::Value::Integer(rows);
+            }
             let waiting = Instant::now();
             let (n, took) = loop {
                 // The turn is taken, after the ingest's backlog, before the clock starts: what
@@ -242,6 +255,11 @@ fn chunked(
             out.transactions += 1;
             out.longest_transaction_ms = out.longest_transaction_ms.max(took.as_secs_f64() * 1000.0);
             total += n as u64;
+            rows = match took {
+                t if t > CHUNK_TIME => (rows / 2).max(CHUNK_ROWS_LEAST),
+                t if t < CHUNK_TIME / 4 => (rows * 2).min(CHUNK_ROWS),
+                _ => rows,
+            };
             std::thread::sleep((took * 2).max(MIN_PAUSE));
             if n == 0 {
                 break;

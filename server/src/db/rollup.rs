@@ -204,14 +204,23 @@ impl Rollup {
     /// One row of a rollup table: the key (minute, hour or day, then [`ROLLUP_KEY`]), then
     /// [`ROLLUP_COLUMNS`].
     pub fn row(&self, k: &RollupKey) -> [rusqlite::types::Value; 20] {
-        use rusqlite::types::Value::{Integer, Real, Text};
-        [
+        use rusqlite::types::Value::{Integer, Text};
+        let key = [
             Integer(k.bucket),
             Integer(k.robot_id),
             Text(k.app.clone()),
             Text(k.controller.as_str().to_owned()),
             Text(k.phase.as_str().to_owned()),
             Text(k.environment.as_str().to_owned()),
+        ];
+        let mut row = key.into_iter().chain(self.sums());
+        std::array::from_fn(|_| row.next().unwrap_or(rusqlite::types::Value::Null))
+    }
+
+    /// The sums alone, in [`ROLLUP_COLUMNS`]' order.
+    pub fn sums(&self) -> [rusqlite::types::Value; 14] {
+        use rusqlite::types::Value::{Integer, Real};
+        [
             Integer(self.samples),
             Real(self.distance_m),
             Integer(self.duration_ms),

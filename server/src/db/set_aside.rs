@@ -1,7 +1,7 @@
 //! An operator's repair: a robot's telemetry and probes over a time range are moved out of the
 //! tables reports read into `ingest_set_aside` (whole, as JSON, with who did it and why), and the
 //! rollups of every minute, hour and day they were in are summed again from the rows that are left
-//! (and the cumulative ones from those minutes on),
+//! (and the cumulative ones given the difference),
 //! with [`Rollup::add`] as the ingest sums them. One transaction: all of it or none.
 
 use super::rollup::{Inserted, ROLLUP_COLUMNS, Rollup, RollupKey};
@@ -121,9 +121,6 @@ impl WriteTx<'_> {
         tx.execute("DELETE FROM probe_cells WHERE robot_id = ? AND probes <= 0", [robot_id])?;
         tx.execute("DELETE FROM probes WHERE robot_id = ? AND t_ms >= ? AND t_ms < ?", params![robot_id, from, to])?;
         self.resum(robot_id, &minutes, &apps)?;
-        if let Some(&first) = minutes.first() {
-            super::cumulative::rebuild(&self.tx, robot_id, first)?;
-        }
         Ok(SetAsideCounts { telemetry: telemetry as u64, probes: probes as u64, minutes: minutes.len() as u64 })
     }
 
@@ -168,6 +165,24 @@ impl WriteTx<'_> {
     ) -> Result<(), DbError> {
         let tx = &self.tx;
         let mut sums: HashMap<RollupKey, Rollup> = HashMap::new();
+        // What the minutes held, as stored, so the cumulative rollups can be given the change.
+        let mut before: HashMap<(i64, [String; 4]), Rollup> = HashMap::new();
+        {
+            let cols = ROLLUP_COLUMNS.join(", ");
+            let mut old = tx.prepare(&format!(
+                "SELECT app, controller, phase, environment, {cols} FROM rollup_minute WHERE robot_id = ? AND minute = ?"
+            ))?;
+            for &m in minutes {
+                let rows = old.query_map(params![robot_id, m], |r| {
+                    let text = |i: usize| r.get::<_, String>(i);
+                    Ok(((m, [text(0)?, text(1)?, text(2)?, text(3)?]), Rollup::read(r, 4)?))
+                })?;
+                for row in rows {
+                    let (key, r) = row?;
+                    before.entry(key).or_default().merge(&r);
+                }
+            }
+        }
         {
             let mut delete = tx.prepare("DELETE FROM rollup_minute WHERE robot_id = ? AND minute = ?")?;
             let mut rows =
@@ -185,6 +200,31 @@ impl WriteTx<'_> {
         let mut st = tx.prepare_cached(&self.rollup_sql[0])?;
         for (key, sum) in &sums {
             st.execute(rusqlite::params_from_iter(sum.row(key)))?;
+        }
+        // Each minute's change, new less old (a minute left empty: all of it taken away).
+        let mut change = before.into_iter().map(|(k, r)| (k, Rollup::default().less(&r))).collect::<HashMap<_, _>>();
+        for (k, r) in &sums {
+            let names = [
+                k.app.clone(),
+                k.controller.as_str().to_owned(),
+                k.phase.as_str().to_owned(),
+                k.environment.as_str().to_owned(),
+            ];
+            change.entry((k.bucket, names)).or_default().merge(r);
+        }
+        change.retain(|_, r| *r != Rollup::default());
+        // A minute that held an absurd or non-finite sum left its mark on every later cumulative
+        // row (a difference cannot take back an infinity, nor the digits 1e300 swamped): those
+        // are summed again from the minutes instead.
+        if change.values().all(Rollup::mendable) {
+            super::cumulative::add_all(
+                tx,
+                change.iter().map(|((m, [a, c, p, e]), r)| {
+                    ((robot_id, [a.as_str(), c.as_str(), p.as_str(), e.as_str()], *m), r)
+                }),
+            )?;
+        } else if let Some(&first) = minutes.first() {
+            super::cumulative::rebuild(tx, robot_id, first)?;
         }
         // Each hour anew from all of its minutes: an hour is the sum of its minutes, column by
         // column (what `Rollup::merge` does), whatever they hold (rows summed before phases were

@@ -86,7 +86,7 @@ impl WriteConn {
         conn.pragma_update(None, "cache_size", "-65536")?;
         conn.set_prepared_statement_cache_capacity(STATEMENT_CACHE);
         // In place of SQLite's autocheckpoint, which would copy the WAL inside this thread's commits.
-        let checkpointer = Checkpointer::start(&db.path)?;
+        let checkpointer = Checkpointer::start(&db.path, db.write_gate().clone())?;
         checkpointer.hook(&mut conn)?;
         let columns = ROLLUP_COLUMNS.join(", ");
         let keys = ROLLUP_KEY.join(", ");

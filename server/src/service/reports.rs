@@ -68,11 +68,12 @@ pub struct EnergyReport {
 
 /// `parts` grouped by `group` with the total.
 fn grouped(parts: &[&ReportPart], group: GroupBy, baselines: &Baselines) -> (Vec<ReportGroup>, ReportGroup) {
+    let index = analysis::baseline_index(baselines);
     let groups = by_key(parts, |p| group.key_of(p))
         .into_iter()
-        .map(|(k, of)| analysis::report_group(k, &of, baselines))
+        .map(|(k, of)| analysis::report_group_indexed(k, &of, &index))
         .collect();
-    (groups, analysis::report_group("total", parts, baselines))
+    (groups, analysis::report_group_indexed("total", parts, &index))
 }
 
 /// `parts` by `key`, in key order, in one pass.
