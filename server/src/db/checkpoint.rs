@@ -14,10 +14,11 @@ use std::sync::atomic::{AtomicU64, Ordering};
 /// WAL frames (pages) after a commit that ask for a checkpoint: SQLite's own default threshold.
 pub const CHECKPOINT_FRAMES: i32 = 1000;
 
-/// WAL frames past which the checkpoint takes the process's turn at writing ([`WriteGate`]): a
-/// writer committing back to back never lets a concurrent checkpoint reach the WAL's end, and
-/// SQLite starts the WAL over only once one has, so without it the WAL would grow for as long as
-/// the writer stays busy.
+/// WAL frames past which a checkpoint ends with a second pass during the process's turn at
+/// writing ([`WriteGate`]): a writer committing every few milliseconds never lets a concurrent
+/// checkpoint reach the WAL's end, and SQLite starts the WAL over only once one has (at 1,000
+/// robots x 10 Hz the WAL grew by 130 MB a second). The first pass copies the bulk beside the
+/// writer; the second only what was committed meanwhile.
 pub const CEILING_FRAMES: i32 = 10 * CHECKPOINT_FRAMES;
 
 /// A checkpointing thread; dropping it (with every connection it hooked) ends the thread.
@@ -25,30 +26,35 @@ pub const CEILING_FRAMES: i32 = 10 * CHECKPOINT_FRAMES;
 pub struct Checkpointer {
     wake: flume::Sender<()>,
     done: Arc<AtomicU64>,
-    /// The WAL's frames after the latest hooked commit.
-    frames: Arc<std::sync::atomic::AtomicI32>,
 }
 
 impl Checkpointer {
     /// Starts the thread on its own connection to the database at `path`; past
-    /// [`CEILING_FRAMES`] it checkpoints during a turn of `gate`.
+    /// [`CEILING_FRAMES`] it finishes a checkpoint during a turn of `gate`.
     pub fn start(path: &Path, gate: WriteGate) -> Result<Checkpointer, DbError> {
         let conn = rusqlite::Connection::open(path)?;
         conn.busy_timeout(std::time::Duration::from_secs(5))?;
         // A wake-up pending is enough: commits while a checkpoint runs ask for the next one once.
         let (wake, woken) = flume::bounded::<()>(1);
         let done = Arc::new(AtomicU64::new(0));
-        let frames = Arc::new(std::sync::atomic::AtomicI32::new(0));
-        let (count, seen) = (done.clone(), frames.clone());
+        let count = done.clone();
         std::thread::Builder::new()
             .name("wal-checkpoint".into())
             .spawn(move || {
-                while woken.recv().is_ok() {
-                    let turn = (seen.load(Ordering::Relaxed) >= CEILING_FRAMES).then(|| gate.enter());
-                    let result = conn.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |r| {
+                let checkpoint = || {
+                    conn.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |r| {
                         Ok((r.get::<_, i64>(0)? != 0, r.get::<_, i64>(1)?, r.get::<_, i64>(2)?))
-                    });
-                    drop(turn);
+                    })
+                };
+                while woken.recv().is_ok() {
+                    let mut result = checkpoint();
+                    if let Ok((false, log, copied)) = result
+                        && log >= i64::from(CEILING_FRAMES)
+                        && copied < log
+                    {
+                        let _turn = gate.enter();
+                        result = checkpoint();
+                    }
                     match result {
                         // Another connection's checkpoint was running: it copies the same WAL.
                         Ok((true, _, _)) => tracing::debug!("a checkpoint is already running"),
@@ -61,15 +67,14 @@ impl Checkpointer {
                 }
             })
             .map_err(|e| DbError::Task(format!("cannot start the checkpoint thread: {e}")))?;
-        Ok(Checkpointer { wake, done, frames })
+        Ok(Checkpointer { wake, done })
     }
 
     /// Hands `conn`'s checkpoints to this thread: after each commit that leaves at least
     /// [`CHECKPOINT_FRAMES`] in the WAL, the thread is woken and the commit returns at once.
     pub fn hook(&self, conn: &mut rusqlite::Connection) -> Result<(), DbError> {
-        let (wake, seen) = (self.wake.clone(), self.frames.clone());
+        let wake = self.wake.clone();
         conn.wal_hook(Some(move |_: &mut rusqlite::hooks::Wal, frames: std::ffi::c_int| {
-            seen.store(frames, Ordering::Relaxed);
             if frames >= CHECKPOINT_FRAMES {
                 let _ = wake.try_send(());
             }
