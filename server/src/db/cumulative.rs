@@ -27,29 +27,25 @@ struct Sql {
     before: String,
 }
 
+/// A series' (?1) latest row before minute ?2: what it had summed before that minute.
+const LATEST_BEFORE: &str =
+    "SELECT * FROM rollup_cumulative WHERE series_id = ?1 AND minute < ?2 ORDER BY minute DESC LIMIT 1";
+
 static SQL: LazyLock<Sql> = LazyLock::new(|| {
     let cols = ROLLUP_COLUMNS.join(", ");
     let plus = ROLLUP_COLUMNS.iter().enumerate().map(|(i, c)| format!("{c} = {c} + ?{}", i + 3)).collect::<Vec<_>>();
     let base = ROLLUP_COLUMNS.iter().enumerate().map(|(i, c)| format!("IFNULL(p.{c}, 0) + ?{}", i + 3));
-    let before = |m: &str| {
-        format!(
-            "(SELECT * FROM rollup_cumulative WHERE series_id = {{id}} AND minute < {m} ORDER BY minute DESC LIMIT 1)"
-        )
-    };
     Sql {
         later: format!("UPDATE rollup_cumulative SET {} WHERE series_id = ?1 AND minute >= ?2", plus.join(", ")),
         at: format!(
             "INSERT OR IGNORE INTO rollup_cumulative (series_id, minute, {cols}) SELECT ?1, ?2, {} \
-             FROM (SELECT 1) LEFT JOIN {} p ON 1",
+             FROM (SELECT 1) LEFT JOIN ({LATEST_BEFORE}) p ON 1",
             base.collect::<Vec<_>>().join(", "),
-            before("?2").replace("{id}", "?1"),
         ),
         series: "SELECT id, robot_id, app, controller, phase, environment, first_minute, last_minute \
                  FROM rollup_series WHERE first_minute < ?2 AND last_minute >= ?1"
             .to_owned(),
-        before: format!(
-            "SELECT {cols} FROM rollup_cumulative WHERE series_id = ?1 AND minute < ?2 ORDER BY minute DESC LIMIT 1"
-        ),
+        before: LATEST_BEFORE.replace('*', &cols),
     }
 });
 
@@ -93,12 +89,11 @@ fn series_id(conn: &rusqlite::Connection, (robot_id, names, minute): SeriesMinut
 /// Adds per-minute sums (key -> sums, the key's bucket a minute) to the cumulative rollups, in
 /// the caller's transaction: what the minute rollups were just given.
 pub fn add(conn: &rusqlite::Connection, minutes: &HashMap<RollupKey, Rollup>) -> Result<(), DbError> {
-    let names = |k: &RollupKey| [k.controller.as_str(), k.phase.as_str(), k.environment.as_str()];
     add_all(
         conn,
         minutes.iter().map(|(k, r)| {
-            let [controller, phase, env] = names(k);
-            ((k.robot_id, [k.app.as_str(), controller, phase, env], k.bucket), r)
+            let names = [k.app.as_str(), k.controller.as_str(), k.phase.as_str(), k.environment.as_str()];
+            ((k.robot_id, names, k.bucket), r)
         }),
     )
 }
@@ -160,8 +155,7 @@ pub fn rebuild(conn: &rusqlite::Connection, robot_id: i64, from_minute: i64) -> 
         "INSERT INTO rollup_cumulative (series_id, minute, {cols}) SELECT s.id, m.minute, {running} \
          FROM rollup_series s JOIN temp.robot_minutes m ON m.app = s.app AND m.controller = s.controller \
          AND m.phase = s.phase AND m.environment = s.environment \
-         LEFT JOIN (SELECT * FROM rollup_cumulative WHERE series_id = ?1 AND minute < ?2 ORDER BY minute DESC LIMIT 1) p \
-         ON 1 WHERE s.id = ?1 WINDOW w AS (ORDER BY m.minute ROWS UNBOUNDED PRECEDING)"
+         LEFT JOIN ({LATEST_BEFORE}) p ON 1 WHERE s.id = ?1 WINDOW w AS (ORDER BY m.minute ROWS UNBOUNDED PRECEDING)"
     );
     for id in ids {
         conn.execute("DELETE FROM rollup_cumulative WHERE series_id = ? AND minute >= ?", params![id, from_minute])?;

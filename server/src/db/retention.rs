@@ -120,8 +120,8 @@ pub struct Pruned {
     /// Pruning transactions, and the longest of them.
     pub transactions: u64,
     pub longest_transaction_ms: f64,
-    /// Times a transaction found the database locked (the ingest's writer between two of its
-    /// batches) and was tried again after a pause.
+    /// Times a transaction found the database locked past its busy timeout (a writer of another
+    /// process: this one's take turns) and was tried again after a pause.
     pub busy_retries: u64,
     /// Times a transaction waited for the ingest's queue to drain first.
     pub yielded: u64,
