@@ -34,6 +34,9 @@ pub fn key(robot: &str, kind: &str) -> String {
     format!("fleet/{robot}/{kind}")
 }
 
+/// [`valid_robot_id`] as a regular expression, for documents that describe it (OpenAPI).
+pub const ROBOT_ID_PATTERN: &str = "^[a-z0-9-]{1,64}$";
+
 /// Whether `id` is a valid robot id: `[a-z0-9-]{1,64}`.
 pub fn valid_robot_id(id: &str) -> bool {
     (1..=64).contains(&id.len()) && id.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-')

@@ -37,6 +37,9 @@ enum Command {
     /// Robots' identities.
     #[command(subcommand)]
     Robot(RobotCommand),
+    /// Prints the OpenAPI document `serve` serves at `/api/v1/openapi.json` (to generate a client
+    /// without a running server).
+    Openapi,
 }
 
 #[derive(Debug, Subcommand)]
@@ -419,6 +422,10 @@ fn main() -> Result<()> {
                 for (name, role) in server::auth::Tokens::load(&tokens)?.list() {
                     println!("{name}\t{role:?}");
                 }
+                Ok(())
+            }
+            Command::Openapi => {
+                println!("{}", server::http::api().1.to_pretty_json().context("writing the OpenAPI document")?);
                 Ok(())
             }
             Command::Pki(PkiCommand::Init { dir, names, listen }) => {

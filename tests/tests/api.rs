@@ -302,6 +302,7 @@ async fn the_openapi_document_lists_every_route_and_the_docs_work_offline() {
         ("/api/v1/fleet/config", "get"),
         ("/api/v1/fleet/config", "put"),
         ("/api/v1/reports/energy", "get"),
+        ("/api/v1/reports/energy.csv", "get"),
         ("/api/v1/reports/policies", "get"),
         ("/api/v1/stream/fleet", "get"),
         ("/api/v1/robots/{id}/stream", "get"),
@@ -316,7 +317,7 @@ async fn the_openapi_document_lists_every_route_and_the_docs_work_offline() {
         let op = &paths.get(path).unwrap_or_else(|| panic!("{path} missing from {:?}", paths.keys()))[method];
         assert!(op["responses"].as_object().is_some_and(|r| !r.is_empty()), "{method} {path} has responses");
     }
-    assert_eq!(paths.len(), 22, "no undocumented extra: {:?}", paths.keys());
+    assert_eq!(paths.len(), 23, "no undocumented extra: {:?}", paths.keys());
     // Every reference resolves.
     let text = v.to_string();
     for r in text.split("\"$ref\":\"#/components/schemas/").skip(1) {

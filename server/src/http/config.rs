@@ -38,8 +38,8 @@ fn if_match(headers: &HeaderMap) -> Result<Option<i64>, ApiError> {
 
 /// Desired beside reported configuration of a robot, its drift (fields where the robot runs other
 /// values than desired), whether a change is pending, and its version as `ETag`.
-#[utoipa::path(get, path = "/robots/{id}/config", tag = "configuration", params(("id" = String, Path)), responses(
-    (status = 200, body = ConfigView, headers(("ETag" = String, description = "the configuration's version"))),
+#[utoipa::path(get, path = "/robots/{id}/config", operation_id = "get_robot_config", tag = "configuration", params(("id" = String, Path)), responses(
+    (status = 200, body = ConfigView, description = "desired beside reported configuration, drift and version", headers(("ETag" = String, description = "the configuration's version, for `If-Match`"))),
     (status = 404, body = ErrorBody)))]
 pub async fn get_robot(
     State(s): State<AppState>,
@@ -52,12 +52,13 @@ pub async fn get_robot(
 
 /// Makes what the robot runs now its desired configuration ("accept what the robot runs"): its
 /// drift ends without a push, audited as `accepted_reported`. `If-Match` as for a change.
-#[utoipa::path(post, path = "/robots/{id}/config/accept", tag = "configuration", params(("id" = String, Path),
+#[utoipa::path(post, path = "/robots/{id}/config/accept", operation_id = "accept_reported_config", tag = "configuration", params(("id" = String, Path),
     ("If-Match" = Option<String>, Header, nullable = false, pattern = r#"^(\*|(W/)?"[0-9]{1,18}"|[0-9]{1,18})$"#, description = "the version read from ETag, or `*`")),
     responses(
-    (status = 200, body = ConfigView, headers(("ETag" = String, description = "the configuration's new version"))),
-    (status = 400, body = ErrorBody), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody),
-    (status = 412, body = ErrorBody), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody)))]
+    (status = 200, body = ConfigView, description = "what the robot runs is now its desired configuration", headers(("ETag" = String, description = "the configuration's new version"))),
+    (status = 400, body = ErrorBody), (status = 404, body = ErrorBody),
+    (status = 409, body = ErrorBody, description = "the robot has reported no grid or no usable configuration yet; the body says which"),
+    (status = 412, body = ErrorBody, description = "the configuration changed since the version in `If-Match`"), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody)))]
 pub async fn accept_reported(
     State(s): State<AppState>,
     Operator(op): Operator,
@@ -90,12 +91,16 @@ pub struct ConfigOutcome {
 /// is offline or does not answer, or answers with other values (`drift`): kept, and pushed until
 /// it runs them (`detail` says which); 422 when invalid, every bad field named
 /// (nothing stored, nothing pushed); 409 when the robot refuses.
-#[utoipa::path(put, path = "/robots/{id}/config", tag = "configuration", params(("id" = String, Path),
+#[utoipa::path(put, path = "/robots/{id}/config", operation_id = "put_robot_config", tag = "configuration", params(("id" = String, Path),
     ("If-Match" = Option<String>, Header, nullable = false, pattern = r#"^(\*|(W/)?"[0-9]{1,18}"|[0-9]{1,18})$"#, description = "the version read from ETag, or `*`")),
-    request_body = ParamsInput, responses(
-    (status = 200, body = ConfigOutcome), (status = 202, body = ConfigOutcome), (status = 422, body = ErrorBody),
-    (status = 400, body = ErrorBody), (status = 404, body = ErrorBody), (status = 412, body = ErrorBody),
-    (status = 415, body = ErrorBody), (status = 409, body = ErrorBody), (status = 401, body = ErrorBody),
+    request_body(content = ParamsInput, description = "the values to change; those absent stay as they are",
+        example = json!({"controller": "frontier", "throughput_min": 0.95})),
+    responses(
+    (status = 200, body = ConfigOutcome, description = "applied: the robot confirmed and runs every value as asked", headers(("ETag" = String, description = "the configuration's new version"))),
+    (status = 202, body = ConfigOutcome, description = "kept and pushed until the robot runs it: it is offline, did not answer, or runs other values (`outcome`, `detail`)", headers(("ETag" = String, description = "the configuration's new version"))),
+    (status = 422, body = ErrorBody), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody),
+    (status = 412, body = ErrorBody, description = "another change landed since the version in `If-Match`; read the configuration again"),
+    (status = 415, body = ErrorBody), (status = 409, body = ErrorBody, description = "the robot refused the change, or has reported no grid yet; the body names the field and why"), (status = 401, body = ErrorBody),
     (status = 403, body = ErrorBody)))]
 pub async fn put_robot(
     State(s): State<AppState>,
@@ -131,15 +136,18 @@ pub async fn put_robot(
 }
 
 /// The defaults pushed to robots that join.
-#[utoipa::path(get, path = "/fleet/config", tag = "configuration", responses((status = 200, body = FleetConfig)))]
+#[utoipa::path(get, path = "/fleet/config", operation_id = "get_fleet_config", tag = "configuration", responses((status = 200, body = FleetConfig, description = "the defaults a robot that joins is given")))]
 pub async fn get_fleet(State(s): State<AppState>, _r: Reader) -> Result<Json<FleetConfig>, ApiError> {
     Ok(Json(s.fleet.fleet_config().await?))
 }
 
 /// Sets the defaults for robots that join. Checked against ranges that hold for any robot; values
 /// tied to a grid (safe frequency and speed, pin) are checked by each robot when it joins.
-#[utoipa::path(put, path = "/fleet/config", tag = "configuration", request_body = ParamsInput, responses(
-    (status = 200, body = FleetConfig), (status = 422, body = ErrorBody), (status = 400, body = ErrorBody),
+#[utoipa::path(put, path = "/fleet/config", operation_id = "put_fleet_config", tag = "configuration",
+    request_body(content = ParamsInput, description = "the defaults to change; those absent stay as they are",
+        example = json!({"controller": "frontier"})),
+    responses(
+    (status = 200, body = FleetConfig, description = "the new defaults (robots already in the fleet keep their own)"), (status = 422, body = ErrorBody), (status = 400, body = ErrorBody),
     (status = 415, body = ErrorBody), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody)))]
 pub async fn put_fleet(
     State(s): State<AppState>,
@@ -159,10 +167,10 @@ pub struct AuditQuery {
     #[param(max_length = 64)]
     pub robot: Option<String>,
     /// Start (inclusive), Unix ms or RFC 3339; default 0.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
+    #[param(inline)]
     pub from: Option<TimeArg>,
     /// End (exclusive), Unix ms or RFC 3339; default no end.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
+    #[param(inline)]
     pub to: Option<TimeArg>,
     /// The `next` of the previous page (opaque); default the newest rows.
     #[param(max_length = 33, pattern = r"^[0-9]{1,13}\.[0-9]{1,19}$")]
@@ -174,8 +182,8 @@ pub struct AuditQuery {
 
 /// Configuration changes and rejections with actor, time, old, new and outcome, newest first, a
 /// page at a time.
-#[utoipa::path(get, path = "/audit", tag = "configuration", params(AuditQuery), responses(
-    (status = 200, body = AuditPage), (status = 401, body = ErrorBody), (status = 422, body = ErrorBody)))]
+#[utoipa::path(get, path = "/audit", operation_id = "list_audit", tag = "configuration", params(AuditQuery), responses(
+    (status = 200, body = AuditPage, description = "a page of the audit, newest first"), (status = 401, body = ErrorBody), (status = 422, body = ErrorBody)))]
 pub async fn audit(
     State(s): State<AppState>,
     _r: Reader,

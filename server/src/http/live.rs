@@ -162,8 +162,64 @@ fn json_event(name: &str, value: &impl serde::Serialize) -> Event {
 }
 
 fn heartbeat(now_ms: i64) -> Event {
-    Event::default().event("heartbeat").data(now_ms.to_string())
+    Event::default().event(HEARTBEAT).data(now_ms.to_string())
 }
+
+const HEARTBEAT: &str = "heartbeat";
+const FAILURE: &str = "failure";
+/// What a stream sends when a tick could not read the database (the stream goes on).
+const FAILURE_TEXT: &str = "the server could not read the database";
+
+/// The events of the stream at `path` (as the OpenAPI document names it), for the document: a
+/// stream's events are named once, here and where they are sent (the CI's fuzzer reads each event
+/// it receives against these schemas).
+pub fn events_of(path: &str) -> Option<Vec<super::openapi::StreamEvent>> {
+    use super::openapi::{StreamEvent, array_of, schema_ref};
+    let unix_ms = utoipa::openapi::schema::ObjectBuilder::new()
+        .schema_type(utoipa::openapi::schema::Type::Integer)
+        .format(Some(utoipa::openapi::SchemaFormat::KnownFormat(utoipa::openapi::KnownFormat::Int64)))
+        .minimum(Some(0))
+        .into();
+    let common = [
+        StreamEvent { name: HEARTBEAT, description: "every second: the server's clock, Unix ms", data: Some(unix_ms) },
+        StreamEvent {
+            name: FAILURE,
+            description: "a tick could not read the database (plain text); the stream goes on",
+            data: None,
+        },
+    ];
+    let own = match path {
+        "/api/v1/stream/fleet" => vec![
+            StreamEvent {
+                name: FLEET,
+                description: "first: the page of the fleet, as the fleet page shows it",
+                data: Some(schema_ref("FleetPageView")),
+            },
+            StreamEvent {
+                name: FLEET_CHANGES,
+                description: "what changed since the last message",
+                data: Some(schema_ref("FleetChanges")),
+            },
+        ],
+        "/api/v1/robots/{id}/stream" => vec![
+            StreamEvent { name: TELEMETRY, description: "new samples, one point each", data: Some(array_of("Point")) },
+            StreamEvent {
+                name: STATE,
+                description: "the robot as `GET /robots/{id}` shows it, when it changed",
+                data: Some(schema_ref("RobotView")),
+            },
+            StreamEvent { name: EVENTS, description: "new controller events", data: Some(array_of("EventView")) },
+        ],
+        _ => return None,
+    };
+    Some(own.into_iter().chain(common).collect())
+}
+
+const FLEET: &str = "fleet";
+const FLEET_CHANGES: &str = "fleet_changes";
+const TELEMETRY: &str = "telemetry";
+const STATE: &str = "state";
+const EVENTS: &str = "events";
 
 /// What one stream sends per tick, given its own cursor.
 trait Feed: Send + 'static {
@@ -202,7 +258,7 @@ fn stream(
                 Ok(events) => events,
                 Err(e) => {
                     tracing::warn!(error = ?e, "live stream read failed");
-                    vec![Event::default().event("failure").data("the server could not read the database")]
+                    vec![Event::default().event(FAILURE).data(FAILURE_TEXT)]
                 }
             };
             for e in events.into_iter().chain(std::iter::once(heartbeat(s.fleet.now_ms()))) {
@@ -248,8 +304,8 @@ fn hash_of(json: &str) -> u64 {
 /// What changed in the page since the last message: the fleet's totals and attention, what the
 /// query matches, the robots whose view changed (or that came onto the page), the ids that left
 /// it, and the page's order when it moved.
-#[derive(serde::Serialize)]
-struct FleetChanges<'a> {
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct FleetChanges<'a> {
     totals: &'a crate::service::robots::FleetTotals,
     attention: &'a crate::service::fleet_page::AttentionCounts,
     matched: usize,
@@ -272,7 +328,7 @@ impl Feed for FleetFeed {
         let hashes: HashMap<String, u64> = robots.iter().map(|(h, r)| (r.id.clone(), *h)).collect();
         let order: Vec<String> = view.robots.iter().map(|r| r.id.clone()).collect();
         let event = match &self.sent {
-            None => json_event("fleet", &view),
+            None => json_event(FLEET, &view),
             Some((sent_totals, sent, sent_order)) => {
                 let changed: Vec<_> =
                     robots.iter().filter(|(h, r)| sent.get(&r.id) != Some(h)).map(|(_, r)| *r).collect();
@@ -291,7 +347,7 @@ impl Feed for FleetFeed {
                     removed,
                     order: moved.then(|| order.clone()),
                 };
-                json_event("fleet_changes", &changes)
+                json_event(FLEET_CHANGES, &changes)
             }
         };
         self.sent = Some((totals, hashes, order));
@@ -312,16 +368,16 @@ impl Feed for RobotFeed {
         let points = s.fleet.samples_after(&self.robot, self.after_ms, BATCH).await?;
         if let Some(last) = points.last() {
             self.after_ms = last.t_ms;
-            out.push(json_event("telemetry", &points));
+            out.push(json_event(TELEMETRY, &points));
         }
         let json = serde_json::to_string(&s.fleet.robot(&self.robot.name).await?).unwrap_or_default();
         if json != self.last_state {
             self.last_state = json.clone();
-            out.push(Event::default().event("state").data(json));
+            out.push(Event::default().event(STATE).data(json));
         }
         let events = s.fleet.events_after(&mut self.robot, BATCH).await?;
         if !events.is_empty() {
-            out.push(json_event("events", &events));
+            out.push(json_event(EVENTS, &events));
         }
         Ok(out)
     }
@@ -333,9 +389,10 @@ impl Feed for RobotFeed {
 /// it), then `event: fleet_changes` when something changed (the totals and attention, the
 /// robots whose view changed or that came onto the page, the ids that left it, the page's order
 /// when it moved), and a `heartbeat` each second.
-#[utoipa::path(get, path = "/stream/fleet", tag = "fleet", params(FleetQuery), responses(
-    (status = 200, description = "Server-Sent Events: `fleet` (`{totals, attention, matched, page, pages, per_page, robots}`, each robot as `GET /robots` shows it) first, then `fleet_changes` (`{totals, attention, matched, page, pages, changed, removed, order?}`) when something changed, `heartbeat` every second", content_type = "text/event-stream", body = String),
-    (status = 401, body = ErrorBody), (status = 422, body = ErrorBody), (status = 503, body = ErrorBody)))]
+#[utoipa::path(get, path = "/stream/fleet", operation_id = "stream_fleet", tag = "fleet", params(FleetQuery), responses(
+    (status = 200, description = "Server-Sent Events: `fleet` (`{totals, attention, matched, page, pages, per_page, robots}`, each robot as `GET /robots` shows it) first, then `fleet_changes` (`{totals, attention, matched, page, pages, changed, removed, order?}`) when something changed, `heartbeat` every second", content_type = "text/event-stream"),
+    (status = 401, body = ErrorBody), (status = 422, body = ErrorBody),
+    (status = 503, body = ErrorBody, description = "too many live streams are open, or this token holds its share; the body says which")))]
 pub async fn fleet_stream(
     State(s): State<AppState>,
     who: StreamReader,
@@ -350,9 +407,10 @@ pub async fn fleet_stream(
 /// One robot live: `telemetry` (its samples after `after_ms`, default now, as
 /// `GET /robots/{id}/telemetry` points of one sample each), `state` (as `GET /robots/{id}`) when
 /// it changes, `events` (new controller events), and a `heartbeat` each second.
-#[utoipa::path(get, path = "/robots/{id}/stream", tag = "fleet", params(("id" = String, Path), StreamQuery), responses(
-    (status = 200, description = "Server-Sent Events: `telemetry`, `state`, `events`, `heartbeat`", content_type = "text/event-stream", body = String),
-    (status = 401, body = ErrorBody), (status = 404, body = ErrorBody), (status = 503, body = ErrorBody)))]
+#[utoipa::path(get, path = "/robots/{id}/stream", operation_id = "stream_robot", tag = "fleet", params(("id" = String, Path), StreamQuery), responses(
+    (status = 200, description = "Server-Sent Events: `telemetry`, `state`, `events`, `heartbeat`", content_type = "text/event-stream"),
+    (status = 401, body = ErrorBody), (status = 404, body = ErrorBody),
+    (status = 503, body = ErrorBody, description = "too many live streams are open, or this token holds its share; the body says which")))]
 pub async fn robot_stream(
     State(s): State<AppState>,
     who: StreamReader,

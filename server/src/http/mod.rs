@@ -12,7 +12,7 @@ pub mod live;
 mod openapi;
 pub mod ops;
 mod page;
-mod reports;
+pub mod reports;
 mod robots;
 pub mod throttle;
 mod time_arg;
@@ -81,6 +81,7 @@ pub fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
         .routes(routes!(config::get_fleet, config::put_fleet))
         .routes(routes!(config::audit))
         .routes(routes!(reports::energy))
+        .routes(routes!(reports::energy_csv))
         .routes(routes!(reports::policies))
         .routes(routes!(ops::ingest))
         .routes(routes!(ops::set_aside));

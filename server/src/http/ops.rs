@@ -11,8 +11,8 @@ use axum::response::{IntoResponse, Response};
 use std::fmt::Write as _;
 
 /// Liveness.
-#[utoipa::path(get, path = "/healthz", tag = "operations", security(()), responses(
-    (status = 200, body = String, content_type = "text/plain")))]
+#[utoipa::path(get, path = "/healthz", operation_id = "healthz", tag = "operations", security(()), responses(
+    (status = 200, body = String, content_type = "text/plain", description = "the process answers (`ok`)")))]
 pub async fn health() -> &'static str {
     "ok"
 }
@@ -23,8 +23,8 @@ const READY_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(2);
 /// Readiness, cheap enough to probe every second: the database hands out a connection that answers,
 /// and the ingest's writer commits. 503 says which is not so. The file's full integrity check runs
 /// at start (`fleet-server db check` runs it on demand).
-#[utoipa::path(get, path = "/readyz", tag = "operations", security(()), responses(
-    (status = 200, body = String, content_type = "text/plain"),
+#[utoipa::path(get, path = "/readyz", operation_id = "readyz", tag = "operations", security(()), responses(
+    (status = 200, body = String, content_type = "text/plain", description = "the database answers and the ingest commits (`ready`)"),
     (status = 503, body = ErrorBody, description = "not ready, and why")))]
 pub async fn ready(State(s): State<AppState>) -> Response {
     let unavailable = |detail: String| {
@@ -77,8 +77,8 @@ pub struct IngestView {
 /// Ingest counters: received, stored, duplicates, rejected (and the newest refusals), back-pressure,
 /// latency, per robot; whether the writer commits; messages set aside; the Zenoh session (`bus`:
 /// configuration reloads, a refused file, listeners open without mutual TLS).
-#[utoipa::path(get, path = "/ingest", tag = "operations", responses(
-    (status = 200, body = Object), (status = 401, body = ErrorBody)))]
+#[utoipa::path(get, path = "/ingest", operation_id = "get_ingest", tag = "operations", responses(
+    (status = 200, body = Object, description = "the ingest's counters and the newest messages it set aside"), (status = 401, body = ErrorBody)))]
 pub async fn ingest(State(s): State<AppState>, _r: Reader) -> Result<Json<IngestView>, ApiError> {
     let set_aside = s.fleet.set_aside(20).await?;
     let (set_aside_kept, set_aside_newest) = (set_aside.kept, set_aside.newest);
@@ -121,8 +121,8 @@ enum Fold {
 /// Prometheus text format: energy and distance as `_total` counters per robot, power gauges in
 /// watts, throughput, and the ingest's counters; per robot for the robots seen in the last hour
 /// (see [`MetricsScope`]), else fleet-wide. `fleet_metrics_per_robot` says which.
-#[utoipa::path(get, path = "/metrics", tag = "operations", responses(
-    (status = 200, body = String, content_type = "text/plain"), (status = 401, body = ErrorBody)))]
+#[utoipa::path(get, path = "/metrics", operation_id = "metrics", tag = "operations", responses(
+    (status = 200, body = String, content_type = "text/plain", description = "Prometheus text exposition (version 0.0.4)"), (status = 401, body = ErrorBody)))]
 pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
     let snap = s.stats.snapshot();
     let latest = s.stats.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone();
@@ -281,9 +281,9 @@ pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
 /// rollup (the minutes and hours they were in are summed again from the rows left), kept whole in
 /// the set-aside table with who did it and why, and audited (`set_aside`). For readings that got
 /// in before a plausible bound existed. Operators only.
-#[utoipa::path(post, path = "/robots/{id}/set-aside", tag = "operations", params(("id" = String, Path)),
+#[utoipa::path(post, path = "/robots/{id}/set-aside", operation_id = "set_aside", tag = "operations", params(("id" = String, Path)),
     request_body = crate::service::ops::SetAsideRequest,
-    responses((status = 200, body = crate::service::ops::SetAsideCounts), (status = 401, body = ErrorBody),
+    responses((status = 200, body = crate::service::ops::SetAsideCounts, description = "what was set aside, and the rollups summed again"), (status = 401, body = ErrorBody),
         (status = 403, body = ErrorBody), (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
 pub async fn set_aside(
     State(s): State<AppState>,

@@ -19,14 +19,14 @@ use utoipa::{IntoParams, ToSchema};
 #[serde(deny_unknown_fields)]
 pub struct ReportQuery {
     /// Start, Unix ms or RFC 3339 (rounded down to the minute); default a day before `to`.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
+    #[param(inline)]
     pub from: Option<TimeArg>,
     /// End, Unix ms or RFC 3339 (rounded up to the minute); default now.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
+    #[param(inline)]
     pub to: Option<TimeArg>,
     /// `robot` (default), `app`, `environment` (entropy bins: low < 6.135 <= medium < 6.965 <=
     /// high), `controller`, `activity` (the phase: searching, converged, fallback, ...) or `day`.
-    #[param(inline)]
+    #[param(inline, example = "environment")]
     pub group_by: Option<GroupBy>,
     /// `json` (default) or `csv`.
     #[param(inline)]
@@ -103,49 +103,83 @@ pub fn report_csv(report: &Report) -> String {
 /// surveys apart. Each robot is compared with its own HS measurement (maximum speed and
 /// frequency, as a survey measures it) in the same app and environment; a group with a robot that
 /// has none has no baseline, and `no_baseline` says which to survey. `from` and `to` are Unix ms
-/// or RFC 3339.
-#[utoipa::path(get, path = "/reports/energy", tag = "reports", params(ReportQuery), responses(
-    (status = 200, description = "the report (CSV with format=csv)", content((Report = "application/json"), (String = "text/csv"))),
+/// or RFC 3339. `format=csv` gives the CSV of `GET /reports/energy.csv`.
+#[utoipa::path(get, path = "/reports/energy", operation_id = "energy_report", tag = "reports", params(ReportQuery), responses(
+    (status = 200, description = "the report (CSV with `format=csv`)", content((Report = "application/json"), (String = "text/csv"))),
     (status = 401, body = ErrorBody), (status = 422, body = ErrorBody)))]
 pub async fn energy(
     State(s): State<AppState>,
     _r: Reader,
     ApiQuery(q): ApiQuery<ReportQuery>,
 ) -> Result<Response, ApiError> {
+    let csv = q.format.unwrap_or_default() == ReportFormat::Csv;
+    let report = report(&s, ReportRange { from: q.from, to: q.to, group_by: q.group_by }).await?;
+    Ok(if csv { csv_answer(&report) } else { Json(report).into_response() })
+}
+
+/// The range and grouping of a CSV report.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+#[serde(deny_unknown_fields)]
+pub struct ReportRange {
+    /// Start, Unix ms or RFC 3339 (rounded down to the minute); default a day before `to`.
+    #[param(inline)]
+    pub from: Option<TimeArg>,
+    /// End, Unix ms or RFC 3339 (rounded up to the minute); default now.
+    #[param(inline)]
+    pub to: Option<TimeArg>,
+    /// As for `GET /reports/energy`.
+    #[param(inline)]
+    pub group_by: Option<GroupBy>,
+}
+
+/// The energy report as CSV (a spreadsheet's download; a generated client's call for it): one
+/// line per group, operation then surveys, each section with its total, under [`CSV_HEADER`].
+#[utoipa::path(get, path = "/reports/energy.csv", operation_id = "energy_report_csv", tag = "reports", params(ReportRange), responses(
+    (status = 200, description = "the report as CSV", body = String, content_type = "text/csv"),
+    (status = 401, body = ErrorBody), (status = 422, body = ErrorBody)))]
+pub async fn energy_csv(
+    State(s): State<AppState>,
+    _r: Reader,
+    ApiQuery(q): ApiQuery<ReportRange>,
+) -> Result<Response, ApiError> {
+    Ok(csv_answer(&report(&s, q).await?))
+}
+
+async fn report(s: &AppState, q: ReportRange) -> Result<Report, ApiError> {
     let crate::service::bounds::Span { from, to } = s.fleet.span(ms(q.from), ms(q.to), 86_400_000)?;
     let group = q.group_by.unwrap_or_default();
-    let csv = q.format.unwrap_or_default() == ReportFormat::Csv;
     let crate::service::reports::EnergyReport { groups, total, surveys, surveys_total } =
         s.fleet.energy_report(from, to, group).await?;
-    let report =
-        Report { from_ms: from, to_ms: to, group_by: group.as_str().to_owned(), groups, total, surveys, surveys_total };
-    if !csv {
-        return Ok(Json(report).into_response());
-    }
-    let name = format!("attachment; filename=\"energy-report-by-{}.csv\"", group.as_str());
-    Ok((
-        [(header::CONTENT_TYPE, "text/csv; charset=utf-8".to_owned()), (header::CONTENT_DISPOSITION, name)],
-        report_csv(&report),
-    )
-        .into_response())
+    Ok(Report { from_ms: from, to_ms: to, group_by: group.as_str().to_owned(), groups, total, surveys, surveys_total })
 }
+
+fn csv_answer(report: &Report) -> Response {
+    let name = format!("attachment; filename=\"energy-report-by-{}.csv\"", report.group_by);
+    (
+        [(header::CONTENT_TYPE, "text/csv; charset=utf-8".to_owned()), (header::CONTENT_DISPOSITION, name)],
+        report_csv(report),
+    )
+        .into_response()
+}
+
 /// Which range to compare policies over.
 #[derive(Debug, Deserialize, IntoParams)]
 #[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct PolicyQuery {
     /// Start, Unix ms or RFC 3339; default a week before `to`.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
+    #[param(inline)]
     pub from: Option<TimeArg>,
     /// End, Unix ms or RFC 3339; default now.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
+    #[param(inline)]
     pub to: Option<TimeArg>,
 }
 
 /// The paper's policy comparison from the fleet's own operation (surveys excluded): mean
 /// throughput, J/m and events processed per metre per controller x app x environment.
-#[utoipa::path(get, path = "/reports/policies", tag = "reports", params(PolicyQuery), responses(
-    (status = 200, body = [crate::service::reports::PolicyRow]), (status = 401, body = ErrorBody), (status = 422, body = ErrorBody)))]
+#[utoipa::path(get, path = "/reports/policies", operation_id = "policies_report", tag = "reports", params(PolicyQuery), responses(
+    (status = 200, body = [crate::service::reports::PolicyRow], description = "each controller's energy, distance and J/m over the range"), (status = 401, body = ErrorBody), (status = 422, body = ErrorBody)))]
 pub async fn policies(
     State(s): State<AppState>,
     _r: Reader,

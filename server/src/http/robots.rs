@@ -29,8 +29,8 @@ pub struct RobotListQuery {
 }
 
 /// Robots in name order, a page at a time (100 by default).
-#[utoipa::path(get, path = "/robots", tag = "fleet", params(RobotListQuery), responses(
-    (status = 200, body = RobotPage), (status = 401, body = ErrorBody), (status = 422, body = ErrorBody)))]
+#[utoipa::path(get, path = "/robots", operation_id = "list_robots", tag = "fleet", params(RobotListQuery), responses(
+    (status = 200, body = RobotPage, description = "a page of robots in name order; `next` is the cursor of the next page, `null` on the last"), (status = 401, body = ErrorBody), (status = 422, body = ErrorBody)))]
 pub async fn list(
     State(s): State<AppState>,
     _r: Reader,
@@ -40,8 +40,8 @@ pub async fn list(
 }
 
 /// One robot.
-#[utoipa::path(get, path = "/robots/{id}", tag = "fleet", params(("id" = String, Path)), responses(
-    (status = 200, body = RobotView), (status = 404, body = ErrorBody)))]
+#[utoipa::path(get, path = "/robots/{id}", operation_id = "get_robot", tag = "fleet", params(("id" = String, Path)), responses(
+    (status = 200, body = RobotView, description = "the robot: its state, configuration, today's energy and presence"), (status = 404, body = ErrorBody)))]
 pub async fn one(State(s): State<AppState>, _r: Reader, Path(id): Path<String>) -> Result<Json<RobotView>, ApiError> {
     Ok(Json(s.fleet.robot(&id).await?))
 }
@@ -52,10 +52,10 @@ pub async fn one(State(s): State<AppState>, _r: Reader, Path(id): Path<String>) 
 #[serde(deny_unknown_fields)]
 pub struct Range {
     /// Start (inclusive), Unix ms or RFC 3339; default an hour before `to`.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
+    #[param(inline)]
     pub from: Option<TimeArg>,
     /// End (exclusive), Unix ms or RFC 3339; default now.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
+    #[param(inline)]
     pub to: Option<TimeArg>,
     /// Bucket width in ms (telemetry only); default so that at most 500 points come back.
     #[param(minimum = 1, maximum = 4_102_444_800_000_i64)]
@@ -68,10 +68,10 @@ pub struct Range {
 #[serde(deny_unknown_fields)]
 pub struct Span {
     /// Start (inclusive), Unix ms or RFC 3339; default an hour before `to`.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
+    #[param(inline)]
     pub from: Option<TimeArg>,
     /// End (exclusive), Unix ms or RFC 3339; default now.
-    #[param(value_type = Option<String>, example = "2026-12-16T08:00:00Z", pattern = r"^([0-9]{1,13}|[0-9]{4}-[0-9]{2}-[0-9]{2}([Tt][0-9]{2}:[0-9]{2}:[0-9]{2}(\.[0-9]{1,9})?([Zz]|[+-][0-9]{2}:[0-9]{2}))?)$")]
+    #[param(inline)]
     pub to: Option<TimeArg>,
     /// The `next` of the previous page (opaque); default the newest rows.
     #[param(max_length = 33, pattern = r"^[0-9]{1,13}\.[0-9]{1,19}$")]
@@ -82,8 +82,8 @@ pub struct Span {
 }
 
 /// Telemetry over a range, averaged by the server into at most 5000 buckets.
-#[utoipa::path(get, path = "/robots/{id}/telemetry", tag = "fleet", params(("id" = String, Path), Range), responses(
-    (status = 200, body = [Point]), (status = 422, body = ErrorBody), (status = 404, body = ErrorBody)))]
+#[utoipa::path(get, path = "/robots/{id}/telemetry", operation_id = "get_telemetry", tag = "fleet", params(("id" = String, Path), Range), responses(
+    (status = 200, body = [Point], description = "the samples over the range, averaged into buckets of `step` ms (`resolution_ms` says the resolution where raw rows were pruned)"), (status = 422, body = ErrorBody), (status = 404, body = ErrorBody)))]
 pub async fn telemetry(
     State(s): State<AppState>,
     _r: Reader,
@@ -97,8 +97,8 @@ pub async fn telemetry(
 }
 
 /// Probes over a range, newest first, a page at a time.
-#[utoipa::path(get, path = "/robots/{id}/probes", tag = "fleet", params(("id" = String, Path), Span), responses(
-    (status = 200, body = ProbePage), (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
+#[utoipa::path(get, path = "/robots/{id}/probes", operation_id = "list_probes", tag = "fleet", params(("id" = String, Path), Span), responses(
+    (status = 200, body = ProbePage, description = "a page of the probes, newest first"), (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
 pub async fn probes(
     State(s): State<AppState>,
     _r: Reader,
@@ -110,8 +110,8 @@ pub async fn probes(
 }
 
 /// Events over a range, newest first, a page at a time.
-#[utoipa::path(get, path = "/robots/{id}/events", tag = "fleet", params(("id" = String, Path), Span), responses(
-    (status = 200, body = EventPage), (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
+#[utoipa::path(get, path = "/robots/{id}/events", operation_id = "list_events", tag = "fleet", params(("id" = String, Path), Span), responses(
+    (status = 200, body = EventPage, description = "a page of the events, newest first"), (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
 pub async fn events(
     State(s): State<AppState>,
     _r: Reader,
@@ -163,8 +163,8 @@ impl From<SurfaceQuery> for SurfaceArgs {
 
 /// The energy surface: every grid cell with mean J/m, throughput and sample count, the frontier and
 /// the optimum.
-#[utoipa::path(get, path = "/robots/{id}/surface", tag = "fleet", params(("id" = String, Path), SurfaceQuery), responses(
-    (status = 200, body = Surface), (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
+#[utoipa::path(get, path = "/robots/{id}/surface", operation_id = "get_surface", tag = "fleet", params(("id" = String, Path), SurfaceQuery), responses(
+    (status = 200, body = Surface, description = "the measured cells, the lossless frontier and the optimum"), (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
 pub async fn surface(
     State(s): State<AppState>,
     _r: Reader,
@@ -182,9 +182,10 @@ pub struct SurveyStarted {
 }
 
 /// Asks the robot to sweep its whole grid (progress arrives as `survey_progress` events).
-#[utoipa::path(post, path = "/robots/{id}/survey", tag = "configuration", params(("id" = String, Path)), responses(
-    (status = 202, body = SurveyStarted), (status = 409, body = ErrorBody), (status = 403, body = ErrorBody),
-    (status = 504, body = ErrorBody)))]
+#[utoipa::path(post, path = "/robots/{id}/survey", operation_id = "start_survey", tag = "configuration", params(("id" = String, Path)), responses(
+    (status = 202, body = SurveyStarted, description = "the robot started its survey"),
+    (status = 409, body = ErrorBody, description = "the robot is offline or refused the survey; the body says why"),
+    (status = 403, body = ErrorBody), (status = 504, body = ErrorBody, description = "the robot did not answer")))]
 pub async fn survey(
     State(s): State<AppState>,
     Operator(op): Operator,
@@ -200,10 +201,10 @@ pub async fn survey(
 #[serde(deny_unknown_fields)]
 pub struct LegQuery {
     /// Expected entropy of the leg (bits): only probes of the scene that holds it count.
-    #[param(minimum = 0, maximum = 64)]
+    #[param(minimum = 0, maximum = 64, example = 6.5)]
     pub entropy: f64,
     /// Length of the leg (m).
-    #[param(exclusive_minimum = 0, maximum = 10_000_000)]
+    #[param(exclusive_minimum = 0, maximum = 10_000_000, example = 250.0)]
     pub distance_m: f64,
     /// App the robot will run; default its current one. Only probes of this app count.
     #[param(max_length = 64)]
@@ -226,8 +227,8 @@ impl From<LegQuery> for Leg {
 /// The mission planner's estimate for one robot: the cheapest configuration it measured without
 /// loss in the same app and scene, J/m, energy and time for the leg, the source, samples and a
 /// confidence. 422 with the reason when it measured nothing that applies.
-#[utoipa::path(get, path = "/robots/{id}/estimate", tag = "planning", params(("id" = String, Path), LegQuery), responses(
-    (status = 200, body = RobotEstimate), (status = 422, body = ErrorBody), (status = 404, body = ErrorBody)))]
+#[utoipa::path(get, path = "/robots/{id}/estimate", operation_id = "estimate_leg", tag = "planning", params(("id" = String, Path), LegQuery), responses(
+    (status = 200, body = RobotEstimate, description = "the robot's cheapest lossless configuration for the leg, with its energy, time and confidence"), (status = 422, body = ErrorBody), (status = 404, body = ErrorBody)))]
 pub async fn estimate(
     State(s): State<AppState>,
     _r: Reader,
@@ -240,8 +241,8 @@ pub async fn estimate(
 /// Robots ranked for a leg, cheapest first, from each one's own measurements of the same app and
 /// scene; offline robots only with `include_offline=true`. Robots without an estimate are listed
 /// apart with the reason; 422 when no robot has one.
-#[utoipa::path(get, path = "/fleet/estimate", tag = "planning", params(LegQuery), responses(
-    (status = 200, body = FleetEstimate), (status = 422, body = ErrorBody)))]
+#[utoipa::path(get, path = "/fleet/estimate", operation_id = "estimate_fleet_leg", tag = "planning", params(LegQuery), responses(
+    (status = 200, body = FleetEstimate, description = "the robots ranked for the leg, cheapest first, and those without an estimate with the reason"), (status = 422, body = ErrorBody)))]
 pub async fn fleet_estimate(
     State(s): State<AppState>,
     _r: Reader,

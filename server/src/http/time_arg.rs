@@ -29,6 +29,42 @@ impl TimeArg {
     }
 }
 
+/// A day from 1970 to 2099 as `YYYY-MM-DD` (what the parser and the bounds admit; a day that is
+/// not in its month, such as `2026-02-30`, is refused by the parser).
+pub const DAY_PATTERN: &str = r"^(19[7-9][0-9]|20[0-9]{2})-(0[1-9]|1[0-2])-(0[1-9]|[12][0-9]|3[01])$";
+/// An RFC 3339 date-time from 1970 to 2099, with its offset.
+pub const DATE_TIME_PATTERN: &str = r"^(19[7-9][0-9]|20[0-9]{2})-(0[1-9]|1[0-2])-(0[1-9]|[12][0-9]|3[01])[Tt]([01][0-9]|2[0-3]):[0-5][0-9]:[0-5][0-9](\.[0-9]{1,9})?([Zz]|[+-]([01][0-9]|2[0-3]):[0-5][0-9])$";
+
+/// The query's three forms, as the OpenAPI document gives them: a generated client takes an
+/// integer, a date-time or a date.
+impl utoipa::PartialSchema for TimeArg {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        use utoipa::openapi::schema::{KnownFormat, ObjectBuilder, OneOfBuilder, SchemaFormat, Type};
+        let ms = ObjectBuilder::new()
+            .schema_type(Type::Integer)
+            .format(Some(SchemaFormat::KnownFormat(KnownFormat::Int64)))
+            .minimum(Some(0))
+            .maximum(Some(crate::service::bounds::MAX_UNIX_MS))
+            .description(Some("Unix ms"));
+        let text = |format: KnownFormat, pattern: &str, description: &str| {
+            ObjectBuilder::new()
+                .schema_type(Type::String)
+                .format(Some(SchemaFormat::KnownFormat(format)))
+                .pattern(Some(pattern))
+                .description(Some(description))
+        };
+        OneOfBuilder::new()
+            .item(ms)
+            .item(text(KnownFormat::DateTime, DATE_TIME_PATTERN, "RFC 3339, with its offset"))
+            .item(text(KnownFormat::Date, DAY_PATTERN, "a day, from its midnight UTC"))
+            .description(Some(EXPECTED))
+            .examples(["2026-12-16T08:00:00Z"])
+            .into()
+    }
+}
+
+impl utoipa::ToSchema for TimeArg {}
+
 /// Optional query times, as `Option<TimeArg>` fields use them.
 pub fn ms(t: Option<TimeArg>) -> Option<i64> {
     t.map(|t| t.0)
@@ -77,6 +113,42 @@ mod tests {
         for (v, ms) in cases {
             assert_eq!(TimeArg::parse(v).ok().map(|t| t.0), ms, "{v}");
         }
+        let err = TimeArg::parse("soon").expect_err("refused");
+        assert!(err.contains("RFC 3339") && err.contains("\"soon\""), "{err}");
+    }
+
+    /// What the document's patterns admit, the parser reads (and what they refuse is refused).
+    #[test]
+    fn the_documented_patterns_agree_with_the_parser() {
+        let day = regex::Regex::new(DAY_PATTERN).expect("day pattern");
+        let date_time = regex::Regex::new(DATE_TIME_PATTERN).expect("date-time pattern");
+        for v in ["1970-01-01", "2026-12-16", "2099-12-31", "2024-02-29"] {
+            assert!(day.is_match(v) && TimeArg::parse(v).is_ok(), "{v}");
+        }
+        for v in ["2214-84-86", "2026-13-01", "2026-00-10", "2026-12-32", "1969-12-31", "2100-01-01", "26-12-16"] {
+            assert!(!day.is_match(v), "{v}");
+        }
+        for v in [
+            "2026-12-16T08:00:00Z",
+            "2026-12-16t08:00:00z",
+            "2026-12-16T08:00:00.123456789+01:00",
+            "2026-12-16T23:59:59-05:30",
+        ] {
+            assert!(date_time.is_match(v) && TimeArg::parse(v).is_ok(), "{v}");
+        }
+        for v in [
+            "2026-12-16T24:00:00Z",
+            "2026-12-16T08:60:00Z",
+            "2026-12-16T08:00:00",
+            "2026-12-16 08:00:00Z",
+            "2214-84-86T08:00:00Z",
+        ] {
+            assert!(!date_time.is_match(v), "{v}");
+        }
+    }
+
+    #[test]
+    fn parse_errors_name_the_value() {
         let err = TimeArg::parse("soon").expect_err("refused");
         assert!(err.contains("RFC 3339") && err.contains("\"soon\""), "{err}");
     }

@@ -157,6 +157,8 @@ impl Sort {
 /// Robots a fleet page shows by default, and at most.
 pub const PER_PAGE: u32 = 50;
 pub const MAX_PER_PAGE: u32 = 500;
+/// Highest page number asked for (the OpenAPI document's bound: a fleet of 500 million robots).
+pub const MAX_PAGE: u32 = 1_000_000;
 /// Longest name filter.
 pub const MAX_QUERY: usize = 64;
 
@@ -174,8 +176,8 @@ pub struct FleetQuery {
     /// Their order (default: those needing attention first).
     #[param(inline)]
     pub sort: Option<Sort>,
-    /// Page, from 1.
-    #[param(minimum = 1)]
+    /// Page, from 1 (a page past the last is empty).
+    #[param(minimum = 1, maximum = 1_000_000)]
     pub page: Option<u32>,
     /// Robots a page (default 50, at most 500).
     #[param(minimum = 1, maximum = 500)]
@@ -213,6 +215,11 @@ impl FleetQuery {
         check.text("q", self.q.as_deref(), MAX_QUERY);
         if self.page == Some(0) {
             check.fail("page", "pages start at 1".into());
+        }
+        if let Some(n) = self.page
+            && n > MAX_PAGE
+        {
+            check.fail("page", format!("must be at most {MAX_PAGE}, got {n}"));
         }
         if let Some(n) = self.per_page
             && !(1..=MAX_PER_PAGE).contains(&n)
