@@ -3,7 +3,8 @@
 // CI type-checks this file against the document the server serves (`.ci/openapi-check`), so a
 // change to the API that breaks a planner's code breaks the build.
 
-import type { components, operations } from "./fleet-api";
+import createClient from "openapi-fetch";
+import type { components, operations, paths } from "./fleet-api";
 
 type RobotPage = components["schemas"]["RobotPage"];
 type RobotEstimate = components["schemas"]["RobotEstimate"];
@@ -73,4 +74,13 @@ export class FleetApi {
     // 412: another change landed since the read; read again and decide.
     return (await answer.json()) as ConfigOutcome | ErrorBody;
   }
+}
+
+/** The same estimate through `openapi-fetch`: typed calls from the generated `paths`, none written. */
+export async function estimateWithOpenapiFetch(base: string, token: string): Promise<number | string> {
+  const fleet = createClient<paths>({ baseUrl: base, headers: { Authorization: `Bearer ${token}` } });
+  const { data, error } = await fleet.GET("/api/v1/robots/{id}/estimate", {
+    params: { path: { id: "robot-1" }, query: { entropy: 6.5, distance_m: 250 } },
+  });
+  return data ? data.estimate.j_per_m : (error?.detail ?? "no answer");
 }

@@ -167,10 +167,10 @@ pub struct AuditQuery {
     #[param(max_length = 64)]
     pub robot: Option<String>,
     /// Start (inclusive), Unix ms or RFC 3339; default 0.
-    #[param(inline)]
+    #[param(inline, example = "2026-12-16T00:00:00Z")]
     pub from: Option<TimeArg>,
     /// End (exclusive), Unix ms or RFC 3339; default no end.
-    #[param(inline)]
+    #[param(inline, example = "2026-12-17T00:00:00Z")]
     pub to: Option<TimeArg>,
     /// The `next` of the previous page (opaque); default the newest rows.
     #[param(max_length = 33, pattern = r"^[0-9]{1,13}\.[0-9]{1,19}$")]

@@ -19,10 +19,10 @@ use utoipa::{IntoParams, ToSchema};
 #[serde(deny_unknown_fields)]
 pub struct ReportQuery {
     /// Start, Unix ms or RFC 3339 (rounded down to the minute); default a day before `to`.
-    #[param(inline)]
+    #[param(inline, example = "2026-12-16T00:00:00Z")]
     pub from: Option<TimeArg>,
     /// End, Unix ms or RFC 3339 (rounded up to the minute); default now.
-    #[param(inline)]
+    #[param(inline, example = "2026-12-17T00:00:00Z")]
     pub to: Option<TimeArg>,
     /// `robot` (default), `app`, `environment` (entropy bins: low < 6.135 <= medium < 6.965 <=
     /// high), `controller`, `activity` (the phase: searching, converged, fallback, ...) or `day`.
@@ -123,10 +123,10 @@ pub async fn energy(
 #[serde(deny_unknown_fields)]
 pub struct ReportRange {
     /// Start, Unix ms or RFC 3339 (rounded down to the minute); default a day before `to`.
-    #[param(inline)]
+    #[param(inline, example = "2026-12-16T00:00:00Z")]
     pub from: Option<TimeArg>,
     /// End, Unix ms or RFC 3339 (rounded up to the minute); default now.
-    #[param(inline)]
+    #[param(inline, example = "2026-12-17T00:00:00Z")]
     pub to: Option<TimeArg>,
     /// As for `GET /reports/energy`.
     #[param(inline)]
@@ -169,10 +169,10 @@ fn csv_answer(report: &Report) -> Response {
 #[serde(deny_unknown_fields)]
 pub struct PolicyQuery {
     /// Start, Unix ms or RFC 3339; default a week before `to`.
-    #[param(inline)]
+    #[param(inline, example = "2026-12-16T00:00:00Z")]
     pub from: Option<TimeArg>,
     /// End, Unix ms or RFC 3339; default now.
-    #[param(inline)]
+    #[param(inline, example = "2026-12-17T00:00:00Z")]
     pub to: Option<TimeArg>,
 }
 

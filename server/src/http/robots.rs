@@ -52,10 +52,10 @@ pub async fn one(State(s): State<AppState>, _r: Reader, Path(id): Path<String>) 
 #[serde(deny_unknown_fields)]
 pub struct Range {
     /// Start (inclusive), Unix ms or RFC 3339; default an hour before `to`.
-    #[param(inline)]
+    #[param(inline, example = "2026-12-16T00:00:00Z")]
     pub from: Option<TimeArg>,
     /// End (exclusive), Unix ms or RFC 3339; default now.
-    #[param(inline)]
+    #[param(inline, example = "2026-12-17T00:00:00Z")]
     pub to: Option<TimeArg>,
     /// Bucket width in ms (telemetry only); default so that at most 500 points come back.
     #[param(minimum = 1, maximum = 4_102_444_800_000_i64)]
@@ -68,10 +68,10 @@ pub struct Range {
 #[serde(deny_unknown_fields)]
 pub struct Span {
     /// Start (inclusive), Unix ms or RFC 3339; default an hour before `to`.
-    #[param(inline)]
+    #[param(inline, example = "2026-12-16T00:00:00Z")]
     pub from: Option<TimeArg>,
     /// End (exclusive), Unix ms or RFC 3339; default now.
-    #[param(inline)]
+    #[param(inline, example = "2026-12-17T00:00:00Z")]
     pub to: Option<TimeArg>,
     /// The `next` of the previous page (opaque); default the newest rows.
     #[param(max_length = 33, pattern = r"^[0-9]{1,13}\.[0-9]{1,19}$")]

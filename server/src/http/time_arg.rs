@@ -58,7 +58,6 @@ impl utoipa::PartialSchema for TimeArg {
             .item(text(KnownFormat::DateTime, DATE_TIME_PATTERN, "RFC 3339, with its offset"))
             .item(text(KnownFormat::Date, DAY_PATTERN, "a day, from its midnight UTC"))
             .description(Some(EXPECTED))
-            .examples(["2026-12-16T08:00:00Z"])
             .into()
     }
 }
