@@ -63,7 +63,10 @@ export class FleetApi {
   async change(robot: string, change: ParamsInput): Promise<ConfigOutcome | ErrorBody> {
     const path = `/api/v1/robots/${encodeURIComponent(robot)}/config`;
     const read = await this.call(path);
-    const version = read.headers.get("ETag") ?? "*";
+    if (!read.ok) return (await read.json()) as ErrorBody;
+    // Never `*`: a change without the version read would land over another's.
+    const version = read.headers.get("ETag");
+    if (version === null) throw new Error(`no ETag on ${path}`);
     const current = (await read.json()) as ConfigView;
     console.log(`${current.robot} at version ${current.version}`);
     const answer = await this.call(path, {

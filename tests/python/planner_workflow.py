@@ -34,6 +34,7 @@ from fleet_energy_client.models import (
     RobotPage,
     RobotView,
     StreamRobotEvents,
+    StreamRobotFailure,
     StreamRobotHeartbeat,
     StreamRobotState,
     StreamRobotTelemetry,
@@ -85,6 +86,8 @@ STREAM_EVENTS = {
     "state": (StreamRobotState, RobotView.from_dict),
     "events": (StreamRobotEvents, lambda d: [EventView.from_dict(e) for e in d]),
     "heartbeat": (StreamRobotHeartbeat, int),
+    # A tick that could not read the database says so in plain text; the stream goes on.
+    "failure": (StreamRobotFailure, str),
 }
 
 
@@ -98,7 +101,7 @@ def follow(client, robot, wanted, seconds):
         for name, data in events_of(answer.iter_lines()):
             model, payload = STREAM_EVENTS[name]
             event = model.from_dict({"event": name, "data": data})
-            parsed = payload(json.loads(event.data))
+            parsed = payload(event.data) if name == "failure" else payload(json.loads(event.data))
             if name == "telemetry":
                 check(all(p.t_ms > 0 for p in parsed), f"telemetry points {data}")
             if name == "state":

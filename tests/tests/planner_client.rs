@@ -5,7 +5,7 @@
 //! configuration with `If-Match` and see a stale one refused, follow a live stream).
 
 use agent::bus::ZenohOptions;
-use fleet_tests::fleet::{db_url, endpoint, eventually, fast, robot, server_with, within};
+use fleet_tests::fleet::{db_url, endpoint, eventually, fast, robot, seqs, server_with, within};
 use fleet_tests::http::request;
 use server::auth::{Role, Tokens};
 use std::path::{Path, PathBuf};
@@ -84,10 +84,16 @@ async fn a_planners_generated_python_client_runs_the_whole_workflow() {
         })
         .await;
     }
-    // One robot stops, so its report is the same however often it is read.
+    // One robot stops, so its report is the same however often it is read once its last sample
+    // (sequence number `sent - 1`; the writer commits in order) is stored.
     let stopped = robots.pop().expect("robot");
     let stopped_name = stopped.name.clone();
-    stopped.stop().await;
+    let sent = stopped.stop().await.telemetry_sent as i64;
+    eventually(T, "the stopped robot's last sample stored", || async {
+        let newest = seqs(&srv.db, &stopped_name).await.into_iter().map(|(_, seq)| seq).max();
+        if newest == Some(sent - 1) { Ok(()) } else { Err((newest, sent)) }
+    })
+    .await;
     let end_ms = proto::clock::now_ms() + 60_000;
 
     let doc = request(addr, "GET", "/api/v1/openapi.json", None, None).await;

@@ -390,7 +390,7 @@ impl Feed for RobotFeed {
 /// robots whose view changed or that came onto the page, the ids that left it, the page's order
 /// when it moved), and a `heartbeat` each second.
 #[utoipa::path(get, path = "/stream/fleet", operation_id = "stream_fleet", tag = "fleet", params(FleetQuery), responses(
-    (status = 200, description = "Server-Sent Events: `fleet` (`{totals, attention, matched, page, pages, per_page, robots}`, each robot as `GET /robots` shows it) first, then `fleet_changes` (`{totals, attention, matched, page, pages, changed, removed, order?}`) when something changed, `heartbeat` every second", content_type = "text/event-stream"),
+    (status = 200, description = "Server-Sent Events: `fleet` (`{totals, attention, matched, page, pages, per_page, robots}`, each robot as `GET /robots` shows it) first, then `fleet_changes` (`{totals, attention, matched, page, pages, changed, removed, order?}`) when something changed, `heartbeat` every second, `failure` (text) when a tick could not read the database; the stream ends after ten minutes, when the server stops or the token is revoked (reconnect)", content_type = "text/event-stream"),
     (status = 401, body = ErrorBody), (status = 422, body = ErrorBody),
     (status = 503, body = ErrorBody, description = "too many live streams are open, or this token holds its share; the body says which")))]
 pub async fn fleet_stream(
@@ -408,7 +408,7 @@ pub async fn fleet_stream(
 /// `GET /robots/{id}/telemetry` points of one sample each), `state` (as `GET /robots/{id}`) when
 /// it changes, `events` (new controller events), and a `heartbeat` each second.
 #[utoipa::path(get, path = "/robots/{id}/stream", operation_id = "stream_robot", tag = "fleet", params(("id" = String, Path), StreamQuery), responses(
-    (status = 200, description = "Server-Sent Events: `telemetry`, `state`, `events`, `heartbeat`", content_type = "text/event-stream"),
+    (status = 200, description = "Server-Sent Events: `telemetry`, `state`, `events`, `heartbeat` every second, `failure` (text) when a tick could not read the database; the stream ends after ten minutes, when the server stops or the token is revoked (reconnect with `after_ms` the newest sample's time)", content_type = "text/event-stream"),
     (status = 401, body = ErrorBody), (status = 404, body = ErrorBody),
     (status = 503, body = ErrorBody, description = "too many live streams are open, or this token holds its share; the body says which")))]
 pub async fn robot_stream(

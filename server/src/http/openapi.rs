@@ -45,12 +45,13 @@ fn error_meaning(status: &str) -> Option<String> {
     Some(match status {
         "400" => "the request is malformed (a body that is not one JSON value, an `If-Match` that is not a version); the body says what".to_owned(),
         "401" => "no token, or an unknown one".to_owned(),
-        "403" => "the token's role may not do this".to_owned(),
-        "404" => "no such robot".to_owned(),
+        "403" => "the token's role may not do this (or a change signed in by the dashboard's cookie came from another origin)".to_owned(),
+        "404" => "no such robot (or, where the route needs it, one that has not reported its grid yet)".to_owned(),
         "408" => format!("the request took longer than {} s (no body)", super::REQUEST_TIMEOUT.as_secs()),
         "413" => format!("the body is over {} KiB", super::BODY_LIMIT / 1024),
         "415" => "the body is not sent as application/json".to_owned(),
         "422" => "an argument is out of bounds or not understood; the body names each".to_owned(),
+        "500" => "the server failed; the body points to its log (no internal detail)".to_owned(),
         "503" => "the server cannot take this now; the body says why".to_owned(),
         _ => return None,
     })
@@ -173,6 +174,8 @@ fn add_error_answers(op: &mut Operation, changes: bool) {
     // Every route runs under the request timeout, which answers with no body.
     op.responses.responses.entry("408".to_owned()).or_insert_with(|| RefOr::T(ResponseBuilder::new().build()));
     if !open {
+        // The routes behind a token read the database, and a failed read is a 500.
+        error(op, "500");
         error(op, "401");
         if changes {
             error(op, "403");
@@ -298,6 +301,16 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The fleet page's bounds in the document are the ones its query checks.
+    #[test]
+    fn the_fleet_pages_bounds_are_the_checked_ones() {
+        use crate::service::fleet_page::{MAX_PAGE_NUMBER, MAX_PER_PAGE};
+        let doc = document();
+        let params = doc["paths"]["/api/v1/stream/fleet"]["get"]["parameters"].as_array().expect("parameters").clone();
+        let max = |name: &str| params.iter().find(|p| p["name"] == name).and_then(|p| p["schema"]["maximum"].as_u64());
+        assert_eq!((max("page"), max("per_page")), (Some(MAX_PAGE_NUMBER.into()), Some(MAX_PER_PAGE.into())));
     }
 
     /// The path's robot id pattern is the protocol's rule.

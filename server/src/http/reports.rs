@@ -106,7 +106,8 @@ pub fn report_csv(report: &Report) -> String {
 /// or RFC 3339. `format=csv` gives the CSV of `GET /reports/energy.csv`.
 #[utoipa::path(get, path = "/reports/energy", operation_id = "energy_report", tag = "reports", params(ReportQuery), responses(
     (status = 200, description = "the report (CSV with `format=csv`)", content((Report = "application/json"), (String = "text/csv"))),
-    (status = 401, body = ErrorBody), (status = 422, body = ErrorBody)))]
+    (status = 401, body = ErrorBody), (status = 422, body = ErrorBody),
+    (status = 409, body = ErrorBody, description = NOT_FINITE)))]
 pub async fn energy(
     State(s): State<AppState>,
     _r: Reader,
@@ -116,6 +117,9 @@ pub async fn energy(
     let report = report(&s, ReportRange { from: q.from, to: q.to, group_by: q.group_by }).await?;
     Ok(if csv { csv_answer(&report) } else { Json(report).into_response() })
 }
+
+/// A report's 409: the stored rows sum to a figure that is not a finite number.
+const NOT_FINITE: &str = "the range's rows sum to a figure that is not a finite number (readings stored before plausibility bounds); the body says which to set aside";
 
 /// The range and grouping of a CSV report.
 #[derive(Debug, Deserialize, IntoParams)]
@@ -137,7 +141,8 @@ pub struct ReportRange {
 /// line per group, operation then surveys, each section with its total, under [`CSV_HEADER`].
 #[utoipa::path(get, path = "/reports/energy.csv", operation_id = "energy_report_csv", tag = "reports", params(ReportRange), responses(
     (status = 200, description = "the report as CSV", body = String, content_type = "text/csv"),
-    (status = 401, body = ErrorBody), (status = 422, body = ErrorBody)))]
+    (status = 401, body = ErrorBody), (status = 422, body = ErrorBody),
+    (status = 409, body = ErrorBody, description = NOT_FINITE)))]
 pub async fn energy_csv(
     State(s): State<AppState>,
     _r: Reader,
@@ -179,7 +184,8 @@ pub struct PolicyQuery {
 /// The paper's policy comparison from the fleet's own operation (surveys excluded): mean
 /// throughput, J/m and events processed per metre per controller x app x environment.
 #[utoipa::path(get, path = "/reports/policies", operation_id = "policies_report", tag = "reports", params(PolicyQuery), responses(
-    (status = 200, body = [crate::service::reports::PolicyRow], description = "each controller's energy, distance and J/m over the range"), (status = 401, body = ErrorBody), (status = 422, body = ErrorBody)))]
+    (status = 200, body = [crate::service::reports::PolicyRow], description = "each controller's energy, distance and J/m over the range"), (status = 401, body = ErrorBody), (status = 422, body = ErrorBody),
+    (status = 409, body = ErrorBody, description = NOT_FINITE)))]
 pub async fn policies(
     State(s): State<AppState>,
     _r: Reader,

@@ -228,7 +228,9 @@ impl From<LegQuery> for Leg {
 /// loss in the same app and scene, J/m, energy and time for the leg, the source, samples and a
 /// confidence. 422 with the reason when it measured nothing that applies.
 #[utoipa::path(get, path = "/robots/{id}/estimate", operation_id = "estimate_leg", tag = "planning", params(("id" = String, Path), LegQuery), responses(
-    (status = 200, body = RobotEstimate, description = "the robot's cheapest lossless configuration for the leg, with its energy, time and confidence"), (status = 422, body = ErrorBody), (status = 404, body = ErrorBody)))]
+    (status = 200, body = RobotEstimate, description = "the robot's cheapest lossless configuration for the leg, with its energy, time and confidence"),
+    (status = 422, body = ErrorBody, description = "an argument is out of bounds, or nothing the robot measured applies to the leg; the body says which (and the scenes it measured)"),
+    (status = 404, body = ErrorBody)))]
 pub async fn estimate(
     State(s): State<AppState>,
     _r: Reader,
@@ -242,7 +244,8 @@ pub async fn estimate(
 /// scene; offline robots only with `include_offline=true`. Robots without an estimate are listed
 /// apart with the reason; 422 when no robot has one.
 #[utoipa::path(get, path = "/fleet/estimate", operation_id = "estimate_fleet_leg", tag = "planning", params(LegQuery), responses(
-    (status = 200, body = FleetEstimate, description = "the robots ranked for the leg, cheapest first, and those without an estimate with the reason"), (status = 422, body = ErrorBody)))]
+    (status = 200, body = FleetEstimate, description = "the robots ranked for the leg, cheapest first, and those without an estimate with the reason"),
+    (status = 422, body = ErrorBody, description = "an argument is out of bounds, or no robot has an estimate for the leg; the body says which")))]
 pub async fn fleet_estimate(
     State(s): State<AppState>,
     _r: Reader,

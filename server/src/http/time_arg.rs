@@ -29,11 +29,26 @@ impl TimeArg {
     }
 }
 
-/// A day from 1970 to 2099 as `YYYY-MM-DD` (what the parser and the bounds admit; a day that is
-/// not in its month, such as `2026-02-30`, is refused by the parser).
-pub const DAY_PATTERN: &str = r"^(19[7-9][0-9]|20[0-9]{2})-(0[1-9]|1[0-2])-(0[1-9]|[12][0-9]|3[01])$";
-/// An RFC 3339 date-time from 1970 to 2099, with its offset.
-pub const DATE_TIME_PATTERN: &str = r"^(19[7-9][0-9]|20[0-9]{2})-(0[1-9]|1[0-2])-(0[1-9]|[12][0-9]|3[01])[Tt]([01][0-9]|2[0-3]):[0-5][0-9]:[0-5][0-9](\.[0-9]{1,9})?([Zz]|[+-]([01][0-9]|2[0-3]):[0-5][0-9])$";
+/// A date from 1970 to 2099 (one not in its month, such as `2026-02-30`, is refused by the parser).
+macro_rules! date_1970_2099 {
+    () => {
+        "(19[7-9][0-9]|20[0-9]{2})-(0[1-9]|1[0-2])-(0[1-9]|[12][0-9]|3[01])"
+    };
+}
+
+/// A day from 1970-01-01 to 2100-01-01 as `YYYY-MM-DD`: what the parser and the bounds admit.
+pub const DAY_PATTERN: &str = concat!("^(", date_1970_2099!(), "|2100-01-01)$");
+
+/// An RFC 3339 date-time from 1970 to 2100-01-01T00:00:00Z with its offset, as the parser reads
+/// it (a leap second only as 23:59:60 UTC). An offset that moves it outside, such as
+/// `1970-01-01T00:30:00+01:00`, is refused by the bounds, which no pattern says.
+pub const DATE_TIME_PATTERN: &str = concat!(
+    "^(",
+    date_1970_2099!(),
+    "[Tt](([01][0-9]|2[0-3]):[0-5][0-9]:[0-5][0-9](\\.[0-9]+)?([Zz]|[+-]([01][0-9]|2[0-3]):[0-5][0-9])",
+    "|23:59:60(\\.[0-9]+)?([Zz]|\\+00:00))",
+    "|2100-01-01[Tt]00:00:00(\\.0+)?([Zz]|\\+00:00))$"
+);
 
 /// The query's three forms, as the OpenAPI document gives them: a generated client takes an
 /// integer, a date-time or a date.
@@ -55,7 +70,7 @@ impl utoipa::PartialSchema for TimeArg {
         };
         OneOfBuilder::new()
             .item(ms)
-            .item(text(KnownFormat::DateTime, DATE_TIME_PATTERN, "RFC 3339, with its offset"))
+            .item(text(KnownFormat::DateTime, DATE_TIME_PATTERN, "RFC 3339, with its offset, from 1970 to 2100 UTC"))
             .item(text(KnownFormat::Date, DAY_PATTERN, "a day, from its midnight UTC"))
             .description(Some(EXPECTED))
             .into()
@@ -121,10 +136,10 @@ mod tests {
     fn the_documented_patterns_agree_with_the_parser() {
         let day = regex::Regex::new(DAY_PATTERN).expect("day pattern");
         let date_time = regex::Regex::new(DATE_TIME_PATTERN).expect("date-time pattern");
-        for v in ["1970-01-01", "2026-12-16", "2099-12-31", "2024-02-29"] {
+        for v in ["1970-01-01", "2026-12-16", "2099-12-31", "2024-02-29", "2100-01-01"] {
             assert!(day.is_match(v) && TimeArg::parse(v).is_ok(), "{v}");
         }
-        for v in ["2214-84-86", "2026-13-01", "2026-00-10", "2026-12-32", "1969-12-31", "2100-01-01", "26-12-16"] {
+        for v in ["2214-84-86", "2026-13-01", "2026-00-10", "2026-12-32", "1969-12-31", "2100-01-02", "26-12-16"] {
             assert!(!day.is_match(v), "{v}");
         }
         for v in [
@@ -143,6 +158,11 @@ mod tests {
             "2214-84-86T08:00:00Z",
         ] {
             assert!(!date_time.is_match(v), "{v}");
+        }
+        // Leap seconds as the parser takes them: at 23:59:60 UTC only.
+        assert!(date_time.is_match("2016-12-31T23:59:60Z") && TimeArg::parse("2016-12-31T23:59:60Z").is_ok());
+        for v in ["2016-12-31T23:59:60+01:00", "2016-12-31T12:59:60Z"] {
+            assert!(!date_time.is_match(v) && TimeArg::parse(v).is_err(), "{v}");
         }
     }
 

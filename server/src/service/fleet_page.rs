@@ -157,8 +157,9 @@ impl Sort {
 /// Robots a fleet page shows by default, and at most.
 pub const PER_PAGE: u32 = 50;
 pub const MAX_PER_PAGE: u32 = 500;
-/// Highest page number asked for (the OpenAPI document's bound: a fleet of 500 million robots).
-pub const MAX_PAGE: u32 = 1_000_000;
+/// Highest page number asked for (the OpenAPI document's bound, `page`'s `maximum`: a fleet of
+/// 500 million robots).
+pub const MAX_PAGE_NUMBER: u32 = 1_000_000;
 /// Longest name filter.
 pub const MAX_QUERY: usize = 64;
 
@@ -176,7 +177,7 @@ pub struct FleetQuery {
     /// Their order (default: those needing attention first).
     #[param(inline)]
     pub sort: Option<Sort>,
-    /// Page, from 1 (a page past the last is empty).
+    /// Page, from 1 (a page past the last gives the last).
     #[param(minimum = 1, maximum = 1_000_000)]
     pub page: Option<u32>,
     /// Robots a page (default 50, at most 500).
@@ -217,9 +218,9 @@ impl FleetQuery {
             check.fail("page", "pages start at 1".into());
         }
         if let Some(n) = self.page
-            && n > MAX_PAGE
+            && n > MAX_PAGE_NUMBER
         {
-            check.fail("page", format!("must be at most {MAX_PAGE}, got {n}"));
+            check.fail("page", format!("must be at most {MAX_PAGE_NUMBER}, got {n}"));
         }
         if let Some(n) = self.per_page
             && !(1..=MAX_PER_PAGE).contains(&n)
