@@ -96,6 +96,17 @@ fn close(a: f64, b: f64) -> bool {
 /// robot's samples, energy and distance are those of its rows in the range (rounded out to whole
 /// minutes), and the same by day (whole days from the day rollups, the edges as differences).
 async fn ranges_match_rows(db: &Db) -> Result<(), TestCaseError> {
+    // Each series' newest sums are its last cumulative row's, to the last bit (a report up to now
+    // reads them in place of that row).
+    let differs = server::db::rollup::ROLLUP_COLUMNS.map(|c| format!("s.{c} IS NOT c.{c}")).join(" OR ");
+    let (series, disagreeing): (i64, i64) = sqlx::query_as(sqlx::AssertSqlSafe(format!(
+        "SELECT COUNT(*), COALESCE(SUM(c.series_id IS NULL OR {differs}), 0) FROM rollup_series s \
+         LEFT JOIN rollup_cumulative c ON c.series_id = s.id AND c.minute = s.last_minute"
+    )))
+    .fetch_one(db.pool())
+    .await
+    .expect("series");
+    prop_assert_eq!(disagreeing, 0, "of {} series, some newest sums are not their last row's", series);
     for (a, b) in [(0, 60_000), (59_999, 3_600_001), (1_234_567, 7_654_321), (3_600_000, 10_800_000), (90_000, 90_001)]
     {
         let (from, to) = (T0 + a, T0 + b);

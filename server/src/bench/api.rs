@@ -33,6 +33,8 @@ pub struct RouteLatency {
     pub requests: usize,
     /// The answer's size.
     pub bytes: usize,
+    /// The route's first request (its pages not yet in any cache), before the timed ones.
+    pub first_ms: f64,
     pub p50_ms: f64,
     pub p99_ms: f64,
     pub max_ms: f64,
@@ -137,9 +139,11 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
     ];
     let mut out = Vec::new();
     for (name, path) in routes {
-        let mut ms = Vec::with_capacity(cfg.requests);
+        let mut ms = Vec::with_capacity(cfg.requests + WARM_UP);
         let mut bytes = 0;
-        for i in 0..cfg.requests {
+        // The first requests warm the caches a running server has warm (its read connections',
+        // the disk's): timed apart, the first reported as `first_ms`.
+        for i in 0..cfg.requests + WARM_UP {
             let p = path(i);
             let t = Instant::now();
             let (status, size) =
@@ -150,12 +154,15 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
             ms.push(t.elapsed().as_secs_f64() * 1000.0);
             bytes = size;
         }
+        let first_ms = ms[0];
+        let mut ms = ms.split_off(WARM_UP);
         ms.sort_by(f64::total_cmp);
         let q = |x: f64| ms[((ms.len() - 1) as f64 * x).round() as usize];
         out.push(RouteLatency {
             route: name,
             requests: ms.len(),
             bytes,
+            first_ms,
             p50_ms: q(0.5),
             p99_ms: q(0.99),
             max_ms: q(1.0),
@@ -165,6 +172,9 @@ pub async fn api(cfg: &ApiBench, dir: &Path) -> Result<ApiReport, BenchError> {
     running.stop().await;
     Ok(ApiReport { telemetry_rows, robots: cfg.robots, days, db_bytes, generated, generate_s, routes: out })
 }
+
+/// Requests a route is sent before the timed ones.
+const WARM_UP: usize = 3;
 
 /// The status and the size of the whole answer (head and body) of `GET path`.
 fn http_status(addr: std::net::SocketAddr, path: &str) -> std::io::Result<(u16, usize)> {

@@ -6,7 +6,9 @@
 //!
 //! The minute rollups stay the definition ([`Rollup::add`]); the writer adds to these in the same
 //! transaction what it adds to those, and a set-aside adds what it changed in them (new sums less
-//! old), so nothing here reads the minute rollups of other robots.
+//! old), so nothing here reads the minute rollups of other robots. Each series' row also keeps its
+//! newest sums (its last cumulative row's, added to by the same additions): a range that ends
+//! after a series' last minute, as every report up to now does, searches only its start.
 
 use super::DbError;
 use super::rollup::{ROLLUP_COLUMNS, Rollup, RollupKey};
@@ -19,12 +21,16 @@ use std::sync::LazyLock;
 struct Sql {
     /// Adds ?3.. to the series ?1's rows from minute ?2 on (a late minute moves every later sum).
     later: String,
+    /// Adds ?3.. to the series ?1's newest sums (kept in its `rollup_series` row).
+    newest: String,
     /// The row of minute ?2 when it has none yet: the sums before it plus ?3...
     at: String,
-    /// The series active in `[?1, ?2)`: id, key, first and last minute.
+    /// The series active in `[?1, ?2)`: id, key, first and last minute, newest sums.
     series: String,
     /// A series' (?1) sums before minute ?2: its latest row before it.
     before: String,
+    /// Sets the series ?1's newest sums to its last row's (after a rebuild).
+    newest_again: String,
 }
 
 /// A series' (?1) latest row before minute ?2: what it had summed before that minute.
@@ -37,15 +43,23 @@ static SQL: LazyLock<Sql> = LazyLock::new(|| {
     let base = ROLLUP_COLUMNS.iter().enumerate().map(|(i, c)| format!("IFNULL(p.{c}, 0) + ?{}", i + 3));
     Sql {
         later: format!("UPDATE rollup_cumulative SET {} WHERE series_id = ?1 AND minute >= ?2", plus.join(", ")),
+        // ?2 unused: the same arguments as `later`.
+        newest: format!("UPDATE rollup_series SET {} WHERE id = ?1", plus.join(", ")),
         at: format!(
             "INSERT OR IGNORE INTO rollup_cumulative (series_id, minute, {cols}) SELECT ?1, ?2, {} \
              FROM (SELECT 1) LEFT JOIN ({LATEST_BEFORE}) p ON 1",
             base.collect::<Vec<_>>().join(", "),
         ),
-        series: "SELECT id, robot_id, app, controller, phase, environment, first_minute, last_minute \
-                 FROM rollup_series WHERE first_minute < ?2 AND last_minute >= ?1"
-            .to_owned(),
+        series: format!(
+            "SELECT id, robot_id, app, controller, phase, environment, first_minute, last_minute, {cols} \
+             FROM rollup_series WHERE first_minute < ?2 AND last_minute >= ?1"
+        ),
         before: LATEST_BEFORE.replace('*', &cols),
+        newest_again: format!(
+            "UPDATE rollup_series SET {} FROM rollup_cumulative c \
+             WHERE rollup_series.id = ?1 AND c.series_id = ?1 AND c.minute = rollup_series.last_minute",
+            ROLLUP_COLUMNS.map(|c| format!("{c} = c.{c}")).join(", ")
+        ),
     }
 });
 
@@ -108,6 +122,7 @@ pub fn add_all<'a>(
     sums.sort_by_key(|(key, _)| *key);
     let mut later = conn.prepare_cached(&SQL.later)?;
     let mut at = conn.prepare_cached(&SQL.at)?;
+    let mut newest = conn.prepare_cached(&SQL.newest)?;
     for (key, r) in sums {
         let id = series_id(conn, key)?;
         let values = r.sums();
@@ -116,6 +131,9 @@ pub fn add_all<'a>(
         // without a row gets one: the sums before it plus these.
         later.execute(rusqlite::params_from_iter(args()))?;
         at.execute(rusqlite::params_from_iter(args()))?;
+        // The series' last row moved by the sums, whichever minute they are at: so do its newest
+        // sums, by the same addition (they stay equal to the last bit).
+        newest.execute(rusqlite::params_from_iter(args()))?;
     }
     Ok(())
 }
@@ -167,6 +185,7 @@ pub fn rebuild(conn: &rusqlite::Connection, robot_id: i64, from_minute: i64) -> 
              WHERE id = ?1",
             [id],
         )?;
+        conn.execute(&SQL.newest_again, [id])?;
     }
     conn.execute(
         "DELETE FROM rollup_series WHERE robot_id = ? \
@@ -202,8 +221,9 @@ pub fn range(conn: &rusqlite::Connection, m0: i64, m1: i64) -> Result<Option<Vec
     use rusqlite::OptionalExtension;
     let mut series = conn.prepare_cached(&SQL.series)?;
     let mut before = conn.prepare_cached(&SQL.before)?;
-    // One search of the primary key per side, none before a series' first minute: a statement
-    // run per series costs less than SQLite's correlated subqueries for the same searches.
+    // One search of the primary key per side, none before a series' first minute nor after its
+    // last (its newest sums come with it): a statement run per series costs less than SQLite's
+    // correlated subqueries for the same searches.
     let mut sums_before = |id: i64, m: i64| -> Result<Rollup, DbError> {
         Ok(before.query_row(params![id, m], |r| Rollup::read(r, 0)).optional()?.unwrap_or_default())
     };
@@ -211,7 +231,7 @@ pub fn range(conn: &rusqlite::Connection, m0: i64, m1: i64) -> Result<Option<Vec
     let mut out = Vec::new();
     while let Some(r) = rows.next()? {
         let (id, first, last): (i64, i64, i64) = (r.get(0)?, r.get(6)?, r.get(7)?);
-        let end = sums_before(id, m1.min(last + 1))?;
+        let end = if m1 > last { Rollup::read(r, 8)? } else { sums_before(id, m1)? };
         let start = if first >= m0 { Rollup::default() } else { sums_before(id, m0)? };
         let sums = end.less(&start);
         // Active before and after the range but not in it.
