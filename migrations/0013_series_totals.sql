@@ -18,8 +18,13 @@ ALTER TABLE rollup_series ADD COLUMN events_captured REAL NOT NULL DEFAULT 0;
 ALTER TABLE rollup_series ADD COLUMN events_processed REAL NOT NULL DEFAULT 0;
 ALTER TABLE rollup_series ADD COLUMN events_distance_m REAL NOT NULL DEFAULT 0;
 
+-- A subquery per series (one search of the primary key each): the same statement as a join
+-- (`UPDATE ... FROM`) scanned every cumulative row, a minute at 1,000 robots x 30 days.
 UPDATE rollup_series SET
-    samples = c.samples, distance_m = c.distance_m, duration_ms = c.duration_ms, energy_j = c.energy_j, energy_distance_m = c.energy_distance_m,
-    throughput_sum = c.throughput_sum, throughput_samples = c.throughput_samples, below_ms = c.below_ms, throughput_ms = c.throughput_ms,
-    entropy_sum = c.entropy_sum, entropy_samples = c.entropy_samples, events_captured = c.events_captured, events_processed = c.events_processed, events_distance_m = c.events_distance_m
-FROM rollup_cumulative c WHERE c.series_id = rollup_series.id AND c.minute = rollup_series.last_minute;
+    (samples, distance_m, duration_ms, energy_j, energy_distance_m, throughput_sum, throughput_samples, below_ms,
+     throughput_ms, entropy_sum, entropy_samples, events_captured, events_processed, events_distance_m) =
+    (SELECT samples, distance_m, duration_ms, energy_j, energy_distance_m, throughput_sum, throughput_samples,
+            below_ms, throughput_ms, entropy_sum, entropy_samples, events_captured, events_processed,
+            events_distance_m
+     FROM rollup_cumulative c WHERE c.series_id = rollup_series.id AND c.minute = rollup_series.last_minute)
+WHERE EXISTS (SELECT 1 FROM rollup_cumulative c WHERE c.series_id = rollup_series.id AND c.minute = rollup_series.last_minute);

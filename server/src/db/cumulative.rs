@@ -55,10 +55,12 @@ static SQL: LazyLock<Sql> = LazyLock::new(|| {
              FROM rollup_series WHERE first_minute < ?2 AND last_minute >= ?1"
         ),
         before: LATEST_BEFORE.replace('*', &cols),
+        // A subquery (one search of the primary key): as a join, SQLite scanned the whole table.
         newest_again: format!(
-            "UPDATE rollup_series SET {} FROM rollup_cumulative c \
-             WHERE rollup_series.id = ?1 AND c.series_id = ?1 AND c.minute = rollup_series.last_minute",
-            ROLLUP_COLUMNS.map(|c| format!("{c} = c.{c}")).join(", ")
+            "UPDATE rollup_series SET ({cols}) = ({LAST_ROW}) WHERE id = ?1 AND EXISTS ({LAST_ROW})",
+            LAST_ROW = format_args!(
+                "SELECT {cols} FROM rollup_cumulative c WHERE c.series_id = ?1 AND c.minute = rollup_series.last_minute"
+            ),
         ),
     }
 });
