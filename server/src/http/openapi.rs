@@ -64,6 +64,7 @@ pub fn complete(doc: &mut OpenApi) {
         let methods = [(&mut item.get, false), (&mut item.put, true), (&mut item.post, true), (&mut item.delete, true)];
         for (op, changes) in methods {
             if let Some(op) = op.as_mut() {
+                summarise(op);
                 add_error_answers(op, changes);
                 describe_robot_id(op);
                 if let Some(events) = super::live::events_of(path) {
@@ -74,6 +75,26 @@ pub fn complete(doc: &mut OpenApi) {
         }
     }
     bound_params_input(doc);
+}
+
+/// A route's doc comment, which utoipa gives whole as its summary when its first paragraph runs
+/// over lines: the first sentence as the summary (the list a reader scans, a generated call's
+/// first line), the whole as the description.
+fn summarise(op: &mut Operation) {
+    let Some(text) = op.summary.take() else { return };
+    let whole = match op.description.take() {
+        Some(rest) => format!("{text}\n\n{rest}"),
+        None => text,
+    };
+    let unwrapped = whole.split("\n\n").map(|p| p.split_whitespace().collect::<Vec<_>>().join(" "));
+    let whole: Vec<String> = unwrapped.collect();
+    let first = &whole[0];
+    let sentence = match first.find(". ") {
+        Some(end) => &first[..end],
+        None => first.trim_end_matches('.'),
+    };
+    op.summary = Some(sentence.to_owned());
+    op.description = Some(whole.join("\n\n"));
 }
 
 /// Every answer a route declares without a description gets its status's meaning.
