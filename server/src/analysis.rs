@@ -322,8 +322,10 @@ pub fn report_group_indexed(key: &str, parts: &[&ReportPart], baseline_of: &Base
         *activity.entry(p.phase.as_str()).or_insert(0.0) += p.sums.duration_ms as f64 / 1000.0;
     }
     let (mut energy, mut thr_distance, mut processed, mut events_distance, mut probes) = (0.0, 0.0, 0.0, 0.0, 0);
+    // Parts come sorted by robot, app and environment (`report_parts`), so a slice without a
+    // baseline repeats at once if at all: kept once here, and sorted and deduplicated at the end
+    // for any other order, without hashing each part's names.
     let mut missing: Vec<(&str, &str, &str)> = Vec::new();
-    let mut seen_missing = std::collections::HashSet::new();
     for p in parts.iter().filter(|p| p.sums.energy_distance_m > 0.0) {
         let slice = (p.robot.as_str(), p.app.as_str(), p.environment.as_str());
         match baseline_of.get(&slice) {
@@ -335,12 +337,14 @@ pub fn report_group_indexed(key: &str, parts: &[&ReportPart], baseline_of: &Base
                 probes += b.probes;
             }
             None => {
-                if seen_missing.insert(slice) {
+                if missing.last() != Some(&slice) {
                     missing.push(slice);
                 }
             }
         }
     }
+    missing.sort_unstable();
+    missing.dedup();
     let measured = sums.energy_distance_m;
     let baseline = (missing.is_empty() && measured > 0.0).then(|| BaselineFigures {
         energy_j: energy,

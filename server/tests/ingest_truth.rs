@@ -113,6 +113,25 @@ async fn ranges_match_rows(db: &Db) -> Result<(), TestCaseError> {
         let (m0, m1) = (from.div_euclid(60_000) * 60_000, (to + 59_999).div_euclid(60_000) * 60_000);
         let parts = db.report_parts(from, to, false).await.expect("parts");
         let by_day = db.report_parts(from, to, true).await.expect("parts by day");
+        // In the order a report's groups and its "no baseline" names follow.
+        for parts in [&parts, &by_day] {
+            let order = |p: &server::db::queries::ReportPart| {
+                (
+                    p.robot.clone(),
+                    p.app.clone(),
+                    p.environment.clone(),
+                    p.controller.as_str(),
+                    p.phase.as_str(),
+                    p.day.clone(),
+                )
+            };
+            prop_assert!(
+                parts.windows(2).all(|w| order(&w[0]) < order(&w[1])),
+                "[{}, {}): parts out of order",
+                from,
+                to
+            );
+        }
         for robot in ROBOTS {
             let rows = db.telemetry_of(robot).await.expect("rows");
             let inside = rows.iter().filter(|r| r.t_ms >= m0 && r.t_ms < m1);

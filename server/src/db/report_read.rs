@@ -16,6 +16,9 @@ use std::path::Path;
 /// What a part is keyed by beyond its robot and day: app, environment, controller, phase.
 type Activity = (String, String, String, String);
 
+/// A part's place in a report: its robot's rank by name, its activity's rank, its day.
+type ReportOrder = (usize, usize, Option<i64>);
+
 /// Read-only connections kept for reports: at most [`KEPT_READERS`], each with its own page cache
 /// of [`READER_CACHE_KIB`].
 #[derive(Debug, Clone, Default)]
@@ -133,22 +136,40 @@ fn parts_on(conn: &rusqlite::Connection, from: i64, to: i64, by_day: bool) -> Re
         let mut st = conn.prepare("SELECT id, name FROM robots")?;
         st.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))?.collect::<Result<_, _>>()?
     };
+    // Sorted by robot name, activity and day before any name is copied: a month by day is 93,000
+    // parts at 1,000 robots, and comparing their names cost more than reading their rows.
+    let mut by_name: Vec<(&String, i64)> = names.iter().map(|(id, name)| (name, *id)).collect();
+    by_name.sort_unstable();
+    let robot_rank: HashMap<i64, usize> = by_name.iter().enumerate().map(|(rank, (_, id))| (*id, rank)).collect();
+    let mut activity_rank = vec![0; activities.len()];
+    let mut order: Vec<usize> = (0..activities.len()).collect();
+    order.sort_unstable_by(|&a, &b| activities[a].cmp(&activities[b]));
+    for (rank, at) in order.into_iter().enumerate() {
+        activity_rank[at] = rank;
+    }
+    let mut parts: Vec<(ReportOrder, usize, Rollup)> = parts
+        .into_iter()
+        .filter_map(|((robot_id, at, day), s)| Some(((*robot_rank.get(&robot_id)?, activity_rank[at], day), at, s)))
+        .collect();
+    parts.sort_unstable_by_key(|(key, _, _)| *key);
     let mut out = Vec::with_capacity(parts.len());
-    for ((robot_id, at, day), s) in parts {
-        let (Some(robot), (app, env, controller, phase)) = (names.get(&robot_id), &activities[at]) else { continue };
+    let mut day_names: HashMap<i64, String> = HashMap::new();
+    for ((robot, _, day), at, s) in parts {
+        let (robot, (app, env, controller, phase)) = (by_name[robot].0, &activities[at]);
         // As stored: a survey's periods name the `survey` controller. A name this build does not
         // know was refused at ingest, so one here is a fault to report, not a row to drop.
         let unknown = |what: &str, name: &str| DbError::Task(format!("a rollup row names the {what} {name:?}"));
         let controller =
             proto::params::ControllerKind::named(controller).map_err(|_| unknown("controller", controller))?;
         let phase = phase.parse().map_err(|_| unknown("phase", phase))?;
+        let day = day.map(|d| day_names.entry(d).or_insert_with(|| utc_day(d)).clone()).unwrap_or_default();
         out.push(ReportPart {
             robot: robot.clone(),
             app: app.clone(),
             environment: env.clone(),
             controller,
             phase,
-            day: day.map(utc_day).unwrap_or_default(),
+            day,
             sums: ReportRow {
                 key: String::new(),
                 samples: s.samples,
@@ -166,10 +187,6 @@ fn parts_on(conn: &rusqlite::Connection, from: i64, to: i64, by_day: bool) -> Re
             },
         });
     }
-    fn key(p: &ReportPart) -> (&str, &str, &str, &str, &str, &str) {
-        (&p.robot, &p.app, &p.environment, p.controller.as_str(), p.phase.as_str(), &p.day)
-    }
-    out.sort_by(|a, b| key(a).cmp(&key(b)));
     Ok(out)
 }
 
