@@ -65,7 +65,7 @@ fn ready_text(bus: &crate::ingest::BusStatus) -> String {
 }
 
 /// The ingest's counters and what it set aside.
-#[derive(Debug, serde::Serialize)]
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
 pub struct IngestView {
     #[serde(flatten)]
     pub counters: StatsSnapshot,
@@ -78,7 +78,7 @@ pub struct IngestView {
 /// latency, per robot; whether the writer commits; messages set aside; the Zenoh session (`bus`:
 /// configuration reloads, a refused file, listeners open without mutual TLS).
 #[utoipa::path(get, path = "/ingest", operation_id = "get_ingest", tag = "operations", responses(
-    (status = 200, body = Object, description = "the ingest's counters and the newest messages it set aside"), (status = 401, body = ErrorBody)))]
+    (status = 200, body = IngestView, description = "the ingest's counters and the newest messages it set aside"), (status = 401, body = ErrorBody)))]
 pub async fn ingest(State(s): State<AppState>, _r: Reader) -> Result<Json<IngestView>, ApiError> {
     let set_aside = s.fleet.set_aside(20).await?;
     let (set_aside_kept, set_aside_newest) = (set_aside.kept, set_aside.newest);

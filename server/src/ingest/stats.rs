@@ -10,7 +10,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Counters of one robot.
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct RobotCounters {
     pub stored: u64,
     pub rejected: u64,
@@ -103,7 +103,7 @@ pub struct Stats {
 }
 
 /// The Zenoh session that feeds the ingest: its configuration reloads and what it exposes.
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct BusStatus {
     /// Times the session was reopened with a changed configuration (robots enrolled or revoked).
     pub reloads: u64,
@@ -117,7 +117,7 @@ pub struct BusStatus {
 }
 
 /// Why the writer cannot commit, while it cannot.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct WriterFailure {
     pub error: String,
     pub since_ms: i64,
@@ -128,7 +128,7 @@ pub struct WriterFailure {
 pub const RECENT_REFUSALS: usize = 32;
 
 /// One refused message, as the operator sees it (key and reason cut to a sane length).
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct Refusal {
     pub key: String,
     pub error: String,
@@ -144,7 +144,7 @@ fn cut(s: &str, max: usize) -> String {
 }
 
 /// A snapshot of [`Stats`].
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct StatsSnapshot {
     pub received: u64,
     pub stored: u64,
