@@ -95,7 +95,7 @@ fn close(a: f64, b: f64) -> bool {
 /// Ranges inside the history, whole minutes or not, read as two cumulative rows a series: each
 /// robot's samples, energy and distance are those of its rows in the range (rounded out to whole
 /// minutes), and the same by day (whole days from the day rollups, the edges as differences).
-async fn ranges_match_rows(db: &Db) -> Result<(), TestCaseError> {
+async fn ranges_match_rows(db: &Db, robots: &[&str]) -> Result<(), TestCaseError> {
     // Each series' newest sums are its last cumulative row's, to the last bit (a report up to now
     // reads them in place of that row).
     let differs = server::db::rollup::ROLLUP_COLUMNS.map(|c| format!("s.{c} IS NOT c.{c}")).join(" OR ");
@@ -132,7 +132,7 @@ async fn ranges_match_rows(db: &Db) -> Result<(), TestCaseError> {
                 to
             );
         }
-        for robot in ROBOTS {
+        for &robot in robots {
             let rows = db.telemetry_of(robot).await.expect("rows");
             let inside = rows.iter().filter(|r| r.t_ms >= m0 && r.t_ms < m1);
             let (n, e, d) =
@@ -219,7 +219,7 @@ async fn check(ops: Vec<Op>) -> Result<(), TestCaseError> {
         prop_assert!(close(ge, e), "{}: report energy {} vs rows {}", robot, ge, e);
         prop_assert!(close(gd, d), "{}: report distance {} vs rows {}", robot, gd, d);
     }
-    ranges_match_rows(&db).await?;
+    ranges_match_rows(&db, &ROBOTS).await?;
     for group in GroupBy::ALL {
         let rows = served(&db, from, to, group).await;
         let s: f64 = rows.iter().map(|g| g.1).sum();
@@ -263,7 +263,7 @@ fn a_set_aside_leaves_every_range_equal_to_the_rows() {
         for chunk in items.chunks(400) {
             writer.write(chunk).expect("written");
         }
-        ranges_match_rows(&db).await.expect("before the set-aside");
+        ranges_match_rows(&db, &ROBOTS).await.expect("before the set-aside");
         let mut conn = server::db::writer::WriteConn::open(&db).expect("write connection");
         let tx = conn.transaction().expect("tx");
         let robot_id = tx.robot_id(ROBOTS[1]).expect("robot");
@@ -271,7 +271,42 @@ fn a_set_aside_leaves_every_range_equal_to_the_rows() {
             tx.set_aside_range(robot_id, ROBOTS[1], (T0 + 3_600_000, T0 + 7_200_000), "test", T0).expect("aside");
         tx.commit().expect("commit");
         assert!(moved.telemetry > 500, "{moved:?}");
-        ranges_match_rows(&db).await.expect("after the set-aside");
+        ranges_match_rows(&db, &ROBOTS).await.expect("after the set-aside");
+        db.close().await;
+    });
+}
+
+/// A fleet with more series than one connection searches alone (the report's searches shared
+/// with a second connection on the same snapshot): every range still equals the rows.
+#[test]
+fn a_report_searched_on_two_connections_equals_the_rows() {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
+    rt.block_on(async {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let db = Db::open(&format!("sqlite://{}?mode=rwc", dir.path().join("many.db").display())).await.expect("db");
+        let mut writer = BatchWriter::new(&db).expect("writer");
+        let names: Vec<String> = (0..40).map(|i| format!("many-{i:02}")).collect();
+        // Three hours of each robot, one sample every 13 s: each robot in several series (its
+        // samples' controllers, phases and scenes vary with their sequence numbers).
+        let mut items: Vec<Item> = Vec::new();
+        for (i, name) in names.iter().enumerate() {
+            for k in 0..(3 * 3600 / 13) {
+                let mut s = sample(0, 0, k + i as u64, k as i64 * 13_000 + i as i64 * 101, Some(1.5), 0.2);
+                s.robot = name.clone();
+                items.push(Item::Telemetry(s));
+            }
+        }
+        for chunk in items.chunks(500) {
+            writer.write(chunk).expect("written");
+        }
+        let series: i64 =
+            sqlx::query_scalar("SELECT COUNT(*) FROM rollup_series").fetch_one(db.pool()).await.expect("series");
+        assert!(
+            series as usize * 2 >= server::db::cumulative::SHARED_SEARCHES,
+            "{series} series: too few to share a report's searches"
+        );
+        let robots: Vec<&str> = names.iter().map(String::as_str).collect();
+        ranges_match_rows(&db, &robots).await.expect("every range");
         db.close().await;
     });
 }

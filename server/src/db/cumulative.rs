@@ -198,10 +198,6 @@ pub fn rebuild(conn: &rusqlite::Connection, robot_id: i64, from_minute: i64) -> 
     Ok(())
 }
 
-/// One series' sums over a range: its robot id, app, controller, phase and environment (as
-/// stored), and the sums.
-pub type SeriesSums = (i64, [String; 4], Rollup);
-
 /// What a sum may have lost to rounding, in units of the last place of its magnitude: at least
 /// this many, and more the more additions it took (each minute of each batch is one; rounding
 /// errors add up as a random walk, about their number's square root, counted here four times).
@@ -217,24 +213,132 @@ const RELATIVE: f64 = 1e-6;
 const ABSOLUTE: f64 = 0.01;
 const ABSOLUTE_EVENTS: f64 = 100.0;
 
-/// Each series' sums over the whole minutes `[m0, m1)`, for the series with a sample in them;
-/// `None` when a difference could be less precise than [`RELATIVE`] and [`ABSOLUTE`] allow.
-pub fn range(conn: &rusqlite::Connection, m0: i64, m1: i64) -> Result<Option<Vec<SeriesSums>>, DbError> {
+/// A series a report reads: its robot, its activity's index in the report's [`Activities`], its
+/// span and its newest sums.
+#[derive(Debug, Clone)]
+pub struct Series {
+    pub robot_id: i64,
+    pub activity: usize,
+    id: i64,
+    first: i64,
+    last: i64,
+    newest: Rollup,
+}
+
+/// The activities (app, environment, controller, phase, as stored) a report meets, each indexed
+/// once: a fleet has a few, found by comparing a row's text rather than allocating it.
+#[derive(Debug, Clone, Default)]
+pub struct Activities(pub Vec<[String; 4]>);
+
+impl Activities {
+    /// The index of `(app, environment, controller, phase)`, added when new.
+    pub fn index(&mut self, key: [&str; 4]) -> usize {
+        match self.0.iter().position(|a| a.iter().map(String::as_str).eq(key)) {
+            Some(i) => i,
+            None => {
+                self.0.push(key.map(str::to_owned));
+                self.0.len() - 1
+            }
+        }
+    }
+}
+
+/// The series with a cumulative row in `[m0, m1)`'s span (active in it or before and after it).
+pub fn series_in(
+    conn: &rusqlite::Connection,
+    m0: i64,
+    m1: i64,
+    activities: &mut Activities,
+) -> Result<Vec<Series>, DbError> {
+    let mut st = conn.prepare_cached(&SQL.series)?;
+    let mut rows = st.query(params![m0, m1])?;
+    let mut out = Vec::new();
+    while let Some(r) = rows.next()? {
+        let text = |i: usize| r.get_ref(i).map(|v| v.as_str().unwrap_or(""));
+        let activity = activities.index([text(2)?, text(5)?, text(3)?, text(4)?]);
+        out.push(Series {
+            robot_id: r.get(1)?,
+            activity,
+            id: r.get(0)?,
+            first: r.get(6)?,
+            last: r.get(7)?,
+            newest: Rollup::read(r, 8)?,
+        });
+    }
+    Ok(out)
+}
+
+/// Searches at least this many a range before a second connection shares them: below it, taking
+/// the connection and a thread costs more than the searches it would halve.
+pub const SHARED_SEARCHES: usize = 256;
+
+/// Each series' sums before each minute asked (a series' index in `series`, the minute), one
+/// primary-key search each, in the order asked.
+fn search(conn: &rusqlite::Connection, series: &[Series], asked: &[(usize, i64)]) -> Result<Vec<Rollup>, DbError> {
     use rusqlite::OptionalExtension;
-    let mut series = conn.prepare_cached(&SQL.series)?;
     let mut before = conn.prepare_cached(&SQL.before)?;
+    asked
+        .iter()
+        .map(|&(i, m)| {
+            Ok(before.query_row(params![series[i].id, m], |r| Rollup::read(r, 0)).optional()?.unwrap_or_default())
+        })
+        .collect()
+}
+
+/// Each series' sums over the whole minutes `[m0, m1)` (its index in `series`, the sums), for the
+/// series with a sample in them; `None` when a difference could be less precise than
+/// [`RELATIVE`] and [`ABSOLUTE`] allow. `helper`, when given, is a second connection on the
+/// snapshot `conn` reads ([`super::snapshot::share`]): it takes half the searches, on a thread of
+/// its own, and is handed back.
+pub fn range(
+    conn: &rusqlite::Connection,
+    helper: &mut Option<rusqlite::Connection>,
+    series: &[Series],
+    m0: i64,
+    m1: i64,
+) -> Result<Option<Vec<(usize, Rollup)>>, DbError> {
     // One search of the primary key per side, none before a series' first minute nor after its
     // last (its newest sums come with it): a statement run per series costs less than SQLite's
     // correlated subqueries for the same searches.
-    let mut sums_before = |id: i64, m: i64| -> Result<Rollup, DbError> {
-        Ok(before.query_row(params![id, m], |r| Rollup::read(r, 0)).optional()?.unwrap_or_default())
+    let within: Vec<usize> = (0..series.len()).filter(|&i| series[i].first < m1 && series[i].last >= m0).collect();
+    let mut asked: Vec<(usize, i64)> = Vec::new();
+    for &i in &within {
+        let s = &series[i];
+        if m1 <= s.last {
+            asked.push((i, m1));
+        }
+        if s.first < m0 {
+            asked.push((i, m0));
+        }
+    }
+    let found = match helper.take() {
+        Some(second) if asked.len() >= SHARED_SEARCHES => {
+            let (mine, theirs) = asked.split_at(asked.len() / 2);
+            let (found, second) = std::thread::scope(|scope| {
+                let theirs = scope.spawn(move || (search(&second, series, theirs), second));
+                let mine = search(conn, series, mine);
+                // A panicked search loses its connection: the report fails, the next opens another.
+                let (theirs, second) = theirs.join().map_err(|_| DbError::Task("a report's search panicked".into()))?;
+                let found = mine.and_then(|mut found| {
+                    found.extend(theirs?);
+                    Ok(found)
+                });
+                Ok::<_, DbError>((found, second))
+            })?;
+            *helper = Some(second);
+            found?
+        }
+        second => {
+            *helper = second;
+            search(conn, series, &asked)?
+        }
     };
-    let mut rows = series.query(params![m0, m1])?;
-    let mut out = Vec::new();
-    while let Some(r) = rows.next()? {
-        let (id, first, last): (i64, i64, i64) = (r.get(0)?, r.get(6)?, r.get(7)?);
-        let end = if m1 > last { Rollup::read(r, 8)? } else { sums_before(id, m1)? };
-        let start = if first >= m0 { Rollup::default() } else { sums_before(id, m0)? };
+    let mut found = found.into_iter();
+    let mut out = Vec::with_capacity(within.len());
+    for i in within {
+        let s = &series[i];
+        let end = if m1 <= s.last { found.next().unwrap_or_default() } else { s.newest.clone() };
+        let start = if s.first < m0 { found.next().unwrap_or_default() } else { Rollup::default() };
         let sums = end.less(&start);
         // Active before and after the range but not in it.
         if sums.samples == 0 {
@@ -243,8 +347,7 @@ pub fn range(conn: &rusqlite::Connection, m0: i64, m1: i64) -> Result<Option<Vec
         if !sums.trusted_from(&end) {
             return Ok(None);
         }
-        let text = |i: usize| r.get::<_, String>(i);
-        out.push((r.get(1)?, [text(2)?, text(3)?, text(4)?, text(5)?], sums));
+        out.push((i, sums));
     }
     Ok(Some(out))
 }

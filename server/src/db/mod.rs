@@ -10,6 +10,7 @@ pub mod report_read;
 pub mod retention;
 pub mod rollup;
 pub mod set_aside;
+pub mod snapshot;
 pub mod writer;
 
 use sqlx::SqlitePool;

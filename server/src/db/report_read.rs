@@ -7,14 +7,12 @@
 //! added to its part with [`Rollup::merge`]. SQLite's `GROUP BY` of the same rows cost about ten
 //! times as much (its sort and its aggregate functions, measured in BENCHMARKS.md).
 
+use super::cumulative::{self, Activities};
 use super::queries::{ReportPart, ReportRow};
 use super::rollup::{ROLLUP_COLUMNS, ROLLUP_KEY, Rollup, Tiers};
 use super::{Db, DbError};
 use std::collections::HashMap;
 use std::path::Path;
-
-/// What a part is keyed by beyond its robot and day: app, environment, controller, phase.
-type Activity = (String, String, String, String);
 
 /// A part's place in a report: its robot's rank by name, its activity's rank, its day.
 type ReportOrder = (usize, usize, Option<i64>);
@@ -24,7 +22,7 @@ type ReportOrder = (usize, usize, Option<i64>);
 #[derive(Debug, Clone, Default)]
 pub struct ReadConns(std::sync::Arc<std::sync::Mutex<Vec<rusqlite::Connection>>>);
 
-const KEPT_READERS: usize = 2;
+const KEPT_READERS: usize = 4;
 const READER_CACHE_KIB: i64 = 65_536;
 
 impl ReadConns {
@@ -61,15 +59,43 @@ pub fn report_parts(
 ) -> Result<Vec<ReportPart>, DbError> {
     let conn = readers.take(path)?;
     // A connection that failed is dropped (its transaction with it), not kept.
-    let parts = parts_on(&conn, from, to, by_day)?;
+    let parts = parts_on(&conn, readers, path, from, to, by_day)?;
     readers.give(conn);
     Ok(parts)
 }
 
-fn parts_on(conn: &rusqlite::Connection, from: i64, to: i64, by_day: bool) -> Result<Vec<ReportPart>, DbError> {
+/// A second reader on the snapshot `conn` reads, when `series` are enough to share the searches
+/// of; none when SQLite cannot share it (the report then searches on `conn` alone).
+fn second_reader(
+    readers: &ReadConns,
+    path: &Path,
+    conn: &rusqlite::Connection,
+    series: usize,
+) -> Option<rusqlite::Connection> {
+    if series * 2 < cumulative::SHARED_SEARCHES {
+        return None;
+    }
+    let second = readers.take(path).ok()?;
+    match super::snapshot::share(conn, &second) {
+        Ok(()) => Some(second),
+        Err(e) => {
+            tracing::debug!(error = %e, "a report searches on one connection");
+            readers.give(second);
+            None
+        }
+    }
+}
+
+fn parts_on(
+    conn: &rusqlite::Connection,
+    readers: &ReadConns,
+    path: &Path,
+    from: i64,
+    to: i64,
+    by_day: bool,
+) -> Result<Vec<ReportPart>, DbError> {
     let columns = format!("{}, {}", ROLLUP_KEY.join(", "), ROLLUP_COLUMNS.join(", "));
-    // A few distinct activities in a fleet: found by comparing the row's text, not allocated.
-    let mut activities: Vec<Activity> = Vec::new();
+    let mut activities = Activities::default();
     let mut parts: HashMap<(i64, usize, Option<i64>), Rollup> = HashMap::new();
     // One read transaction: every range sees the same committed state.
     conn.execute_batch("BEGIN")?;
@@ -77,24 +103,22 @@ fn parts_on(conn: &rusqlite::Connection, from: i64, to: i64, by_day: bool) -> Re
     // By day, whole days are the day rollups' rows, and the edges are differences of cumulative
     // rows like a range; without, the whole range is one difference.
     let ((d0, d1), edges) = if by_day { super::rollup::by_day(m0, m1) } else { ((0, 0), vec![(m0, m1)]) };
+    let series = cumulative::series_in(conn, m0, m1, &mut activities)?;
+    let mut helper = second_reader(readers, path, conn, series.len());
     let mut read_tiers = false;
     for (lo, hi) in edges {
-        let Some(sums) = super::cumulative::range(conn, lo, hi)? else {
+        let Some(sums) = cumulative::range(conn, &mut helper, &series, lo, hi)? else {
             read_tiers = true;
             break;
         };
         let day = by_day.then(|| lo.div_euclid(1440));
-        for (robot_id, [app, controller, phase, env], sums) in sums {
-            let key = (app, env, controller, phase);
-            let at = match activities.iter().position(|a| *a == key) {
-                Some(i) => i,
-                None => {
-                    activities.push(key);
-                    activities.len() - 1
-                }
-            };
-            parts.entry((robot_id, at, day)).or_default().merge(&sums);
+        for (i, sums) in sums {
+            parts.entry((series[i].robot_id, series[i].activity, day)).or_default().merge(&sums);
         }
+    }
+    if let Some(second) = helper {
+        second.execute_batch("COMMIT")?;
+        readers.give(second);
     }
     // A difference that would have lost precision: the whole range from the tiers.
     let tiers = match read_tiers {
@@ -115,16 +139,7 @@ fn parts_on(conn: &rusqlite::Connection, from: i64, to: i64, by_day: bool) -> Re
             let mut rows = st.query([lo, hi])?;
             while let Some(r) = rows.next()? {
                 let text = |i: usize| r.get_ref(i).map(|v| v.as_str().unwrap_or(""));
-                let (app, controller, phase, env) = (text(2)?, text(3)?, text(4)?, text(5)?);
-                let at = match activities.iter().position(|a| {
-                    (a.0.as_str(), a.1.as_str(), a.2.as_str(), a.3.as_str()) == (app, env, controller, phase)
-                }) {
-                    Some(i) => i,
-                    None => {
-                        activities.push((app.to_owned(), env.to_owned(), controller.to_owned(), phase.to_owned()));
-                        activities.len() - 1
-                    }
-                };
+                let at = activities.index([text(2)?, text(5)?, text(3)?, text(4)?]);
                 let day = by_day.then(|| r.get::<_, i64>(0).map(|b| (b * per).div_euclid(1440))).transpose()?;
                 let sums = Rollup::read(r, 6)?;
                 parts.entry((r.get(1)?, at, day)).or_default().merge(&sums);
@@ -141,6 +156,7 @@ fn parts_on(conn: &rusqlite::Connection, from: i64, to: i64, by_day: bool) -> Re
     let mut by_name: Vec<(&String, i64)> = names.iter().map(|(id, name)| (name, *id)).collect();
     by_name.sort_unstable();
     let robot_rank: HashMap<i64, usize> = by_name.iter().enumerate().map(|(rank, (_, id))| (*id, rank)).collect();
+    let activities = activities.0;
     let mut activity_rank = vec![0; activities.len()];
     let mut order: Vec<usize> = (0..activities.len()).collect();
     order.sort_unstable_by(|&a, &b| activities[a].cmp(&activities[b]));
@@ -155,7 +171,7 @@ fn parts_on(conn: &rusqlite::Connection, from: i64, to: i64, by_day: bool) -> Re
     let mut out = Vec::with_capacity(parts.len());
     let mut day_names: HashMap<i64, String> = HashMap::new();
     for ((robot, _, day), at, s) in parts {
-        let (robot, (app, env, controller, phase)) = (by_name[robot].0, &activities[at]);
+        let (robot, [app, env, controller, phase]) = (by_name[robot].0, &activities[at]);
         // As stored: a survey's periods name the `survey` controller. A name this build does not
         // know was refused at ingest, so one here is a fault to report, not a row to drop.
         let unknown = |what: &str, name: &str| DbError::Task(format!("a rollup row names the {what} {name:?}"));

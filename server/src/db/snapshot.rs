@@ -1,0 +1,90 @@
+//! One read snapshot on two connections: SQLite's snapshot API (built in by `LIBSQLITE3_FLAGS` in
+//! `.cargo/config.toml`) opens on a second connection the very snapshot a first one reads, so a
+//! report can search on two cores and still see one committed state, never two.
+
+// The one module of the workspace with `unsafe`: rusqlite wraps no snapshot API.
+#![allow(unsafe_code)]
+
+use rusqlite::{Connection, ffi};
+
+/// Why a snapshot could not be shared: the caller then reads on one connection.
+#[derive(Debug, thiserror::Error)]
+#[error("sqlite snapshot {what} failed with code {code}")]
+pub struct SnapshotError {
+    what: &'static str,
+    code: i32,
+}
+
+/// Puts `to` (in autocommit mode) into a read transaction on the snapshot `from` reads: `from`
+/// must be inside a read transaction that has read (a WAL database; a journal mode without a WAL
+/// has no snapshots). `from` keeps the snapshot alive (no checkpoint restarts the WAL under a
+/// reader), so `to` can always open it; on any error `to` is left in autocommit mode.
+pub fn share(from: &Connection, to: &Connection) -> Result<(), SnapshotError> {
+    const MAIN: &std::ffi::CStr = c"main";
+    let fail = |what, code| SnapshotError { what, code };
+    let mut snapshot: *mut ffi::sqlite3_snapshot = std::ptr::null_mut();
+    // SAFETY: both handles are open connections this thread holds (`&Connection`, which is not
+    // `Sync`); the snapshot is freed on every path after its one use.
+    unsafe {
+        let rc = ffi::sqlite3_snapshot_get(from.handle(), MAIN.as_ptr(), &mut snapshot);
+        if rc != ffi::SQLITE_OK {
+            return Err(fail("get", rc));
+        }
+        // A connection opens the WAL at its first read, and a snapshot opens only on an open WAL.
+        let wal_open = to.query_row("PRAGMA schema_version", [], |_| Ok(()));
+        let opened = wal_open
+            .and_then(|()| to.execute_batch("BEGIN"))
+            .map_err(|_| fail("begin", ffi::SQLITE_ERROR))
+            .and_then(|()| match ffi::sqlite3_snapshot_open(to.handle(), MAIN.as_ptr(), snapshot) {
+                ffi::SQLITE_OK => Ok(()),
+                rc => Err(fail("open", rc)),
+            });
+        ffi::sqlite3_snapshot_free(snapshot);
+        if opened.is_err() && !to.is_autocommit() {
+            let _ = to.execute_batch("ROLLBACK");
+        }
+        opened
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rusqlite::Connection;
+
+    fn wal_db(dir: &std::path::Path) -> (std::path::PathBuf, Connection) {
+        let path = dir.join("snap.db");
+        let w = Connection::open(&path).expect("open");
+        w.pragma_update(None, "journal_mode", "wal").expect("wal");
+        w.execute_batch("CREATE TABLE t (v INTEGER); INSERT INTO t VALUES (1)").expect("schema");
+        (path, w)
+    }
+
+    fn count(c: &Connection) -> i64 {
+        c.query_row("SELECT COUNT(*) FROM t", [], |r| r.get(0)).expect("count")
+    }
+
+    #[test]
+    fn the_second_connection_reads_the_first_ones_snapshot_not_a_later_commit() {
+        let dir = tempfile::tempdir().expect("dir");
+        let (path, writer) = wal_db(dir.path());
+        let (a, b) = (Connection::open(&path).expect("a"), Connection::open(&path).expect("b"));
+        a.execute_batch("BEGIN").expect("begin");
+        assert_eq!(count(&a), 1);
+        writer.execute("INSERT INTO t VALUES (2)", []).expect("a later commit");
+        super::share(&a, &b).expect("share");
+        assert_eq!(count(&b), 1, "b reads a's snapshot, before the later commit");
+        b.execute_batch("COMMIT").expect("end b");
+        assert_eq!(count(&b), 2, "outside it, b reads the newest commit");
+        a.execute_batch("COMMIT").expect("end a");
+    }
+
+    #[test]
+    fn without_a_read_transaction_there_is_nothing_to_share_and_nothing_is_left_open() {
+        let dir = tempfile::tempdir().expect("dir");
+        let (path, _writer) = wal_db(dir.path());
+        let (a, b) = (Connection::open(&path).expect("a"), Connection::open(&path).expect("b"));
+        let err = super::share(&a, &b).expect_err("a reads nothing");
+        assert!(err.to_string().contains("snapshot get"), "{err}");
+        assert!(b.is_autocommit());
+    }
+}
