@@ -2,6 +2,7 @@
 //! optimum, mission estimates, and report savings against the HS baseline. Pure functions.
 
 use crate::db::queries::{CellRow, ReportPart, ReportRow};
+use proto::vocab::Phase;
 
 /// Probes of one scene: entropies closer than this to their neighbours (bits) are the same
 /// scene; the paper's environments are 0.8 bits apart, a scene's own scatter a few hundredths.
@@ -311,24 +312,42 @@ pub fn baseline_index(baselines: &Baselines) -> BaselineIndex<'_> {
     baselines.iter().map(|((r, a, e), b)| ((r.as_str(), a.as_str(), e.as_str()), b)).collect()
 }
 
+/// Whether two parts are of one robot, app and environment, by their shared names (a report's
+/// parts share them) or, failing that, their text.
+fn same_slice(a: &ReportPart, b: &ReportPart) -> bool {
+    let same = |x: &std::sync::Arc<str>, y: &std::sync::Arc<str>| std::sync::Arc::ptr_eq(x, y) || x == y;
+    same(&a.robot, &b.robot) && same(&a.app, &b.app) && same(&a.environment, &b.environment)
+}
+
 /// [`report_group`] with its baselines indexed (a report of thousands of groups builds it once).
 pub fn report_group_indexed(key: &str, parts: &[&ReportPart], baseline_of: &BaselineIndex<'_>) -> ReportGroup {
     let mut sums = ReportRow::default();
     for p in parts {
         sums.add(&p.sums);
     }
-    let mut activity: std::collections::BTreeMap<&'static str, f64> = std::collections::BTreeMap::new();
+    // Seconds per phase, in `Phase::ALL`'s order; `None` for a phase no part is in.
+    let mut seconds: [Option<f64>; Phase::ALL.len()] = [None; Phase::ALL.len()];
     for p in parts {
-        *activity.entry(p.phase.as_str()).or_insert(0.0) += p.sums.duration_ms as f64 / 1000.0;
+        let at = Phase::ALL.iter().position(|q| *q == p.phase).unwrap_or_default();
+        *seconds[at].get_or_insert(0.0) += p.sums.duration_ms as f64 / 1000.0;
     }
+    let activity: std::collections::BTreeMap<&'static str, f64> =
+        Phase::ALL.iter().zip(seconds).filter_map(|(phase, s)| Some((phase.as_str(), s?))).collect();
     let (mut energy, mut thr_distance, mut processed, mut events_distance, mut probes) = (0.0, 0.0, 0.0, 0.0, 0);
     // Parts come sorted by robot, app and environment (`report_parts`), so a slice without a
     // baseline repeats at once if at all: kept once here, and sorted and deduplicated at the end
     // for any other order, without hashing each part's names.
     let mut missing: Vec<(&str, &str, &str)> = Vec::new();
+    // Consecutive parts of one slice share its names: its baseline is looked up once.
+    let mut last: Option<(&ReportPart, Option<&Baseline>)> = None;
     for p in parts.iter().filter(|p| p.sums.energy_distance_m > 0.0) {
-        let slice = (p.robot.as_str(), p.app.as_str(), p.environment.as_str());
-        match baseline_of.get(&slice) {
+        let slice = (&*p.robot, &*p.app, &*p.environment);
+        let found = match last {
+            Some((q, found)) if same_slice(p, q) => found,
+            _ => baseline_of.get(&slice).copied(),
+        };
+        last = Some((p, found));
+        match found {
             Some(b) => {
                 energy += b.j_per_m * p.sums.energy_distance_m;
                 thr_distance += b.throughput * p.sums.energy_distance_m;

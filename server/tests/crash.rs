@@ -140,7 +140,7 @@ async fn sigkill_mid_ingest_loses_no_committed_sample_and_the_file_stays_sound()
     let parts = db.report_parts(now - 3_600_000, now + 3_600_000, true).await.expect("report");
     for robot in &robots {
         let (n, energy, distance) = db.row_sums(robot).await.expect("sums");
-        let of: Vec<_> = parts.iter().filter(|p| &p.robot == robot).map(|p| p.sums.clone()).collect();
+        let of: Vec<_> = parts.iter().filter(|p| *p.robot == **robot).map(|p| p.sums.clone()).collect();
         assert!(!of.is_empty(), "{robot} not in {parts:?}");
         let g = server::db::queries::ReportRow::total(robot, &of);
         assert_eq!(g.samples, n, "{robot}: report samples vs rows");

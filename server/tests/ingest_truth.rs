@@ -107,8 +107,16 @@ async fn ranges_match_rows(db: &Db, robots: &[&str]) -> Result<(), TestCaseError
     .await
     .expect("series");
     prop_assert_eq!(disagreeing, 0, "of {} series, some newest sums are not their last row's", series);
-    for (a, b) in [(0, 60_000), (59_999, 3_600_001), (1_234_567, 7_654_321), (3_600_000, 10_800_000), (90_000, 90_001)]
-    {
+    // The last: days before and after the history, whole days among them.
+    let ranges = [
+        (0, 60_000),
+        (59_999, 3_600_001),
+        (1_234_567, 7_654_321),
+        (3_600_000, 10_800_000),
+        (90_000, 90_001),
+        (-86_400_000 + 12_345, 6 * 86_400_000 + 777),
+    ];
+    for (a, b) in ranges {
         let (from, to) = (T0 + a, T0 + b);
         let (m0, m1) = (from.div_euclid(60_000) * 60_000, (to + 59_999).div_euclid(60_000) * 60_000);
         let parts = db.report_parts(from, to, false).await.expect("parts");
@@ -138,7 +146,7 @@ async fn ranges_match_rows(db: &Db, robots: &[&str]) -> Result<(), TestCaseError
             let (n, e, d) =
                 inside.fold((0i64, 0.0, 0.0), |(n, e, d), r| (n + 1, e + r.energy_j.unwrap_or(0.0), d + r.distance_m));
             for (how, parts) in [("over the range", &parts), ("by day", &by_day)] {
-                let of = parts.iter().filter(|p| p.robot == robot);
+                let of = parts.iter().filter(|p| *p.robot == *robot);
                 let (pn, pe, pd) = of.fold((0i64, 0.0, 0.0), |(n, e, d), p| {
                     (n + p.sums.samples, e + p.sums.energy_j, d + p.sums.distance_m)
                 });
@@ -157,17 +165,11 @@ async fn ranges_match_rows(db: &Db, robots: &[&str]) -> Result<(), TestCaseError
                 );
             }
         }
-        let keys = |parts: &[server::db::queries::ReportPart]| -> BTreeSet<(String, String, String, String, String)> {
+        let keys = |parts: &[server::db::queries::ReportPart]| -> BTreeSet<[String; 5]> {
             parts
                 .iter()
                 .map(|p| {
-                    (
-                        p.robot.clone(),
-                        p.app.clone(),
-                        p.environment.clone(),
-                        p.controller.as_str().to_owned(),
-                        p.phase.as_str().to_owned(),
-                    )
+                    [&*p.robot, &*p.app, &*p.environment, p.controller.as_str(), p.phase.as_str()].map(str::to_owned)
                 })
                 .collect()
         };
@@ -286,12 +288,15 @@ fn a_report_searched_on_two_connections_equals_the_rows() {
         let db = Db::open(&format!("sqlite://{}?mode=rwc", dir.path().join("many.db").display())).await.expect("db");
         let mut writer = BatchWriter::new(&db).expect("writer");
         let names: Vec<String> = (0..40).map(|i| format!("many-{i:02}")).collect();
-        // Three hours of each robot, one sample every 13 s: each robot in several series (its
+        // Three hours of each robot, one sample every 13 s, then one every 10 minutes for five
+        // days (whole days, read on two connections by day): each robot in several series (its
         // samples' controllers, phases and scenes vary with their sequence numbers).
         let mut items: Vec<Item> = Vec::new();
         for (i, name) in names.iter().enumerate() {
-            for k in 0..(3 * 3600 / 13) {
-                let mut s = sample(0, 0, k + i as u64, k as i64 * 13_000 + i as i64 * 101, Some(1.5), 0.2);
+            let dense = (0..3 * 3600 / 13).map(|k| k as i64 * 13_000);
+            let sparse = (1..5 * 144).map(|k| 3 * 3_600_000 + k as i64 * 600_000);
+            for (k, dt) in dense.chain(sparse).enumerate() {
+                let mut s = sample(0, 0, k as u64 + i as u64, dt + i as i64 * 101, Some(1.5), 0.2);
                 s.robot = name.clone();
                 items.push(Item::Telemetry(s));
             }

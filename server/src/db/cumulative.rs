@@ -314,17 +314,15 @@ pub fn range(
     let found = match helper.take() {
         Some(second) if asked.len() >= SHARED_SEARCHES => {
             let (mine, theirs) = asked.split_at(asked.len() / 2);
-            let (found, second) = std::thread::scope(|scope| {
-                let theirs = scope.spawn(move || (search(&second, series, theirs), second));
-                let mine = search(conn, series, mine);
-                // A panicked search loses its connection: the report fails, the next opens another.
-                let (theirs, second) = theirs.join().map_err(|_| DbError::Task("a report's search panicked".into()))?;
-                let found = mine.and_then(|mut found| {
-                    found.extend(theirs?);
-                    Ok(found)
-                });
-                Ok::<_, DbError>((found, second))
-            })?;
+            let (theirs, mine) =
+                super::snapshot::beside(second, |second| search(second, series, theirs), || search(conn, series, mine));
+            let Some((theirs, second)) = theirs else {
+                return Err(DbError::Task("a report's search panicked".into()));
+            };
+            let found = mine.and_then(|mut found| {
+                found.extend(theirs?);
+                Ok(found)
+            });
             *helper = Some(second);
             found?
         }

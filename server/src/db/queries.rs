@@ -5,6 +5,7 @@ use super::{Db, DbError};
 use proto::params::ControllerKind;
 use proto::vocab::Phase;
 use sqlx::FromRow;
+use std::sync::Arc;
 
 /// A robot with its id.
 #[derive(Debug, Clone, PartialEq, FromRow)]
@@ -176,21 +177,40 @@ impl ReportRow {
     }
 }
 
+impl From<&super::rollup::Rollup> for ReportRow {
+    fn from(s: &super::rollup::Rollup) -> ReportRow {
+        ReportRow {
+            key: String::new(),
+            samples: s.samples,
+            distance_m: s.distance_m,
+            duration_ms: s.duration_ms,
+            energy_j: s.energy_j,
+            energy_distance_m: s.energy_distance_m,
+            throughput_sum: s.throughput_sum,
+            throughput_samples: s.throughput_samples,
+            below_ms: s.below_ms,
+            throughput_ms: s.throughput_ms,
+            events_captured: s.events_captured,
+            events_processed: s.events_processed,
+            events_distance_m: s.events_distance_m,
+        }
+    }
+}
+
 /// The finest slice of a report: one robot, app, environment, controller, phase and day. Every
-/// grouping, the baselines and the split of surveys from operation are made of these.
-#[derive(Debug, Clone, PartialEq, FromRow)]
+/// grouping, the baselines and the split of surveys from operation are made of these. The names
+/// are shared (a month by day is 93,000 parts at 1,000 robots: each its own copy of four names
+/// cost more than reading its row).
+#[derive(Debug, Clone, PartialEq)]
 pub struct ReportPart {
-    pub robot: String,
-    pub app: String,
+    pub robot: Arc<str>,
+    pub app: Arc<str>,
     /// `low`, `medium`, `high` (see [`ENV_BOUNDS`]) or `unknown` (no entropy measured).
-    pub environment: String,
-    #[sqlx(try_from = "String")]
+    pub environment: Arc<str>,
     pub controller: ControllerKind,
-    #[sqlx(try_from = "String")]
     pub phase: Phase,
     /// `YYYY-MM-DD`, UTC.
-    pub day: String,
-    #[sqlx(flatten)]
+    pub day: Arc<str>,
     pub sums: ReportRow,
 }
 

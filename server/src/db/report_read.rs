@@ -13,6 +13,7 @@ use super::rollup::{ROLLUP_COLUMNS, ROLLUP_KEY, Rollup, Tiers};
 use super::{Db, DbError};
 use std::collections::HashMap;
 use std::path::Path;
+use std::sync::Arc;
 
 /// A part's place in a report: its robot's rank by name, its activity's rank, its day.
 type ReportOrder = (usize, usize, Option<i64>);
@@ -86,6 +87,11 @@ fn second_reader(
     }
 }
 
+/// A part as read, before its names: robot id, activity (its index in the report's
+/// [`Activities`]), day when by day, sums. A part may be read in pieces (edges and whole days, or
+/// the tiers' buckets): the pieces are summed once sorted.
+type Piece = (i64, usize, Option<i64>, Rollup);
+
 fn parts_on(
     conn: &rusqlite::Connection,
     readers: &ReadConns,
@@ -94,10 +100,10 @@ fn parts_on(
     to: i64,
     by_day: bool,
 ) -> Result<Vec<ReportPart>, DbError> {
-    let columns = format!("{}, {}", ROLLUP_KEY.join(", "), ROLLUP_COLUMNS.join(", "));
     let mut activities = Activities::default();
-    let mut parts: HashMap<(i64, usize, Option<i64>), Rollup> = HashMap::new();
-    // One read transaction: every range sees the same committed state.
+    let mut pieces: Vec<Piece> = Vec::new();
+    // One read transaction (and its snapshot on the second reader): every range sees the same
+    // committed state.
     conn.execute_batch("BEGIN")?;
     let (m0, m1) = (from.div_euclid(60_000), (to + 59_999).div_euclid(60_000));
     // By day, whole days are the day rollups' rows, and the edges are differences of cumulative
@@ -112,95 +118,194 @@ fn parts_on(
             break;
         };
         let day = by_day.then(|| lo.div_euclid(1440));
-        for (i, sums) in sums {
-            parts.entry((series[i].robot_id, series[i].activity, day)).or_default().merge(&sums);
+        pieces.extend(sums.into_iter().map(|(i, sums)| (series[i].robot_id, series[i].activity, day, sums)));
+    }
+    // A difference that would have lost precision: the whole range from the tiers.
+    let tiers = match read_tiers {
+        true => {
+            pieces.clear();
+            Tiers::of(m0, m1)
+        }
+        false => Tiers { days: (d0 < d1).then_some((d0, d1)).into_iter().collect(), ..Tiers::default() },
+    };
+    for (tier, ranges) in [(Tier::Day, &tiers.days), (Tier::Hour, &tiers.hours), (Tier::Minute, &tiers.minutes)] {
+        for &(lo, hi) in ranges {
+            read_tier(conn, &mut helper, tier, (lo, hi), by_day, &mut activities, &mut pieces)?;
         }
     }
     if let Some(second) = helper {
         second.execute_batch("COMMIT")?;
         readers.give(second);
     }
-    // A difference that would have lost precision: the whole range from the tiers.
-    let tiers = match read_tiers {
-        true => {
-            parts.clear();
-            Tiers::of(m0, m1)
-        }
-        false => Tiers { days: (d0 < d1).then_some((d0, d1)).into_iter().collect(), ..Tiers::default() },
+    conn.execute_batch("COMMIT")?;
+    let names: HashMap<i64, Arc<str>> = {
+        let mut st = conn.prepare("SELECT id, name FROM robots")?;
+        st.query_map([], |r| Ok((r.get(0)?, Arc::from(r.get_ref(1)?.as_str()?))))?.collect::<Result<_, _>>()?
     };
-    for (table, key, per, ranges) in [
-        ("rollup_day", "day", 1440, &tiers.days),
-        ("rollup_hour", "hour", 60, &tiers.hours),
-        ("rollup_minute", "minute", 1, &tiers.minutes),
-    ] {
-        let mut st =
-            conn.prepare_cached(&format!("SELECT {key}, {columns} FROM {table} WHERE {key} >= ? AND {key} < ?"))?;
-        for &(lo, hi) in ranges {
-            let mut rows = st.query([lo, hi])?;
-            while let Some(r) = rows.next()? {
-                let text = |i: usize| r.get_ref(i).map(|v| v.as_str().unwrap_or(""));
-                let at = activities.index([text(2)?, text(5)?, text(3)?, text(4)?]);
-                let day = by_day.then(|| r.get::<_, i64>(0).map(|b| (b * per).div_euclid(1440))).transpose()?;
-                let sums = Rollup::read(r, 6)?;
-                parts.entry((r.get(1)?, at, day)).or_default().merge(&sums);
-            }
+    parts_of(pieces, &activities, &names)
+}
+
+/// A tier of the rollups: its table, its bucket's column and minutes.
+#[derive(Debug, Clone, Copy)]
+enum Tier {
+    Day,
+    Hour,
+    Minute,
+}
+
+impl Tier {
+    fn sql(self) -> &'static str {
+        static SQL: std::sync::LazyLock<[String; 3]> = std::sync::LazyLock::new(|| {
+            let columns = format!("{}, {}", ROLLUP_KEY.join(", "), ROLLUP_COLUMNS.join(", "));
+            [("rollup_day", "day"), ("rollup_hour", "hour"), ("rollup_minute", "minute")]
+                .map(|(table, key)| format!("SELECT {key}, {columns} FROM {table} WHERE {key} >= ? AND {key} < ?"))
+        });
+        &SQL[self as usize]
+    }
+
+    fn minutes(self) -> i64 {
+        match self {
+            Tier::Day => 1440,
+            Tier::Hour => 60,
+            Tier::Minute => 1,
         }
     }
-    conn.execute_batch("COMMIT")?;
-    let names: HashMap<i64, String> = {
-        let mut st = conn.prepare("SELECT id, name FROM robots")?;
-        st.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))?.collect::<Result<_, _>>()?
+}
+
+/// Buckets a tier's range spans before the second reader takes half of them.
+const SHARED_BUCKETS: i64 = 4;
+
+/// The tier's rows of buckets `[lo, hi)` as pieces, half of the buckets on the second reader
+/// when there is one and they are enough.
+fn read_tier(
+    conn: &rusqlite::Connection,
+    helper: &mut Option<rusqlite::Connection>,
+    tier: Tier,
+    (lo, hi): (i64, i64),
+    by_day: bool,
+    activities: &mut Activities,
+    pieces: &mut Vec<Piece>,
+) -> Result<(), DbError> {
+    let Some(second) = helper.take().filter(|_| hi - lo >= SHARED_BUCKETS) else {
+        return rows_of(conn, tier, (lo, hi), by_day, activities, pieces);
     };
-    // Sorted by robot name, activity and day before any name is copied: a month by day is 93,000
-    // parts at 1,000 robots, and comparing their names cost more than reading their rows.
-    let mut by_name: Vec<(&String, i64)> = names.iter().map(|(id, name)| (name, *id)).collect();
+    let mid = lo + (hi - lo) / 2;
+    let (theirs, mine) = super::snapshot::beside(
+        second,
+        |second| {
+            let (mut acts, mut found) = (Activities::default(), Vec::new());
+            rows_of(second, tier, (mid, hi), by_day, &mut acts, &mut found).map(|()| (acts, found))
+        },
+        || rows_of(conn, tier, (lo, mid), by_day, activities, pieces),
+    );
+    let ((acts, found), second) = match theirs {
+        Some((found, second)) => (found?, second),
+        None => return Err(DbError::Task("a report's read panicked".into())),
+    };
+    *helper = Some(second);
+    mine?;
+    // The second reader's activities, indexed as this report indexes them.
+    let at: Vec<usize> = acts.0.iter().map(|a| activities.index(a.each_ref().map(String::as_str))).collect();
+    pieces.extend(found.into_iter().map(|(robot, a, day, sums)| (robot, at[a], day, sums)));
+    Ok(())
+}
+
+/// The tier's rows of buckets `[lo, hi)`, each a piece.
+fn rows_of(
+    conn: &rusqlite::Connection,
+    tier: Tier,
+    (lo, hi): (i64, i64),
+    by_day: bool,
+    activities: &mut Activities,
+    pieces: &mut Vec<Piece>,
+) -> Result<(), DbError> {
+    let mut st = conn.prepare_cached(tier.sql())?;
+    let mut rows = st.query([lo, hi])?;
+    while let Some(r) = rows.next()? {
+        let text = |i: usize| r.get_ref(i).map(|v| v.as_str().unwrap_or(""));
+        let at = activities.index([text(2)?, text(5)?, text(3)?, text(4)?]);
+        let day = by_day.then(|| r.get::<_, i64>(0).map(|b| (b * tier.minutes()).div_euclid(1440))).transpose()?;
+        pieces.push((r.get(1)?, at, day, Rollup::read(r, 6)?));
+    }
+    Ok(())
+}
+
+/// An activity's names as a part carries them, parsed once per report.
+struct Named {
+    app: Arc<str>,
+    environment: Arc<str>,
+    controller: proto::params::ControllerKind,
+    phase: proto::vocab::Phase,
+}
+
+/// The pieces summed into parts, sorted by robot name, activity and day before any name is
+/// shared: a month by day is 93,000 parts at 1,000 robots, and comparing or copying their names
+/// cost more than reading their rows. A piece of a robot without a name (none: a robot's row is
+/// never deleted) is left out.
+fn parts_of(
+    pieces: Vec<Piece>,
+    activities: &Activities,
+    names: &HashMap<i64, Arc<str>>,
+) -> Result<Vec<ReportPart>, DbError> {
+    let mut by_name: Vec<(&Arc<str>, i64)> = names.iter().map(|(id, name)| (name, *id)).collect();
     by_name.sort_unstable();
     let robot_rank: HashMap<i64, usize> = by_name.iter().enumerate().map(|(rank, (_, id))| (*id, rank)).collect();
-    let activities = activities.0;
+    let activities = &activities.0;
     let mut activity_rank = vec![0; activities.len()];
     let mut order: Vec<usize> = (0..activities.len()).collect();
     order.sort_unstable_by(|&a, &b| activities[a].cmp(&activities[b]));
     for (rank, at) in order.into_iter().enumerate() {
         activity_rank[at] = rank;
     }
-    let mut parts: Vec<(ReportOrder, usize, Rollup)> = parts
-        .into_iter()
-        .filter_map(|((robot_id, at, day), s)| Some(((*robot_rank.get(&robot_id)?, activity_rank[at], day), at, s)))
+    // As stored: a survey's periods name the `survey` controller. A name this build does not know
+    // was refused at ingest, so one here is a fault to report, not a row to drop.
+    let unknown = |what: &str, name: &str| DbError::Task(format!("a rollup row names the {what} {name:?}"));
+    let named: Vec<Named> = activities
+        .iter()
+        .map(|[app, env, controller, phase]| {
+            Ok(Named {
+                app: Arc::from(app.as_str()),
+                environment: Arc::from(env.as_str()),
+                controller: proto::params::ControllerKind::named(controller)
+                    .map_err(|_| unknown("controller", controller))?,
+                phase: phase.parse().map_err(|_| unknown("phase", phase))?,
+            })
+        })
+        .collect::<Result<_, DbError>>()?;
+    let mut order: Vec<(ReportOrder, usize)> = pieces
+        .iter()
+        .enumerate()
+        .filter_map(|(i, (robot_id, at, day, _))| Some(((*robot_rank.get(robot_id)?, activity_rank[*at], *day), i)))
         .collect();
-    parts.sort_unstable_by_key(|(key, _, _)| *key);
-    let mut out = Vec::with_capacity(parts.len());
-    let mut day_names: HashMap<i64, String> = HashMap::new();
-    for ((robot, _, day), at, s) in parts {
-        let (robot, [app, env, controller, phase]) = (by_name[robot].0, &activities[at]);
-        // As stored: a survey's periods name the `survey` controller. A name this build does not
-        // know was refused at ingest, so one here is a fault to report, not a row to drop.
-        let unknown = |what: &str, name: &str| DbError::Task(format!("a rollup row names the {what} {name:?}"));
-        let controller =
-            proto::params::ControllerKind::named(controller).map_err(|_| unknown("controller", controller))?;
-        let phase = phase.parse().map_err(|_| unknown("phase", phase))?;
-        let day = day.map(|d| day_names.entry(d).or_insert_with(|| utc_day(d)).clone()).unwrap_or_default();
+    order.sort_unstable();
+    let mut out: Vec<ReportPart> = Vec::with_capacity(order.len());
+    let mut day_names: HashMap<i64, Arc<str>> = HashMap::new();
+    let mut last: Option<ReportOrder> = None;
+    for (key, i) in order {
+        let (_, at, day, s) = &pieces[i];
+        if last == Some(key) {
+            if let Some(part) = out.last_mut() {
+                part.sums.add(&ReportRow::from(s));
+            }
+            continue;
+        }
+        last = Some(key);
+        let n = &named[*at];
+        let day = match day {
+            Some(d) => day_names.entry(*d).or_insert_with(|| Arc::from(utc_day(*d))).clone(),
+            None => Arc::from(""),
+        };
+        // Summed from zero, as every later piece is added (a -0.0 reads as 0, as a sum would).
+        let mut sums = ReportRow::default();
+        sums.add(&ReportRow::from(s));
         out.push(ReportPart {
-            robot: robot.clone(),
-            app: app.clone(),
-            environment: env.clone(),
-            controller,
-            phase,
+            robot: by_name[key.0].0.clone(),
+            app: n.app.clone(),
+            environment: n.environment.clone(),
+            controller: n.controller,
+            phase: n.phase,
             day,
-            sums: ReportRow {
-                key: String::new(),
-                samples: s.samples,
-                distance_m: s.distance_m,
-                duration_ms: s.duration_ms,
-                energy_j: s.energy_j,
-                energy_distance_m: s.energy_distance_m,
-                throughput_sum: s.throughput_sum,
-                throughput_samples: s.throughput_samples,
-                below_ms: s.below_ms,
-                throughput_ms: s.throughput_ms,
-                events_captured: s.events_captured,
-                events_processed: s.events_processed,
-                events_distance_m: s.events_distance_m,
-            },
+            sums,
         });
     }
     Ok(out)

@@ -47,6 +47,20 @@ pub fn share(from: &Connection, to: &Connection) -> Result<(), SnapshotError> {
     }
 }
 
+/// Runs `theirs` on `second` on a thread of its own while `mine` runs on this one, and hands
+/// `second` back with what `theirs` gave; `None` when `theirs` panicked (its connection is lost).
+pub fn beside<T: Send, U>(
+    second: Connection,
+    theirs: impl FnOnce(&Connection) -> T + Send,
+    mine: impl FnOnce() -> U,
+) -> (Option<(T, Connection)>, U) {
+    std::thread::scope(|scope| {
+        let thread = scope.spawn(move || (theirs(&second), second));
+        let mine = mine();
+        (thread.join().ok(), mine)
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use rusqlite::Connection;

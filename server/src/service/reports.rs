@@ -139,27 +139,26 @@ impl Fleet {
     pub async fn policy_comparison(&self, from: i64, to: i64) -> Result<Vec<PolicyRow>, ReadError> {
         let parts = self.db.report_parts(from, to, false).await?;
         let operation: Vec<&ReportPart> = parts.iter().filter(|p| !is_survey(p)).collect();
-        let rows: Vec<PolicyRow> =
-            by_key(&operation, |p| (p.app.as_str(), p.environment.as_str(), p.controller.as_str()))
-                .into_iter()
-                .map(|((app, env, controller), of)| {
-                    let mut robots: Vec<&str> = of.iter().map(|p| p.robot.as_str()).collect();
-                    robots.sort_unstable();
-                    robots.dedup();
-                    let g = analysis::report_group(controller, &of, &Baselines::new());
-                    PolicyRow {
-                        controller: controller.to_owned(),
-                        app: app.to_owned(),
-                        environment: env.to_owned(),
-                        robots: robots.len(),
-                        distance_m: g.distance_m,
-                        duration_s: g.duration_s,
-                        j_per_m: g.j_per_m,
-                        mean_throughput: g.mean_throughput,
-                        events_processed_per_m: g.events_processed_per_m,
-                    }
-                })
-                .collect();
+        let rows: Vec<PolicyRow> = by_key(&operation, |p| (&*p.app, &*p.environment, p.controller.as_str()))
+            .into_iter()
+            .map(|((app, env, controller), of)| {
+                let mut robots: Vec<&str> = of.iter().map(|p| &*p.robot).collect();
+                robots.sort_unstable();
+                robots.dedup();
+                let g = analysis::report_group(controller, &of, &Baselines::new());
+                PolicyRow {
+                    controller: controller.to_owned(),
+                    app: app.to_owned(),
+                    environment: env.to_owned(),
+                    robots: robots.len(),
+                    distance_m: g.distance_m,
+                    duration_s: g.duration_s,
+                    j_per_m: g.j_per_m,
+                    mean_throughput: g.mean_throughput,
+                    events_processed_per_m: g.events_processed_per_m,
+                }
+            })
+            .collect();
         let figures = |r: &PolicyRow| {
             [r.distance_m, r.duration_s]
                 .into_iter()
