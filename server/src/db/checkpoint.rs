@@ -14,12 +14,19 @@ use std::sync::atomic::{AtomicU64, Ordering};
 /// WAL frames (pages) after a commit that ask for a checkpoint: SQLite's own default threshold.
 pub const CHECKPOINT_FRAMES: i32 = 1000;
 
-/// WAL frames past which a checkpoint ends with a second pass during the process's turn at
+/// WAL frames past which a checkpoint ends with a `RESTART` during the process's turn at
 /// writing ([`WriteGate`]): a writer committing every few milliseconds never lets a concurrent
-/// checkpoint reach the WAL's end, and SQLite starts the WAL over only once one has (at 1,000
-/// robots x 10 Hz the WAL grew by 130 MB a second). The first pass copies the bulk beside the
-/// writer; the second only what was committed meanwhile.
+/// checkpoint reach the WAL's end, and SQLite starts the WAL over only once one has and no reader
+/// reads the WAL (at 1,000 robots x 10 Hz the WAL grew by 130 MB a second). The first pass
+/// copies the bulk beside the writer; the second what was committed meanwhile, then waits
+/// briefly for the readers.
 pub const CEILING_FRAMES: i32 = 10 * CHECKPOINT_FRAMES;
+
+/// How long a checkpoint waits for the lock it needs; and, when it starts the WAL over, for the
+/// readers still reading the WAL (a report, a backup): the writers wait that long at most, and
+/// a reader still there then leaves the WAL to grow until a later checkpoint.
+const BUSY_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
+const RESTART_WAIT: std::time::Duration = std::time::Duration::from_millis(20);
 
 /// A checkpointing thread; dropping it (with every connection it hooked) ends the thread.
 #[derive(Debug)]
@@ -41,23 +48,29 @@ impl Checkpointer {
         std::thread::Builder::new()
             .name("wal-checkpoint".into())
             .spawn(move || {
-                let checkpoint = || {
-                    conn.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |r| {
+                let checkpoint = |mode: &str| {
+                    conn.query_row(&format!("PRAGMA wal_checkpoint({mode})"), [], |r| {
                         Ok((r.get::<_, i64>(0)? != 0, r.get::<_, i64>(1)?, r.get::<_, i64>(2)?))
                     })
                 };
                 while woken.recv().is_ok() {
-                    let mut result = checkpoint();
-                    if let Ok((false, log, copied)) = result
+                    let mut result = checkpoint("PASSIVE");
+                    if let Ok((false, log, _)) = result
                         && log >= i64::from(CEILING_FRAMES)
-                        && copied < log
                     {
+                        // Copied to its end or not, the WAL starts over only when no reader reads
+                        // it: beside pruning's reads it grew to 3.4 GB, and every page a reader
+                        // or the writer looked up searched its index. `RESTART` waits (at most
+                        // RESTART_WAIT, in the writers' turn) for the readers to move on.
                         let _turn = gate.enter();
-                        result = checkpoint();
+                        let _ = conn.busy_timeout(RESTART_WAIT);
+                        result = checkpoint("RESTART");
+                        let _ = conn.busy_timeout(BUSY_TIMEOUT);
                     }
                     match result {
-                        // Another connection's checkpoint was running: it copies the same WAL.
-                        Ok((true, _, _)) => tracing::debug!("a checkpoint is already running"),
+                        // Another connection's checkpoint was running (it copies the same WAL), or
+                        // a reader outlasted the restart's wait.
+                        Ok((true, _, _)) => tracing::debug!("a checkpoint was blocked"),
                         Ok((false, log, copied)) => {
                             tracing::debug!(wal_frames = log, copied, "checkpoint");
                             count.fetch_add(1, Ordering::Relaxed);

@@ -30,9 +30,9 @@ pub struct WriteGate {
     backlog: std::sync::Arc<std::sync::atomic::AtomicUsize>,
 }
 
-/// Queued messages above which a background writer waits (a tenth of a second of 1,000 robots at
+/// Queued messages above which a background writer waits (a hundredth of a second of 1,000 robots at
 /// 10 Hz), and for how long at most: it never waits for ever behind an ingest that cannot catch up.
-pub const YIELD_BACKLOG: usize = 1_000;
+pub const YIELD_BACKLOG: usize = 100;
 pub const YIELD_AT_MOST: std::time::Duration = std::time::Duration::from_secs(1);
 
 impl WriteGate {
