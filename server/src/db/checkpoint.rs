@@ -14,13 +14,19 @@ use std::sync::atomic::{AtomicU64, Ordering};
 /// WAL frames (pages) after a commit that ask for a checkpoint: SQLite's own default threshold.
 pub const CHECKPOINT_FRAMES: i32 = 1000;
 
-/// WAL frames past which a checkpoint ends with a `RESTART` during the process's turn at
+/// WAL frames past which a checkpoint ends with a second pass during the process's turn at
 /// writing ([`WriteGate`]): a writer committing every few milliseconds never lets a concurrent
-/// checkpoint reach the WAL's end, and SQLite starts the WAL over only once one has and no reader
-/// reads the WAL (at 1,000 robots x 10 Hz the WAL grew by 130 MB a second). The first pass
-/// copies the bulk beside the writer; the second what was committed meanwhile, then waits
-/// briefly for the readers.
+/// checkpoint reach the WAL's end, and SQLite starts the WAL over only once one has (at 1,000
+/// robots x 10 Hz the WAL grew by 130 MB a second). The first pass copies the bulk beside the
+/// writer; the second only what was committed meanwhile.
 pub const CEILING_FRAMES: i32 = 10 * CHECKPOINT_FRAMES;
+
+/// WAL frames (400 MB of 4 KB pages) past which that second pass is a `RESTART`: a WAL copied to
+/// its end still starts over only when no reader reads it, and readers beside the writer (pruning
+/// among them) kept it from doing so. Below, the wait for readers would cost the writer more
+/// than the WAL's length (each restart in the writers' turn at 10,000 frames took the ingest's
+/// p99 from 77 to 110 ms).
+pub const RESTART_FRAMES: i32 = 10 * CEILING_FRAMES;
 
 /// How long a checkpoint waits for the lock it needs; and, when it starts the WAL over, for the
 /// readers still reading the WAL (a report, a backup): the writers wait that long at most, and
@@ -55,17 +61,22 @@ impl Checkpointer {
                 };
                 while woken.recv().is_ok() {
                     let mut result = checkpoint("PASSIVE");
-                    if let Ok((false, log, _)) = result
+                    if let Ok((false, log, copied)) = result
                         && log >= i64::from(CEILING_FRAMES)
                     {
-                        // Copied to its end or not, the WAL starts over only when no reader reads
-                        // it: beside pruning's reads it grew to 3.4 GB, and every page a reader
-                        // or the writer looked up searched its index. `RESTART` waits (at most
-                        // RESTART_WAIT, in the writers' turn) for the readers to move on.
-                        let _turn = gate.enter();
-                        let _ = conn.busy_timeout(RESTART_WAIT);
-                        result = checkpoint("RESTART");
-                        let _ = conn.busy_timeout(BUSY_TIMEOUT);
+                        if log >= i64::from(RESTART_FRAMES) {
+                            // Copied to its end or not, the WAL starts over only when no reader
+                            // reads it: beside pruning's reads it grew to 3.4 GB, and every page
+                            // a reader or the writer looked up searched its index. `RESTART`
+                            // waits (at most RESTART_WAIT, in the writers' turn) for the readers.
+                            let _turn = gate.enter();
+                            let _ = conn.busy_timeout(RESTART_WAIT);
+                            result = checkpoint("RESTART");
+                            let _ = conn.busy_timeout(BUSY_TIMEOUT);
+                        } else if copied < log {
+                            let _turn = gate.enter();
+                            result = checkpoint("PASSIVE");
+                        }
                     }
                     match result {
                         // Another connection's checkpoint was running (it copies the same WAL), or
