@@ -3,7 +3,8 @@
 //! database and waited for its `fsync` every few megabytes, and samples queued meanwhile (at 1,000
 //! robots x 10 Hz the writer spent nine tenths of its time there, BENCHMARKS.md). Here the
 //! writer's commit only notes the WAL's length; a thread of its own, on its own connection, runs a
-//! `PASSIVE` checkpoint, which never blocks the writer or a reader.
+//! `PASSIVE` checkpoint, which never blocks the writer or a reader. Only a long WAL's second pass
+//! runs in the writers' turn (see [`CEILING_FRAMES`], [`RESTART_FRAMES`]).
 
 use super::DbError;
 use super::writer::WriteGate;
@@ -28,9 +29,10 @@ pub const CEILING_FRAMES: i32 = 10 * CHECKPOINT_FRAMES;
 /// p99 from 77 to 110 ms).
 pub const RESTART_FRAMES: i32 = 10 * CEILING_FRAMES;
 
-/// How long a checkpoint waits for the lock it needs; and, when it starts the WAL over, for the
-/// readers still reading the WAL (a report, a backup): the writers wait that long at most, and
-/// a reader still there then leaves the WAL to grow until a later checkpoint.
+/// How long a checkpoint waits for the lock it needs; and, when it starts the WAL over, for each
+/// lock the WAL's readers (a report, a backup) still hold: the writers wait that long for them, on
+/// top of the copy itself, and a reader still there leaves the WAL to grow until a later
+/// checkpoint.
 const BUSY_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
 const RESTART_WAIT: std::time::Duration = std::time::Duration::from_millis(20);
 

@@ -1,11 +1,13 @@
-//! A report's parts, on a read-only connection of its own (kept between reports, so the pages it
-//! read stay in its cache: [`ReadConns`]). Over a range, each series' sums are its
-//! cumulative rollups at the range's end less those at its start (`super::cumulative`: two rows a
-//! series). By day, whole days are the day rollups' rows and the days at the edges such
-//! differences. When a difference would lose precision, the range is read from the tiers
-//! ([`Tiers`]: whole days, whole hours, edge minutes), one primary-key search per range, each row
-//! added to its part with [`Rollup::merge`]. SQLite's `GROUP BY` of the same rows cost about ten
-//! times as much (its sort and its aggregate functions, measured in BENCHMARKS.md).
+//! A report's parts, on read-only connections kept between reports (so the pages they read stay
+//! in their caches: [`ReadConns`]). Over a range, each series' sums are its cumulative rollups at
+//! the range's end less those at its start (`super::cumulative`: two rows a series). By day, whole
+//! days are the day rollups' rows and the days at the edges such differences. When a difference
+//! would lose precision, the range is read from the tiers ([`Tiers`]: whole days, whole hours,
+//! edge minutes), one primary-key search per range. Every piece is summed into its part once the
+//! pieces are sorted, in the order read. With enough series or buckets, a second connection on
+//! the same snapshot (`super::snapshot`) takes half the searches, or half a tier's buckets, on a
+//! thread of its own. SQLite's `GROUP BY` of the same rows cost about ten times as much (its sort
+//! and its aggregate functions, measured in BENCHMARKS.md).
 
 use super::cumulative::{self, Activities};
 use super::queries::{ReportPart, ReportRow};
@@ -35,7 +37,7 @@ impl ReadConns {
             path,
             rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY | rusqlite::OpenFlags::SQLITE_OPEN_NO_MUTEX,
         )?;
-        conn.busy_timeout(std::time::Duration::from_secs(5))?;
+        conn.busy_timeout(super::snapshot::READ_BUSY)?;
         conn.pragma_update(None, "cache_size", -READER_CACHE_KIB)?;
         Ok(conn)
     }
@@ -186,8 +188,13 @@ fn read_tier(
     activities: &mut Activities,
     pieces: &mut Vec<Piece>,
 ) -> Result<(), DbError> {
-    let Some(second) = helper.take().filter(|_| hi - lo >= SHARED_BUCKETS) else {
-        return rows_of(conn, tier, (lo, hi), by_day, activities, pieces);
+    // A range too short to share keeps the second reader for the next one.
+    let second = match helper.take() {
+        Some(second) if hi - lo >= SHARED_BUCKETS => second,
+        kept => {
+            *helper = kept;
+            return rows_of(conn, tier, (lo, hi), by_day, activities, pieces);
+        }
     };
     let mid = lo + (hi - lo) / 2;
     let (theirs, mine) = super::snapshot::beside(
@@ -335,6 +342,32 @@ impl Db {
 
 #[cfg(test)]
 mod tests {
+    use super::{Activities, Tier, read_tier};
+
+    /// A range too short to share leaves the second reader to the next one.
+    #[test]
+    fn a_short_range_keeps_the_second_reader() {
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("r.db");
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
+        rt.block_on(async {
+            let db = super::Db::open(&format!("sqlite://{}?mode=rwc", path.display())).await.expect("db");
+            db.close().await;
+        });
+        let open = || rusqlite::Connection::open(&path).expect("open");
+        let (writer, conn, second) = (open(), open(), open());
+        // A snapshot is of the WAL: one commit puts something in it.
+        writer.execute_batch("CREATE TABLE warm (a); INSERT INTO warm VALUES (1)").expect("commit");
+        conn.execute_batch("BEGIN; SELECT COUNT(*) FROM rollup_day").expect("read");
+        super::super::snapshot::share(&conn, &second).expect("shared");
+        let mut helper = Some(second);
+        let (mut activities, mut pieces) = (Activities::default(), Vec::new());
+        for range in [(10, 12), (10, 30)] {
+            read_tier(&conn, &mut helper, Tier::Day, range, true, &mut activities, &mut pieces).expect("read");
+            assert!(helper.is_some(), "{range:?}: the second reader was lost");
+        }
+    }
+
     #[test]
     fn days_are_utc_dates() {
         assert_eq!(super::utc_day(0), "1970-01-01");

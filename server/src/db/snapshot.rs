@@ -7,6 +7,10 @@
 
 use rusqlite::{Connection, ffi};
 
+/// The report readers' busy timeout ([`super::report_read`]), set again after the snapshot opened
+/// (or did not).
+pub const READ_BUSY: std::time::Duration = std::time::Duration::from_secs(5);
+
 /// Why a snapshot could not be shared: the caller then reads on one connection.
 #[derive(Debug, thiserror::Error)]
 #[error("sqlite snapshot {what} failed with code {code}")]
@@ -17,8 +21,9 @@ pub struct SnapshotError {
 
 /// Puts `to` (in autocommit mode) into a read transaction on the snapshot `from` reads: `from`
 /// must be inside a read transaction that has read (a WAL database; a journal mode without a WAL
-/// has no snapshots). `from` keeps the snapshot alive (no checkpoint restarts the WAL under a
-/// reader), so `to` can always open it; on any error `to` is left in autocommit mode.
+/// has no snapshots). Usually `to` opens it; it cannot while a checkpoint holds its lock (opening
+/// does not wait for it), nor when `from` reads the database file alone (its WAL was copied whole
+/// when it began). On any error `to` is left in autocommit mode and the caller reads on `from`.
 pub fn share(from: &Connection, to: &Connection) -> Result<(), SnapshotError> {
     const MAIN: &std::ffi::CStr = c"main";
     let fail = |what, code| SnapshotError { what, code };
@@ -34,12 +39,16 @@ pub fn share(from: &Connection, to: &Connection) -> Result<(), SnapshotError> {
         let wal_open = to.query_row("PRAGMA schema_version", [], |_| Ok(()));
         let opened = wal_open
             .and_then(|()| to.execute_batch("BEGIN"))
+            // Opening takes the checkpoint's lock without waiting: behind a checkpoint the report
+            // reads on one connection rather than wait out the busy timeout.
+            .and_then(|()| to.busy_timeout(std::time::Duration::ZERO))
             .map_err(|_| fail("begin", ffi::SQLITE_ERROR))
             .and_then(|()| match ffi::sqlite3_snapshot_open(to.handle(), MAIN.as_ptr(), snapshot) {
                 ffi::SQLITE_OK => Ok(()),
                 rc => Err(fail("open", rc)),
             });
         ffi::sqlite3_snapshot_free(snapshot);
+        let _ = to.busy_timeout(READ_BUSY);
         if opened.is_err() && !to.is_autocommit() {
             let _ = to.execute_batch("ROLLBACK");
         }
