@@ -312,11 +312,10 @@ pub fn baseline_index(baselines: &Baselines) -> BaselineIndex<'_> {
     baselines.iter().map(|((r, a, e), b)| ((r.as_str(), a.as_str(), e.as_str()), b)).collect()
 }
 
-/// Whether two parts are of one robot, app and environment, by their shared names (a report's
-/// parts share them) or, failing that, their text.
+/// Whether two parts are of one robot, app and environment (`Arc`'s equality compares the
+/// pointers first: a report's parts share their names).
 fn same_slice(a: &ReportPart, b: &ReportPart) -> bool {
-    let same = |x: &std::sync::Arc<str>, y: &std::sync::Arc<str>| std::sync::Arc::ptr_eq(x, y) || x == y;
-    same(&a.robot, &b.robot) && same(&a.app, &b.app) && same(&a.environment, &b.environment)
+    a.robot == b.robot && a.app == b.app && a.environment == b.environment
 }
 
 /// [`report_group`] with its baselines indexed (a report of thousands of groups builds it once).

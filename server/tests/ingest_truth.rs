@@ -33,6 +33,17 @@ async fn served(db: &Db, from: i64, to: i64, group: GroupBy) -> Vec<(String, f64
         .collect()
 }
 
+/// A runtime for one test on this thread.
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime")
+}
+
+/// A new, migrated database `file` in `dir`.
+async fn fresh_db(dir: &tempfile::TempDir, file: &str) -> Db {
+    let url = format!("sqlite://{}?mode=rwc", dir.path().join(file).display());
+    Db::open(&url).await.unwrap_or_else(|e| panic!("{url}: {e}"))
+}
+
 /// Start of the test's clock: a fixed Unix time, so minutes and hours fall where the case says.
 const T0: i64 = 1_780_000_000_000;
 const ROBOTS: [&str; 3] = ["truth-0", "truth-1", "truth-2"];
@@ -249,10 +260,9 @@ proptest! {
 /// ranges before, across and after it still equal the rows left.
 #[test]
 fn a_set_aside_leaves_every_range_equal_to_the_rows() {
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
-    rt.block_on(async {
+    runtime().block_on(async {
         let dir = tempfile::tempdir().expect("temp dir");
-        let db = Db::open(&format!("sqlite://{}?mode=rwc", dir.path().join("aside.db").display())).await.expect("db");
+        let db = fresh_db(&dir, "aside.db").await;
         let mut writer = BatchWriter::new(&db).expect("writer");
         // Three hours of each robot, one sample every 7 s, written an hour at a time, late ones last.
         let mut items: Vec<Item> = Vec::new();
@@ -282,10 +292,9 @@ fn a_set_aside_leaves_every_range_equal_to_the_rows() {
 /// with a second connection on the same snapshot): every range still equals the rows.
 #[test]
 fn a_report_searched_on_two_connections_equals_the_rows() {
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
-    rt.block_on(async {
+    runtime().block_on(async {
         let dir = tempfile::tempdir().expect("temp dir");
-        let db = Db::open(&format!("sqlite://{}?mode=rwc", dir.path().join("many.db").display())).await.expect("db");
+        let db = fresh_db(&dir, "many.db").await;
         let mut writer = BatchWriter::new(&db).expect("writer");
         let names: Vec<String> = (0..40).map(|i| format!("many-{i:02}")).collect();
         // Three hours of each robot, one sample every 13 s, then one every 10 minutes for five
@@ -321,10 +330,9 @@ fn a_report_searched_on_two_connections_equals_the_rows() {
 /// difference of two such sums would be 0, so that range is read from the tiers.
 #[test]
 fn an_absurd_reading_does_not_swamp_later_ranges() {
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
-    rt.block_on(async {
+    runtime().block_on(async {
         let dir = tempfile::tempdir().expect("temp dir");
-        let db = Db::open(&format!("sqlite://{}?mode=rwc", dir.path().join("absurd.db").display())).await.expect("db");
+        let db = fresh_db(&dir, "absurd.db").await;
         let mut writer = BatchWriter::new(&db).expect("writer");
         // One series: the same controller, phase and scene throughout.
         let one = |k: u64, energy: f64| {
@@ -372,10 +380,9 @@ fn reproduced_cases() {
 /// bin treats it as 0: no energy, no lost events, no "low" environment.
 #[test]
 fn a_dropout_is_unknown_not_zero() {
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
-    rt.block_on(async {
+    runtime().block_on(async {
         let dir = tempfile::tempdir().expect("temp dir");
-        let db = Db::open(&format!("sqlite://{}?mode=rwc", dir.path().join("drop.db").display())).await.expect("db");
+        let db = fresh_db(&dir, "drop.db").await;
         let mut writer = BatchWriter::new(&db).expect("writer");
         let measured = sample(0, 0, 1, 0, Some(2.0), 0.5);
         let mut dropped = sample(0, 0, 2, 1000, None, 0.5);
