@@ -320,6 +320,18 @@ fn same_slice(a: &ReportPart, b: &ReportPart) -> bool {
 
 /// [`report_group`] with its baselines indexed (a report of thousands of groups builds it once).
 pub fn report_group_indexed(key: &str, parts: &[&ReportPart], baseline_of: &BaselineIndex<'_>) -> ReportGroup {
+    report_group_weighed(key, parts, parts, baseline_of)
+}
+
+/// [`report_group_indexed`] of the sums of `parts` and the baselines of `weighed`: the same
+/// periods, parted per robot for the baselines where `parts` are the fleet's (a report by day
+/// reads the fleet's sums of whole days, and of each robot's part only what its baseline weighs).
+pub fn report_group_weighed(
+    key: &str,
+    parts: &[&ReportPart],
+    weighed: &[&ReportPart],
+    baseline_of: &BaselineIndex<'_>,
+) -> ReportGroup {
     let mut sums = ReportRow::default();
     for p in parts {
         sums.add(&p.sums);
@@ -339,7 +351,7 @@ pub fn report_group_indexed(key: &str, parts: &[&ReportPart], baseline_of: &Base
     let mut missing: Vec<(&str, &str, &str)> = Vec::new();
     // Consecutive parts of one slice share its names: its baseline is looked up once.
     let mut last: Option<(&ReportPart, Option<&Baseline>)> = None;
-    for p in parts.iter().filter(|p| p.sums.energy_distance_m > 0.0) {
+    for p in weighed.iter().filter(|p| p.sums.energy_distance_m > 0.0) {
         let slice = (&*p.robot, &*p.app, &*p.environment);
         let found = match last {
             Some((q, found)) if same_slice(p, q) => found,

@@ -11,6 +11,7 @@ use proto::params::ControllerKind;
 use proto::wire::{SCHEMA_VERSION, Telemetry};
 use server::auth::Tokens;
 use server::db::Db;
+use server::db::report_read::Cut;
 use server::ingest::{BatchWriter, Item, Stats};
 use server::service::reports::GroupBy;
 use std::collections::BTreeSet;
@@ -118,6 +119,7 @@ async fn ranges_match_rows(db: &Db, robots: &[&str]) -> Result<(), TestCaseError
     .await
     .expect("series");
     prop_assert_eq!(disagreeing, 0, "of {} series, some newest sums are not their last row's", series);
+    fleet_days_match_day_rollups(db).await?;
     // The last: days before and after the history, whole days among them.
     let ranges = [
         (0, 60_000),
@@ -132,6 +134,9 @@ async fn ranges_match_rows(db: &Db, robots: &[&str]) -> Result<(), TestCaseError
         let (m0, m1) = (from.div_euclid(60_000) * 60_000, (to + 59_999).div_euclid(60_000) * 60_000);
         let parts = db.report_parts(from, to, false).await.expect("parts");
         let by_day = db.report_parts(from, to, true).await.expect("parts by day");
+        let fleet = db.report_parts_cut(from, to, Cut::FleetDays).await.expect("parts by the fleet's days");
+        let weighed = fleet.baselines.as_deref().unwrap_or_default();
+        let (mut all_n, mut all_e, mut all_d) = (0i64, 0.0, 0.0);
         // In the order a report's groups and its "no baseline" names follow.
         for parts in [&parts, &by_day] {
             let order = |p: &server::db::queries::ReportPart| {
@@ -175,7 +180,38 @@ async fn ranges_match_rows(db: &Db, robots: &[&str]) -> Result<(), TestCaseError
                     d
                 );
             }
+            // What the robot's baseline weighs by the fleet's days: the distance of its rows
+            // that measured energy.
+            let measured: f64 =
+                rows.iter().filter(|r| r.t_ms >= m0 && r.t_ms < m1 && r.energy_j.is_some()).map(|r| r.distance_m).sum();
+            let weighs: f64 = weighed.iter().filter(|p| *p.robot == *robot).map(|p| p.sums.energy_distance_m).sum();
+            prop_assert!(
+                close(weighs, measured),
+                "{} [{}, {}): weighs {} m, rows {} m",
+                robot,
+                from,
+                to,
+                weighs,
+                measured
+            );
+            (all_n, all_e, all_d) = (all_n + n, all_e + e, all_d + d);
         }
+        // By the fleet's days, the sums are the whole fleet's rows.
+        let (fn_, fe, fd) = fleet
+            .sums
+            .iter()
+            .fold((0i64, 0.0, 0.0), |(n, e, d), p| (n + p.sums.samples, e + p.sums.energy_j, d + p.sums.distance_m));
+        prop_assert_eq!(fn_, all_n, "[{}, {}) by the fleet's days: samples", from, to);
+        prop_assert!(
+            close(fe, all_e) && close(fd, all_d),
+            "[{}, {}) by the fleet's days: {} J {} m vs rows {} J {} m",
+            from,
+            to,
+            fe,
+            fd,
+            all_e,
+            all_d
+        );
         let keys = |parts: &[server::db::queries::ReportPart]| -> BTreeSet<[String; 5]> {
             parts
                 .iter()
@@ -185,6 +221,40 @@ async fn ranges_match_rows(db: &Db, robots: &[&str]) -> Result<(), TestCaseError
                 .collect()
         };
         prop_assert_eq!(keys(&parts), keys(&by_day), "[{}, {}): the same series either way", from, to);
+    }
+    Ok(())
+}
+
+/// The fleet's day sums are the day rollups summed across robots: counts exactly, reals to
+/// rounding (another order of addition).
+async fn fleet_days_match_day_rollups(db: &Db) -> Result<(), TestCaseError> {
+    let columns = server::db::rollup::ROLLUP_COLUMNS;
+    let key = "day || '/' || app || '/' || controller || '/' || phase || '/' || environment";
+    let read = |sql: String| async move {
+        let rows = sqlx::query(sqlx::AssertSqlSafe(sql)).fetch_all(db.pool()).await.expect("rows");
+        rows.iter()
+            .map(|r| {
+                use sqlx::Row;
+                let sums: Vec<f64> = (1..=columns.len()).map(|i| r.get::<f64, _>(i)).collect();
+                (r.get::<String, _>(0), sums)
+            })
+            .collect::<Vec<_>>()
+    };
+    let cast = |c: &str| format!("CAST({c} AS REAL)");
+    let fleet = read(format!("SELECT {key}, {} FROM rollup_fleet_day ORDER BY 1", columns.map(cast).join(", "))).await;
+    let summed = read(format!(
+        "SELECT {key}, {} FROM rollup_day GROUP BY day, app, controller, phase, environment ORDER BY 1",
+        columns.map(|c| cast(&format!("SUM({c})"))).join(", ")
+    ))
+    .await;
+    prop_assert_eq!(
+        fleet.iter().map(|f| &f.0).collect::<Vec<_>>(),
+        summed.iter().map(|f| &f.0).collect::<Vec<_>>(),
+        "the fleet's days and activities are the day rollups'"
+    );
+    for ((key, f), (_, s)) in fleet.iter().zip(&summed) {
+        let off = columns.iter().zip(f.iter().zip(s)).find(|(_, (a, b))| !close(**a, **b));
+        prop_assert!(off.is_none(), "{}: the fleet's {:?} is not the robots' sum", key, off);
     }
     Ok(())
 }

@@ -97,6 +97,7 @@ impl GeneratedFleet {
                 hour = h;
             }
             if done || d != day {
+                super::fleet_day::add(&tx, &days)?;
                 flush(&tx, &rollup_sql[2], &mut days)?;
                 day = d;
             }

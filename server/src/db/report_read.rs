@@ -51,18 +51,33 @@ impl ReadConns {
     }
 }
 
+/// How a report's parts are cut: over the whole range, or by day with a robot's own parts of each
+/// day, or by day with the fleet's sums of each whole day ([`super::fleet_day`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Cut {
+    Range,
+    RobotDays,
+    FleetDays,
+}
+
+/// A report's parts ([`report_parts`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Parts {
+    /// What the report sums.
+    pub sums: Vec<ReportPart>,
+    /// What its HS baselines weigh, when not `sums` themselves: by [`Cut::FleetDays`], each
+    /// robot's parts of the whole days (only their measured distance, events and events'
+    /// distance), then the parts of the edges as in `sums`.
+    pub baselines: Option<Vec<ReportPart>>,
+}
+
 /// The parts of `[from, to)` (rounded out to whole minutes) in the database at `path`, per robot,
-/// app, environment, controller, phase, and day when `by_day`; sorted by those.
-pub fn report_parts(
-    readers: &ReadConns,
-    path: &Path,
-    from: i64,
-    to: i64,
-    by_day: bool,
-) -> Result<Vec<ReportPart>, DbError> {
+/// app, environment, controller, phase, and day when cut by day; sorted by those (the fleet's
+/// parts of whole days after the robots', by day and activity).
+pub fn report_parts(readers: &ReadConns, path: &Path, from: i64, to: i64, cut: Cut) -> Result<Parts, DbError> {
     let conn = readers.take(path)?;
     // A connection that failed is dropped (its transaction with it), not kept.
-    let parts = parts_on(&conn, readers, path, from, to, by_day)?;
+    let parts = parts_on(&conn, readers, path, from, to, cut)?;
     readers.give(conn);
     Ok(parts)
 }
@@ -100,10 +115,14 @@ fn parts_on(
     path: &Path,
     from: i64,
     to: i64,
-    by_day: bool,
-) -> Result<Vec<ReportPart>, DbError> {
+    cut: Cut,
+) -> Result<Parts, DbError> {
+    let by_day = cut != Cut::Range;
     let mut activities = Activities::default();
     let mut pieces: Vec<Piece> = Vec::new();
+    // By the fleet's days: each robot's part of the whole days, for its baseline alone, and the
+    // fleet's (day, activity, sums).
+    let (mut baseline_pieces, mut fleet_days): (Vec<Piece>, Vec<(i64, usize, Rollup)>) = (Vec::new(), Vec::new());
     // One read transaction (and its snapshot on the second reader): every range sees the same
     // committed state.
     conn.execute_batch("BEGIN")?;
@@ -130,7 +149,15 @@ fn parts_on(
         }
         false => Tiers { days: (d0 < d1).then_some((d0, d1)).into_iter().collect(), ..Tiers::default() },
     };
-    for (tier, ranges) in [(Tier::Day, &tiers.days), (Tier::Hour, &tiers.hours), (Tier::Minute, &tiers.minutes)] {
+    for &(lo, hi) in &tiers.days {
+        if cut == Cut::FleetDays {
+            fleet_days.extend(super::fleet_day::read(conn, (lo, hi), &mut activities)?);
+            read_tier(conn, &mut helper, Tier::DayBaseline, (lo, hi), by_day, &mut activities, &mut baseline_pieces)?;
+        } else {
+            read_tier(conn, &mut helper, Tier::Day, (lo, hi), by_day, &mut activities, &mut pieces)?;
+        }
+    }
+    for (tier, ranges) in [(Tier::Hour, &tiers.hours), (Tier::Minute, &tiers.minutes)] {
         for &(lo, hi) in ranges {
             read_tier(conn, &mut helper, tier, (lo, hi), by_day, &mut activities, &mut pieces)?;
         }
@@ -144,30 +171,54 @@ fn parts_on(
         let mut st = conn.prepare("SELECT id, name FROM robots")?;
         st.query_map([], |r| Ok((r.get(0)?, Arc::from(r.get_ref(1)?.as_str()?))))?.collect::<Result<_, _>>()?
     };
-    parts_of(pieces, &activities, &names)
+    let named = Named::all(&activities)?;
+    if cut != Cut::FleetDays {
+        return Ok(Parts { sums: parts_of(pieces, &named, &names), baselines: None });
+    }
+    baseline_pieces.extend(pieces.iter().cloned());
+    let baselines = parts_of(baseline_pieces, &named, &names);
+    let mut sums = parts_of(pieces, &named, &names);
+    sums.extend(fleet_parts(fleet_days, &named));
+    Ok(Parts { sums, baselines: Some(baselines) })
 }
 
-/// A tier of the rollups: its table, its bucket's column and minutes.
-#[derive(Debug, Clone, Copy)]
+/// A tier of the rollups: its table, its bucket's column and minutes. `DayBaseline` is the day
+/// rollups read for what a baseline weighs alone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Tier {
     Day,
     Hour,
     Minute,
+    DayBaseline,
 }
 
 impl Tier {
+    /// The tier's rows of buckets `[?1, ?2)`: bucket, [`ROLLUP_KEY`], then the sums.
     fn sql(self) -> &'static str {
         static SQL: std::sync::LazyLock<[String; 3]> = std::sync::LazyLock::new(|| {
             let columns = format!("{}, {}", ROLLUP_KEY.join(", "), ROLLUP_COLUMNS.join(", "));
             [("rollup_day", "day"), ("rollup_hour", "hour"), ("rollup_minute", "minute")]
                 .map(|(table, key)| format!("SELECT {key}, {columns} FROM {table} WHERE {key} >= ? AND {key} < ?"))
         });
-        &SQL[self as usize]
+        match self {
+            Tier::Day => &SQL[0],
+            Tier::Hour => &SQL[1],
+            Tier::Minute => &SQL[2],
+            Tier::DayBaseline => super::fleet_day::BASELINE_SQL,
+        }
+    }
+
+    /// The sums of a row of [`Tier::sql`], from its column `i`.
+    fn sums(self, r: &rusqlite::Row<'_>, i: usize) -> rusqlite::Result<Rollup> {
+        match self {
+            Tier::DayBaseline => super::fleet_day::read_baseline_sums(r, i),
+            _ => Rollup::read(r, i),
+        }
     }
 
     fn minutes(self) -> i64 {
         match self {
-            Tier::Day => 1440,
+            Tier::Day | Tier::DayBaseline => 1440,
             Tier::Hour => 60,
             Tier::Minute => 1,
         }
@@ -232,7 +283,7 @@ fn rows_of(
         let text = |i: usize| r.get_ref(i).map(|v| v.as_str().unwrap_or(""));
         let at = activities.index([text(2)?, text(5)?, text(3)?, text(4)?]);
         let day = by_day.then(|| r.get::<_, i64>(0).map(|b| (b * tier.minutes()).div_euclid(1440))).transpose()?;
-        pieces.push((r.get(1)?, at, day, Rollup::read(r, 6)?));
+        pieces.push((r.get(1)?, at, day, tier.sums(r, 1 + ROLLUP_KEY.len())?));
     }
     Ok(())
 }
@@ -243,46 +294,73 @@ struct Named {
     environment: Arc<str>,
     controller: proto::params::ControllerKind,
     phase: proto::vocab::Phase,
+    /// The activity's rank among the report's, by its names.
+    rank: usize,
+}
+
+impl Named {
+    /// Each of `activities`, in their order. As stored: a survey's periods name the `survey`
+    /// controller. A name this build does not know was refused at ingest, so one here is a fault
+    /// to report, not a row to drop.
+    fn all(activities: &Activities) -> Result<Vec<Named>, DbError> {
+        let activities = &activities.0;
+        let mut rank = vec![0; activities.len()];
+        let mut order: Vec<usize> = (0..activities.len()).collect();
+        order.sort_unstable_by(|&a, &b| activities[a].cmp(&activities[b]));
+        for (r, at) in order.into_iter().enumerate() {
+            rank[at] = r;
+        }
+        let unknown = |what: &str, name: &str| DbError::Task(format!("a rollup row names the {what} {name:?}"));
+        activities
+            .iter()
+            .zip(rank)
+            .map(|([app, env, controller, phase], rank)| {
+                Ok(Named {
+                    app: Arc::from(app.as_str()),
+                    environment: Arc::from(env.as_str()),
+                    controller: proto::params::ControllerKind::named(controller)
+                        .map_err(|_| unknown("controller", controller))?,
+                    phase: phase.parse().map_err(|_| unknown("phase", phase))?,
+                    rank,
+                })
+            })
+            .collect()
+    }
+
+    /// A part of this activity.
+    fn part(&self, robot: Arc<str>, day: Arc<str>, sums: ReportRow) -> ReportPart {
+        ReportPart {
+            robot,
+            app: self.app.clone(),
+            environment: self.environment.clone(),
+            controller: self.controller,
+            phase: self.phase,
+            day,
+            sums,
+        }
+    }
+}
+
+/// A day's name, shared by the parts of that day.
+fn day_name(day_names: &mut HashMap<i64, Arc<str>>, day: Option<i64>) -> Arc<str> {
+    match day {
+        Some(d) => day_names.entry(d).or_insert_with(|| Arc::from(utc_day(d))).clone(),
+        None => Arc::from(""),
+    }
 }
 
 /// The pieces summed into parts, sorted by robot name, activity and day before any name is
 /// shared: a month by day is 93,000 parts at 1,000 robots, and comparing or copying their names
 /// cost more than reading their rows. A piece of a robot without a name (none: a robot's row is
 /// never deleted) is left out.
-fn parts_of(
-    pieces: Vec<Piece>,
-    activities: &Activities,
-    names: &HashMap<i64, Arc<str>>,
-) -> Result<Vec<ReportPart>, DbError> {
+fn parts_of(pieces: Vec<Piece>, named: &[Named], names: &HashMap<i64, Arc<str>>) -> Vec<ReportPart> {
     let mut by_name: Vec<(&Arc<str>, i64)> = names.iter().map(|(id, name)| (name, *id)).collect();
     by_name.sort_unstable();
     let robot_rank: HashMap<i64, usize> = by_name.iter().enumerate().map(|(rank, (_, id))| (*id, rank)).collect();
-    let activities = &activities.0;
-    let mut activity_rank = vec![0; activities.len()];
-    let mut order: Vec<usize> = (0..activities.len()).collect();
-    order.sort_unstable_by(|&a, &b| activities[a].cmp(&activities[b]));
-    for (rank, at) in order.into_iter().enumerate() {
-        activity_rank[at] = rank;
-    }
-    // As stored: a survey's periods name the `survey` controller. A name this build does not know
-    // was refused at ingest, so one here is a fault to report, not a row to drop.
-    let unknown = |what: &str, name: &str| DbError::Task(format!("a rollup row names the {what} {name:?}"));
-    let named: Vec<Named> = activities
-        .iter()
-        .map(|[app, env, controller, phase]| {
-            Ok(Named {
-                app: Arc::from(app.as_str()),
-                environment: Arc::from(env.as_str()),
-                controller: proto::params::ControllerKind::named(controller)
-                    .map_err(|_| unknown("controller", controller))?,
-                phase: phase.parse().map_err(|_| unknown("phase", phase))?,
-            })
-        })
-        .collect::<Result<_, DbError>>()?;
     let mut order: Vec<(ReportOrder, usize)> = pieces
         .iter()
         .enumerate()
-        .filter_map(|(i, (robot_id, at, day, _))| Some(((*robot_rank.get(robot_id)?, activity_rank[*at], *day), i)))
+        .filter_map(|(i, (robot_id, at, day, _))| Some(((*robot_rank.get(robot_id)?, named[*at].rank, *day), i)))
         .collect();
     order.sort_unstable();
     let mut out: Vec<ReportPart> = Vec::with_capacity(order.len());
@@ -297,25 +375,26 @@ fn parts_of(
             continue;
         }
         last = Some(key);
-        let n = &named[*at];
-        let day = match day {
-            Some(d) => day_names.entry(*d).or_insert_with(|| Arc::from(utc_day(*d))).clone(),
-            None => Arc::from(""),
-        };
         // Summed from zero, as every later piece is added (a -0.0 reads as 0, as a sum would).
         let mut sums = ReportRow::default();
         sums.add(&ReportRow::from(s));
-        out.push(ReportPart {
-            robot: by_name[key.0].0.clone(),
-            app: n.app.clone(),
-            environment: n.environment.clone(),
-            controller: n.controller,
-            phase: n.phase,
-            day,
-            sums,
-        });
+        out.push(named[*at].part(by_name[key.0].0.clone(), day_name(&mut day_names, *day), sums));
     }
-    Ok(out)
+    out
+}
+
+/// The fleet's rows of whole days as parts without a robot, by day and activity (a row is one
+/// day and activity: none is summed with another).
+fn fleet_parts(mut rows: Vec<(i64, usize, Rollup)>, named: &[Named]) -> Vec<ReportPart> {
+    rows.sort_unstable_by_key(|(day, at, _)| (*day, named[*at].rank));
+    let (mut day_names, no_robot): (HashMap<i64, Arc<str>>, Arc<str>) = (HashMap::new(), Arc::from(""));
+    rows.into_iter()
+        .map(|(day, at, s)| {
+            let mut sums = ReportRow::default();
+            sums.add(&ReportRow::from(&s));
+            named[at].part(no_robot.clone(), day_name(&mut day_names, Some(day)), sums)
+        })
+        .collect()
 }
 
 /// `YYYY-MM-DD` of the UTC day `d` days after 1970-01-01.
@@ -333,8 +412,14 @@ impl Db {
     /// whole hours of what is left from the hour rollups, the minutes at the edges from the
     /// minute ones ([`Tiers`]); each row's environment is its periods' own, so the tiers agree.
     pub async fn report_parts(&self, from: i64, to: i64, by_day: bool) -> Result<Vec<ReportPart>, DbError> {
+        Ok(self.report_parts_cut(from, to, if by_day { Cut::RobotDays } else { Cut::Range }).await?.sums)
+    }
+
+    /// [`Db::report_parts`] cut as `cut` says: by [`Cut::FleetDays`], a whole day is the fleet's
+    /// sums of it per activity, and each robot's part of it is read for its baseline alone.
+    pub async fn report_parts_cut(&self, from: i64, to: i64, cut: Cut) -> Result<Parts, DbError> {
         let (path, readers) = (self.path.clone(), self.readers.clone());
-        tokio::task::spawn_blocking(move || report_parts(&readers, &path, from, to, by_day))
+        tokio::task::spawn_blocking(move || report_parts(&readers, &path, from, to, cut))
             .await
             .map_err(|e| DbError::Task(e.to_string()))?
     }

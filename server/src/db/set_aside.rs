@@ -249,6 +249,8 @@ impl WriteTx<'_> {
                 insert.execute(params![b, robot_id])?;
             }
         }
+        // And the fleet's sums of those days from their day rollups.
+        super::fleet_day::sum_again(tx, buckets)?;
         Ok(())
     }
 }

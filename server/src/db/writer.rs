@@ -263,7 +263,8 @@ impl WriteTx<'_> {
         Ok(inserted)
     }
 
-    /// Adds sums to the per-minute rollups, key -> sums, and to the hourly and daily ones.
+    /// Adds sums to the per-minute rollups, key -> sums, to the hourly and daily ones, and to the
+    /// fleet's day sums.
     fn upsert_rollups(&self, minutes: &HashMap<RollupKey, Rollup>) -> Result<(), DbError> {
         let (hours, days) = (hours_of(minutes), days_of(minutes));
         for (sql, rows) in self.rollup_sql.iter().zip([minutes, &hours, &days]) {
@@ -272,6 +273,7 @@ impl WriteTx<'_> {
                 st.execute(rusqlite::params_from_iter(r.row(key)))?;
             }
         }
+        super::fleet_day::add(&self.tx, &days)?;
         super::cumulative::add(&self.tx, minutes)
     }
 

@@ -6,6 +6,7 @@ use super::{Fleet, ReadError};
 use crate::analysis::{self, Baseline, Baselines, ReportGroup};
 use crate::db::DbError;
 use crate::db::queries::ReportPart;
+use crate::db::report_read::Cut;
 use proto::vocab::Phase;
 
 /// Whether a report part is a survey's (the robot tags those periods `surveying`).
@@ -66,14 +67,24 @@ pub struct EnergyReport {
     pub surveys_total: ReportGroup,
 }
 
-/// `parts` grouped by `group` with the total.
-fn grouped(parts: &[&ReportPart], group: GroupBy, baselines: &Baselines) -> (Vec<ReportGroup>, ReportGroup) {
+/// `parts` grouped by `group` with the total, their baselines weighed from `weighed` (`parts`
+/// themselves when `None`).
+fn grouped(
+    parts: &[&ReportPart],
+    weighed: Option<&[&ReportPart]>,
+    group: GroupBy,
+    baselines: &Baselines,
+) -> (Vec<ReportGroup>, ReportGroup) {
     let index = analysis::baseline_index(baselines);
+    let mut weighed_by = weighed.map(|w| by_key(w, |p| group.key_of(p))).unwrap_or_default();
     let groups = by_key(parts, |p| group.key_of(p))
         .into_iter()
-        .map(|(k, of)| analysis::report_group_indexed(k, &of, &index))
+        .map(|(k, of)| match weighed {
+            Some(_) => analysis::report_group_weighed(k, &of, &weighed_by.remove(k).unwrap_or_default(), &index),
+            None => analysis::report_group_indexed(k, &of, &index),
+        })
         .collect();
-    (groups, analysis::report_group_indexed("total", parts, &index))
+    (groups, analysis::report_group_weighed("total", parts, weighed.unwrap_or(parts), &index))
 }
 
 /// `parts` by `key`, in key order, in one pass.
@@ -106,10 +117,19 @@ impl Fleet {
     /// operation apart from surveys.
     pub async fn energy_report(&self, from: i64, to: i64, group: GroupBy) -> Result<EnergyReport, ReadError> {
         let baselines = self.hs_baselines().await?;
-        let parts = self.db.report_parts(from, to, group == GroupBy::Day).await?;
-        let (surveys, operation): (Vec<&ReportPart>, Vec<&ReportPart>) = parts.iter().partition(|p| is_survey(p));
-        let (groups, total) = grouped(&operation, group, &baselines);
-        let (surveys, surveys_total) = grouped(&surveys, group, &baselines);
+        // By day, a whole day is the fleet's sums of it per activity (a row a day and activity,
+        // not one a robot), and of each robot's part only what its baseline weighs is read.
+        let cut = if group == GroupBy::Day { Cut::FleetDays } else { Cut::Range };
+        let parts = self.db.report_parts_cut(from, to, cut).await?;
+        let (surveys, operation): (Vec<&ReportPart>, Vec<&ReportPart>) = parts.sums.iter().partition(|p| is_survey(p));
+        let weighed: Option<(Vec<&ReportPart>, Vec<&ReportPart>)> =
+            parts.baselines.as_ref().map(|w| w.iter().partition(|p| is_survey(p)));
+        let (w_surveys, w_operation) = match &weighed {
+            Some((s, o)) => (Some(s.as_slice()), Some(o.as_slice())),
+            None => (None, None),
+        };
+        let (groups, total) = grouped(&operation, w_operation, group, &baselines);
+        let (surveys, surveys_total) = grouped(&surveys, w_surveys, group, &baselines);
         let every = groups.iter().chain(&surveys).chain([&total, &surveys_total]);
         if every.flat_map(ReportGroup::figures).any(|f| !f.is_finite()) {
             return Err(ReadError::NotFinite(format!("[{from}, {to})")));
