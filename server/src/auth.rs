@@ -72,7 +72,7 @@ pub struct Tokens {
 }
 
 /// How often a running server looks at the tokens file.
-pub const RELOAD_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
+pub use crate::reload::RELOAD_EVERY;
 
 fn identity(path: &Path) -> Option<(u64, u64, i128)> {
     let m = std::fs::metadata(path).ok()?;
@@ -209,20 +209,11 @@ impl Tokens {
     /// Reloads the file whenever it changes (checked every [`RELOAD_EVERY`]) or on SIGHUP, for as
     /// long as the server runs.
     pub async fn watch(self: std::sync::Arc<Self>) {
-        let mut hup = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup()).ok();
-        let mut tick = tokio::time::interval(RELOAD_EVERY);
+        let mut looks = crate::reload::Looks::new();
         loop {
-            tokio::select! {
-                _ = tick.tick() => {}
-                _ = async {
-                    match hup.as_mut() {
-                        Some(h) => { h.recv().await; }
-                        None => std::future::pending::<()>().await,
-                    }
-                } => {
-                    // A SIGHUP reloads even if the file looks the same.
-                    *self.seen.write().unwrap_or_else(std::sync::PoisonError::into_inner) = None;
-                }
+            if looks.next().await {
+                // A SIGHUP reloads even if the file looks the same.
+                *self.seen.write().unwrap_or_else(std::sync::PoisonError::into_inner) = None;
             }
             match self.reload_if_changed() {
                 Ok(true) => tracing::info!(tokens = self.read().len(), "tokens file reloaded"),

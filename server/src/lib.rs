@@ -16,6 +16,7 @@ pub mod http;
 pub mod ingest;
 pub mod logging;
 pub mod pki;
+pub mod reload;
 pub mod serve;
 pub mod service;
 

@@ -37,6 +37,17 @@ enum Command {
     /// Robots' identities.
     #[command(subcommand)]
     Robot(RobotCommand),
+    /// Runs a site's Zenoh router: the site's robots connect to it, and it to the server, with the
+    /// file `pki router` wrote (mutual TLS, the site's access control). It reopens its session
+    /// when the file changes or on SIGHUP.
+    Router {
+        /// The site (`pki router SITE`): the file's certificate must be its router's.
+        #[arg(long)]
+        site: String,
+        /// The router's Zenoh file.
+        #[arg(long)]
+        zenoh_config: PathBuf,
+    },
     /// Prints the OpenAPI document `serve` serves at `/api/v1/openapi.json` (to generate a client
     /// without a running server).
     Openapi,
@@ -58,6 +69,33 @@ enum PkiCommand {
         #[arg(long, default_value = server::pki::DEFAULT_LISTEN)]
         listen: String,
     },
+    /// Makes a site's router: its certificates and its Zenoh file (`fleet-server router`),
+    /// listening for the site's robots and connecting to the server. Run again, it rewrites the
+    /// file (new endpoints) and keeps the certificates unless `--renew`.
+    Router {
+        /// The site's name (`[a-z0-9-]{1,64}`): its router's certificate is `router.SITE`'s.
+        site: String,
+        /// The PKI directory (`pki init`).
+        #[arg(long, env = "FLEET_PKI")]
+        dir: PathBuf,
+        /// Where to write the router's Zenoh file (mode 0600: it holds the router's keys);
+        /// enrolling, moving or revoking the site's robots rewrites it here.
+        #[arg(long)]
+        out: PathBuf,
+        /// The endpoint the router listens on for the site's robots (`quic/HOST:PORT` or
+        /// `tls/HOST:PORT`); robots enrolled at the site connect to it unless told.
+        #[arg(long)]
+        listen: String,
+        /// The server's endpoint the router connects to (default: the one the server listens on).
+        #[arg(long)]
+        connect: Option<String>,
+        /// A host name or IP address the site's robots reach the router by (repeatable).
+        #[arg(long = "name", default_values_t = ["localhost".to_owned(), "127.0.0.1".to_owned()])]
+        names: Vec<String>,
+        /// Issues the router's certificates again.
+        #[arg(long)]
+        renew: bool,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -73,7 +111,12 @@ enum RobotCommand {
         /// Where to write the robot's Zenoh configuration (mode 0600: it holds the robot's key).
         #[arg(long)]
         out: PathBuf,
-        /// The server's TLS endpoint the robot connects to (default: the one the server listens on).
+        /// The site whose router the robot connects to (`pki router SITE`); without, the server
+        /// itself. Enrolling again at another site moves the robot (its history stays one).
+        #[arg(long)]
+        site: Option<String>,
+        /// The TLS endpoint the robot connects to (default: its site's router's, or the one the
+        /// server listens on).
         #[arg(long)]
         connect: Option<String>,
         /// Days the certificate is valid (enroll again before it ends to rotate it).
@@ -435,16 +478,44 @@ fn main() -> Result<()> {
                 println!("serve with: fleet-server serve --zenoh-config {}", pki.server_config().display());
                 Ok(())
             }
-            Command::Robot(RobotCommand::Enroll { robot_id, dir, out, connect, valid_days }) => {
+            Command::Robot(RobotCommand::Enroll { robot_id, dir, out, site, connect, valid_days }) => {
+                let pki = server::pki::PkiDir::new(&dir);
+                let connect = match (connect, &site) {
+                    (Some(c), _) => c,
+                    (None, Some(site)) => pki.router_endpoint(site)?,
+                    (None, None) => pki.server_endpoint()?,
+                };
+                pki.enroll_at(&robot_id, site.as_deref(), &connect, &out, valid_days)
+                    .with_context(|| format!("enrolling {robot_id}"))?;
+                if let Some(site) = &site {
+                    eprintln!("the router of {site} admits it once it has its rewritten file");
+                }
+                println!("{robot_id} enrolled: fleet-agent run --robot-id {robot_id} --zenoh-config {}", out.display());
+                eprintln!("a server running with {} admits it within seconds", pki.server_config().display());
+                Ok(())
+            }
+            Command::Pki(PkiCommand::Router { site, dir, out, listen, connect, names, renew }) => {
                 let pki = server::pki::PkiDir::new(&dir);
                 let connect = match connect {
                     Some(c) => c,
                     None => pki.server_endpoint()?,
                 };
-                pki.enroll_for_days(&robot_id, &connect, &out, valid_days)
-                    .with_context(|| format!("enrolling {robot_id}"))?;
-                println!("{robot_id} enrolled: fleet-agent run --robot-id {robot_id} --zenoh-config {}", out.display());
-                eprintln!("a server running with {} admits it within seconds", pki.server_config().display());
+                pki.router(&site, (&listen, &connect), &names, &out, renew)
+                    .with_context(|| format!("making the router of site {site}"))?;
+                println!("router of {site}: fleet-server router --site {site} --zenoh-config {}", out.display());
+                eprintln!(
+                    "enroll its robots with: fleet-server robot enroll ID --site {site} --dir {} --out FILE",
+                    dir.display()
+                );
+                Ok(())
+            }
+            Command::Router { site, zenoh_config } => {
+                let router = server::bus::router::Router::open(&site, &zenoh_config)
+                    .await
+                    .with_context(|| format!("opening the router of site {site}"))?;
+                tracing::info!(site, listening = ?router.locators().await, "site router running");
+                router.run(serve::signal()).await?;
+                tracing::info!(site, "site router stopped");
                 Ok(())
             }
             Command::Robot(RobotCommand::Revoke { robot_id, dir }) => {

@@ -180,18 +180,9 @@ impl Running {
 /// that would open a listener without mutual TLS off loopback when `--insecure` was not given, leaves the
 /// configuration in force, and the error shows on `/api/v1/ingest`.
 async fn watch_zenoh_config(bus: Arc<tokio::sync::Mutex<Bus>>, stats: Arc<crate::ingest::Stats>, insecure: bool) {
-    let mut hup = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup()).ok();
-    let mut tick = tokio::time::interval(crate::auth::RELOAD_EVERY);
+    let mut looks = crate::reload::Looks::new();
     loop {
-        let force = tokio::select! {
-            _ = tick.tick() => false,
-            _ = async {
-                match hup.as_mut() {
-                    Some(h) => { h.recv().await; }
-                    None => std::future::pending::<()>().await,
-                }
-            } => true,
-        };
+        let force = looks.next().await;
         let started = std::time::Instant::now();
         let mut bus = bus.lock().await;
         match bus.reload(force, insecure).await {

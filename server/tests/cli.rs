@@ -96,6 +96,55 @@ fn pki_init_and_robot_enroll_make_private_files_and_name_bad_input() {
 }
 
 #[test]
+fn pki_router_and_robot_enroll_at_a_site_make_private_files_and_name_bad_input() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().expect("dir");
+    let pki = dir.path().join("pki");
+    let run = |args: &[&str]| server_cmd().args(args).arg("--dir").arg(&pki).output().expect("runs");
+    assert!(run(&["pki", "init"]).status.success());
+    let router = dir.path().join("north.json5");
+    let router_arg = router.display().to_string();
+    let out = run(&["pki", "router", "north", "--listen", "quic/127.0.0.1:7449", "--out", &router_arg]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("fleet-server router --site north --zenoh-config"));
+    assert_eq!(std::fs::metadata(&router).expect("file").permissions().mode() & 0o777, 0o600);
+    let robot = dir.path().join("r1.json5").display().to_string();
+    let out = run(&["robot", "enroll", "r1", "--site", "north", "--out", &robot]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let robot_file = std::fs::read_to_string(&robot).expect("robot file");
+    assert!(robot_file.contains("quic/127.0.0.1:7449") && robot_file.contains("router.north"), "{robot_file}");
+    let router_file = std::fs::read_to_string(&router).expect("router file");
+    assert!(router_file.contains("fleet/r1/**"), "the site's robot is in its router's access control");
+    // (arguments, error text)
+    let table: [(Vec<&str>, &str); 4] = [
+        (
+            vec!["pki", "router", "North 1", "--listen", "quic/127.0.0.1:7449", "--out", "/dev/null"],
+            "site name must match",
+        ),
+        (
+            vec!["pki", "router", "south", "--listen", "tcp/127.0.0.1:7449", "--out", "/dev/null"],
+            "endpoint must be tls/",
+        ),
+        (vec!["robot", "enroll", "r2", "--site", "east", "--out", "/dev/null"], "no site \"east\""),
+        (vec!["robot", "enroll", "r2", "--site", "south", "--out", "/dev/null"], "no site \"south\""),
+    ];
+    for (args, text) in table {
+        let out = run(&args);
+        assert!(!out.status.success(), "{args:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(text), "{args:?}: {stderr}");
+    }
+    // A router refuses a file that is not its site's, by name, before it listens.
+    let out = server_cmd().args(["router", "--site", "south", "--zenoh-config", &router_arg]).output().expect("runs");
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("not site \"south\"'s"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
 fn serve_refuses_a_plain_listener_off_loopback_unless_insecure() {
     let dir = tempfile::tempdir().expect("dir");
     let db = format!("sqlite://{}?mode=rwc", dir.path().join("fleet.db").display());

@@ -126,6 +126,52 @@ pub mod fleet {
         format!("tcp/127.0.0.1:{}", port())
     }
 
+    /// A telemetry sample of `robot`, of a boot named `forged` (what a hostile session sends).
+    pub fn forged_telemetry(robot: &str, seq: u64) -> Vec<u8> {
+        agent::wire::encode(&agent::wire::Telemetry {
+            schema: agent::wire::SCHEMA_VERSION,
+            robot: robot.into(),
+            boot: "forged".into(),
+            seq,
+            t_ms: std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).expect("clock").as_millis() as i64,
+            period_ms: 100,
+            freq_khz: 960_000,
+            speed_target_mps: 0.3,
+            cpu_w: Some(1.0),
+            motor_w: Some(1.0),
+            base_w: Some(0.5),
+            speed_mps: Some(0.3),
+            throughput_mean: Some(1.0),
+            throughput_min: Some(1.0),
+            entropy_bits: Some(6.0),
+            event_rate: Some(10_000.0),
+            controller: proto::params::ControllerKind::Frontier,
+            phase: agent::wire::Phase::Converged,
+            energy_j: Some(0.1),
+            distance_m: 0.03,
+            energy_total_j: 0.1,
+            distance_total_m: 0.03,
+        })
+    }
+
+    /// The certificate and key an enrolled robot's `file` embeds, written as `STEM.pem` and
+    /// `STEM.key` in `dir` (to present that identity from a session of the test's own).
+    pub fn identity_of(file: &Path, dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
+        use base64::Engine as _;
+        let text = std::fs::read_to_string(file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+        let v: serde_json::Value = serde_json::from_str(&text).expect("json");
+        let tls = &v["transport"]["link"]["tls"];
+        let stem = file.file_stem().and_then(|s| s.to_str()).unwrap_or("robot").to_owned();
+        let pem = |field: &str, ext: &str| {
+            let b64 = tls[field].as_str().unwrap_or_else(|| panic!("{field} in {}", file.display()));
+            let path = dir.join(format!("{stem}.{ext}"));
+            let bytes = base64::engine::general_purpose::STANDARD.decode(b64).expect("base64");
+            std::fs::write(&path, bytes).expect("write");
+            path
+        };
+        (pem("connect_certificate_base64", "pem"), pem("connect_private_key_base64", "key"))
+    }
+
     /// The database URL of a file in `dir`.
     pub fn db_url(dir: &Path) -> String {
         format!("sqlite://{}?mode=rwc", dir.join("fleet.db").display())

@@ -8,7 +8,9 @@
 //! runs are admitted or shut out without a restart; every change a robot applies is audited.
 
 use agent::bus::ZenohOptions;
-use fleet_tests::fleet::{db_url, eventually, fast, port, robot, seqs, server_zenoh, within};
+use fleet_tests::fleet::{
+    db_url, eventually, fast, forged_telemetry, identity_of, port, robot, seqs, server_zenoh, within,
+};
 use server::pki::PkiDir;
 use std::time::Duration;
 
@@ -136,33 +138,6 @@ async fn enrolled_robot_joins_and_strangers_cannot(protocol: &str) {
     srv.stop().await;
 }
 
-fn telemetry(robot: &str, seq: u64) -> Vec<u8> {
-    agent::wire::encode(&agent::wire::Telemetry {
-        schema: agent::wire::SCHEMA_VERSION,
-        robot: robot.into(),
-        boot: "forged".into(),
-        seq,
-        t_ms: std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).expect("clock").as_millis() as i64,
-        period_ms: 100,
-        freq_khz: 960_000,
-        speed_target_mps: 0.3,
-        cpu_w: Some(1.0),
-        motor_w: Some(1.0),
-        base_w: Some(0.5),
-        speed_mps: Some(0.3),
-        throughput_mean: Some(1.0),
-        throughput_min: Some(1.0),
-        entropy_bits: Some(6.0),
-        event_rate: Some(10_000.0),
-        controller: proto::params::ControllerKind::Frontier,
-        phase: agent::wire::Phase::Converged,
-        energy_j: Some(0.1),
-        distance_m: 0.03,
-        energy_total_j: 0.1,
-        distance_total_m: 0.03,
-    })
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_robot_identity_reaches_only_its_own_keys() {
     let dir = tempfile::tempdir().expect("dir");
@@ -177,14 +152,14 @@ async fn a_robot_identity_reaches_only_its_own_keys() {
     // A session holding r-one's identity (its enrolled file), as a compromised robot would.
     let mallory = within(T, "r-one's session", joins(one).open()).await.expect("r-one's identity joins");
     // Its own key works: the session is connected and admitted.
-    mallory.put(agent::wire::key("r-one", "telemetry"), telemetry("r-one", 0)).await.expect("put");
+    mallory.put(agent::wire::key("r-one", "telemetry"), forged_telemetry("r-one", 0)).await.expect("put");
     stored(&srv.db, "r-one", 1).await;
     // As r-two: refused by Zenoh where it enters; then one more own sample, to know the forged
     // ones had their chance to arrive first.
     for seq in 0..20 {
-        mallory.put(agent::wire::key("r-two", "telemetry"), telemetry("r-two", seq)).await.expect("put");
+        mallory.put(agent::wire::key("r-two", "telemetry"), forged_telemetry("r-two", seq)).await.expect("put");
     }
-    mallory.put(agent::wire::key("r-one", "telemetry"), telemetry("r-one", 1)).await.expect("put");
+    mallory.put(agent::wire::key("r-one", "telemetry"), forged_telemetry("r-one", 1)).await.expect("put");
     stored(&srv.db, "r-one", 2).await;
     let forged = seqs(&srv.db, "r-two").await.into_iter().filter(|(boot, _)| boot == "forged").count();
     assert_eq!(forged, 0, "samples forged as r-two were stored");
@@ -512,24 +487,6 @@ async fn a_robot_reached_directly_admits_only_the_servers_identity() {
     assert!(!events.iter().any(|(_, d)| d.contains("mallory")), "{events:?}");
     r.stop().await;
     srv.stop().await;
-}
-
-/// The certificate and key a robot's enrolled file embeds, written out as PEM files.
-fn identity_of(file: &std::path::Path, dir: &std::path::Path) -> (std::path::PathBuf, std::path::PathBuf) {
-    use base64::Engine as _;
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(file).expect("read")).expect("json");
-    let tls = &v["transport"]["link"]["tls"];
-    let pem = |field: &str, name: &str| {
-        let b64 = tls[field].as_str().unwrap_or_else(|| panic!("{field} in {}", file.display()));
-        let path = dir.join(name);
-        std::fs::write(&path, base64::engine::general_purpose::STANDARD.decode(b64).expect("base64")).expect("write");
-        path
-    };
-    let stem = file.file_stem().and_then(|s| s.to_str()).unwrap_or("robot");
-    (
-        pem("connect_certificate_base64", &format!("{stem}.pem")),
-        pem("connect_private_key_base64", &format!("{stem}.key")),
-    )
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

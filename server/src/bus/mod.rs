@@ -5,6 +5,7 @@
 pub mod load;
 pub mod pace;
 mod replay;
+pub mod router;
 
 use crate::ingest::{Kind, Sink};
 use crate::service::{FleetLink, LinkError};
@@ -284,21 +285,27 @@ const PORT_RELEASE_WAIT: Duration = Duration::from_secs(5);
 /// port is in use, for at most [`PORT_RELEASE_WAIT`]. Zenoh's error is opaque text: the one
 /// case told apart is the system's own message.
 async fn open_config(opts: &ZenohOptions, config: Config) -> Result<Session, BusError> {
+    let session = open_retrying(config).await?;
+    if !opts.connect.is_empty() {
+        wait_for_a_peer(&session).await;
+    }
+    Ok(session)
+}
+
+/// Opens a session, retrying for at most [`PORT_RELEASE_WAIT`] while a listening port is still
+/// held by the session just closed.
+pub(crate) async fn open_retrying(config: Config) -> Result<Session, BusError> {
     let deadline = tokio::time::Instant::now() + PORT_RELEASE_WAIT;
-    let session = loop {
+    loop {
         match zenoh::open(config.clone()).await {
-            Ok(session) => break session,
+            Ok(session) => return Ok(session),
             Err(e) if e.to_string().contains("Address already in use") && tokio::time::Instant::now() < deadline => {
                 tracing::debug!(error = %e, "a listening port is still held; retrying");
                 tokio::time::sleep(Duration::from_millis(100)).await;
             }
             Err(e) => return Err(zerr("opening the session")(e)),
         }
-    };
-    if !opts.connect.is_empty() {
-        wait_for_a_peer(&session).await;
     }
-    Ok(session)
 }
 
 fn read_config_file(opts: &ZenohOptions) -> Result<Option<Vec<u8>>, BusError> {

@@ -8,6 +8,8 @@
 //! server's key admits nothing at the server. (A directory made before the split has only
 //! `ca.pem`, which then plays both parts; robot ids never take the server's names either way.)
 
+pub mod site;
+
 use base64::Engine as _;
 use proto::wire;
 use rcgen::{
@@ -51,6 +53,10 @@ pub enum PkiError {
         "{0:?} is one of the server's names: a robot's certificate must never be able to pass for the server; choose another id"
     )]
     Reserved(String),
+    #[error("site name must match [a-z0-9-]{{1,64}}, got {0:?}")]
+    Site(String),
+    #[error("no site {0:?}: make its router first (fleet-server pki router {0} ...)")]
+    NoSite(String),
 }
 
 /// The files of a fleet PKI directory.
@@ -155,9 +161,11 @@ impl PkiDir {
         }
         let mut revoked = self.revoked()?;
         revoked.push(robot.to_owned());
-        // Revoked first: a crash between the two writes leaves the id revoked, never admitted.
+        // Revoked first: a crash between the writes leaves the id revoked, never admitted.
         write_ids(&self.revoked_file(), &revoked)?;
         write_ids(&self.robots_file(), &robots)?;
+        // Its site's router stops admitting it too.
+        self.place(robot, None)?;
         self.write_server_config()
     }
 
@@ -207,11 +215,13 @@ impl PkiDir {
             "mode": "router",
             "listen": { "endpoints": [listen.trim()] },
             "scouting": { "multicast": { "enabled": false }, "gossip": { "enabled": false } },
-            "transport": { "link": {
+            "transport": {
+                "unicast": { "max_sessions": site::ROUTER_MAX_SESSIONS, "accept_pending": site::ROUTER_ACCEPT_PENDING },
+                "link": {
                 "rx": { "max_message_size": MAX_REASSEMBLED_BYTES },
                 "tx": { "queue": { "congestion_control": { "block": { "wait_before_close": BLOCK_WAIT_US } } } },
                 "tls": {
-                // The robots' CA: only robots' certificates are admitted.
+                // The robots' CA: only robots' (and sites' routers') certificates are admitted.
                 "root_ca_certificate": abs(&self.ca_cert()),
                 "listen_certificate": abs(&self.server_cert()),
                 "listen_private_key": abs(&self.server_key()),
@@ -220,7 +230,7 @@ impl PkiDir {
                 "enable_mtls": true,
                 "close_link_on_expiration": true,
             } } },
-            "access_control": server_acl(&self.robots()?),
+            "access_control": server_acl(&self.robots()?, &self.sites_and_robots()?),
         });
         write_private(&self.server_config(), pretty(&config).as_bytes())
     }
@@ -252,9 +262,23 @@ impl PkiDir {
 
     /// [`Self::enroll`] with a certificate valid for `days` from now.
     pub fn enroll_for_days(&self, robot: &str, connect: &str, out: &Path, days: u32) -> Result<(), PkiError> {
+        self.enroll_at(robot, None, connect, out, days)
+    }
+
+    /// [`Self::enroll_for_days`] at `site` (`None`: the server itself): the robot connects to the
+    /// site's router at `connect` and admits only that router; it leaves any other site.
+    pub fn enroll_at(
+        &self,
+        robot: &str,
+        site: Option<&str>,
+        connect: &str,
+        out: &Path,
+        days: u32,
+    ) -> Result<(), PkiError> {
         let now = std::time::SystemTime::now();
         let valid = std::time::Duration::from_secs(86_400 * u64::from(days));
-        self.enroll_valid(robot, connect, out, now - std::time::Duration::from_secs(300), now + valid)
+        let validity = (now - std::time::Duration::from_secs(300), now + valid);
+        self.enroll_inner(robot, site, connect, out, validity)
     }
 
     /// [`Self::enroll`] with a certificate valid from `not_before` to `not_after` (rotation on a
@@ -267,6 +291,22 @@ impl PkiDir {
         not_before: std::time::SystemTime,
         not_after: std::time::SystemTime,
     ) -> Result<(), PkiError> {
+        self.enroll_inner(robot, None, connect, out, (not_before, not_after))
+    }
+
+    fn enroll_inner(
+        &self,
+        robot: &str,
+        site: Option<&str>,
+        connect: &str,
+        out: &Path,
+        (not_before, not_after): (std::time::SystemTime, std::time::SystemTime),
+    ) -> Result<(), PkiError> {
+        if let Some(site) = site
+            && !self.sites()?.iter().any(|s| s == site)
+        {
+            return Err(PkiError::NoSite(site.to_owned()));
+        }
         if !wire::valid_robot_id(robot) {
             return Err(PkiError::RobotId(robot.to_owned()));
         }
@@ -306,7 +346,7 @@ impl PkiDir {
                 "enable_mtls": true,
                 "close_link_on_expiration": true,
             } } },
-            "access_control": robot_acl(),
+            "access_control": robot_acl(&site.map_or_else(|| SERVER_NAME.to_owned(), site::router_name)),
         });
         if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
             std::fs::create_dir_all(parent).map_err(|e| file_error(parent, e))?;
@@ -317,7 +357,13 @@ impl PkiDir {
             robots.push(robot.to_owned());
             write_ids(&self.robots_file(), &robots)?;
         }
+        self.place(robot, site)?;
         self.write_server_config()
+    }
+
+    /// Each site with its robots.
+    fn sites_and_robots(&self) -> Result<Vec<(String, Vec<String>)>, PkiError> {
+        self.sites()?.into_iter().map(|s| Ok((site::router_name(&s), self.site_robots(&s)?))).collect()
     }
 }
 
@@ -334,60 +380,88 @@ const ALL_MESSAGES: [&str; 9] = [
     "liveliness_query",
 ];
 
-/// The server's access control: each robot may only put, declare queryables and tokens, and
-/// reply, on its own keys (`**` does not reach `@`-chunks, hence the second key: its caches);
-/// robots may receive anything on the fleet's keys (it comes from the server or from another
-/// robot's own keys); everything else, and everyone else, is denied.
-fn server_acl(robots: &[String]) -> serde_json::Value {
-    let mut rules = Vec::new();
-    let mut subjects = Vec::new();
-    let mut policies = Vec::new();
-    for r in robots {
-        rules.push(serde_json::json!({
-            "id": format!("own-{r}"),
-            "messages": ["put", "delete", "declare_queryable", "reply", "liveliness_token"],
-            "flows": ["ingress"],
-            "permission": "allow",
-            "key_exprs": [format!("fleet/{r}/**"), format!("fleet/{r}/*/@adv/**")],
-        }));
-        subjects.push(serde_json::json!({ "id": format!("robot-{r}"), "cert_common_names": [r] }));
-        policies.push(serde_json::json!({ "rules": [format!("own-{r}")], "subjects": [format!("robot-{r}")] }));
-    }
-    if !robots.is_empty() {
-        rules.push(serde_json::json!({
-            "id": "to-robots",
-            "messages": ALL_MESSAGES,
-            "flows": ["egress"],
-            "permission": "allow",
-            "key_exprs": ["fleet/**", "fleet/*/*/@adv/**"],
-        }));
-        subjects.push(serde_json::json!({ "id": "robots", "cert_common_names": robots }));
-        policies.push(serde_json::json!({ "rules": ["to-robots"], "subjects": ["robots"] }));
-    }
-    serde_json::json!({
-        "enabled": true,
-        "default_permission": "deny",
-        "rules": rules,
-        "subjects": subjects,
-        "policies": policies,
-    })
+/// What a robot may send on its own keys: samples, queryables (its caches, its configuration),
+/// their replies, and its liveliness token.
+const OWN_MESSAGES: [&str; 5] = ["put", "delete", "declare_queryable", "reply", "liveliness_token"];
+
+/// A robot's own keys (`**` does not reach `@`-chunks, hence the second: its caches).
+fn own_keys(robot: &str) -> [String; 2] {
+    [format!("fleet/{robot}/**"), format!("fleet/{robot}/*/@adv/**")]
 }
 
-/// A robot's access control: only the server's identity may exchange anything with it.
-fn robot_acl() -> serde_json::Value {
-    serde_json::json!({
-        "enabled": true,
-        "default_permission": "deny",
-        "rules": [{
-            "id": "server",
-            "messages": ALL_MESSAGES,
-            "flows": ["ingress", "egress"],
-            "permission": "allow",
-            "key_exprs": ["fleet/**", "fleet/*/*/@adv/**"],
-        }],
-        "subjects": [{ "id": "server", "cert_common_names": [SERVER_NAME] }],
-        "policies": [{ "rules": ["server"], "subjects": ["server"] }],
-    })
+/// An access control being made: its rules, each with the one subject it is for.
+#[derive(Debug, Default)]
+struct Acl {
+    rules: Vec<serde_json::Value>,
+    subjects: Vec<serde_json::Value>,
+    policies: Vec<serde_json::Value>,
+}
+
+impl Acl {
+    /// Allows `messages` flowing `flows` on `keys` to the certificates named `names`, as rule and
+    /// subject `id`.
+    fn allow(&mut self, id: &str, (messages, flows): (&[&str], &[&str]), keys: &[String], names: &[&str]) {
+        let (rule, subject) = (format!("rule-{id}"), format!("subject-{id}"));
+        self.rules.push(serde_json::json!({
+            "id": rule, "messages": messages, "flows": flows, "permission": "allow", "key_exprs": keys,
+        }));
+        self.subjects.push(serde_json::json!({ "id": subject, "cert_common_names": names }));
+        self.policies.push(serde_json::json!({ "rules": [rule], "subjects": [subject] }));
+    }
+
+    /// Allows `robot` to send on its own keys alone ([`OWN_MESSAGES`]).
+    fn own(&mut self, robot: &str) {
+        self.allow(&format!("own-{robot}"), (&OWN_MESSAGES, &["ingress"]), &own_keys(robot), &[robot]);
+    }
+
+    /// The access control: what it allows, and everything else denied.
+    fn json(self) -> serde_json::Value {
+        serde_json::json!({
+            "enabled": true,
+            "default_permission": "deny",
+            "rules": self.rules,
+            "subjects": self.subjects,
+            "policies": self.policies,
+        })
+    }
+}
+
+/// The fleet's keys, all of them (`**` does not reach `@`-chunks, hence the second: caches).
+fn fleet_keys() -> [String; 2] {
+    ["fleet/**".to_owned(), "fleet/*/*/@adv/**".to_owned()]
+}
+
+/// The server's access control: each robot connected to it may only put, declare queryables and
+/// tokens, and reply, on its own keys; each site's router (by its name, with its robots) the same
+/// on its robots' keys alone; robots and routers may receive anything on the fleet's keys (it
+/// comes from the server or from another robot's own keys); everything else, and everyone else,
+/// is denied. A robot at a site is admitted only through its router.
+fn server_acl(robots: &[String], sites: &[(String, Vec<String>)]) -> serde_json::Value {
+    let mut acl = Acl::default();
+    let at_a_site: std::collections::HashSet<&str> =
+        sites.iter().flat_map(|(_, r)| r.iter().map(String::as_str)).collect();
+    let direct: Vec<&str> = robots.iter().map(String::as_str).filter(|r| !at_a_site.contains(r)).collect();
+    for r in &direct {
+        acl.own(r);
+    }
+    let sites: Vec<&(String, Vec<String>)> = sites.iter().filter(|(_, r)| !r.is_empty()).collect();
+    for (router, site_robots) in &sites {
+        let keys: Vec<String> = site_robots.iter().flat_map(|r| own_keys(r)).collect();
+        acl.allow(&format!("site-{router}"), (&OWN_MESSAGES, &["ingress"]), &keys, &[router]);
+    }
+    let peers: Vec<&str> = direct.iter().copied().chain(sites.iter().map(|(router, _)| router.as_str())).collect();
+    if !peers.is_empty() {
+        acl.allow("to-robots", (&ALL_MESSAGES, &["egress"]), &fleet_keys(), &peers);
+    }
+    acl.json()
+}
+
+/// A robot's access control: only `peer`'s identity (the server's, or its site's router's) may
+/// exchange anything with it.
+fn robot_acl(peer: &str) -> serde_json::Value {
+    let mut acl = Acl::default();
+    acl.allow("server", (&ALL_MESSAGES, &["ingress", "egress"]), &fleet_keys(), &[peer]);
+    acl.json()
 }
 
 /// A certificate and key (PEM) for `name`, signed by the CA, usable as client and server.

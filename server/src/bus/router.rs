@@ -1,0 +1,154 @@
+//! A site's Zenoh router (`fleet-server router --site SITE --zenoh-config FILE`): the engine
+//! `zenohd` wraps, a `mode: "router"` session, on the file `pki router` wrote. The site's robots
+//! connect to it and it connects to the server; its file carries its mutual TLS and the access
+//! control for the site's robots (`crate::pki::site`). It reopens its session when the file
+//! changes (checked every [`crate::reload::RELOAD_EVERY`]) or on SIGHUP, so an enrolment, a move
+//! or a revocation reaches it as a new file, without a restart; the site's robots then reconnect.
+
+use session::{BusError, ZenohMode, zerr};
+use std::path::{Path, PathBuf};
+use zenoh::{Config, Session};
+
+/// A router's file that cannot be used, naming what is wrong with it.
+#[derive(Debug, thiserror::Error)]
+pub enum RouterError {
+    #[error("{file}: {reason}")]
+    File { file: PathBuf, reason: String },
+    #[error(transparent)]
+    Bus(#[from] BusError),
+}
+
+/// A site's router, running.
+pub struct Router {
+    session: Session,
+    site: String,
+    file: PathBuf,
+    /// The file as the session in force read it, and its configuration.
+    bytes: Vec<u8>,
+    config: Config,
+}
+
+impl std::fmt::Debug for Router {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Router").field("site", &self.site).field("zid", &self.session.zid()).finish()
+    }
+}
+
+impl Router {
+    /// Opens `site`'s router on `file`, checked first: a router, with mutual TLS and access
+    /// control on every listener, whose certificate is `site`'s router's.
+    pub async fn open(site: &str, file: &Path) -> Result<Router, RouterError> {
+        let (bytes, config) = read_checked(site, file)?;
+        let session = super::open_retrying(config.clone()).await?;
+        Ok(Router { session, site: site.to_owned(), file: file.to_owned(), bytes, config })
+    }
+
+    /// The endpoints it listens on, as bound.
+    pub async fn locators(&self) -> Vec<String> {
+        self.session.info().locators().await.iter().map(ToString::to_string).collect()
+    }
+
+    /// Reopens the session when the file changed (`force`: even if not). A file that is refused,
+    /// or whose session cannot open, leaves the one in force (opened again as it was).
+    pub async fn reload(&mut self, force: bool) -> Result<bool, RouterError> {
+        let bytes = std::fs::read(&self.file).map_err(|e| self.error(e.to_string()))?;
+        if bytes == self.bytes && !force {
+            return Ok(false);
+        }
+        let (bytes, config) = read_checked(&self.site, &self.file)?;
+        self.session.close().await.map_err(zerr("closing the session"))?;
+        match super::open_retrying(config.clone()).await {
+            Ok(session) => {
+                (self.session, self.bytes, self.config) = (session, bytes, config);
+                Ok(true)
+            }
+            Err(refused) => {
+                let back = super::open_retrying(self.config.clone()).await;
+                match back {
+                    Ok(session) => {
+                        self.session = session;
+                        Err(refused.into())
+                    }
+                    Err(again) => Err(self.error(format!("{refused}; and the previous one: {again}"))),
+                }
+            }
+        }
+    }
+
+    /// Runs until `shutdown`, reloading as the file changes or on SIGHUP.
+    pub async fn run(mut self, shutdown: impl std::future::Future<Output = ()>) -> Result<(), RouterError> {
+        let mut looks = crate::reload::Looks::new();
+        tokio::pin!(shutdown);
+        loop {
+            let force = tokio::select! {
+                () = &mut shutdown => break,
+                force = looks.next() => force,
+            };
+            let started = std::time::Instant::now();
+            match self.reload(force).await {
+                Ok(false) => {}
+                Ok(true) => tracing::info!(
+                    site = %self.site,
+                    ms = started.elapsed().as_millis() as u64,
+                    "router file reloaded: session reopened, the site's robots reconnect"
+                ),
+                Err(e) => {
+                    tracing::error!(site = %self.site, error = %e, "router file not reloaded: the one in force stays")
+                }
+            }
+        }
+        self.close().await;
+        Ok(())
+    }
+
+    /// Closes the session.
+    pub async fn close(self) {
+        if let Err(e) = self.session.close().await {
+            tracing::warn!(error = %e, "closing the router's session");
+        }
+    }
+
+    fn error(&self, reason: String) -> RouterError {
+        RouterError::File { file: self.file.clone(), reason }
+    }
+}
+
+/// The file's bytes and its configuration, refused unless it is `site`'s router's.
+fn read_checked(site: &str, file: &Path) -> Result<(Vec<u8>, Config), RouterError> {
+    let bad = |reason: String| RouterError::File { file: file.to_owned(), reason };
+    let bytes = std::fs::read(file).map_err(|e| bad(e.to_string()))?;
+    let config = Config::from_file(file).map_err(|e| bad(e.to_string()))?;
+    if session::mode_of(&config) != ZenohMode::Router {
+        return Err(bad(
+            "not a router's file (its mode is not \"router\"): write it with `fleet-server pki router`".into()
+        ));
+    }
+    let open = session::open_listeners(&config);
+    if !open.is_empty() {
+        return Err(bad(format!("listens without mutual TLS and access control on {}", open.join(", "))));
+    }
+    let name = certificate_name(&config).map_err(bad)?;
+    let expected = crate::pki::site::router_name(site);
+    if name != expected {
+        return Err(bad(format!("its certificate is {name:?}'s, not site {site:?}'s ({expected:?})")));
+    }
+    Ok((bytes, config))
+}
+
+/// The common name of the certificate the file listens with.
+fn certificate_name(config: &Config) -> Result<String, String> {
+    use base64::Engine as _;
+    let field = |key: &str| config.get_json(key).ok().and_then(|j| serde_json::from_str::<String>(&j).ok());
+    let pem =
+        match (field("transport/link/tls/listen_certificate_base64"), field("transport/link/tls/listen_certificate")) {
+            (Some(b64), _) => base64::engine::general_purpose::STANDARD
+                .decode(b64.trim())
+                .map_err(|e| format!("listen_certificate_base64: {e}"))?,
+            (None, Some(path)) => std::fs::read(&path).map_err(|e| format!("{path}: {e}"))?,
+            (None, None) => return Err("it names no listen certificate".into()),
+        };
+    let (_, pem) = x509_parser::pem::parse_x509_pem(&pem).map_err(|e| format!("its listen certificate: {e}"))?;
+    let cert = pem.parse_x509().map_err(|e| format!("its listen certificate: {e}"))?;
+    let cn = cert.subject().iter_common_name().next().and_then(|cn| cn.as_str().ok()).map(str::to_owned);
+    cn.ok_or_else(|| "its listen certificate has no common name".into())
+}
