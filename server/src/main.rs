@@ -427,6 +427,10 @@ struct IngestArgs {
     /// and prune them while the robots publish (the writer's latency and loss beside pruning).
     #[arg(long, default_value_t = 0)]
     prune_rows: usize,
+    /// Site routers (`fleet-server router`, in this process) the publishing sessions connect
+    /// through, in turn, with the PKI's sites and access control; needs --tls or --quic.
+    #[arg(long, default_value_t = 0)]
+    routers: usize,
     /// Also write the figures as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -599,6 +603,7 @@ fn main() -> Result<()> {
                     server_mode: args.server_peer.then_some(session::ZenohMode::Peer),
                     secure: if args.quic { Some("quic") } else { args.tls.then_some("tls") },
                     prune_rows: args.prune_rows,
+                    routers: args.routers,
                 };
                 let report = server::bench::run(&cfg, dir.path()).await?;
                 let text = serde_json::to_string_pretty(&report)?;

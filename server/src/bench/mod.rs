@@ -2,6 +2,7 @@
 //! database, beside a raw SQLite ceiling measured in the same run; `api` is the API bench.
 
 pub mod api;
+mod fleet_pki;
 
 pub use api::{ApiBench, ApiReport, RouteLatency, api};
 
@@ -38,6 +39,9 @@ pub struct IngestBench {
     /// Raw telemetry rows of a 30-day history older than the retention (ending 15 days ago),
     /// written first and pruned while the robots publish (0: none).
     pub prune_rows: usize,
+    /// Site routers the publishing sessions connect through, in turn (0: straight to the
+    /// server). Only with `secure`: a site is the PKI's.
+    pub routers: usize,
 }
 
 /// Latency quantiles, publish to committed.
@@ -60,6 +64,8 @@ pub struct IngestReport {
     pub server_mode: String,
     /// `tls` or `quic` (mutual TLS, access control), or `tcp`.
     pub transport: String,
+    /// Site routers between the robots and the server.
+    pub routers: usize,
     pub published: u64,
     /// Telemetry messages the server's subscriber handed to the ingest.
     pub received: u64,
@@ -105,38 +111,6 @@ impl IngestReport {
 pub enum BenchError {
     #[error("bench: {0}")]
     Setup(String),
-}
-
-/// A fleet PKI in `dir` for the TLS bench: the server's configuration as `pki init` writes it,
-/// and one enrolled identity per publishing session. A session carries many robots, which the
-/// access control would refuse (an identity may publish only as itself), so each load
-/// identity's rule is widened to the bench's robots: the same rules, checked the same way, for
-/// every sample.
-fn tls_fleet(
-    dir: &Path,
-    sessions: usize,
-    protocol: &str,
-) -> Result<(ZenohOptions, Vec<Option<std::path::PathBuf>>), BenchError> {
-    // Port 0: the server binds a port and the publishers are handed the one it bound.
-    let endpoint = format!("{protocol}/127.0.0.1:0");
-    let pki = crate::pki::PkiDir::new(dir.join("pki"));
-    pki.init(&["127.0.0.1".into()], &endpoint).map_err(err)?;
-    let mut files = Vec::new();
-    for s in 0..sessions {
-        let file = dir.join(format!("load-{s}.json5"));
-        pki.enroll(&format!("bench-load-{s}"), &endpoint, &file).map_err(err)?;
-        files.push(Some(file));
-    }
-    let text = std::fs::read_to_string(pki.server_config()).map_err(err)?;
-    let mut config: serde_json::Value = serde_json::from_str(&text).map_err(err)?;
-    for rule in config["access_control"]["rules"].as_array_mut().into_iter().flatten() {
-        if rule["id"].as_str().is_some_and(|id| id.starts_with("own-bench-load-")) {
-            rule["key_exprs"] = serde_json::json!(["fleet/*/**", "fleet/*/*/@adv/**"]);
-        }
-    }
-    let server_file = dir.join("bench-server.json5");
-    std::fs::write(&server_file, config.to_string()).map_err(err)?;
-    Ok((ZenohOptions { config_file: Some(server_file), ..ZenohOptions::default() }, files))
 }
 
 pub(crate) fn err(e: impl std::fmt::Display) -> BenchError {
@@ -223,11 +197,17 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
             .map_err(err)?;
     }
     let sessions = cfg.publisher_sessions.clamp(1, cfg.robots.max(1));
-    let (server_opts, load_files) = if let Some(protocol) = cfg.secure {
-        tls_fleet(dir, sessions, protocol)?
-    } else {
-        let opts = ZenohOptions { listen: vec!["tcp/127.0.0.1:0".into()], ..ZenohOptions::default() };
-        (opts, vec![None; sessions])
+    let fleet = match (cfg.secure, cfg.routers) {
+        (Some(protocol), routers) => Some(fleet_pki::make(dir, sessions, protocol, routers).await?),
+        (None, 0) => None,
+        (None, _) => return Err(BenchError::Setup("site routers need --tls or --quic (a site is the PKI's)".into())),
+    };
+    let (server_opts, load_files) = match &fleet {
+        Some(f) => (f.server.clone(), f.sessions.clone()),
+        None => {
+            let opts = ZenohOptions { listen: vec!["tcp/127.0.0.1:0".into()], ..ZenohOptions::default() };
+            (opts, vec![(None, None); sessions])
+        }
     };
     let mut server = Bus::open(&ZenohOptions { mode: cfg.server_mode, ..server_opts }).await.map_err(err)?;
     let endpoint = server.locators().await.into_iter().next().ok_or_else(|| err("the server listens nowhere"))?;
@@ -247,9 +227,10 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     let period = Duration::from_secs_f64(1.0 / cfg.rate_hz.max(0.001));
     let period_ms = period.as_millis().max(1) as u32;
     let mut groups = Vec::new();
-    for (s, identity) in load_files.into_iter().enumerate() {
+    for (s, (identity, via)) in load_files.into_iter().enumerate() {
         let mine: Vec<String> = (0..cfg.robots).filter(|i| i % sessions == s).map(|i| format!("bench-{i}")).collect();
-        let joins = ZenohOptions { connect: vec![endpoint.clone()], config_file: identity, ..ZenohOptions::default() };
+        let connect = vec![via.unwrap_or_else(|| endpoint.clone())];
+        let joins = ZenohOptions { connect, config_file: identity, ..ZenohOptions::default() };
         groups.push(Arc::new(LoadSession::connect(joins, &mine, cfg.plain, cfg.mode).await.map_err(err)?));
     }
     // Warm-up: every robot publishes its first sample and the server has stored them all, so that
@@ -373,6 +354,9 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
             g.close().await;
         }
     }
+    if let Some(f) = fleet {
+        f.stop().await;
+    }
     server.close().await;
     ingest.shutdown().await;
     db.close().await;
@@ -387,6 +371,7 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
         mode: cfg.mode.map_or("peer", |m| m.as_str()).into(),
         server_mode: cfg.server_mode.map_or("router", |m| m.as_str()).into(),
         transport: cfg.secure.unwrap_or("tcp").into(),
+        routers: cfg.routers,
         published: total,
         received: snap.received - received_before,
         stored: stored_n,

@@ -399,14 +399,14 @@ struct Acl {
 
 impl Acl {
     /// Allows `messages` flowing `flows` on `keys` to the certificates named `names`, as rule and
-    /// subject `id`.
+    /// subject `id` (unique among the rules).
     fn allow(&mut self, id: &str, (messages, flows): (&[&str], &[&str]), keys: &[String], names: &[&str]) {
-        let (rule, subject) = (format!("rule-{id}"), format!("subject-{id}"));
+        // Rules and subjects are apart in Zenoh's configuration: one id names both.
         self.rules.push(serde_json::json!({
-            "id": rule, "messages": messages, "flows": flows, "permission": "allow", "key_exprs": keys,
+            "id": id, "messages": messages, "flows": flows, "permission": "allow", "key_exprs": keys,
         }));
-        self.subjects.push(serde_json::json!({ "id": subject, "cert_common_names": names }));
-        self.policies.push(serde_json::json!({ "rules": [rule], "subjects": [subject] }));
+        self.subjects.push(serde_json::json!({ "id": id, "cert_common_names": names }));
+        self.policies.push(serde_json::json!({ "rules": [id], "subjects": [id] }));
     }
 
     /// Allows `robot` to send on its own keys alone ([`OWN_MESSAGES`]).
