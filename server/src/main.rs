@@ -111,10 +111,13 @@ enum RobotCommand {
         /// Where to write the robot's Zenoh configuration (mode 0600: it holds the robot's key).
         #[arg(long)]
         out: PathBuf,
-        /// The site whose router the robot connects to (`pki router SITE`); without, the server
-        /// itself. Enrolling again at another site moves the robot (its history stays one).
-        #[arg(long)]
+        /// The site whose router the robot connects to (`pki router SITE`). Enrolling again at
+        /// another site moves the robot (its history stays one); without, it stays where it is.
+        #[arg(long, conflicts_with = "direct")]
         site: Option<String>,
+        /// Connects the robot to the server itself, leaving its site if it had one.
+        #[arg(long)]
+        direct: bool,
         /// The TLS endpoint the robot connects to (default: its site's router's, or the one the
         /// server listens on).
         #[arg(long)]
@@ -482,8 +485,14 @@ fn main() -> Result<()> {
                 println!("serve with: fleet-server serve --zenoh-config {}", pki.server_config().display());
                 Ok(())
             }
-            Command::Robot(RobotCommand::Enroll { robot_id, dir, out, site, connect, valid_days }) => {
+            Command::Robot(RobotCommand::Enroll { robot_id, dir, out, site, direct, connect, valid_days }) => {
                 let pki = server::pki::PkiDir::new(&dir);
+                // Enrolling again (a rotation) keeps the robot at its site unless told.
+                let site = match (site, direct) {
+                    (Some(site), _) => Some(site),
+                    (None, true) => None,
+                    (None, false) => pki.site_of(&robot_id)?,
+                };
                 let connect = match (connect, &site) {
                     (Some(c), _) => c,
                     (None, Some(site)) => pki.router_endpoint(site)?,

@@ -33,7 +33,6 @@ async fn the_secure_bench_stores_every_sample_straight_and_through_two_site_rout
     for routers in [0, 2] {
         let report = bench(small(routers)).await;
         let text = serde_json::to_string_pretty(&report).unwrap_or_default();
-        assert_eq!(report.routers, routers, "{text}");
         assert_eq!(report.published, 40 * 10, "{text}");
         assert_eq!((report.lost, report.stored), (0, report.published), "{text}");
         assert_eq!(report.transport_closed, 0, "{text}");

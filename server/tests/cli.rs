@@ -1,5 +1,6 @@
 //! The `fleet-server` command line: tokens are printed once and stored hashed; bad input is named.
 
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 use testkit::{Killed, http_until};
@@ -101,6 +102,8 @@ fn pki_router_and_robot_enroll_at_a_site_make_private_files_and_name_bad_input()
     let dir = tempfile::tempdir().expect("dir");
     let pki = dir.path().join("pki");
     let run = |args: &[&str]| server_cmd().args(args).arg("--dir").arg(&pki).output().expect("runs");
+    // Where a refused command would have written: it must not exist after.
+    let nowhere = dir.path().join("nowhere.json5").display().to_string();
     assert!(run(&["pki", "init"]).status.success());
     let router = dir.path().join("north.json5");
     let router_arg = router.display().to_string();
@@ -118,21 +121,19 @@ fn pki_router_and_robot_enroll_at_a_site_make_private_files_and_name_bad_input()
     // (arguments, error text)
     let table: [(Vec<&str>, &str); 4] = [
         (
-            vec!["pki", "router", "North 1", "--listen", "quic/127.0.0.1:7449", "--out", "/dev/null"],
+            vec!["pki", "router", "North 1", "--listen", "quic/127.0.0.1:7449", "--out", &nowhere],
             "site name must match",
         ),
-        (
-            vec!["pki", "router", "south", "--listen", "tcp/127.0.0.1:7449", "--out", "/dev/null"],
-            "endpoint must be tls/",
-        ),
-        (vec!["robot", "enroll", "r2", "--site", "east", "--out", "/dev/null"], "no site \"east\""),
-        (vec!["robot", "enroll", "r2", "--site", "south", "--out", "/dev/null"], "no site \"south\""),
+        (vec!["pki", "router", "south", "--listen", "tcp/127.0.0.1:7449", "--out", &nowhere], "endpoint must be tls/"),
+        (vec!["robot", "enroll", "r2", "--site", "east", "--out", &nowhere], "no site \"east\""),
+        (vec!["robot", "enroll", "r2", "--site", "south", "--out", &nowhere], "no site \"south\""),
     ];
     for (args, text) in table {
         let out = run(&args);
         assert!(!out.status.success(), "{args:?}");
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(stderr.contains(text), "{args:?}: {stderr}");
+        assert!(!Path::new(&nowhere).exists(), "{args:?} wrote its file");
     }
     // A router refuses a file that is not its site's, by name, before it listens.
     let out = server_cmd().args(["router", "--site", "south", "--zenoh-config", &router_arg]).output().expect("runs");

@@ -3,7 +3,8 @@
 //! server through their router (real sessions: robot, router and server, QUIC on loopback); a
 //! router admits only its own site's robots, and the server admits a site's robots only through
 //! their router; a robot moved to another site keeps one history; a router's restart loses
-//! nothing (the robots' caches refill what it missed); a revoked robot is shut out at its router.
+//! nothing (the robots' caches refill what it missed); a revoked robot is shut out; a router's
+//! file that cannot open leaves the site up; a router's renewed certificates shut the old ones out.
 
 use agent::bus::ZenohOptions;
 use fleet_tests::fleet::{
@@ -115,17 +116,30 @@ async fn a_sites_robots_reach_the_server_through_their_router_and_no_one_else_do
     stored(&srv.db, "r-north", 3).await;
     stored(&srv.db, "r-south", 3).await;
 
+    // The same kind of client with r-north's own identity at north's router is admitted: one
+    // forged-boot sample of r-north is stored (what the refusals below are measured against).
+    let north_identity = identity_of(&rn, dir.path());
+    let north_ep = pki.router_endpoint(&north).expect("endpoint");
+    let own = client(&north_ep, &pki, &north_identity).await;
+    own.put(agent::wire::key("r-north", "telemetry"), forged_telemetry("r-north", 1_000)).await.expect("put");
+    eventually(T, "r-north's own client admitted through north", || async {
+        match forged_rows(&srv.db, "r-north").await {
+            1 => Ok(()),
+            n => Err(n),
+        }
+    })
+    .await;
+    own.close().await.expect("close");
     // r-south's identity at north's router: the handshake passes (this fleet's CA), but the
     // router admits none of it, neither as itself nor as north's robot.
     let south_identity = identity_of(&rs, dir.path());
-    let at_north = client(&pki.router_endpoint(&north).expect("endpoint"), &pki, &south_identity).await;
+    let at_north = client(&north_ep, &pki, &south_identity).await;
     for seq in 0..10 {
         for who in ["r-south", "r-north"] {
             at_north.put(agent::wire::key(who, "telemetry"), forged_telemetry(who, seq)).await.expect("put");
         }
     }
     // r-north's identity straight at the server: a site's robot is admitted only through its router.
-    let north_identity = identity_of(&rn, dir.path());
     let direct = client(&pki.server_endpoint().expect("endpoint"), &pki, &north_identity).await;
     for seq in 0..10 {
         direct.put(agent::wire::key("r-north", "telemetry"), forged_telemetry("r-north", seq)).await.expect("put");
@@ -134,8 +148,9 @@ async fn a_sites_robots_reach_the_server_through_their_router_and_no_one_else_do
     // chance to arrive.
     more(&srv.db, "r-north", 10).await;
     more(&srv.db, "r-south", 10).await;
-    for who in ["r-north", "r-south"] {
-        assert_eq!(forged_rows(&srv.db, who).await, 0, "forged samples of {who} were stored");
+    // (robot, forged rows expected: r-north's one from its own client)
+    for (who, expected) in [("r-north", 1), ("r-south", 0)] {
+        assert_eq!(forged_rows(&srv.db, who).await, expected, "forged samples of {who} were stored");
     }
     // Revoked: north's router (its file rewritten, reloaded within a second) shuts r-north out.
     // Once it has (the next try after the reload), r-south's rows grow and r-north's do not.
@@ -148,7 +163,7 @@ async fn a_sites_robots_reach_the_server_through_their_router_and_no_one_else_do
         if north_after == north_before { Ok(()) } else { Err((north_before, north_after)) }
     })
     .await;
-    println!("r-north shut out by its router within {:?} of its revocation", revoked.elapsed());
+    println!("r-north shut out within {:?} of its revocation", revoked.elapsed());
 
     for s in [at_north, direct] {
         s.close().await.expect("close");
@@ -223,4 +238,57 @@ async fn a_router_refuses_a_file_that_is_not_its_sites() {
     }
     let e = pki.enroll_at("r-two", Some("east"), "quic/127.0.0.1:1", &dir.path().join("x.json5"), 30);
     assert!(e.expect_err("no such site").to_string().contains("no site \"east\""));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_refused_router_file_leaves_the_site_up_and_renewal_shuts_the_old_certificates_out() {
+    let dir = tempfile::tempdir().expect("dir");
+    let (pki, [(north, north_file), _]) = fleet(dir.path());
+    let at_north = enrol(&pki, dir.path(), "r-stay", &north);
+    let srv = server_zenoh(&db_url(dir.path()), joins(pki.server_config())).await;
+    let mut router = within(T, "north's router opens", Router::open(&north, &north_file)).await.expect("router");
+    let stay = robot(fast("r-stay"), joins(&at_north)).await;
+    stored(&srv.db, "r-stay", 3).await;
+
+    // A file whose listener cannot open (an address not on this machine): refused, the session
+    // in force is opened again, and the same file is not tried again at the next look.
+    let good = std::fs::read_to_string(&north_file).expect("file");
+    let listen = pki.router_endpoint(&north).expect("endpoint");
+    std::fs::write(&north_file, good.replace(&listen, "quic/192.0.2.1:7449")).expect("write");
+    let refused = within(T, "the refused reload", router.reload(false)).await;
+    assert!(refused.is_err(), "a file that cannot listen was taken");
+    let again = within(T, "the next look", router.reload(false)).await.expect("next look");
+    assert!(!again, "the refused file was tried again though it did not change");
+    more(&srv.db, "r-stay", 10).await;
+
+    // A copy of the first generation's file, as a gateway's stolen keys would be; then renewed.
+    std::fs::write(&north_file, &good).expect("restore");
+    let stolen = dir.path().join("stolen.json5");
+    std::fs::copy(&north_file, &stolen).expect("copy");
+    stay.stop().await;
+    router.close().await;
+    let server_ep = pki.server_endpoint().expect("server endpoint");
+    pki.router(&north, (&listen, &server_ep), &["127.0.0.1".into()], &north_file, true).expect("renew");
+    // The old generation at the site, with the robot enrolled before (which admits it): the
+    // server admits nothing from it, while a robot straight at the server flows meanwhile.
+    let direct_file = dir.path().join("r-direct.json5");
+    pki.enroll("r-direct", &server_ep, &direct_file).expect("enroll direct");
+    let direct = robot(fast("r-direct"), joins(&direct_file)).await;
+    let old = start(&north, &stolen).await;
+    let before = seqs(&srv.db, "r-stay").await.len();
+    let old_robot = robot(fast("r-stay"), joins(&at_north)).await;
+    more(&srv.db, "r-direct", 30).await;
+    let through_old = seqs(&srv.db, "r-stay").await.len() - before;
+    assert_eq!(through_old, 0, "the renewed-away generation still speaks for its robots");
+    old_robot.stop().await;
+    old.stop().await;
+    // Enrolled again, the robot reaches the server through the new generation's router.
+    let renewed = enrol(&pki, dir.path(), "r-stay", &north);
+    let new = start(&north, &north_file).await;
+    let stay = robot(fast("r-stay"), joins(&renewed)).await;
+    more(&srv.db, "r-stay", 5).await;
+    stay.stop().await;
+    direct.stop().await;
+    new.stop().await;
+    srv.stop().await;
 }

@@ -26,6 +26,11 @@ pub struct Router {
     /// The file as the session in force read it, and its configuration.
     bytes: Vec<u8>,
     config: Config,
+    /// A file refused as it is now: not tried again until it changes (or a SIGHUP).
+    refused: Option<Vec<u8>>,
+    /// Whether the session is closed: a new file was refused and the one in force could not
+    /// open again either, so it is tried again at every look.
+    down: bool,
 }
 
 impl std::fmt::Debug for Router {
@@ -40,7 +45,7 @@ impl Router {
     pub async fn open(site: &str, file: &Path) -> Result<Router, RouterError> {
         let (bytes, config) = read_checked(site, file)?;
         let session = super::open_retrying(config.clone()).await?;
-        Ok(Router { session, site: site.to_owned(), file: file.to_owned(), bytes, config })
+        Ok(Router { session, site: site.to_owned(), file: file.to_owned(), bytes, config, refused: None, down: false })
     }
 
     /// The endpoints it listens on, as bound.
@@ -49,27 +54,56 @@ impl Router {
     }
 
     /// Reopens the session when the file changed (`force`: even if not). A file that is refused,
-    /// or whose session cannot open, leaves the one in force (opened again as it was).
+    /// or whose session cannot open, leaves the one in force (opened again as it was), and is not
+    /// tried again until it changes.
     pub async fn reload(&mut self, force: bool) -> Result<bool, RouterError> {
-        let bytes = std::fs::read(&self.file).map_err(|e| self.error(e.to_string()))?;
-        if bytes == self.bytes && !force {
+        // A SIGHUP tries a refused file again.
+        if force {
+            self.refused = None;
+        }
+        let bytes = std::fs::read(&self.file).map_err(|e| self.error(e.to_string()));
+        let bytes = match (bytes, self.down) {
+            (Ok(bytes), _) => bytes,
+            // No session and no file to read: the one in force is opened again.
+            (Err(_), true) => self.bytes.clone(),
+            (Err(e), false) => return Err(e),
+        };
+        let seen = bytes == self.bytes || self.refused.as_ref() == Some(&bytes);
+        // Down (no session open), the file or the one in force is tried at every look.
+        if seen && !force && !self.down {
             return Ok(false);
         }
-        let (bytes, config) = read_checked(&self.site, &self.file)?;
-        self.session.close().await.map_err(zerr("closing the session"))?;
+        let config = match read_checked(&self.site, &self.file) {
+            Ok((_, config)) if self.refused.as_ref() != Some(&bytes) => config,
+            Ok(_) => self.config.clone(),
+            Err(e) if !self.down => {
+                self.refused = Some(bytes);
+                return Err(e);
+            }
+            Err(_) => self.config.clone(),
+        };
+        if !self.down {
+            self.session.close().await.map_err(zerr("closing the session"))?;
+        }
         match super::open_retrying(config.clone()).await {
             Ok(session) => {
-                (self.session, self.bytes, self.config) = (session, bytes, config);
+                (self.session, self.config, self.down) = (session, config, false);
+                if self.refused.as_ref() != Some(&bytes) {
+                    (self.bytes, self.refused) = (bytes, None);
+                }
                 Ok(true)
             }
             Err(refused) => {
-                let back = super::open_retrying(self.config.clone()).await;
-                match back {
+                self.refused = Some(bytes);
+                match super::open_retrying(self.config.clone()).await {
                     Ok(session) => {
-                        self.session = session;
+                        (self.session, self.down) = (session, false);
                         Err(refused.into())
                     }
-                    Err(again) => Err(self.error(format!("{refused}; and the previous one: {again}"))),
+                    Err(again) => {
+                        self.down = true;
+                        Err(self.error(format!("{refused}; and the previous one: {again}")))
+                    }
                 }
             }
         }
@@ -85,7 +119,11 @@ impl Router {
                 force = looks.next() => force,
             };
             let started = std::time::Instant::now();
-            match self.reload(force).await {
+            let reloaded = tokio::select! {
+                () = &mut shutdown => break,
+                r = self.reload(force) => r,
+            };
+            match reloaded {
                 Ok(false) => {}
                 Ok(true) => tracing::info!(
                     site = %self.site,
@@ -128,9 +166,8 @@ fn read_checked(site: &str, file: &Path) -> Result<(Vec<u8>, Config), RouterErro
         return Err(bad(format!("listens without mutual TLS and access control on {}", open.join(", "))));
     }
     let name = certificate_name(&config).map_err(bad)?;
-    let expected = crate::pki::site::router_name(site);
-    if name != expected {
-        return Err(bad(format!("its certificate is {name:?}'s, not site {site:?}'s ({expected:?})")));
+    if !crate::pki::site::is_router_of(&name, site) {
+        return Err(bad(format!("its certificate is {name:?}'s, not site {site:?}'s (router.{site}.N)")));
     }
     Ok((bytes, config))
 }

@@ -105,7 +105,9 @@ impl PkiDir {
         self.dir.join("server.json5")
     }
 
-    /// The enrolled robots, one id a line: what the server's access control is made from.
+    /// The enrolled robots, one a line: its id, then its site if it has one (`r1 north`). What
+    /// the server's and the routers' access control are made from: one file, written whole, so a
+    /// robot is at one site or none whatever fails.
     fn robots_file(&self) -> PathBuf {
         self.dir.join("robots.txt")
     }
@@ -140,7 +142,30 @@ impl PkiDir {
 
     /// The enrolled robots.
     pub fn robots(&self) -> Result<Vec<String>, PkiError> {
-        read_ids(&self.robots_file())
+        Ok(self.placements()?.into_iter().map(|(robot, _)| robot).collect())
+    }
+
+    /// The enrolled robots, each with its site (`None`: it connects to the server itself).
+    fn placements(&self) -> Result<Vec<(String, Option<String>)>, PkiError> {
+        let lines = read_ids(&self.robots_file())?;
+        Ok(lines
+            .into_iter()
+            .map(|line| match line.split_once(char::is_whitespace) {
+                Some((robot, site)) => (robot.to_owned(), Some(site.trim().to_owned())),
+                None => (line, None),
+            })
+            .collect())
+    }
+
+    fn write_placements(&self, placed: &[(String, Option<String>)]) -> Result<(), PkiError> {
+        let lines: Vec<String> = placed
+            .iter()
+            .map(|(robot, site)| match site {
+                Some(site) => format!("{robot} {site}"),
+                None => robot.clone(),
+            })
+            .collect();
+        write_ids(&self.robots_file(), &lines)
     }
 
     /// The revoked robots.
@@ -153,20 +178,22 @@ impl PkiDir {
     /// but can neither publish nor query anything. A running server takes the rewritten
     /// `server.json5` within a second (it watches the file; SIGHUP at once), without a restart.
     pub fn revoke(&self, robot: &str) -> Result<(), PkiError> {
-        let mut robots = self.robots()?;
-        let before = robots.len();
-        robots.retain(|r| r != robot);
-        if robots.len() == before {
+        let mut placed = self.placements()?;
+        let Some(at) = placed.iter().position(|(r, _)| r == robot) else {
             return Err(PkiError::NotEnrolled(robot.to_owned()));
-        }
+        };
+        let (_, site) = placed.remove(at);
         let mut revoked = self.revoked()?;
         revoked.push(robot.to_owned());
-        // Revoked first: a crash between the writes leaves the id revoked, never admitted.
+        // Revoked first: a failure after it leaves the id revoked, never admitted again; then
+        // out of the list, then out of the server's file and its site router's.
         write_ids(&self.revoked_file(), &revoked)?;
-        write_ids(&self.robots_file(), &robots)?;
-        // Its site's router stops admitting it too.
-        self.place(robot, None)?;
-        self.write_server_config()
+        self.write_placements(&placed)?;
+        self.write_server_config()?;
+        match site {
+            Some(site) if self.sites()?.contains(&site) => self.write_router_config(&site),
+            _ => Ok(()),
+        }
     }
 
     /// Makes the CA and the server's certificate (valid for `names`: host names or IP addresses
@@ -230,7 +257,7 @@ impl PkiDir {
                 "enable_mtls": true,
                 "close_link_on_expiration": true,
             } } },
-            "access_control": server_acl(&self.robots()?, &self.sites_and_robots()?),
+            "access_control": server_acl(&self.direct_robots()?, &self.sites_and_robots()?),
         });
         write_private(&self.server_config(), pretty(&config).as_bytes())
     }
@@ -346,24 +373,44 @@ impl PkiDir {
                 "enable_mtls": true,
                 "close_link_on_expiration": true,
             } } },
-            "access_control": robot_acl(&site.map_or_else(|| SERVER_NAME.to_owned(), site::router_name)),
+            "access_control": robot_acl(&match site {
+                Some(site) => self.router_name_of(site)?,
+                None => SERVER_NAME.to_owned(),
+            }),
         });
         if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
             std::fs::create_dir_all(parent).map_err(|e| file_error(parent, e))?;
         }
         write_private(out, pretty(&config).as_bytes())?;
-        let mut robots = self.robots()?;
-        if !robots.iter().any(|r| r == robot) {
-            robots.push(robot.to_owned());
-            write_ids(&self.robots_file(), &robots)?;
+        // One write places it: at its site, or none; then the files whose access control that
+        // changes (the server's, its site router's and the one it left).
+        let mut placed = self.placements()?;
+        let left = match placed.iter_mut().find(|(r, _)| r == robot) {
+            Some((_, was)) => std::mem::replace(was, site.map(str::to_owned)),
+            None => {
+                placed.push((robot.to_owned(), site.map(str::to_owned)));
+                None
+            }
+        };
+        self.write_placements(&placed)?;
+        self.write_server_config()?;
+        let sites = self.sites()?;
+        for changed in [left.as_deref(), site].into_iter().flatten() {
+            if sites.iter().any(|s| s == changed) {
+                self.write_router_config(changed)?;
+            }
         }
-        self.place(robot, site)?;
-        self.write_server_config()
+        Ok(())
     }
 
-    /// Each site with its robots.
+    /// Each site with its robots, by its router's name.
     fn sites_and_robots(&self) -> Result<Vec<(String, Vec<String>)>, PkiError> {
-        self.sites()?.into_iter().map(|s| Ok((site::router_name(&s), self.site_robots(&s)?))).collect()
+        self.sites()?.into_iter().map(|s| Ok((self.router_name_of(&s)?, self.site_robots(&s)?))).collect()
+    }
+
+    /// The robots that connect to the server itself: at no site.
+    fn direct_robots(&self) -> Result<Vec<String>, PkiError> {
+        Ok(self.placements()?.into_iter().filter(|(_, site)| site.is_none()).map(|(r, _)| r).collect())
     }
 }
 
@@ -435,12 +482,11 @@ fn fleet_keys() -> [String; 2] {
 /// tokens, and reply, on its own keys; each site's router (by its name, with its robots) the same
 /// on its robots' keys alone; robots and routers may receive anything on the fleet's keys (it
 /// comes from the server or from another robot's own keys); everything else, and everyone else,
-/// is denied. A robot at a site is admitted only through its router.
-fn server_acl(robots: &[String], sites: &[(String, Vec<String>)]) -> serde_json::Value {
+/// is denied. A robot at a site (even one whose router is not made yet, or gone) is admitted only
+/// through its router: `direct` are the robots at none.
+fn server_acl(direct: &[String], sites: &[(String, Vec<String>)]) -> serde_json::Value {
     let mut acl = Acl::default();
-    let at_a_site: std::collections::HashSet<&str> =
-        sites.iter().flat_map(|(_, r)| r.iter().map(String::as_str)).collect();
-    let direct: Vec<&str> = robots.iter().map(String::as_str).filter(|r| !at_a_site.contains(r)).collect();
+    let direct: Vec<&str> = direct.iter().map(String::as_str).collect();
     for r in &direct {
         acl.own(r);
     }
