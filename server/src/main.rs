@@ -430,8 +430,8 @@ struct IngestArgs {
     /// and prune them while the robots publish (the writer's latency and loss beside pruning).
     #[arg(long, default_value_t = 0)]
     prune_rows: usize,
-    /// Site routers (`fleet-server router`, in this process) the publishing sessions connect
-    /// through, in turn, with the PKI's sites and access control; needs --tls or --quic.
+    /// Site routers (`fleet-server router`, each a process of its own) the publishing sessions
+    /// connect through, in turn, with the PKI's sites and access control; needs --tls or --quic.
     #[arg(long, default_value_t = 0)]
     routers: usize,
     /// Also write the figures as JSON to this file.
@@ -613,6 +613,8 @@ fn main() -> Result<()> {
                     secure: if args.quic { Some("quic") } else { args.tls.then_some("tls") },
                     prune_rows: args.prune_rows,
                     routers: args.routers,
+                    // The routers run as processes of this binary, as a site's gateway runs one.
+                    router_exe: Some(std::env::current_exe().context("finding this binary")?),
                 };
                 let report = server::bench::run(&cfg, dir.path()).await?;
                 let text = serde_json::to_string_pretty(&report)?;

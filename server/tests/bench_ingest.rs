@@ -17,6 +17,8 @@ fn small(routers: usize) -> IngestBench {
         secure: Some("quic"),
         prune_rows: 0,
         routers,
+        // As `fleet-server bench ingest` runs them: processes of the binary.
+        router_exe: Some(env!("CARGO_BIN_EXE_fleet-server").into()),
     }
 }
 

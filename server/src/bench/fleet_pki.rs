@@ -10,22 +10,64 @@ use crate::bus::router::Router;
 use session::ZenohOptions;
 use std::path::{Path, PathBuf};
 
+/// A site router the bench runs: in this process, or as a `fleet-server router` process of its
+/// own (as a site's gateway runs it).
+enum Running {
+    Here(tokio::sync::oneshot::Sender<()>, tokio::task::JoinHandle<()>),
+    Process(std::process::Child),
+}
+
 /// The bench's fleet: the server's options, each publishing session's identity file and the
 /// endpoint it connects to (`None`: the server's, once it listens), and the routers running.
 pub(super) struct Fleet {
     pub server: ZenohOptions,
     pub sessions: Vec<(Option<PathBuf>, Option<String>)>,
-    routers: Vec<(tokio::sync::oneshot::Sender<()>, tokio::task::JoinHandle<()>)>,
+    routers: Vec<Running>,
 }
 
 impl Fleet {
-    /// Stops the routers.
+    /// Stops the routers (a process with SIGTERM, waited for at most 10 s, then killed).
     pub async fn stop(self) {
-        for (stop, task) in self.routers {
-            let _ = stop.send(());
-            let _ = task.await;
+        for router in self.routers {
+            match router {
+                Running::Here(stop, task) => {
+                    let _ = stop.send(());
+                    let _ = task.await;
+                }
+                Running::Process(mut child) => {
+                    let _ = std::process::Command::new("kill").args(["-TERM", &child.id().to_string()]).status();
+                    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+                    while matches!(child.try_wait(), Ok(None)) && std::time::Instant::now() < deadline {
+                        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+                    }
+                    let _ = child.kill();
+                    let _ = child.wait();
+                }
+            }
         }
     }
+
+    /// The CPU time each router process has used so far, in seconds (none for routers in this
+    /// process), from `/proc/PID/stat`.
+    pub fn router_cpu_s(&self) -> Vec<f64> {
+        self.routers
+            .iter()
+            .filter_map(|r| match r {
+                Running::Process(child) => cpu_s(&format!("/proc/{}/stat", child.id())),
+                Running::Here(..) => None,
+            })
+            .collect()
+    }
+}
+
+/// User and system CPU time of the process whose `stat` file is `path`, in seconds (the kernel
+/// counts them in USER_HZ, 100 a second on Linux).
+pub(super) fn cpu_s(path: &str) -> Option<f64> {
+    let text = std::fs::read_to_string(path).ok()?;
+    // After the command's name, which may hold spaces, in parentheses.
+    let fields: Vec<&str> = text.rsplit_once(')')?.1.split_whitespace().collect();
+    let ticks = |i: usize| fields.get(i)?.parse::<f64>().ok();
+    Some((ticks(11)? + ticks(12)?) / 100.0)
 }
 
 /// A free loopback port for `protocol`'s socket kind, found by binding one and letting it go
@@ -39,8 +81,15 @@ fn free_port(protocol: &str) -> Result<u16, BenchError> {
 }
 
 /// Makes the fleet in `dir`: `sessions` load identities over `protocol` (`tls`, `quic`), enrolled
-/// at `routers` sites in turn (none: straight at the server), whose routers it starts.
-pub(super) async fn make(dir: &Path, sessions: usize, protocol: &str, routers: usize) -> Result<Fleet, BenchError> {
+/// at `routers` sites in turn (none: straight at the server), whose routers it starts: each a
+/// process of `router_exe` (`fleet-server`) when given, else in this process.
+pub(super) async fn make(
+    dir: &Path,
+    sessions: usize,
+    protocol: &str,
+    routers: usize,
+    router_exe: Option<&Path>,
+) -> Result<Fleet, BenchError> {
     let pki = crate::pki::PkiDir::new(dir.join("pki"));
     // Without sites the server binds port 0 and the publishers are handed the one it bound.
     let server_endpoint = match routers {
@@ -76,6 +125,18 @@ pub(super) async fn make(dir: &Path, sessions: usize, protocol: &str, routers: u
     let mut running = Vec::new();
     for (site, file, _) in &sites {
         widened(file, file, widen)?;
+        if let Some(exe) = router_exe {
+            let log = std::fs::File::create(dir.join(format!("{site}.log"))).map_err(err)?;
+            let child = std::process::Command::new(exe)
+                .args(["router", "--site", site, "--zenoh-config"])
+                .arg(file)
+                .stdout(std::process::Stdio::null())
+                .stderr(log)
+                .spawn()
+                .map_err(err)?;
+            running.push(Running::Process(child));
+            continue;
+        }
         let router = Router::open(site, file).await.map_err(err)?;
         let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
         let task = tokio::spawn(async move {
@@ -83,7 +144,7 @@ pub(super) async fn make(dir: &Path, sessions: usize, protocol: &str, routers: u
                 tracing::error!(error = %e, "a bench router failed");
             }
         });
-        running.push((stop, task));
+        running.push(Running::Here(stop, task));
     }
     Ok(Fleet {
         server: ZenohOptions { config_file: Some(server_file), ..ZenohOptions::default() },

@@ -42,6 +42,9 @@ pub struct IngestBench {
     /// Site routers the publishing sessions connect through, in turn (0: straight to the
     /// server). Only with `secure`: a site is the PKI's.
     pub routers: usize,
+    /// The `fleet-server` the routers run as processes of their own (`None`: in this process,
+    /// sharing its Zenoh runtime).
+    pub router_exe: Option<std::path::PathBuf>,
 }
 
 /// Latency quantiles, publish to committed.
@@ -66,6 +69,10 @@ pub struct IngestReport {
     pub transport: String,
     /// Site routers between the robots and the server.
     pub routers: usize,
+    /// CPU seconds over the run: this process (the server and the simulated robots), and each
+    /// router process.
+    pub cpu_s: f64,
+    pub router_cpu_s: Vec<f64>,
     pub published: u64,
     /// Telemetry messages the server's subscriber handed to the ingest.
     pub received: u64,
@@ -198,7 +205,9 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     }
     let sessions = cfg.publisher_sessions.clamp(1, cfg.robots.max(1));
     let fleet = match (cfg.secure, cfg.routers) {
-        (Some(protocol), routers) => Some(fleet_pki::make(dir, sessions, protocol, routers).await?),
+        (Some(protocol), routers) => {
+            Some(fleet_pki::make(dir, sessions, protocol, routers, cfg.router_exe.as_deref()).await?)
+        }
         (None, 0) => None,
         (None, _) => return Err(BenchError::Setup("site routers need --tls or --quic (a site is the PKI's)".into())),
     };
@@ -309,6 +318,7 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
         }));
     }
     let started = Instant::now();
+    let cpu_at_start = (fleet_pki::cpu_s("/proc/self/stat"), fleet.as_ref().map(fleet_pki::Fleet::router_cpu_s));
     // Pruning runs beside the publishing robots, as `serve`'s hourly pass would.
     let pruning = (cfg.prune_rows > 0).then(|| {
         let (path, gate, now) = (db.path().to_owned(), db.write_gate().clone(), now_ms());
@@ -354,6 +364,11 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
             g.close().await;
         }
     }
+    let cpu_s = fleet_pki::cpu_s("/proc/self/stat").zip(cpu_at_start.0).map_or(0.0, |(end, start)| end - start);
+    let router_cpu_s = match (&fleet, cpu_at_start.1) {
+        (Some(f), Some(start)) => f.router_cpu_s().iter().zip(start).map(|(end, start)| end - start).collect(),
+        _ => Vec::new(),
+    };
     if let Some(f) = fleet {
         f.stop().await;
     }
@@ -372,6 +387,8 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
         server_mode: cfg.server_mode.map_or("router", |m| m.as_str()).into(),
         transport: cfg.secure.unwrap_or("tcp").into(),
         routers: cfg.routers,
+        cpu_s,
+        router_cpu_s,
         published: total,
         received: snap.received - received_before,
         stored: stored_n,
