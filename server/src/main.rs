@@ -73,7 +73,7 @@ enum PkiCommand {
     /// listening for the site's robots and connecting to the server. Run again, it rewrites the
     /// file (new endpoints) and keeps the certificates unless `--renew`.
     Router {
-        /// The site's name (`[a-z0-9-]{1,64}`): its router's certificate is `router.SITE`'s.
+        /// The site's name (`[a-z0-9-]{1,64}`): its router's certificates are `router.SITE.N`'s.
         site: String,
         /// The PKI directory (`pki init`).
         #[arg(long, env = "FLEET_PKI")]
@@ -92,7 +92,8 @@ enum PkiCommand {
         /// A host name or IP address the site's robots reach the router by (repeatable).
         #[arg(long = "name", default_values_t = ["localhost".to_owned(), "127.0.0.1".to_owned()])]
         names: Vec<String>,
-        /// Issues the router's certificates again.
+        /// Issues the router's next generation of certificates: the old ones are shut out, and
+        /// the site's robots are enrolled again.
         #[arg(long)]
         renew: bool,
     },

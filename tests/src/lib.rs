@@ -154,6 +154,25 @@ pub mod fleet {
         })
     }
 
+    /// A Zenoh client of `endpoint` that trusts the CA `ca` and presents `identity` (certificate
+    /// and key files), if any, with no access control of its own (as a compromised robot's
+    /// would be).
+    pub fn tls_client(endpoint: &str, ca: &Path, identity: Option<(&Path, &Path)>) -> zenoh::Config {
+        let mut tls = serde_json::json!({ "root_ca_certificate": ca.display().to_string() });
+        if let Some((cert, key)) = identity {
+            tls["connect_certificate"] = cert.display().to_string().into();
+            tls["connect_private_key"] = key.display().to_string().into();
+            tls["enable_mtls"] = true.into();
+        }
+        let text = serde_json::json!({
+            "mode": "client",
+            "connect": { "endpoints": [endpoint] },
+            "scouting": { "multicast": { "enabled": false } },
+            "transport": { "link": { "tls": tls } },
+        });
+        zenoh::Config::from_json5(&text.to_string()).expect("client config")
+    }
+
     /// The certificate and key an enrolled robot's `file` embeds, written as `STEM.pem` and
     /// `STEM.key` in `dir` (to present that identity from a session of the test's own).
     pub fn identity_of(file: &Path, dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {

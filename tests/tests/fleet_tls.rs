@@ -9,34 +9,13 @@
 
 use agent::bus::ZenohOptions;
 use fleet_tests::fleet::{
-    db_url, eventually, fast, forged_telemetry, identity_of, port, robot, seqs, server_zenoh, within,
+    db_url, eventually, fast, forged_telemetry, identity_of, port, robot, seqs, server_zenoh, tls_client as client,
+    within,
 };
 use server::pki::PkiDir;
 use std::time::Duration;
 
 const T: Duration = Duration::from_secs(30);
-
-/// A Zenoh client of `endpoint` that trusts the fleet's CA and presents `identity` (certificate
-/// and key files), if any.
-fn client(
-    endpoint: &str,
-    ca: &std::path::Path,
-    identity: Option<(&std::path::Path, &std::path::Path)>,
-) -> zenoh::Config {
-    let mut tls = serde_json::json!({ "root_ca_certificate": ca.display().to_string() });
-    if let Some((cert, key)) = identity {
-        tls["connect_certificate"] = cert.display().to_string().into();
-        tls["connect_private_key"] = key.display().to_string().into();
-        tls["enable_mtls"] = true.into();
-    }
-    let text = serde_json::json!({
-        "mode": "client",
-        "connect": { "endpoints": [endpoint] },
-        "scouting": { "multicast": { "enabled": false } },
-        "transport": { "link": { "tls": tls } },
-    });
-    zenoh::Config::from_json5(&text.to_string()).expect("client config")
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_enrolled_robot_joins_over_quic_and_strangers_cannot() {

@@ -8,7 +8,7 @@
 
 use agent::bus::ZenohOptions;
 use fleet_tests::fleet::{
-    db_url, eventually, fast, forged_telemetry, identity_of, port, robot, seqs, server_zenoh, within,
+    db_url, eventually, fast, forged_telemetry, identity_of, port, robot, seqs, server_zenoh, tls_client, within,
 };
 use server::bus::router::Router;
 use server::pki::PkiDir;
@@ -82,21 +82,9 @@ async fn more(db: &server::db::Db, robot: &str, n: usize) {
     stored(db, robot, from + n).await;
 }
 
-/// A Zenoh client of `endpoint` trusting the server's CA and presenting `identity`, with no
-/// access control of its own (as a compromised robot's would be).
+/// A session of a Zenoh client of `endpoint` trusting the server's CA and presenting `identity`.
 async fn client(endpoint: &str, pki: &PkiDir, (cert, key): &(PathBuf, PathBuf)) -> zenoh::Session {
-    let text = serde_json::json!({
-        "mode": "client",
-        "connect": { "endpoints": [endpoint] },
-        "scouting": { "multicast": { "enabled": false } },
-        "transport": { "link": { "tls": {
-            "root_ca_certificate": pki.server_ca_cert().display().to_string(),
-            "connect_certificate": cert.display().to_string(),
-            "connect_private_key": key.display().to_string(),
-            "enable_mtls": true,
-        } } },
-    });
-    let config = zenoh::Config::from_json5(&text.to_string()).expect("client config");
+    let config = tls_client(endpoint, &pki.server_ca_cert(), Some((cert, key)));
     within(T, "a client with a robot's identity", zenoh::open(config).into_future()).await.expect("client joins")
 }
 

@@ -1,62 +1,40 @@
 //! The secure ingest bench's fleet: a PKI made in the bench's directory as `pki init`, `pki
-//! router` and `robot enroll` make one, and, with sites, their routers running in this process.
+//! router` and `robot enroll` make one, and, with sites, their routers, each a `fleet-server
+//! router` process of its own (as a site's gateway runs one).
 //! A publishing session carries many robots, which the access control would refuse (an identity
 //! may publish only as itself), so the rules that admit a load identity's own keys, and a
 //! router's robots' keys, are widened to the bench's robots: the same rules, checked the same
 //! way, for every sample.
 
 use super::{BenchError, err};
-use crate::bus::router::Router;
 use session::ZenohOptions;
 use std::path::{Path, PathBuf};
 
-/// A site router the bench runs: in this process, or as a `fleet-server router` process of its
-/// own (as a site's gateway runs it).
-enum Running {
-    Here(tokio::sync::oneshot::Sender<()>, tokio::task::JoinHandle<()>),
-    Process(std::process::Child),
-}
-
 /// The bench's fleet: the server's options, each publishing session's identity file and the
-/// endpoint it connects to (`None`: the server's, once it listens), and the routers running.
+/// endpoint it connects to (`None`: the server's, once it listens), and the router processes.
 pub(super) struct Fleet {
     pub server: ZenohOptions,
     pub sessions: Vec<(Option<PathBuf>, Option<String>)>,
-    routers: Vec<Running>,
+    routers: Vec<std::process::Child>,
 }
 
 impl Fleet {
-    /// Stops the routers (a process with SIGTERM, waited for at most 10 s, then killed).
+    /// Stops the routers: SIGTERM, waited for at most 10 s, then killed.
     pub async fn stop(self) {
-        for router in self.routers {
-            match router {
-                Running::Here(stop, task) => {
-                    let _ = stop.send(());
-                    let _ = task.await;
-                }
-                Running::Process(mut child) => {
-                    let _ = std::process::Command::new("kill").args(["-TERM", &child.id().to_string()]).status();
-                    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
-                    while matches!(child.try_wait(), Ok(None)) && std::time::Instant::now() < deadline {
-                        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
-                    }
-                    let _ = child.kill();
-                    let _ = child.wait();
-                }
+        for mut child in self.routers {
+            let _ = std::process::Command::new("kill").args(["-TERM", &child.id().to_string()]).status();
+            let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+            while matches!(child.try_wait(), Ok(None)) && std::time::Instant::now() < deadline {
+                tokio::time::sleep(std::time::Duration::from_millis(20)).await;
             }
+            let _ = child.kill();
+            let _ = child.wait();
         }
     }
 
-    /// The CPU time each router process has used so far, in seconds (none for routers in this
-    /// process), from `/proc/PID/stat`.
+    /// The CPU time each router process has used so far, in seconds, from `/proc/PID/stat`.
     pub fn router_cpu_s(&self) -> Vec<f64> {
-        self.routers
-            .iter()
-            .filter_map(|r| match r {
-                Running::Process(child) => cpu_s(&format!("/proc/{}/stat", child.id())),
-                Running::Here(..) => None,
-            })
-            .collect()
+        self.routers.iter().filter_map(|child| cpu_s(&format!("/proc/{}/stat", child.id()))).collect()
     }
 }
 
@@ -81,8 +59,8 @@ fn free_port(protocol: &str) -> Result<u16, BenchError> {
 }
 
 /// Makes the fleet in `dir`: `sessions` load identities over `protocol` (`tls`, `quic`), enrolled
-/// at `routers` sites in turn (none: straight at the server), whose routers it starts: each a
-/// process of `router_exe` (`fleet-server`) when given, else in this process.
+/// at `routers` sites in turn (none: straight at the server), whose routers it starts as
+/// processes of `router_exe` (`fleet-server`).
 pub(super) async fn make(
     dir: &Path,
     sessions: usize,
@@ -124,27 +102,17 @@ pub(super) async fn make(
     widened(&pki.server_config(), &server_file, widen)?;
     let mut running = Vec::new();
     for (site, file, _) in &sites {
+        let exe = router_exe.ok_or_else(|| BenchError::Setup("site routers need the fleet-server binary".into()))?;
         widened(file, file, widen)?;
-        if let Some(exe) = router_exe {
-            let log = std::fs::File::create(dir.join(format!("{site}.log"))).map_err(err)?;
-            let child = std::process::Command::new(exe)
-                .args(["router", "--site", site, "--zenoh-config"])
-                .arg(file)
-                .stdout(std::process::Stdio::null())
-                .stderr(log)
-                .spawn()
-                .map_err(err)?;
-            running.push(Running::Process(child));
-            continue;
-        }
-        let router = Router::open(site, file).await.map_err(err)?;
-        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-        let task = tokio::spawn(async move {
-            if let Err(e) = router.run(async { stopped.await.unwrap_or_default() }).await {
-                tracing::error!(error = %e, "a bench router failed");
-            }
-        });
-        running.push(Running::Here(stop, task));
+        let log = std::fs::File::create(dir.join(format!("{site}.log"))).map_err(err)?;
+        let child = std::process::Command::new(exe)
+            .args(["router", "--site", site, "--zenoh-config"])
+            .arg(file)
+            .stdout(std::process::Stdio::null())
+            .stderr(log)
+            .spawn()
+            .map_err(err)?;
+        running.push(child);
     }
     Ok(Fleet {
         server: ZenohOptions { config_file: Some(server_file), ..ZenohOptions::default() },

@@ -42,8 +42,7 @@ pub struct IngestBench {
     /// Site routers the publishing sessions connect through, in turn (0: straight to the
     /// server). Only with `secure`: a site is the PKI's.
     pub routers: usize,
-    /// The `fleet-server` the routers run as processes of their own (`None`: in this process,
-    /// sharing its Zenoh runtime).
+    /// The `fleet-server` the routers run as processes of their own (needed with `routers`).
     pub router_exe: Option<std::path::PathBuf>,
 }
 

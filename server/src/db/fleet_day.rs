@@ -46,7 +46,7 @@ impl FleetDayKey {
 
 /// The fleet's sums of a batch's day rollups, each key's robots added in robot order (so the
 /// order of addition is the robots', not a hash map's).
-pub fn fleet_days_of(days: &HashMap<RollupKey, Rollup>) -> HashMap<FleetDayKey, Rollup> {
+fn fleet_days_of(days: &HashMap<RollupKey, Rollup>) -> HashMap<FleetDayKey, Rollup> {
     let mut by_robot: Vec<(&RollupKey, &Rollup)> = days.iter().collect();
     by_robot.sort_unstable_by_key(|(k, _)| k.robot_id);
     let mut out: HashMap<FleetDayKey, Rollup> = HashMap::new();

@@ -244,19 +244,15 @@ impl PkiDir {
             "scouting": { "multicast": { "enabled": false }, "gossip": { "enabled": false } },
             "transport": {
                 "unicast": { "max_sessions": site::ROUTER_MAX_SESSIONS, "accept_pending": site::ROUTER_ACCEPT_PENDING },
-                "link": {
-                "rx": { "max_message_size": MAX_REASSEMBLED_BYTES },
-                "tx": { "queue": { "congestion_control": { "block": { "wait_before_close": BLOCK_WAIT_US } } } },
-                "tls": {
-                // The robots' CA: only robots' (and sites' routers') certificates are admitted.
-                "root_ca_certificate": abs(&self.ca_cert()),
-                "listen_certificate": abs(&self.server_cert()),
-                "listen_private_key": abs(&self.server_key()),
-                "connect_certificate": abs(&self.server_cert()),
-                "connect_private_key": abs(&self.server_key()),
-                "enable_mtls": true,
-                "close_link_on_expiration": true,
-            } } },
+                "link": link(serde_json::json!({
+                    // The robots' CA: only robots' (and sites' routers') certificates are admitted.
+                    "root_ca_certificate": abs(&self.ca_cert()),
+                    "listen_certificate": abs(&self.server_cert()),
+                    "listen_private_key": abs(&self.server_key()),
+                    "connect_certificate": abs(&self.server_cert()),
+                    "connect_private_key": abs(&self.server_key()),
+                })),
+            },
             "access_control": server_acl(&self.direct_robots()?, &self.sites_and_robots()?),
         });
         write_private(&self.server_config(), pretty(&config).as_bytes())
@@ -269,15 +265,7 @@ impl PkiDir {
         let v: serde_json::Value = serde_json::from_str(&read(&path)?)
             .map_err(|e| PkiError::File { path: path.clone(), reason: e.to_string() })?;
         let listen = v["listen"]["endpoints"][0].as_str().unwrap_or_default().to_owned();
-        if listen.contains("0.0.0.0") || listen.contains("[::]") || listen.is_empty() {
-            return Err(PkiError::File {
-                path,
-                reason: format!(
-                    "listens on {listen:?}, which is not an address a robot can connect to: give --connect"
-                ),
-            });
-        }
-        Ok(listen)
+        reachable(listen, path)
     }
 
     /// Issues `robot`'s certificate and writes to `out` a Zenoh configuration with everything a
@@ -344,11 +332,7 @@ impl PkiDir {
             return Err(PkiError::Revoked(robot.to_owned()));
         }
         check_endpoint(connect)?;
-        let ca_pem = read(&self.ca_cert())?;
-        let ca_key = KeyPair::from_pem(&read(&self.ca_key())?)
-            .map_err(|e| PkiError::File { path: self.ca_key(), reason: e.to_string() })?;
-        let issuer = Issuer::from_ca_cert_pem(&ca_pem, ca_key)
-            .map_err(|e| PkiError::File { path: self.ca_cert(), reason: e.to_string() })?;
+        let issuer = issuer(&self.ca_cert(), &self.ca_key())?;
         let (cert, key) = leaf(&issuer, robot, vec![robot.to_owned()], (not_before.into(), not_after.into()))?;
         // What the robot trusts: the CA that issued the server's certificate, and only it.
         let server_ca_pem = read(&self.server_ca_cert())?;
@@ -358,10 +342,7 @@ impl PkiDir {
             "connect": { "endpoints": [connect] },
             "listen": { "endpoints": [] },
             "scouting": { "multicast": { "enabled": false } },
-            "transport": { "link": {
-                "rx": { "max_message_size": MAX_REASSEMBLED_BYTES },
-                "tx": { "queue": { "congestion_control": { "block": { "wait_before_close": BLOCK_WAIT_US } } } },
-                "tls": {
+            "transport": { "link": link(serde_json::json!({
                 "root_ca_certificate_base64": b64(&server_ca_pem),
                 "connect_certificate_base64": b64(&cert),
                 "connect_private_key_base64": b64(&key),
@@ -370,18 +351,13 @@ impl PkiDir {
                 // access control then admits only the server's identity.
                 "listen_certificate_base64": b64(&cert),
                 "listen_private_key_base64": b64(&key),
-                "enable_mtls": true,
-                "close_link_on_expiration": true,
-            } } },
+            })) },
             "access_control": robot_acl(&match site {
                 Some(site) => self.router_name_of(site)?,
                 None => SERVER_NAME.to_owned(),
             }),
         });
-        if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(|e| file_error(parent, e))?;
-        }
-        write_private(out, pretty(&config).as_bytes())?;
+        write_config(out, &config)?;
         // One write places it: at its site, or none; then the files whose access control that
         // changes (the server's, its site router's and the one it left).
         let mut placed = self.placements()?;
@@ -540,6 +516,47 @@ fn read_ids(path: &Path) -> Result<Vec<String>, PkiError> {
 fn write_ids(path: &Path, ids: &[String]) -> Result<(), PkiError> {
     let text: String = ids.iter().map(|id| format!("{id}\n")).collect();
     crate::files::write_private(path, text.as_bytes()).map_err(|e| file_error(path, e))
+}
+
+/// The CA whose certificate and key are the files `cert` and `key`, to issue with.
+fn issuer(cert: &Path, key: &Path) -> Result<Issuer<'static, KeyPair>, PkiError> {
+    let pair =
+        KeyPair::from_pem(&read(key)?).map_err(|e| PkiError::File { path: key.to_owned(), reason: e.to_string() })?;
+    Issuer::from_ca_cert_pem(&read(cert)?, pair)
+        .map_err(|e| PkiError::File { path: cert.to_owned(), reason: e.to_string() })
+}
+
+/// A Zenoh file's `transport/link`: `tls` with mutual TLS and the link closed when a certificate
+/// expires, and the limits every fleet file carries (the largest message reassembled, how long a
+/// blocked message waits for a congested link).
+fn link(mut tls: serde_json::Value) -> serde_json::Value {
+    tls["enable_mtls"] = true.into();
+    tls["close_link_on_expiration"] = true.into();
+    serde_json::json!({
+        "rx": { "max_message_size": MAX_REASSEMBLED_BYTES },
+        "tx": { "queue": { "congestion_control": { "block": { "wait_before_close": BLOCK_WAIT_US } } } },
+        "tls": tls,
+    })
+}
+
+/// `listen`, the endpoint the file at `path` listens on, as one to connect to: refused when it
+/// is a wildcard address (or none), which no robot can connect to.
+fn reachable(listen: String, path: PathBuf) -> Result<String, PkiError> {
+    if listen.contains("0.0.0.0") || listen.contains("[::]") || listen.is_empty() {
+        return Err(PkiError::File {
+            path,
+            reason: format!("listens on {listen:?}, which is not an address a robot can connect to: give --connect"),
+        });
+    }
+    Ok(listen)
+}
+
+/// Writes a Zenoh file holding keys to `out` (0600), its directory made if need be.
+fn write_config(out: &Path, config: &serde_json::Value) -> Result<(), PkiError> {
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|e| file_error(parent, e))?;
+    }
+    write_private(out, pretty(config).as_bytes())
 }
 
 fn check_endpoint(endpoint: &str) -> Result<(), PkiError> {

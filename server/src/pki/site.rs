@@ -1,25 +1,24 @@
 //! Sites: a warehouse's robots connect to that site's Zenoh router, and the router to the server.
-//! `pki router SITE` gives the router two certificates, both named `router.SITE` (a name no robot
-//! id can take: ids have no dot): one of the server's CA, which it shows the robots (they trust
-//! that CA alone, as they do the server), and one of the robots' CA, which it shows the server
-//! (the server admits that CA alone). The router's Zenoh file embeds both, and its access control
-//! admits, on each robot's link, only that robot's own keys and, on the server's link, the
-//! server; the server's admits from the router only the site's robots' keys. Least privilege at
-//! both hops: a router holding valid credentials can speak for its own robots and no others.
+//! `pki router SITE` gives the router two certificates, both named `router.SITE.N` (N their
+//! generation; a name no robot id can take: ids have no dot): one of the server's CA, which it
+//! shows the robots (they trust that CA alone, as they do the server), and one of the robots'
+//! CA, which it shows the server (the server admits that CA alone). The router's Zenoh file
+//! embeds both, and its access control admits, on each robot's link, only that robot's own keys
+//! and, on the server's link, the server; the server's admits from the router only the site's
+//! robots' keys. Least privilege at both hops: a router holding valid credentials can speak for
+//! its own robots and no others.
 //!
 //! What a site knows is kept in `DIR/sites/SITE/`: its certificates and keys and their
 //! generation, the endpoint it listens on, the server's endpoint it connects to and where its
-//! Zenoh file is written (`out`); which robots are at it, beside each robot in `DIR/robots.txt`. Enrolling a robot at a site, moving it to another or revoking
-//! it rewrites that file and the server's; a router watching its file reopens its session, so
-//! its robots reconnect (seconds, and what they published meanwhile comes back from their caches).
+//! Zenoh file is written (`out`); which robots are at it, beside each robot in `DIR/robots.txt`.
+//! Enrolling a robot at a site, moving it to another or revoking it rewrites that file and the
+//! server's; a router watching its file reopens its session, so its robots reconnect (seconds,
+//! and what they published meanwhile comes back from their caches).
 
-use super::{
-    ALL_MESSAGES, Acl, LEAF_VALIDITY_DAYS, OWN_MESSAGES, fleet_keys, leaf, own_keys, write_private, write_public,
-};
-use super::{PkiDir, PkiError, SERVER_NAME, abs, check_endpoint, file_error, pretty, read};
+use super::{ALL_MESSAGES, Acl, LEAF_VALIDITY_DAYS, OWN_MESSAGES, fleet_keys, issuer, leaf, link, own_keys};
+use super::{PkiDir, PkiError, SERVER_NAME, abs, check_endpoint, file_error, reachable, read, write_config};
+use super::{write_private, write_public};
 use base64::Engine as _;
-use rcgen::{Issuer, KeyPair};
-use session::{BLOCK_WAIT_US, MAX_REASSEMBLED_BYTES};
 use std::path::{Path, PathBuf};
 use time::{Duration, OffsetDateTime};
 
@@ -105,16 +104,7 @@ impl PkiDir {
             return Err(PkiError::NoSite(site.to_owned()));
         }
         let path = self.site_dir(site).join("listen");
-        let listen = read(&path)?.trim().to_owned();
-        if listen.contains("0.0.0.0") || listen.contains("[::]") {
-            return Err(PkiError::File {
-                path,
-                reason: format!(
-                    "the router listens on {listen:?}, which is not an address a robot can connect to: give --connect"
-                ),
-            });
-        }
-        Ok(listen)
+        reachable(read(&path)?.trim().to_owned(), path)
     }
 
     /// Makes `site`'s router: its two certificates (valid for `names`, the host names or IP
@@ -142,12 +132,6 @@ impl PkiDir {
             let now = OffsetDateTime::now_utc();
             let validity = (now - Duration::minutes(5), now + Duration::days(LEAF_VALIDITY_DAYS.into()));
             let name = router_name(site, generation);
-            let issuer = |cert: &Path, key: &Path| -> Result<Issuer<'static, KeyPair>, PkiError> {
-                let key = KeyPair::from_pem(&read(key)?)
-                    .map_err(|e| PkiError::File { path: key.to_owned(), reason: e.to_string() })?;
-                Issuer::from_ca_cert_pem(&read(cert)?, key)
-                    .map_err(|e| PkiError::File { path: cert.to_owned(), reason: e.to_string() })
-            };
             // To the robots, the server's CA's certificate (what they trust); to the server, the
             // robots' CA's (what it admits).
             let shown_to_robots = issuer(&self.server_ca_cert(), &self.server_ca_key())?;
@@ -184,27 +168,17 @@ impl PkiDir {
             "scouting": { "multicast": { "enabled": false }, "gossip": { "enabled": false } },
             "transport": {
                 "unicast": { "max_sessions": ROUTER_MAX_SESSIONS, "accept_pending": ROUTER_ACCEPT_PENDING },
-                "link": {
-                    "rx": { "max_message_size": MAX_REASSEMBLED_BYTES },
-                    "tx": { "queue": { "congestion_control": { "block": { "wait_before_close": BLOCK_WAIT_US } } } },
-                    "tls": {
-                        "root_ca_certificate_base64": b64(&roots),
-                        "listen_certificate_base64": b64(&read(&dir.join("listen.pem"))?),
-                        "listen_private_key_base64": b64(&read(&dir.join("listen.key"))?),
-                        "connect_certificate_base64": b64(&read(&dir.join("connect.pem"))?),
-                        "connect_private_key_base64": b64(&read(&dir.join("connect.key"))?),
-                        "enable_mtls": true,
-                        "close_link_on_expiration": true,
-                    },
-                },
+                "link": link(serde_json::json!({
+                    "root_ca_certificate_base64": b64(&roots),
+                    "listen_certificate_base64": b64(&read(&dir.join("listen.pem"))?),
+                    "listen_private_key_base64": b64(&read(&dir.join("listen.key"))?),
+                    "connect_certificate_base64": b64(&read(&dir.join("connect.pem"))?),
+                    "connect_private_key_base64": b64(&read(&dir.join("connect.key"))?),
+                })),
             },
             "access_control": router_acl(&self.site_robots(site)?),
         });
-        let out = PathBuf::from(text("out")?);
-        if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(|e| file_error(parent, e))?;
-        }
-        write_private(&out, pretty(&config).as_bytes())
+        write_config(&PathBuf::from(text("out")?), &config)
     }
 }
 
