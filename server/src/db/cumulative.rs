@@ -33,33 +33,67 @@ struct Sql {
     newest_again: String,
 }
 
-/// A series' (?1) latest row before minute ?2: what it had summed before that minute.
-const LATEST_BEFORE: &str =
-    "SELECT * FROM rollup_cumulative WHERE series_id = ?1 AND minute < ?2 ORDER BY minute DESC LIMIT 1";
+/// Bits of a cumulative row's key below its series: the minute, offset by [`MINUTE_OFFSET`]
+/// (migration `0015` packs and unpacks the same way). A series id past 2^31 has no key: its
+/// insert fails as a datatype (a data error, set aside), as a fleet's few thousand never reach.
+const MINUTE_BITS: u32 = 32;
+const MINUTE_OFFSET: i64 = 1 << (MINUTE_BITS - 1);
+
+/// SQL for the key of `series`' row of `minute` (each an SQL expression).
+fn key_sql(series: &str, minute: &str) -> String {
+    format!("(({series}) * {} + ({minute}) + {MINUTE_OFFSET})", 1_i64 << MINUTE_BITS)
+}
+
+/// SQL for the first key after every row of `series`.
+fn series_end_sql(series: &str) -> String {
+    format!("((({series}) + 1) * {})", 1_i64 << MINUTE_BITS)
+}
+
+/// SQL for the key range of `series`' rows from `minute` on.
+fn from_minute_sql(series: &str, minute: &str) -> String {
+    format!("key >= {} AND key < {}", key_sql(series, minute), series_end_sql(series))
+}
+
+/// Whether `minute` has a key (any minute within 4,000 years of 1970 does).
+fn has_key(minute: i64) -> bool {
+    (-MINUTE_OFFSET..MINUTE_OFFSET).contains(&minute)
+}
+
+/// `columns` of a series' (?1) latest row before minute ?2: what it had summed before that minute.
+fn latest_before(columns: &str) -> String {
+    format!(
+        "SELECT {columns} FROM rollup_cumulative WHERE key >= {} AND key < {} ORDER BY key DESC LIMIT 1",
+        key_sql("?1", &(-MINUTE_OFFSET).to_string()),
+        key_sql("?1", "?2"),
+    )
+}
 
 static SQL: LazyLock<Sql> = LazyLock::new(|| {
     let cols = ROLLUP_COLUMNS.join(", ");
     let plus = ROLLUP_COLUMNS.iter().enumerate().map(|(i, c)| format!("{c} = {c} + ?{}", i + 3)).collect::<Vec<_>>();
     let base = ROLLUP_COLUMNS.iter().enumerate().map(|(i, c)| format!("IFNULL(p.{c}, 0) + ?{}", i + 3));
     Sql {
-        later: format!("UPDATE rollup_cumulative SET {} WHERE series_id = ?1 AND minute >= ?2", plus.join(", ")),
+        later: format!("UPDATE rollup_cumulative SET {} WHERE {}", plus.join(", "), from_minute_sql("?1", "?2")),
         // ?2 unused: the same arguments as `later`.
         newest: format!("UPDATE rollup_series SET {} WHERE id = ?1", plus.join(", ")),
         at: format!(
-            "INSERT OR IGNORE INTO rollup_cumulative (series_id, minute, {cols}) SELECT ?1, ?2, {} \
-             FROM (SELECT 1) LEFT JOIN ({LATEST_BEFORE}) p ON 1",
+            "INSERT OR IGNORE INTO rollup_cumulative (key, {cols}) SELECT {}, {} \
+             FROM (SELECT 1) LEFT JOIN ({}) p ON 1",
+            key_sql("?1", "?2"),
             base.collect::<Vec<_>>().join(", "),
+            latest_before(&cols),
         ),
         series: format!(
             "SELECT id, robot_id, app, controller, phase, environment, first_minute, last_minute, {cols} \
              FROM rollup_series WHERE first_minute < ?2 AND last_minute >= ?1"
         ),
-        before: LATEST_BEFORE.replace('*', &cols),
+        before: latest_before(&cols),
         // A subquery (one search of the primary key): as a join, SQLite scanned the whole table.
         newest_again: format!(
             "UPDATE rollup_series SET ({cols}) = ({LAST_ROW}) WHERE id = ?1 AND EXISTS ({LAST_ROW})",
             LAST_ROW = format_args!(
-                "SELECT {cols} FROM rollup_cumulative c WHERE c.series_id = ?1 AND c.minute = rollup_series.last_minute"
+                "SELECT {cols} FROM rollup_cumulative c WHERE c.key = {}",
+                key_sql("?1", "rollup_series.last_minute")
             ),
         ),
     }
@@ -126,6 +160,11 @@ pub fn add_all<'a>(
     let mut at = conn.prepare_cached(&SQL.at)?;
     let mut newest = conn.prepare_cached(&SQL.newest)?;
     for (key, r) in sums {
+        if !has_key(key.2) {
+            // Refused as data (never retried): no sample dated within 4,000 years of 1970 is here.
+            let out_of_range = format!("minute {} is outside the cumulative rollups' range", key.2);
+            return Err(DbError::Write(rusqlite::Error::ToSqlConversionFailure(out_of_range.into())));
+        }
         let id = series_id(conn, key)?;
         let values = r.sums();
         let args = || [Value::Integer(id), Value::Integer(key.2)].into_iter().chain(values.iter().cloned());
@@ -172,26 +211,38 @@ pub fn rebuild(conn: &rusqlite::Connection, robot_id: i64, from_minute: i64) -> 
         .collect::<Result<_, _>>()?;
     let running = ROLLUP_COLUMNS.map(|c| format!("IFNULL(p.{c}, 0) + SUM(m.{c}) OVER w")).join(", ");
     let rebuild = format!(
-        "INSERT INTO rollup_cumulative (series_id, minute, {cols}) SELECT s.id, m.minute, {running} \
+        "INSERT INTO rollup_cumulative (key, {cols}) SELECT {}, {running} \
          FROM rollup_series s JOIN temp.robot_minutes m ON m.app = s.app AND m.controller = s.controller \
          AND m.phase = s.phase AND m.environment = s.environment \
-         LEFT JOIN ({LATEST_BEFORE}) p ON 1 WHERE s.id = ?1 WINDOW w AS (ORDER BY m.minute ROWS UNBOUNDED PRECEDING)"
+         LEFT JOIN ({}) p ON 1 WHERE s.id = ?1 WINDOW w AS (ORDER BY m.minute ROWS UNBOUNDED PRECEDING)",
+        key_sql("s.id", "m.minute"),
+        latest_before("*"),
     );
+    // The series' rows, by their key's range (the virtual `series_id` has no index).
+    let all = from_minute_sql("?1", &(-MINUTE_OFFSET).to_string());
     for id in ids {
-        conn.execute("DELETE FROM rollup_cumulative WHERE series_id = ? AND minute >= ?", params![id, from_minute])?;
+        conn.execute(
+            &format!("DELETE FROM rollup_cumulative WHERE {}", from_minute_sql("?1", "?2")),
+            params![id, from_minute],
+        )?;
         conn.execute(&rebuild, params![id, from_minute])?;
         conn.execute(
-            "UPDATE rollup_series SET \
-             first_minute = IFNULL((SELECT MIN(minute) FROM rollup_cumulative WHERE series_id = ?1), first_minute), \
-             last_minute = IFNULL((SELECT MAX(minute) FROM rollup_cumulative WHERE series_id = ?1), last_minute) \
-             WHERE id = ?1",
+            &format!(
+                "UPDATE rollup_series SET \
+                 first_minute = IFNULL((SELECT minute FROM rollup_cumulative WHERE {all} ORDER BY key LIMIT 1), first_minute), \
+                 last_minute = IFNULL((SELECT minute FROM rollup_cumulative WHERE {all} ORDER BY key DESC LIMIT 1), last_minute) \
+                 WHERE id = ?1"
+            ),
             [id],
         )?;
         conn.execute(&SQL.newest_again, [id])?;
     }
     conn.execute(
-        "DELETE FROM rollup_series WHERE robot_id = ? \
-         AND NOT EXISTS (SELECT 1 FROM rollup_cumulative WHERE series_id = rollup_series.id)",
+        &format!(
+            "DELETE FROM rollup_series WHERE robot_id = ?1 AND NOT EXISTS \
+             (SELECT 1 FROM rollup_cumulative WHERE {})",
+            from_minute_sql("rollup_series.id", &(-MINUTE_OFFSET).to_string())
+        ),
         [robot_id],
     )?;
     conn.execute_batch("DROP TABLE temp.robot_minutes")?;
@@ -385,5 +436,56 @@ impl Rollup {
         pairs.iter().all(|&(d, e, floor)| {
             d.is_finite() && e.is_finite() && e.abs() * f64::EPSILON * ulps <= (d.abs() * RELATIVE).max(floor)
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{MINUTE_OFFSET, key_sql};
+
+    /// The key packs as migration `0015` unpacks (its virtual columns), in (series, minute) order,
+    /// at the ends of the minutes it holds.
+    #[test]
+    fn keys_unpack_as_the_migration_says_in_series_then_minute_order() {
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("k.db");
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
+        rt.block_on(async {
+            let db = super::super::Db::open(&format!("sqlite://{}?mode=rwc", path.display())).await.expect("db");
+            db.close().await;
+        });
+        let conn = rusqlite::Connection::open(&path).expect("open");
+        let zeros = super::ROLLUP_COLUMNS.map(|_| "0").join(", ");
+        let insert = format!(
+            "INSERT INTO rollup_cumulative (key, {}) VALUES ({}, {zeros})",
+            super::ROLLUP_COLUMNS.join(", "),
+            key_sql("?1", "?2")
+        );
+        let asked = [
+            (1, -MINUTE_OFFSET),
+            (1, -1),
+            (1, 0),
+            (1, 29_960_000),
+            (1, MINUTE_OFFSET - 1),
+            (2, -MINUTE_OFFSET),
+            (2, 7),
+            (i64::from(i32::MAX), MINUTE_OFFSET - 1),
+        ];
+        for (series, minute) in asked {
+            assert!(super::has_key(minute), "minute {minute}");
+            conn.execute(&insert, [series, minute]).expect("insert");
+        }
+        let read: Vec<(i64, i64)> = conn
+            .prepare("SELECT series_id, minute FROM rollup_cumulative ORDER BY key")
+            .expect("prepare")
+            .query_map([], |r| Ok((r.get(0)?, r.get(1)?)))
+            .expect("query")
+            .collect::<Result<_, _>>()
+            .expect("rows");
+        assert_eq!(read, asked);
+        assert!(!super::has_key(MINUTE_OFFSET) && !super::has_key(-MINUTE_OFFSET - 1));
+        // A series past 2^31 has no key: refused, as a datatype, never stored under another's.
+        let past = conn.execute(&insert, [i64::from(i32::MAX) + 1, 0]).expect_err("no key");
+        assert_eq!(past.sqlite_error_code(), Some(rusqlite::ErrorCode::TypeMismatch), "{past}");
     }
 }
