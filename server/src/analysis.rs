@@ -320,18 +320,95 @@ fn same_slice(a: &ReportPart, b: &ReportPart) -> bool {
 
 /// [`report_group`] with its baselines indexed (a report of thousands of groups builds it once).
 pub fn report_group_indexed(key: &str, parts: &[&ReportPart], baseline_of: &BaselineIndex<'_>) -> ReportGroup {
-    report_group_weighed(key, parts, parts, baseline_of)
+    report_group_from(key, parts, Weighed::parts(parts, baseline_of))
 }
 
-/// [`report_group_indexed`] of the sums of `parts` and the baselines of `weighed`: the same
-/// periods, parted per robot for the baselines where `parts` are the fleet's (a report by day
-/// reads the fleet's sums of whole days, and of each robot's part only what its baseline weighs).
-pub fn report_group_weighed(
-    key: &str,
-    parts: &[&ReportPart],
-    weighed: &[&ReportPart],
-    baseline_of: &BaselineIndex<'_>,
-) -> ReportGroup {
+/// What the HS baselines of a group's periods add up to: each period's measured distance, events
+/// and their distance, weighed by its robot's own baseline in its app and environment, and the
+/// slices (robot, app, environment) without one.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Weighed<'a> {
+    energy: f64,
+    thr_distance: f64,
+    processed: f64,
+    events_distance: f64,
+    probes: i64,
+    /// Kept once per run of one slice, sorted and deduplicated when reported.
+    missing: Vec<(&'a str, &'a str, &'a str)>,
+}
+
+/// What a baseline weighs of a period: its measured energy's distance, its camera events
+/// captured and their distance.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct WeighedSums {
+    pub energy_distance_m: f64,
+    pub events_captured: f64,
+    pub events_distance_m: f64,
+}
+
+impl<'a> Weighed<'a> {
+    /// Adds a period of `slice` (robot, app, environment) whose baseline is `found` (`None`: it
+    /// has none). A period that measured no energy weighs nothing.
+    pub fn add(&mut self, slice: (&'a str, &'a str, &'a str), sums: WeighedSums, found: Option<&Baseline>) {
+        // NaN included: a period that measured nothing weighs nothing.
+        if sums.energy_distance_m.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+            return;
+        }
+        match found {
+            Some(b) => {
+                self.energy += b.j_per_m * sums.energy_distance_m;
+                self.thr_distance += b.throughput * sums.energy_distance_m;
+                self.processed += b.throughput * sums.events_captured;
+                self.events_distance += sums.events_distance_m;
+                self.probes += b.probes;
+            }
+            None => self.lacks(slice),
+        }
+    }
+
+    /// Adds that `slice` (robot, app, environment) has no baseline.
+    pub fn lacks(&mut self, slice: (&'a str, &'a str, &'a str)) {
+        if self.missing.last() != Some(&slice) {
+            self.missing.push(slice);
+        }
+    }
+
+    /// Adds what `other` weighed.
+    pub fn merge(&mut self, other: Weighed<'a>) {
+        self.energy += other.energy;
+        self.thr_distance += other.thr_distance;
+        self.processed += other.processed;
+        self.events_distance += other.events_distance;
+        self.probes += other.probes;
+        self.missing.extend(other.missing);
+    }
+
+    /// What `parts` weigh, each by its own slice's baseline.
+    pub fn parts(parts: &[&'a ReportPart], baseline_of: &BaselineIndex<'_>) -> Weighed<'a> {
+        let mut weighed = Weighed::default();
+        // Parts come sorted by robot, app and environment (`report_parts`), and consecutive parts
+        // of one slice share its names: its baseline is looked up once.
+        let mut last: Option<(&ReportPart, Option<&Baseline>)> = None;
+        for p in parts.iter().filter(|p| p.sums.energy_distance_m > 0.0) {
+            let slice = (&*p.robot, &*p.app, &*p.environment);
+            let found = match last {
+                Some((q, found)) if same_slice(p, q) => found,
+                _ => baseline_of.get(&slice).copied(),
+            };
+            last = Some((p, found));
+            let sums = WeighedSums {
+                energy_distance_m: p.sums.energy_distance_m,
+                events_captured: p.sums.events_captured,
+                events_distance_m: p.sums.events_distance_m,
+            };
+            weighed.add(slice, sums, found);
+        }
+        weighed
+    }
+}
+
+/// A report group of the sums of `parts` with the baseline `weighed`.
+pub fn report_group_from(key: &str, parts: &[&ReportPart], weighed: Weighed<'_>) -> ReportGroup {
     let mut sums = ReportRow::default();
     for p in parts {
         sums.add(&p.sums);
@@ -344,35 +421,7 @@ pub fn report_group_weighed(
     }
     let activity: std::collections::BTreeMap<&'static str, f64> =
         Phase::ALL.iter().zip(seconds).filter_map(|(phase, s)| Some((phase.as_str(), s?))).collect();
-    let (mut energy, mut thr_distance, mut processed, mut events_distance, mut probes) = (0.0, 0.0, 0.0, 0.0, 0);
-    // Parts come sorted by robot, app and environment (`report_parts`), so a slice without a
-    // baseline repeats at once if at all: kept once here, and sorted and deduplicated at the end
-    // for any other order, without hashing each part's names.
-    let mut missing: Vec<(&str, &str, &str)> = Vec::new();
-    // Consecutive parts of one slice share its names: its baseline is looked up once.
-    let mut last: Option<(&ReportPart, Option<&Baseline>)> = None;
-    for p in weighed.iter().filter(|p| p.sums.energy_distance_m > 0.0) {
-        let slice = (&*p.robot, &*p.app, &*p.environment);
-        let found = match last {
-            Some((q, found)) if same_slice(p, q) => found,
-            _ => baseline_of.get(&slice).copied(),
-        };
-        last = Some((p, found));
-        match found {
-            Some(b) => {
-                energy += b.j_per_m * p.sums.energy_distance_m;
-                thr_distance += b.throughput * p.sums.energy_distance_m;
-                processed += b.throughput * p.sums.events_captured;
-                events_distance += p.sums.events_distance_m;
-                probes += b.probes;
-            }
-            None => {
-                if missing.last() != Some(&slice) {
-                    missing.push(slice);
-                }
-            }
-        }
-    }
+    let Weighed { energy, thr_distance, processed, events_distance, probes, mut missing } = weighed;
     missing.sort_unstable();
     missing.dedup();
     let measured = sums.energy_distance_m;

@@ -120,6 +120,7 @@ async fn ranges_match_rows(db: &Db, robots: &[&str]) -> Result<(), TestCaseError
     .expect("series");
     prop_assert_eq!(disagreeing, 0, "of {} series, some newest sums are not their last row's", series);
     fleet_days_match_day_rollups(db).await?;
+    day_weights_are_the_day_rollups(db).await?;
     // The last: days before and after the history, whole days among them.
     let ranges = [
         (0, 60_000),
@@ -135,7 +136,7 @@ async fn ranges_match_rows(db: &Db, robots: &[&str]) -> Result<(), TestCaseError
         let parts = db.report_parts(from, to, false).await.expect("parts");
         let by_day = db.report_parts(from, to, true).await.expect("parts by day");
         let fleet = db.report_parts_cut(from, to, Cut::FleetDays).await.expect("parts by the fleet's days");
-        let weighed = fleet.baselines.as_deref().unwrap_or_default();
+        let weights = fleet.weights.clone().unwrap_or_default();
         let (mut all_n, mut all_e, mut all_d) = (0i64, 0.0, 0.0);
         // In the order a report's groups and its "no baseline" names follow.
         for parts in [&parts, &by_day] {
@@ -184,7 +185,17 @@ async fn ranges_match_rows(db: &Db, robots: &[&str]) -> Result<(), TestCaseError
             // that measured energy.
             let measured: f64 =
                 rows.iter().filter(|r| r.t_ms >= m0 && r.t_ms < m1 && r.energy_j.is_some()).map(|r| r.distance_m).sum();
-            let weighs: f64 = weighed.iter().filter(|p| *p.robot == *robot).map(|p| p.sums.energy_distance_m).sum();
+            // Its series' weights of whole days, and its own parts of the edges.
+            let of_days: f64 = weights
+                .days
+                .iter()
+                .flat_map(|(_, rows)| rows)
+                .filter(|r| *weights.series[r.series].robot == *robot)
+                .map(|r| r.energy_distance_m)
+                .sum();
+            let of_edges: f64 =
+                fleet.sums.iter().filter(|p| *p.robot == *robot).map(|p| p.sums.energy_distance_m).sum();
+            let weighs = of_days + of_edges;
             prop_assert!(
                 close(weighs, measured),
                 "{} [{}, {}): weighs {} m, rows {} m",
@@ -256,6 +267,24 @@ async fn fleet_days_match_day_rollups(db: &Db) -> Result<(), TestCaseError> {
         let off = columns.iter().zip(f.iter().zip(s)).find(|(_, (a, b))| !close(**a, **b));
         prop_assert!(off.is_none(), "{}: the fleet's {:?} is not the robots' sum", key, off);
     }
+    Ok(())
+}
+
+/// Each series' day weights are its day rollups' three sums, to the last bit (the same additions
+/// in the same order), and there is a weights row for every day rollup and no other.
+async fn day_weights_are_the_day_rollups(db: &Db) -> Result<(), TestCaseError> {
+    let (rollups, weights, differing): (i64, i64, i64) = sqlx::query_as(
+        "SELECT (SELECT COUNT(*) FROM rollup_day), (SELECT COUNT(*) FROM rollup_day_weights), \
+         (SELECT COUNT(*) FROM rollup_day d JOIN rollup_series s ON s.robot_id = d.robot_id AND s.app = d.app \
+          AND s.controller = d.controller AND s.phase = d.phase AND s.environment = d.environment \
+          LEFT JOIN rollup_day_weights w ON w.series_id = s.id AND w.day = d.day \
+          WHERE w.key IS NULL OR w.energy_distance_m IS NOT d.energy_distance_m \
+          OR w.events_captured IS NOT d.events_captured OR w.events_distance_m IS NOT d.events_distance_m)",
+    )
+    .fetch_one(db.pool())
+    .await
+    .expect("weights");
+    prop_assert_eq!((weights, differing), (rollups, 0), "day weights against {} day rollups", rollups);
     Ok(())
 }
 

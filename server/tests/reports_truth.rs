@@ -363,3 +363,79 @@ async fn the_surface_follows_the_scenes_seen_and_draws_the_frontier_only_on_sear
     assert_eq!((&scenes[0]["from"], &scenes[0]["to"]), (&s["scenes"][0]["from"], &s["scenes"][0]["to"]));
     assert_eq!(scenes[0]["probes"], 6, "{after:#}");
 }
+
+/// By day, whole days come from the fleet's day sums and each series' day weights, the edges from
+/// each robot's own parts: every day still weighs each robot by its own baseline, surveys apart,
+/// and a day with a robot that has none names it. The same with rows outside the range on its
+/// first and last days (which are then edges) and without (which are then read as whole days).
+#[tokio::test]
+async fn by_day_each_whole_day_and_edge_weighs_each_robot_by_its_own_baseline() {
+    for outside in [true, false] {
+        by_day_fixture(outside).await;
+    }
+}
+
+async fn by_day_fixture(outside: bool) {
+    let (db, _dir) = temp_db().await;
+    let (ingest, _sink) = Ingest::start(db.clone(), IngestOptions::default()).await.expect("ingest");
+    let state = state(&db, ingest.stats(), Default::default());
+    let mut w = BatchWriter::new(&db).expect("writer");
+    const DAY: i64 = 86_400_000;
+    let d0 = (proto::clock::now_ms() - 4 * DAY).div_euclid(DAY) * DAY;
+    let at = |day: i64, hour: i64| d0 + day * DAY + hour * 3_600_000;
+    w.write(&[robot_info("ra", "corners"), robot_info("rb", "corners"), robot_info("rc", "corners")]).expect("infos");
+    // HS of ra (low: 50 J/m at 0.6 from two probes) and of rb (medium: 45 J/m at 0.6); rc none.
+    w.write(&[
+        probe("ra", 0, "corners", (HS.0, HS.1), 5.71, (40.0, 0.5)),
+        probe("ra", 1, "corners", (HS.0, HS.1), 5.69, (60.0, 0.7)),
+        probe("rb", 0, "corners", (HS.0, HS.1), 6.5, (45.0, 0.6)),
+    ])
+    .expect("hs");
+    // ra, 5 s a day at 3 J per 0.2 m (low) on days 0 to 3; a survey on day 1 (10 J per 0.5 m);
+    // rb 4 J per 0.2 m (medium) on days 1 and 2; rc (low, no baseline) on day 2.
+    for (day, hour) in [(0, 20), (1, 5), (2, 3), (3, 1)] {
+        w.write(&samples("ra", 10 * day as u64, at(day, hour), 5, 3.0, 0.2, 5.7, 1.0, "frontier", Phase::Converged))
+            .expect("ra");
+    }
+    w.write(&samples("ra", 100, at(1, 9), 5, 10.0, 0.5, 5.7, 0.8, "frontier", Phase::Surveying)).expect("survey");
+    for day in [1, 2] {
+        w.write(&samples("rb", 10 * day as u64, at(day, 7), 5, 4.0, 0.2, 6.5, 0.9, "paper", Phase::Searching))
+            .expect("rb");
+    }
+    w.write(&samples("rc", 0, at(2, 8), 5, 2.0, 0.2, 5.7, 1.0, "frontier", Phase::Converged)).expect("rc");
+    if outside {
+        for (seq, day, hour) in [(200, 0, 2), (300, 3, 10)] {
+            w.write(&samples("ra", seq, at(day, hour), 5, 7.0, 0.1, 5.7, 1.0, "frontier", Phase::Converged))
+                .expect("outside");
+        }
+    }
+    // From noon of day 0 to 06:00 of day 3: days 1 and 2 whole, days 0 and 3 edges.
+    let uri = format!("/api/v1/reports/energy?from={}&to={}&group_by=day", at(0, 12), at(3, 6));
+    let report = call(&state, "GET", &uri, None, None).await.json();
+    let name = |day: i64| {
+        let date = time::OffsetDateTime::from_unix_timestamp(at(day, 0) / 1000).expect("time").date();
+        format!("{:04}-{:02}-{:02}", date.year(), u8::from(date.month()), date.day())
+    };
+    // Days 0 and 3: ra alone, 15 J over 1 m against HS's 50 J.
+    for day in [0, 3] {
+        let g = group(&report, "groups", &name(day));
+        assert!(close(&g["energy_j"], 15.0) && close(&g["baseline_hs"]["energy_j"], 50.0), "{outside} {day}: {g:#}");
+        assert!(close(&g["savings_pct"], 70.0), "{outside} {day}: {g:#}");
+    }
+    // Day 1, whole: ra's 1 m at 50 J/m and rb's 1 m at 45; 6,000 of 10,000 events at HS.
+    let day1 = group(&report, "groups", &name(1));
+    assert!(close(&day1["energy_j"], 35.0) && close(&day1["baseline_hs"]["energy_j"], 95.0), "{outside} {day1:#}");
+    assert!(close(&day1["baseline_hs"]["events_processed_per_m"], 3000.0), "{outside} {day1:#}");
+    assert!(close(&day1["savings_pct"], 100.0 * (1.0 - 35.0 / 95.0)), "{outside} {day1:#}");
+    // Day 2, whole: rc has no baseline, so neither has the day, nor the total; both name rc.
+    let day2 = group(&report, "groups", &name(2));
+    assert!(close(&day2["energy_j"], 45.0) && day2["baseline_hs"].is_null(), "{outside} {day2:#}");
+    assert_eq!(day2["no_baseline"], "no baseline: survey rc (corners, low)", "{outside} {day2:#}");
+    let total = &report["total"];
+    assert!(total["baseline_hs"].is_null() && close(&total["energy_j"], 110.0), "{outside} {total:#}");
+    assert_eq!(total["no_baseline"], "no baseline: survey rc (corners, low)", "{outside}");
+    // The survey, apart: ra's 2.5 m at its own 50 J/m.
+    let survey = group(&report, "surveys", &name(1));
+    assert!(close(&survey["energy_j"], 50.0) && close(&survey["baseline_hs"]["energy_j"], 125.0), "{survey:#}");
+    assert!(close(&report["surveys_total"]["baseline_hs"]["energy_j"], 125.0), "{outside} {report:#}");
+}

@@ -34,14 +34,20 @@ struct Sql {
 }
 
 /// Bits of a cumulative row's key below its series: the minute, offset by [`MINUTE_OFFSET`]
-/// (migration `0015` packs and unpacks the same way). A series id past 2^31 has no key: its
+/// (migrations `0015` and `0016`, whose day weights are keyed the same way by day, pack and
+/// unpack so). A series id past 2^31 has no key: its
 /// insert fails as a datatype (a data error, set aside), as a fleet's few thousand never reach.
 const MINUTE_BITS: u32 = 32;
 const MINUTE_OFFSET: i64 = 1 << (MINUTE_BITS - 1);
 
 /// SQL for the key of `series`' row of `minute` (each an SQL expression).
-fn key_sql(series: &str, minute: &str) -> String {
+pub(super) fn key_sql(series: &str, minute: &str) -> String {
     format!("(({series}) * {} + ({minute}) + {MINUTE_OFFSET})", 1_i64 << MINUTE_BITS)
+}
+
+/// The minute (or day) of a key.
+pub(super) fn bucket_of(key: i64) -> i64 {
+    (key & ((1 << MINUTE_BITS) - 1)) - MINUTE_OFFSET
 }
 
 /// SQL for the first key after every row of `series`.
@@ -54,8 +60,8 @@ fn from_minute_sql(series: &str, minute: &str) -> String {
     format!("key >= {} AND key < {}", key_sql(series, minute), series_end_sql(series))
 }
 
-/// Whether `minute` has a key (any minute within 4,000 years of 1970 does).
-fn has_key(minute: i64) -> bool {
+/// Whether `minute` (or a day) has a key (any minute within 4,000 years of 1970 does).
+pub(super) fn has_key(minute: i64) -> bool {
     (-MINUTE_OFFSET..MINUTE_OFFSET).contains(&minute)
 }
 
@@ -101,6 +107,19 @@ static SQL: LazyLock<Sql> = LazyLock::new(|| {
 
 /// A series (robot id; app, controller, phase and environment as stored) at one minute.
 pub type SeriesMinute<'a> = (i64, [&'a str; 4], i64);
+
+/// The id of the series of `robot_id` and `names` (app, controller, phase, environment), if any.
+pub(super) fn series_of(conn: &rusqlite::Connection, robot_id: i64, names: [&str; 4]) -> Result<Option<i64>, DbError> {
+    use rusqlite::OptionalExtension;
+    let [app, controller, phase, environment] = names;
+    Ok(conn
+        .prepare_cached(
+            "SELECT id FROM rollup_series \
+             WHERE robot_id = ? AND app = ? AND controller = ? AND phase = ? AND environment = ?",
+        )?
+        .query_row(params![robot_id, app, controller, phase, environment], |r| r.get(0))
+        .optional()?)
+}
 
 /// The series of `key`, created if new, its span stretched to the key's minute.
 fn series_id(conn: &rusqlite::Connection, (robot_id, names, minute): SeriesMinute<'_>) -> Result<i64, DbError> {
@@ -237,14 +256,19 @@ pub fn rebuild(conn: &rusqlite::Connection, robot_id: i64, from_minute: i64) -> 
         )?;
         conn.execute(&SQL.newest_again, [id])?;
     }
-    conn.execute(
-        &format!(
-            "DELETE FROM rollup_series WHERE robot_id = ?1 AND NOT EXISTS \
-             (SELECT 1 FROM rollup_cumulative WHERE {})",
+    // A series left without a minute goes, and its day weights with it (a later series may be
+    // given its id).
+    let emptied: Vec<i64> = conn
+        .prepare(&format!(
+            "SELECT id FROM rollup_series WHERE robot_id = ?1 AND NOT EXISTS (SELECT 1 FROM rollup_cumulative WHERE {})",
             from_minute_sql("rollup_series.id", &(-MINUTE_OFFSET).to_string())
-        ),
-        [robot_id],
-    )?;
+        ))?
+        .query_map([robot_id], |r| r.get(0))?
+        .collect::<Result<_, _>>()?;
+    for id in emptied {
+        conn.execute(&format!("DELETE FROM rollup_day_weights WHERE {all}"), [id])?;
+        conn.execute("DELETE FROM rollup_series WHERE id = ?1", [id])?;
+    }
     conn.execute_batch("DROP TABLE temp.robot_minutes")?;
     Ok(())
 }
@@ -270,7 +294,7 @@ const ABSOLUTE_EVENTS: f64 = 100.0;
 pub struct Series {
     pub robot_id: i64,
     pub activity: usize,
-    id: i64,
+    pub(super) id: i64,
     first: i64,
     last: i64,
     newest: Rollup,
@@ -483,6 +507,14 @@ mod tests {
             .collect::<Result<_, _>>()
             .expect("rows");
         assert_eq!(read, asked);
+        let keys: Vec<i64> = conn
+            .prepare("SELECT key FROM rollup_cumulative ORDER BY key")
+            .expect("prepare")
+            .query_map([], |r| r.get(0))
+            .expect("query")
+            .collect::<Result<_, _>>()
+            .expect("keys");
+        assert_eq!(keys.into_iter().map(super::bucket_of).collect::<Vec<_>>(), asked.map(|(_, m)| m));
         assert!(!super::has_key(MINUTE_OFFSET) && !super::has_key(-MINUTE_OFFSET - 1));
         // A series past 2^31 has no key: refused, as a datatype, never stored under another's.
         let past = conn.execute(&insert, [i64::from(i32::MAX) + 1, 0]).expect_err("no key");

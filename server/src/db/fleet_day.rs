@@ -1,7 +1,7 @@
 //! The fleet's day sums: per UTC day and activity (app, controller, phase, environment), the day
 //! rollups of every robot summed (`rollup_fleet_day`). A month by day at 1,000 robots is 93,000
 //! day rollup rows of fourteen sums; here it is a row a day and activity, and each robot's part
-//! of a day is read only for the three sums its own HS baseline weighs ([`BASELINE_SQL`]).
+//! of a day is read only for the three sums its own HS baseline weighs (`super::day_weights`).
 //!
 //! The day rollups stay the definition: the writer adds to these, in the same transaction, each
 //! batch's day sums summed across robots ([`fleet_days_of`]), and a day summed again from its
@@ -94,22 +94,6 @@ static SQL: LazyLock<Sql> = LazyLock::new(|| {
         read: format!("SELECT {keys}, {cols} FROM rollup_fleet_day WHERE day >= ?1 AND day < ?2"),
     }
 });
-
-/// Each robot's part of days `[?1, ?2)` as its baseline weighs it: the day rollups' key (day,
-/// robot id, app, controller, phase, environment), then its measured energy's distance, events
-/// captured and their distance.
-pub const BASELINE_SQL: &str = "SELECT day, robot_id, app, controller, phase, environment, energy_distance_m, \
-     events_captured, events_distance_m FROM rollup_day WHERE day >= ?1 AND day < ?2";
-
-/// The sums a row of [`BASELINE_SQL`] holds, from its column `i`: only what a baseline weighs.
-pub fn read_baseline_sums(r: &rusqlite::Row<'_>, i: usize) -> rusqlite::Result<Rollup> {
-    Ok(Rollup {
-        energy_distance_m: r.get(i)?,
-        events_captured: r.get(i + 1)?,
-        events_distance_m: r.get(i + 2)?,
-        ..Rollup::default()
-    })
-}
 
 /// Adds a batch's day rollups (`days`, as the writer adds them to `rollup_day`) to the fleet's.
 pub fn add(tx: &rusqlite::Transaction<'_>, days: &HashMap<RollupKey, Rollup>) -> rusqlite::Result<()> {

@@ -4,6 +4,7 @@ pub mod bench;
 pub mod checkpoint;
 pub mod config;
 pub mod cumulative;
+pub mod day_weights;
 pub mod fleet_day;
 pub mod overview;
 pub mod queries;

@@ -1,7 +1,8 @@
 //! A report's parts, on read-only connections kept between reports (so the pages they read stay
 //! in their caches: [`ReadConns`]). Over a range, each series' sums are its cumulative rollups at
 //! the range's end less those at its start (`super::cumulative`: two rows a series). By day, whole
-//! days are the day rollups' rows and the days at the edges such differences. When a difference
+//! days are the day rollups' rows (by the fleet's days, the fleet's rows of them, and of each
+//! series only its day weights: `super::day_weights`) and the days at the edges such differences. When a difference
 //! would lose precision, the range is read from the tiers ([`Tiers`]: whole days, whole hours,
 //! edge minutes), one primary-key search per range. Every piece is summed into its part once the
 //! pieces are sorted, in the order read. With enough series or buckets, a second connection on
@@ -65,10 +66,37 @@ pub enum Cut {
 pub struct Parts {
     /// What the report sums.
     pub sums: Vec<ReportPart>,
-    /// What its HS baselines weigh, when not `sums` themselves: by [`Cut::FleetDays`], each
-    /// robot's parts of the whole days (only their measured distance, events and events'
-    /// distance), then the parts of the edges as in `sums`.
-    pub baselines: Option<Vec<ReportPart>>,
+    /// By [`Cut::FleetDays`], what each series' HS baseline weighs of the whole days (`sums`
+    /// has the fleet's sums of those, and each robot's own parts of the edges).
+    pub weights: Option<DayWeights>,
+}
+
+/// Each series' day weights of whole days ([`super::day_weights`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DayWeights {
+    /// The series weighed, by their index.
+    pub series: Vec<WeighedSeries>,
+    /// Per day (`YYYY-MM-DD`, in day order), each series' weights of it, in the series' order.
+    pub days: Vec<(Arc<str>, Vec<DayWeight>)>,
+}
+
+/// A series' names, as its report parts carry them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WeighedSeries {
+    pub robot: Arc<str>,
+    pub app: Arc<str>,
+    pub environment: Arc<str>,
+    pub controller: proto::params::ControllerKind,
+    pub phase: proto::vocab::Phase,
+}
+
+/// A series' (its index in [`DayWeights::series`]) weights of a day.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DayWeight {
+    pub series: usize,
+    pub energy_distance_m: f64,
+    pub events_captured: f64,
+    pub events_distance_m: f64,
 }
 
 /// The parts of `[from, to)` (rounded out to whole minutes) in the database at `path`, per robot,
@@ -122,14 +150,18 @@ fn parts_on(
     let mut pieces: Vec<Piece> = Vec::new();
     // By the fleet's days: each robot's part of the whole days, for its baseline alone, and the
     // fleet's (day, activity, sums).
-    let (mut baseline_pieces, mut fleet_days): (Vec<Piece>, Vec<(i64, usize, Rollup)>) = (Vec::new(), Vec::new());
+    let (mut weights, mut fleet_days): (Vec<SeriesDay>, Vec<(i64, usize, Rollup)>) =
+        (Vec::new(), Vec::new());
     // One read transaction (and its snapshot on the second reader): every range sees the same
     // committed state.
     conn.execute_batch("BEGIN")?;
     let (m0, m1) = (from.div_euclid(60_000), (to + 59_999).div_euclid(60_000));
     // By day, whole days are the day rollups' rows, and the edges are differences of cumulative
     // rows like a range; without, the whole range is one difference.
-    let ((d0, d1), edges) = if by_day { super::rollup::by_day(m0, m1) } else { ((0, 0), vec![(m0, m1)]) };
+    let ((d0, d1), edges) = match by_day {
+        true => whole_edges(conn, super::rollup::by_day(m0, m1))?,
+        false => ((0, 0), vec![(m0, m1)]),
+    };
     let series = cumulative::series_in(conn, m0, m1, &mut activities)?;
     let mut helper = second_reader(readers, path, conn, series.len());
     let mut read_tiers = false;
@@ -152,7 +184,7 @@ fn parts_on(
     for &(lo, hi) in &tiers.days {
         if cut == Cut::FleetDays {
             fleet_days.extend(super::fleet_day::read(conn, (lo, hi), &mut activities)?);
-            read_tier(conn, &mut helper, Tier::DayBaseline, (lo, hi), by_day, &mut activities, &mut baseline_pieces)?;
+            read_weights(conn, &mut helper, &series, (lo, hi), &mut weights)?;
         } else {
             read_tier(conn, &mut helper, Tier::Day, (lo, hi), by_day, &mut activities, &mut pieces)?;
         }
@@ -173,23 +205,93 @@ fn parts_on(
     };
     let named = Named::all(&activities)?;
     if cut != Cut::FleetDays {
-        return Ok(Parts { sums: parts_of(pieces, &named, &names), baselines: None });
+        return Ok(Parts { sums: parts_of(pieces, &named, &names), weights: None });
     }
-    baseline_pieces.extend(pieces.iter().cloned());
-    let baselines = parts_of(baseline_pieces, &named, &names);
     let mut sums = parts_of(pieces, &named, &names);
     sums.extend(fleet_parts(fleet_days, &named));
-    Ok(Parts { sums, baselines: Some(baselines) })
+    Ok(Parts { sums, weights: Some(day_weights(&series, weights, &named, &names)) })
 }
 
-/// A tier of the rollups: its table, its bucket's column and minutes. `DayBaseline` is the day
-/// rollups read for what a baseline weighs alone.
+/// The weights read (series index, day, sums), each series named, by day.
+fn day_weights(
+    series: &[cumulative::Series],
+    weights: Vec<SeriesDay>,
+    named: &[Named],
+    names: &HashMap<i64, Arc<str>>,
+) -> DayWeights {
+    let no_robot: Arc<str> = Arc::from("");
+    let series = series
+        .iter()
+        .map(|s| {
+            let n = &named[s.activity];
+            WeighedSeries {
+                robot: names.get(&s.robot_id).cloned().unwrap_or_else(|| no_robot.clone()),
+                app: n.app.clone(),
+                environment: n.environment.clone(),
+                controller: n.controller,
+                phase: n.phase,
+            }
+        })
+        .collect();
+    let mut days: std::collections::BTreeMap<i64, Vec<DayWeight>> = std::collections::BTreeMap::new();
+    for (i, day, w) in weights {
+        days.entry(day).or_default().push(DayWeight {
+            series: i,
+            energy_distance_m: w.energy_distance_m,
+            events_captured: w.events_captured,
+            events_distance_m: w.events_distance_m,
+        });
+    }
+    let mut day_names = HashMap::new();
+    DayWeights { series, days: days.into_iter().map(|(d, rows)| (day_name(&mut day_names, Some(d)), rows)).collect() }
+}
+
+/// A range by day: whole days `[d0, d1)`, and edges `[lo, hi)` minutes each within a day.
+type ByDay = ((i64, i64), Vec<(i64, i64)>);
+
+/// A series' (its index in the report's series) sums of a day.
+type SeriesDay = (usize, i64, Rollup);
+
+/// Whole days `(d0, d1)` and edges as [`super::rollup::by_day`] cuts them, with each edge that
+/// holds all of its day's rows read as that whole day: a report up to now ends after every
+/// series' last minute, so its last day's rollups are its last edge's sums, one row a series
+/// where the difference searched two.
+fn whole_edges(
+    conn: &rusqlite::Connection,
+    ((d0, d1), edges): ByDay,
+) -> Result<ByDay, DbError> {
+    // Whether a series has a minute in day `?3` outside `[?1, ?2)`.
+    let mut outside = conn.prepare_cached(
+        "SELECT EXISTS (SELECT 1 FROM rollup_series WHERE (first_minute < ?1 AND last_minute >= ?3 * 1440) \
+         OR (last_minute >= ?2 AND first_minute < (?3 + 1) * 1440))",
+    )?;
+    let (mut days, mut kept) = ((d0 < d1).then_some((d0, d1)), Vec::new());
+    for (lo, hi) in edges {
+        let day = lo.div_euclid(1440);
+        // A whole day stays one range with the others: the edges are the days just before and
+        // after them.
+        let joins = match days {
+            None => true,
+            Some((a, b)) => day == a - 1 || day == b,
+        };
+        if joins && !outside.query_row(rusqlite::params![lo, hi, day], |r| r.get::<_, bool>(0))? {
+            days = Some(match days {
+                None => (day, day + 1),
+                Some((a, b)) => (a.min(day), b.max(day + 1)),
+            });
+        } else {
+            kept.push((lo, hi));
+        }
+    }
+    Ok((days.unwrap_or((0, 0)), kept))
+}
+
+/// A tier of the rollups: its table, its bucket's column and minutes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Tier {
     Day,
     Hour,
     Minute,
-    DayBaseline,
 }
 
 impl Tier {
@@ -204,25 +306,51 @@ impl Tier {
             Tier::Day => &SQL[0],
             Tier::Hour => &SQL[1],
             Tier::Minute => &SQL[2],
-            Tier::DayBaseline => super::fleet_day::BASELINE_SQL,
-        }
-    }
-
-    /// The sums of a row of [`Tier::sql`], from its column `i`.
-    fn sums(self, r: &rusqlite::Row<'_>, i: usize) -> rusqlite::Result<Rollup> {
-        match self {
-            Tier::DayBaseline => super::fleet_day::read_baseline_sums(r, i),
-            _ => Rollup::read(r, i),
         }
     }
 
     fn minutes(self) -> i64 {
         match self {
-            Tier::Day | Tier::DayBaseline => 1440,
+            Tier::Day => 1440,
             Tier::Hour => 60,
             Tier::Minute => 1,
         }
     }
+}
+
+/// Each of `series`' day weights of days `[d0, d1)` ([`super::day_weights`]), half of
+/// the series on the second reader when there is one and they are enough to share.
+fn read_weights(
+    conn: &rusqlite::Connection,
+    helper: &mut Option<rusqlite::Connection>,
+    series: &[cumulative::Series],
+    days: (i64, i64),
+    weights: &mut Vec<SeriesDay>,
+) -> Result<(), DbError> {
+    use super::day_weights::read;
+    let found = match helper.take() {
+        Some(second) if series.len() >= cumulative::SHARED_SEARCHES => {
+            let mid = series.len() / 2;
+            let (theirs, mine) = super::snapshot::beside(
+                second,
+                |second| read(second, series, mid..series.len(), days),
+                || read(conn, series, 0..mid, days),
+            );
+            let Some((theirs, second)) = theirs else {
+                return Err(DbError::Task("a report's read panicked".into()));
+            };
+            *helper = Some(second);
+            let mut found = mine?;
+            found.extend(theirs?);
+            found
+        }
+        kept => {
+            *helper = kept;
+            read(conn, series, 0..series.len(), days)?
+        }
+    };
+    weights.extend(found);
+    Ok(())
 }
 
 /// Buckets a tier's range spans before the second reader takes half of them.
@@ -283,7 +411,7 @@ fn rows_of(
         let text = |i: usize| r.get_ref(i).map(|v| v.as_str().unwrap_or(""));
         let at = activities.index([text(2)?, text(5)?, text(3)?, text(4)?]);
         let day = by_day.then(|| r.get::<_, i64>(0).map(|b| (b * tier.minutes()).div_euclid(1440))).transpose()?;
-        pieces.push((r.get(1)?, at, day, tier.sums(r, 1 + ROLLUP_KEY.len())?));
+        pieces.push((r.get(1)?, at, day, Rollup::read(r, 1 + ROLLUP_KEY.len())?));
     }
     Ok(())
 }

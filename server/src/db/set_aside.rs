@@ -249,7 +249,9 @@ impl WriteTx<'_> {
                 insert.execute(params![b, robot_id])?;
             }
         }
-        // And the fleet's sums of those days from their day rollups.
+        // And the fleet's sums of those days, and the robot's weights of them, from their day
+        // rollups.
+        super::day_weights::sum_again(tx, robot_id, buckets.iter().copied())?;
         super::fleet_day::sum_again(tx, buckets)?;
         Ok(())
     }

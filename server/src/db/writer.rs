@@ -263,8 +263,8 @@ impl WriteTx<'_> {
         Ok(inserted)
     }
 
-    /// Adds sums to the per-minute rollups, key -> sums, to the hourly and daily ones, and to the
-    /// fleet's day sums.
+    /// Adds sums to the per-minute rollups, key -> sums, to the hourly and daily ones, to the
+    /// fleet's day sums, the cumulative rollups and the day weights.
     fn upsert_rollups(&self, minutes: &HashMap<RollupKey, Rollup>) -> Result<(), DbError> {
         let (hours, days) = (hours_of(minutes), days_of(minutes));
         for (sql, rows) in self.rollup_sql.iter().zip([minutes, &hours, &days]) {
@@ -274,7 +274,8 @@ impl WriteTx<'_> {
             }
         }
         super::fleet_day::add(&self.tx, &days)?;
-        super::cumulative::add(&self.tx, minutes)
+        super::cumulative::add(&self.tx, minutes)?;
+        super::day_weights::add(&self.tx, &days)
     }
 
     /// Inserts one probe (a recovered duplicate is ignored) and adds a stored one that measured

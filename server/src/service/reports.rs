@@ -3,15 +3,20 @@
 //! apart, and each robot is compared with its own HS measurement in the same app and environment.
 
 use super::{Fleet, ReadError};
-use crate::analysis::{self, Baseline, Baselines, ReportGroup};
+use crate::analysis::{self, Baseline, Baselines, ReportGroup, Weighed, WeighedSums};
 use crate::db::DbError;
 use crate::db::queries::ReportPart;
-use crate::db::report_read::Cut;
+use crate::db::report_read::{Cut, DayWeights};
 use proto::vocab::Phase;
 
 /// Whether a report part is a survey's (the robot tags those periods `surveying`).
 fn is_survey(p: &ReportPart) -> bool {
-    p.phase == Phase::Surveying
+    is_survey_phase(p.phase)
+}
+
+/// Whether periods of `phase` are a survey's.
+fn is_survey_phase(phase: Phase) -> bool {
+    phase == Phase::Surveying
 }
 
 /// How a report groups (`group_by` in queries, the page's choice, the CSV's first header).
@@ -67,24 +72,97 @@ pub struct EnergyReport {
     pub surveys_total: ReportGroup,
 }
 
-/// `parts` grouped by `group` with the total, their baselines weighed from `weighed` (`parts`
-/// themselves when `None`).
+/// `parts` grouped by `group` with the total. By the fleet's days (`weights`, of surveys or of
+/// operation as `surveys` says), each day's baselines are weighed from the series' weights of it
+/// and from the robots' own parts (its edges); otherwise from `parts` themselves.
 fn grouped(
     parts: &[&ReportPart],
-    weighed: Option<&[&ReportPart]>,
+    weights: Option<(&DayWeights, bool)>,
     group: GroupBy,
     baselines: &Baselines,
 ) -> (Vec<ReportGroup>, ReportGroup) {
     let index = analysis::baseline_index(baselines);
-    let mut weighed_by = weighed.map(|w| by_key(w, |p| group.key_of(p))).unwrap_or_default();
+    let Some((weights, surveys)) = weights else {
+        let groups = by_key(parts, |p| group.key_of(p))
+            .into_iter()
+            .map(|(k, of)| analysis::report_group_indexed(k, &of, &index))
+            .collect();
+        return (groups, analysis::report_group_indexed("total", parts, &index));
+    };
+    let (mut by_day, mut total) = weighed_days(weights, surveys, &index);
     let groups = by_key(parts, |p| group.key_of(p))
         .into_iter()
-        .map(|(k, of)| match weighed {
-            Some(_) => analysis::report_group_weighed(k, &of, &weighed_by.remove(k).unwrap_or_default(), &index),
-            None => analysis::report_group_indexed(k, &of, &index),
+        .map(|(k, of)| {
+            // The robots' own parts are the day's edges.
+            let robots: Vec<&ReportPart> = of.iter().copied().filter(|p| !p.robot.is_empty()).collect();
+            let mut weighed = Weighed::parts(&robots, &index);
+            total.merge(weighed.clone());
+            weighed.merge(by_day.remove(k).unwrap_or_default());
+            analysis::report_group_from(k, &of, weighed)
         })
         .collect();
-    (groups, analysis::report_group_weighed("total", parts, weighed.unwrap_or(parts), &index))
+    (groups, analysis::report_group_from("total", parts, total))
+}
+
+/// What the series' weights (of surveys or of operation, as `surveys` says) weigh each day, and
+/// all the days together. A slice (robot, app, environment) without a baseline is named once a
+/// day and once in the total, however many of its rows lack one.
+fn weighed_days<'a>(
+    weights: &'a DayWeights,
+    surveys: bool,
+    index: &analysis::BaselineIndex<'_>,
+) -> (std::collections::BTreeMap<&'a str, Weighed<'a>>, Weighed<'a>) {
+    // Each series' baseline looked up once; a series of the other kind weighs nothing here.
+    let found: Vec<Option<Option<&Baseline>>> = weights
+        .series
+        .iter()
+        .map(|s| {
+            (is_survey_phase(s.phase) == surveys).then(|| index.get(&(&*s.robot, &*s.app, &*s.environment)).copied())
+        })
+        .collect();
+    // Each series' slice, numbered in the slices' order.
+    let slice_of = |i: usize| {
+        let s = &weights.series[i];
+        (&*s.robot, &*s.app, &*s.environment)
+    };
+    let mut by_name: Vec<usize> = (0..weights.series.len()).collect();
+    by_name.sort_unstable_by_key(|&i| slice_of(i));
+    let (mut slice, mut slices) = (vec![0; weights.series.len()], Vec::new());
+    for i in by_name {
+        if slices.last() != Some(&slice_of(i)) {
+            slices.push(slice_of(i));
+        }
+        slice[i] = slices.len() - 1;
+    }
+    let (mut total, mut total_lacks) = (Weighed::default(), vec![false; slices.len()]);
+    let mut by_day = std::collections::BTreeMap::new();
+    for (day, rows) in &weights.days {
+        let (mut weighed, mut lacks) = (Weighed::default(), vec![false; slices.len()]);
+        for r in rows {
+            let sums = WeighedSums {
+                energy_distance_m: r.energy_distance_m,
+                events_captured: r.events_captured,
+                events_distance_m: r.events_distance_m,
+            };
+            match found[r.series] {
+                Some(Some(b)) => weighed.add(slice_of(r.series), sums, Some(b)),
+                Some(None) if r.energy_distance_m > 0.0 => lacks[slice[r.series]] = true,
+                _ => {}
+            }
+        }
+        total.merge(weighed.clone());
+        for ((lacking, t), name) in lacks.iter().zip(total_lacks.iter_mut()).zip(&slices) {
+            if *lacking {
+                *t = true;
+                weighed.lacks(*name);
+            }
+        }
+        by_day.insert(&**day, weighed);
+    }
+    for (_, name) in total_lacks.iter().zip(&slices).filter(|(lacking, _)| **lacking) {
+        total.lacks(*name);
+    }
+    (by_day, total)
 }
 
 /// `parts` by `key`, in key order, in one pass.
@@ -122,14 +200,9 @@ impl Fleet {
         let cut = if group == GroupBy::Day { Cut::FleetDays } else { Cut::Range };
         let parts = self.db.report_parts_cut(from, to, cut).await?;
         let (surveys, operation): (Vec<&ReportPart>, Vec<&ReportPart>) = parts.sums.iter().partition(|p| is_survey(p));
-        let weighed: Option<(Vec<&ReportPart>, Vec<&ReportPart>)> =
-            parts.baselines.as_ref().map(|w| w.iter().partition(|p| is_survey(p)));
-        let (w_surveys, w_operation) = match &weighed {
-            Some((s, o)) => (Some(s.as_slice()), Some(o.as_slice())),
-            None => (None, None),
-        };
-        let (groups, total) = grouped(&operation, w_operation, group, &baselines);
-        let (surveys, surveys_total) = grouped(&surveys, w_surveys, group, &baselines);
+        let weights = parts.weights.as_ref();
+        let (groups, total) = grouped(&operation, weights.map(|w| (w, false)), group, &baselines);
+        let (surveys, surveys_total) = grouped(&surveys, weights.map(|w| (w, true)), group, &baselines);
         let every = groups.iter().chain(&surveys).chain([&total, &surveys_total]);
         if every.flat_map(ReportGroup::figures).any(|f| !f.is_finite()) {
             return Err(ReadError::NotFinite(format!("[{from}, {to})")));
