@@ -150,8 +150,7 @@ fn parts_on(
     let mut pieces: Vec<Piece> = Vec::new();
     // By the fleet's days: each robot's part of the whole days, for its baseline alone, and the
     // fleet's (day, activity, sums).
-    let (mut weights, mut fleet_days): (Vec<SeriesDay>, Vec<(i64, usize, Rollup)>) =
-        (Vec::new(), Vec::new());
+    let (mut weights, mut fleet_days): (Vec<SeriesDay>, Vec<(i64, usize, Rollup)>) = (Vec::new(), Vec::new());
     // One read transaction (and its snapshot on the second reader): every range sees the same
     // committed state.
     conn.execute_batch("BEGIN")?;
@@ -256,10 +255,7 @@ type SeriesDay = (usize, i64, Rollup);
 /// holds all of its day's rows read as that whole day: a report up to now ends after every
 /// series' last minute, so its last day's rollups are its last edge's sums, one row a series
 /// where the difference searched two.
-fn whole_edges(
-    conn: &rusqlite::Connection,
-    ((d0, d1), edges): ByDay,
-) -> Result<ByDay, DbError> {
+fn whole_edges(conn: &rusqlite::Connection, ((d0, d1), edges): ByDay) -> Result<ByDay, DbError> {
     // Whether a series has a minute in day `?3` outside `[?1, ?2)`.
     let mut outside = conn.prepare_cached(
         "SELECT EXISTS (SELECT 1 FROM rollup_series WHERE (first_minute < ?1 AND last_minute >= ?3 * 1440) \
