@@ -256,10 +256,12 @@ type SeriesDay = (usize, i64, Rollup);
 /// series' last minute, so its last day's rollups are its last edge's sums, one row a series
 /// where the difference searched two.
 fn whole_edges(conn: &rusqlite::Connection, ((d0, d1), edges): ByDay) -> Result<ByDay, DbError> {
-    // Whether a series has a minute in day `?3` outside `[?1, ?2)`.
+    // Whether a series' span meets day `?3` before `?1` or from `?2` on (each part of the day
+    // that is not empty): it may have a minute there.
     let mut outside = conn.prepare_cached(
-        "SELECT EXISTS (SELECT 1 FROM rollup_series WHERE (first_minute < ?1 AND last_minute >= ?3 * 1440) \
-         OR (last_minute >= ?2 AND first_minute < (?3 + 1) * 1440))",
+        "SELECT EXISTS (SELECT 1 FROM rollup_series WHERE \
+         (?1 > ?3 * 1440 AND first_minute < ?1 AND last_minute >= ?3 * 1440) \
+         OR (?2 < (?3 + 1) * 1440 AND last_minute >= ?2 AND first_minute < (?3 + 1) * 1440))",
     )?;
     let (mut days, mut kept) = ((d0 < d1).then_some((d0, d1)), Vec::new());
     for (lo, hi) in edges {
@@ -574,6 +576,61 @@ mod tests {
         for range in [(10, 12), (10, 30)] {
             read_tier(&conn, &mut helper, Tier::Day, range, true, &mut activities, &mut pieces).expect("read");
             assert!(helper.is_some(), "{range:?}: the second reader was lost");
+        }
+    }
+
+    /// An edge is read as its whole day only when no series' span meets the rest of that day.
+    #[test]
+    fn an_edge_is_its_whole_day_when_no_series_meets_the_rest_of_it() {
+        const D: i64 = 1440;
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("e.db");
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
+        rt.block_on(async {
+            let db = super::Db::open(&format!("sqlite://{}?mode=rwc", path.display())).await.expect("db");
+            db.close().await;
+        });
+        type Case = (&'static [(i64, i64)], (i64, i64), ((i64, i64), Vec<(i64, i64)>));
+        let cases: [Case; 9] = [
+            // Noon of day 10 to 06:00 of day 13: both edges whole when nothing lies outside them.
+            (&[(10 * D + 900, 13 * D + 100)], (10 * D + 720, 13 * D + 360), ((10, 14), vec![])),
+            (&[(10 * D + 900, 13 * D + 100), (5 * D, 9 * D)], (10 * D + 720, 13 * D + 360), ((10, 14), vec![])),
+            // A series that may have a minute in day 10's morning, or in day 13's afternoon.
+            (
+                &[(10 * D + 900, 13 * D + 100), (10 * D + 100, 10 * D + 200)],
+                (10 * D + 720, 13 * D + 360),
+                ((11, 14), vec![(10 * D + 720, 11 * D)]),
+            ),
+            (&[(9 * D, 13 * D + 100)], (10 * D + 720, 13 * D + 360), ((11, 14), vec![(10 * D + 720, 11 * D)])),
+            (&[(10 * D + 900, 13 * D + 500)], (10 * D + 720, 13 * D + 360), ((10, 13), vec![(13 * D, 13 * D + 360)])),
+            // Within one day.
+            (&[(10 * D + 150, 10 * D + 160)], (10 * D + 100, 10 * D + 200), ((10, 11), vec![])),
+            (
+                &[(10 * D + 150, 10 * D + 300)],
+                (10 * D + 100, 10 * D + 200),
+                ((0, 0), vec![(10 * D + 100, 10 * D + 200)]),
+            ),
+            // Two edges and no whole day between them.
+            (&[(10 * D + 800, 11 * D + 100)], (10 * D + 720, 11 * D + 360), ((10, 12), vec![])),
+            (
+                &[(10 * D + 800, 11 * D + 100), (10 * D, 10 * D + 1)],
+                (10 * D + 720, 11 * D + 360),
+                ((11, 12), vec![(10 * D + 720, 11 * D)]),
+            ),
+        ];
+        for (spans, (m0, m1), want) in cases {
+            let conn = rusqlite::Connection::open(&path).expect("open");
+            conn.execute_batch("DELETE FROM rollup_series").expect("clear");
+            for (robot, (first, last)) in spans.iter().enumerate() {
+                conn.execute(
+                    "INSERT INTO rollup_series (robot_id, app, controller, phase, environment, first_minute, last_minute) \
+                     VALUES (?1, 'a', 'frontier', 'converged', 'low', ?2, ?3)",
+                    rusqlite::params![robot as i64 + 1, first, last],
+                )
+                .expect("series");
+            }
+            let got = super::whole_edges(&conn, super::super::rollup::by_day(m0, m1)).expect("edges");
+            assert_eq!(got, want, "spans {spans:?}, range [{m0}, {m1})");
         }
     }
 
