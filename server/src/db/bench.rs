@@ -98,6 +98,8 @@ impl GeneratedFleet {
             }
             if done || d != day {
                 super::fleet_day::add(&tx, &days)?;
+                // After the cumulative rollups, which made the day's series.
+                super::day_weights::add(&tx, &days)?;
                 flush(&tx, &rollup_sql[2], &mut days)?;
                 day = d;
             }
@@ -230,4 +232,41 @@ pub fn write_audit_history(path: &Path, robot: &str, n: u32, t0_ms: i64) -> Resu
         }
     }
     tx.commit()
+}
+
+#[cfg(test)]
+mod tests {
+    /// A generated history has every rollup the ingest would have written: each series' day
+    /// weights are its day rollups' sums, and the fleet's days sum the robots'.
+    #[test]
+    fn a_generated_history_has_the_day_weights_and_fleet_days_of_its_day_rollups() {
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("g.db");
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
+        rt.block_on(async {
+            let db = super::super::Db::open(&format!("sqlite://{}?mode=rwc", path.display())).await.expect("db");
+            db.close().await;
+        });
+        let end_ms = 1_797_520_440_000;
+        let fleet = super::GeneratedFleet { robots: 3, period_ms: 600_000, days: 3, raw_days: 1, end_ms };
+        fleet.write(&path, |_| "{}".into()).expect("history");
+        let conn = rusqlite::Connection::open(&path).expect("open");
+        let count = |sql: &str| conn.query_row(sql, [], |r| r.get::<_, i64>(0)).expect(sql);
+        let day_rows = count("SELECT COUNT(*) FROM rollup_day");
+        assert!(day_rows >= 3 * 3, "{day_rows} day rollups");
+        assert_eq!(count("SELECT COUNT(*) FROM rollup_day_weights"), day_rows);
+        let differing = count(
+            "SELECT COUNT(*) FROM rollup_day d JOIN rollup_series s ON s.robot_id = d.robot_id AND s.app = d.app \
+             AND s.controller = d.controller AND s.phase = d.phase AND s.environment = d.environment \
+             LEFT JOIN rollup_day_weights w ON w.series_id = s.id AND w.day = d.day \
+             WHERE w.key IS NULL OR w.energy_distance_m IS NOT d.energy_distance_m \
+             OR w.events_captured IS NOT d.events_captured OR w.events_distance_m IS NOT d.events_distance_m",
+        );
+        assert_eq!(differing, 0);
+        assert_eq!(
+            count("SELECT SUM(samples) FROM rollup_fleet_day"),
+            count("SELECT SUM(samples) FROM rollup_day"),
+            "the fleet's days"
+        );
+    }
 }
