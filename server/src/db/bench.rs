@@ -240,13 +240,7 @@ mod tests {
     /// weights are its day rollups' sums, and the fleet's days sum the robots'.
     #[test]
     fn a_generated_history_has_the_day_weights_and_fleet_days_of_its_day_rollups() {
-        let dir = tempfile::tempdir().expect("dir");
-        let path = dir.path().join("g.db");
-        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
-        rt.block_on(async {
-            let db = super::super::Db::open(&format!("sqlite://{}?mode=rwc", path.display())).await.expect("db");
-            db.close().await;
-        });
+        let (_dir, path) = super::super::migrated_file("g.db");
         let end_ms = 1_797_520_440_000;
         let fleet = super::GeneratedFleet { robots: 3, period_ms: 600_000, days: 3, raw_days: 1, end_ms };
         fleet.write(&path, |_| "{}".into()).expect("history");

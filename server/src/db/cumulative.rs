@@ -471,13 +471,7 @@ mod tests {
     /// at the ends of the minutes it holds.
     #[test]
     fn keys_unpack_as_the_migration_says_in_series_then_minute_order() {
-        let dir = tempfile::tempdir().expect("dir");
-        let path = dir.path().join("k.db");
-        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
-        rt.block_on(async {
-            let db = super::super::Db::open(&format!("sqlite://{}?mode=rwc", path.display())).await.expect("db");
-            db.close().await;
-        });
+        let (_dir, path) = super::super::migrated_file("k.db");
         let conn = rusqlite::Connection::open(&path).expect("open");
         let zeros = super::ROLLUP_COLUMNS.map(|_| "0").join(", ");
         let insert = format!(

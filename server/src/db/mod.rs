@@ -234,3 +234,17 @@ impl Db {
             .await?)
     }
 }
+
+/// A database file in a new temporary directory, migrated by the server's own code and closed:
+/// for unit tests that then open it with rusqlite. The directory goes when the guard drops.
+#[cfg(test)]
+pub(crate) fn migrated_file(name: &str) -> (tempfile::TempDir, std::path::PathBuf) {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join(name);
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
+    rt.block_on(async {
+        let db = Db::open(&format!("sqlite://{}?mode=rwc", path.display())).await.expect("db");
+        db.close().await;
+    });
+    (dir, path)
+}

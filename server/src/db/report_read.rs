@@ -558,13 +558,7 @@ mod tests {
     /// A range too short to share leaves the second reader to the next one.
     #[test]
     fn a_short_range_keeps_the_second_reader() {
-        let dir = tempfile::tempdir().expect("dir");
-        let path = dir.path().join("r.db");
-        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
-        rt.block_on(async {
-            let db = super::Db::open(&format!("sqlite://{}?mode=rwc", path.display())).await.expect("db");
-            db.close().await;
-        });
+        let (_dir, path) = super::super::migrated_file("r.db");
         let open = || rusqlite::Connection::open(&path).expect("open");
         let (writer, conn, second) = (open(), open(), open());
         // A snapshot is of the WAL: one commit puts something in it.
@@ -583,13 +577,7 @@ mod tests {
     #[test]
     fn an_edge_is_its_whole_day_when_no_series_meets_the_rest_of_it() {
         const D: i64 = 1440;
-        let dir = tempfile::tempdir().expect("dir");
-        let path = dir.path().join("e.db");
-        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
-        rt.block_on(async {
-            let db = super::Db::open(&format!("sqlite://{}?mode=rwc", path.display())).await.expect("db");
-            db.close().await;
-        });
+        let (_dir, path) = super::super::migrated_file("e.db");
         type Case = (&'static [(i64, i64)], (i64, i64), ((i64, i64), Vec<(i64, i64)>));
         let cases: [Case; 9] = [
             // Noon of day 10 to 06:00 of day 13: both edges whole when nothing lies outside them.
