@@ -1,6 +1,7 @@
 //! The numbers the API serves that are more than a query: the energy surface with its frontier and
 //! optimum, mission estimates, and report savings against the HS baseline. Pure functions.
 
+use crate::db::day_weights::Weights;
 use crate::db::queries::{CellRow, ReportPart, ReportRow};
 use proto::vocab::Phase;
 
@@ -337,19 +338,10 @@ pub struct Weighed<'a> {
     missing: Vec<(&'a str, &'a str, &'a str)>,
 }
 
-/// What a baseline weighs of a period: its measured energy's distance, its camera events
-/// captured and their distance.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct WeighedSums {
-    pub energy_distance_m: f64,
-    pub events_captured: f64,
-    pub events_distance_m: f64,
-}
-
 impl<'a> Weighed<'a> {
     /// Adds a period of `slice` (robot, app, environment) whose baseline is `found` (`None`: it
     /// has none). A period that measured no energy weighs nothing.
-    pub fn add(&mut self, slice: (&'a str, &'a str, &'a str), sums: WeighedSums, found: Option<&Baseline>) {
+    pub fn add(&mut self, slice: (&'a str, &'a str, &'a str), sums: Weights, found: Option<&Baseline>) {
         // NaN included: a period that measured nothing weighs nothing.
         if sums.energy_distance_m.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return;
@@ -396,7 +388,7 @@ impl<'a> Weighed<'a> {
                 _ => baseline_of.get(&slice).copied(),
             };
             last = Some((p, found));
-            let sums = WeighedSums {
+            let sums = Weights {
                 energy_distance_m: p.sums.energy_distance_m,
                 events_captured: p.sums.events_captured,
                 events_distance_m: p.sums.events_distance_m,

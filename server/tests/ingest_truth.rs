@@ -191,7 +191,7 @@ async fn ranges_match_rows(db: &Db, robots: &[&str]) -> Result<(), TestCaseError
                 .iter()
                 .flat_map(|(_, rows)| rows)
                 .filter(|r| *weights.series[r.series].robot == *robot)
-                .map(|r| r.energy_distance_m)
+                .map(|r| r.weights.energy_distance_m)
                 .sum();
             let of_edges: f64 =
                 fleet.sums.iter().filter(|p| *p.robot == *robot).map(|p| p.sums.energy_distance_m).sum();

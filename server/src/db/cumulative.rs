@@ -61,8 +61,25 @@ fn from_minute_sql(series: &str, minute: &str) -> String {
 }
 
 /// Whether `minute` (or a day) has a key (any minute within 4,000 years of 1970 does).
-pub(super) fn has_key(minute: i64) -> bool {
+fn has_key(minute: i64) -> bool {
     (-MINUTE_OFFSET..MINUTE_OFFSET).contains(&minute)
+}
+
+/// `bucket` (a minute, or a day: `what`) if it has a key; refused as data otherwise (set aside,
+/// never retried: no sample dated within 4,000 years of 1970 is refused).
+pub(super) fn keyed(bucket: i64, what: &str) -> Result<i64, DbError> {
+    match has_key(bucket) {
+        true => Ok(bucket),
+        false => {
+            let out_of_range = format!("{what} {bucket} is outside the range a rollup's key holds");
+            Err(DbError::Write(rusqlite::Error::ToSqlConversionFailure(out_of_range.into())))
+        }
+    }
+}
+
+/// SQL for the key range of all of `series`' rows.
+fn series_rows_sql(series: &str) -> String {
+    from_minute_sql(series, &(-MINUTE_OFFSET).to_string())
 }
 
 /// `columns` of a series' (?1) latest row before minute ?2: what it had summed before that minute.
@@ -110,29 +127,29 @@ pub type SeriesMinute<'a> = (i64, [&'a str; 4], i64);
 
 /// The id of the series of `robot_id` and `names` (app, controller, phase, environment), if any.
 pub(super) fn series_of(conn: &rusqlite::Connection, robot_id: i64, names: [&str; 4]) -> Result<Option<i64>, DbError> {
+    Ok(series_span(conn, robot_id, names)?.map(|(id, _, _)| id))
+}
+
+/// The series of `robot_id` and `names`, if any: its id, first and last minute.
+fn series_span(
+    conn: &rusqlite::Connection,
+    robot_id: i64,
+    [app, controller, phase, environment]: [&str; 4],
+) -> Result<Option<(i64, i64, i64)>, DbError> {
     use rusqlite::OptionalExtension;
-    let [app, controller, phase, environment] = names;
     Ok(conn
         .prepare_cached(
-            "SELECT id FROM rollup_series \
+            "SELECT id, first_minute, last_minute FROM rollup_series \
              WHERE robot_id = ? AND app = ? AND controller = ? AND phase = ? AND environment = ?",
         )?
-        .query_row(params![robot_id, app, controller, phase, environment], |r| r.get(0))
+        .query_row(params![robot_id, app, controller, phase, environment], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
         .optional()?)
 }
 
 /// The series of `key`, created if new, its span stretched to the key's minute.
 fn series_id(conn: &rusqlite::Connection, (robot_id, names, minute): SeriesMinute<'_>) -> Result<i64, DbError> {
     let [app, controller, phase, environment] = names;
-    let found: Option<(i64, i64, i64)> = {
-        use rusqlite::OptionalExtension;
-        conn.prepare_cached(
-            "SELECT id, first_minute, last_minute FROM rollup_series \
-             WHERE robot_id = ? AND app = ? AND controller = ? AND phase = ? AND environment = ?",
-        )?
-        .query_row(params![robot_id, app, controller, phase, environment], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
-        .optional()?
-    };
+    let found = series_span(conn, robot_id, names)?;
     match found {
         // Most batches add to a minute inside the span: the series' row is only read.
         Some((id, first, last)) if (first..=last).contains(&minute) => Ok(id),
@@ -179,11 +196,7 @@ pub fn add_all<'a>(
     let mut at = conn.prepare_cached(&SQL.at)?;
     let mut newest = conn.prepare_cached(&SQL.newest)?;
     for (key, r) in sums {
-        if !has_key(key.2) {
-            // Refused as data (never retried): no sample dated within 4,000 years of 1970 is here.
-            let out_of_range = format!("minute {} is outside the cumulative rollups' range", key.2);
-            return Err(DbError::Write(rusqlite::Error::ToSqlConversionFailure(out_of_range.into())));
-        }
+        keyed(key.2, "minute")?;
         let id = series_id(conn, key)?;
         let values = r.sums();
         let args = || [Value::Integer(id), Value::Integer(key.2)].into_iter().chain(values.iter().cloned());
@@ -238,12 +251,10 @@ pub fn rebuild(conn: &rusqlite::Connection, robot_id: i64, from_minute: i64) -> 
         latest_before("*"),
     );
     // The series' rows, by their key's range (the virtual `series_id` has no index).
-    let all = from_minute_sql("?1", &(-MINUTE_OFFSET).to_string());
+    let all = series_rows_sql("?1");
+    let delete_from = format!("DELETE FROM rollup_cumulative WHERE {}", from_minute_sql("?1", "?2"));
     for id in ids {
-        conn.execute(
-            &format!("DELETE FROM rollup_cumulative WHERE {}", from_minute_sql("?1", "?2")),
-            params![id, from_minute],
-        )?;
+        conn.execute(&delete_from, params![id, from_minute])?;
         conn.execute(&rebuild, params![id, from_minute])?;
         conn.execute(
             &format!(
@@ -261,7 +272,7 @@ pub fn rebuild(conn: &rusqlite::Connection, robot_id: i64, from_minute: i64) -> 
     let emptied: Vec<i64> = conn
         .prepare(&format!(
             "SELECT id FROM rollup_series WHERE robot_id = ?1 AND NOT EXISTS (SELECT 1 FROM rollup_cumulative WHERE {})",
-            from_minute_sql("rollup_series.id", &(-MINUTE_OFFSET).to_string())
+            series_rows_sql("rollup_series.id")
         ))?
         .query_map([robot_id], |r| r.get(0))?
         .collect::<Result<_, _>>()?;
@@ -386,26 +397,9 @@ pub fn range(
             asked.push((i, m0));
         }
     }
-    let found = match helper.take() {
-        Some(second) if asked.len() >= SHARED_SEARCHES => {
-            let (mine, theirs) = asked.split_at(asked.len() / 2);
-            let (theirs, mine) =
-                super::snapshot::beside(second, |second| search(second, series, theirs), || search(conn, series, mine));
-            let Some((theirs, second)) = theirs else {
-                return Err(DbError::Task("a report's search panicked".into()));
-            };
-            let found = mine.and_then(|mut found| {
-                found.extend(theirs?);
-                Ok(found)
-            });
-            *helper = Some(second);
-            found?
-        }
-        second => {
-            *helper = second;
-            search(conn, series, &asked)?
-        }
-    };
+    let found = super::snapshot::halved(conn, helper, (asked.len(), SHARED_SEARCHES), |conn, half| {
+        search(conn, series, &asked[half])
+    })?;
     let mut found = found.into_iter();
     let mut out = Vec::with_capacity(within.len());
     for i in within {

@@ -30,6 +30,15 @@ struct Sql {
 
 const SUMS: &str = "energy_distance_m, events_captured, events_distance_m";
 
+/// What a baseline weighs of a period: its measured energy's distance, its camera events
+/// captured and their distance.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Weights {
+    pub energy_distance_m: f64,
+    pub events_captured: f64,
+    pub events_distance_m: f64,
+}
+
 static SQL: LazyLock<Sql> = LazyLock::new(|| Sql {
     add: format!(
         "INSERT INTO rollup_day_weights (key, {SUMS}) VALUES ({}, ?3, ?4, ?5) ON CONFLICT (key) DO UPDATE SET \
@@ -63,12 +72,9 @@ pub fn add(tx: &rusqlite::Transaction<'_>, days: &HashMap<RollupKey, Rollup>) ->
     let mut st = tx.prepare_cached(&SQL.add)?;
     for (k, r) in days {
         let names = [k.app.as_str(), k.controller.as_str(), k.phase.as_str(), k.environment.as_str()];
+        let day = cumulative::keyed(k.bucket, "day")?;
         let id = cumulative::series_of(tx, k.robot_id, names)?
-            .ok_or_else(|| DbError::Task(format!("robot {}'s day {} has no series", k.robot_id, k.bucket)))?;
-        if !cumulative::has_key(k.bucket) {
-            let out_of_range = format!("day {} is outside the day weights' range", k.bucket);
-            return Err(DbError::Write(rusqlite::Error::ToSqlConversionFailure(out_of_range.into())));
-        }
+            .ok_or_else(|| DbError::Task(format!("robot {}'s day {day} has no series", k.robot_id)))?;
         st.execute(params![id, k.bucket, r.energy_distance_m, r.events_captured, r.events_distance_m])?;
     }
     Ok(())
@@ -89,26 +95,22 @@ pub fn sum_again(
     Ok(())
 }
 
-/// The rows of days `[d0, d1)` of each of `series` (its index there, the day, the three sums),
-/// a series after another in the order given, each in day order.
+/// The rows of days `[d0, d1)` of each of `series` (its index there, the day, its weights), a
+/// series after another in the order given, each in day order.
 pub fn read(
     conn: &rusqlite::Connection,
     series: &[Series],
     of: impl IntoIterator<Item = usize>,
     (d0, d1): (i64, i64),
-) -> rusqlite::Result<Vec<(usize, i64, Rollup)>> {
+) -> rusqlite::Result<Vec<(usize, i64, Weights)>> {
     let mut st = conn.prepare_cached(&SQL.read)?;
     let mut out = Vec::new();
     for i in of {
         let mut rows = st.query(params![series[i].id, d0, d1])?;
         while let Some(r) = rows.next()? {
-            let sums = Rollup {
-                energy_distance_m: r.get(1)?,
-                events_captured: r.get(2)?,
-                events_distance_m: r.get(3)?,
-                ..Rollup::default()
-            };
-            out.push((i, cumulative::bucket_of(r.get(0)?), sums));
+            let weights =
+                Weights { energy_distance_m: r.get(1)?, events_captured: r.get(2)?, events_distance_m: r.get(3)? };
+            out.push((i, cumulative::bucket_of(r.get(0)?), weights));
         }
     }
     Ok(out)

@@ -11,6 +11,7 @@
 //! and its aggregate functions, measured in BENCHMARKS.md).
 
 use super::cumulative::{self, Activities};
+use super::day_weights::Weights;
 use super::queries::{ReportPart, ReportRow};
 use super::rollup::{ROLLUP_COLUMNS, ROLLUP_KEY, Rollup, Tiers};
 use super::{Db, DbError};
@@ -94,9 +95,7 @@ pub struct WeighedSeries {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DayWeight {
     pub series: usize,
-    pub energy_distance_m: f64,
-    pub events_captured: f64,
-    pub events_distance_m: f64,
+    pub weights: Weights,
 }
 
 /// The parts of `[from, to)` (rounded out to whole minutes) in the database at `path`, per robot,
@@ -234,12 +233,7 @@ fn day_weights(
         .collect();
     let mut days: std::collections::BTreeMap<i64, Vec<DayWeight>> = std::collections::BTreeMap::new();
     for (i, day, w) in weights {
-        days.entry(day).or_default().push(DayWeight {
-            series: i,
-            energy_distance_m: w.energy_distance_m,
-            events_captured: w.events_captured,
-            events_distance_m: w.events_distance_m,
-        });
+        days.entry(day).or_default().push(DayWeight { series: i, weights: w });
     }
     let mut day_names = HashMap::new();
     DayWeights { series, days: days.into_iter().map(|(d, rows)| (day_name(&mut day_names, Some(d)), rows)).collect() }
@@ -248,8 +242,8 @@ fn day_weights(
 /// A range by day: whole days `[d0, d1)`, and edges `[lo, hi)` minutes each within a day.
 type ByDay = ((i64, i64), Vec<(i64, i64)>);
 
-/// A series' (its index in the report's series) sums of a day.
-type SeriesDay = (usize, i64, Rollup);
+/// A series' (its index in the report's series) weights of a day.
+type SeriesDay = (usize, i64, Weights);
 
 /// Whole days `(d0, d1)` and edges as [`super::rollup::by_day`] cuts them, with each edge that
 /// holds all of its day's rows read as that whole day: a report up to now ends after every
@@ -325,28 +319,9 @@ fn read_weights(
     days: (i64, i64),
     weights: &mut Vec<SeriesDay>,
 ) -> Result<(), DbError> {
-    use super::day_weights::read;
-    let found = match helper.take() {
-        Some(second) if series.len() >= cumulative::SHARED_SEARCHES => {
-            let mid = series.len() / 2;
-            let (theirs, mine) = super::snapshot::beside(
-                second,
-                |second| read(second, series, mid..series.len(), days),
-                || read(conn, series, 0..mid, days),
-            );
-            let Some((theirs, second)) = theirs else {
-                return Err(DbError::Task("a report's read panicked".into()));
-            };
-            *helper = Some(second);
-            let mut found = mine?;
-            found.extend(theirs?);
-            found
-        }
-        kept => {
-            *helper = kept;
-            read(conn, series, 0..series.len(), days)?
-        }
-    };
+    let found = super::snapshot::halved(conn, helper, (series.len(), cumulative::SHARED_SEARCHES), |conn, half| {
+        Ok(super::day_weights::read(conn, series, half, days)?)
+    })?;
     weights.extend(found);
     Ok(())
 }

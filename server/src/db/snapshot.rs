@@ -70,6 +70,34 @@ pub fn beside<T: Send, U>(
     })
 }
 
+/// What `read` gives of the items `0..n`, in their order: all of them on `conn`, or, when
+/// `helper` holds a second reader on `conn`'s snapshot and `n` is at least `share_from`, the
+/// first half on `conn` and the second beside it on the second reader, which is handed back.
+pub fn halved<T: Send>(
+    conn: &Connection,
+    helper: &mut Option<Connection>,
+    (n, share_from): (usize, usize),
+    read: impl Fn(&Connection, std::ops::Range<usize>) -> Result<Vec<T>, super::DbError> + Sync,
+) -> Result<Vec<T>, super::DbError> {
+    match helper.take() {
+        Some(second) if n >= share_from => {
+            let mid = n / 2;
+            let (theirs, mine) = beside(second, |second| read(second, mid..n), || read(conn, 0..mid));
+            let Some((theirs, second)) = theirs else {
+                return Err(super::DbError::Task("a report's read panicked".into()));
+            };
+            *helper = Some(second);
+            let mut found = mine?;
+            found.extend(theirs?);
+            Ok(found)
+        }
+        kept => {
+            *helper = kept;
+            read(conn, 0..n)
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use rusqlite::Connection;

@@ -3,7 +3,7 @@
 //! apart, and each robot is compared with its own HS measurement in the same app and environment.
 
 use super::{Fleet, ReadError};
-use crate::analysis::{self, Baseline, Baselines, ReportGroup, Weighed, WeighedSums};
+use crate::analysis::{self, Baseline, Baselines, ReportGroup, Weighed};
 use crate::db::DbError;
 use crate::db::queries::ReportPart;
 use crate::db::report_read::{Cut, DayWeights};
@@ -139,14 +139,9 @@ fn weighed_days<'a>(
     for (day, rows) in &weights.days {
         let (mut weighed, mut lacks) = (Weighed::default(), vec![false; slices.len()]);
         for r in rows {
-            let sums = WeighedSums {
-                energy_distance_m: r.energy_distance_m,
-                events_captured: r.events_captured,
-                events_distance_m: r.events_distance_m,
-            };
             match found[r.series] {
-                Some(Some(b)) => weighed.add(slice_of(r.series), sums, Some(b)),
-                Some(None) if r.energy_distance_m > 0.0 => lacks[slice[r.series]] = true,
+                Some(Some(b)) => weighed.add(slice_of(r.series), r.weights, Some(b)),
+                Some(None) if r.weights.energy_distance_m > 0.0 => lacks[slice[r.series]] = true,
                 _ => {}
             }
         }
