@@ -431,6 +431,10 @@ struct IngestArgs {
     /// and prune them while the robots publish (the writer's latency and loss beside pruning).
     #[arg(long, default_value_t = 0)]
     prune_rows: usize,
+    /// With --prune-rows: write the history but do not prune it (the same ingest beside a month
+    /// of history, without pruning).
+    #[arg(long, requires = "prune_rows")]
+    keep_history: bool,
     /// Site routers (`fleet-server router`, each a process of its own) the publishing sessions
     /// connect through, in turn, with the PKI's sites and access control; needs --tls or --quic.
     #[arg(long, default_value_t = 0)]
@@ -557,10 +561,11 @@ fn main() -> Result<()> {
                 let db = server::db::Db::open(&db).await.context("opening the database")?;
                 let (path, gate, now) = (db.path().to_owned(), db.write_gate().clone(), proto::clock::now_ms());
                 db.close().await;
-                let pruned =
-                    tokio::task::spawn_blocking(move || server::db::retention::prune(&path, &gate, now, &retention))
-                        .await?
-                        .context("pruning")?;
+                let pruned = tokio::task::spawn_blocking(move || {
+                    server::db::retention::prune(&path, server::db::retention::Writes::Own(gate), now, &retention)
+                })
+                .await?
+                .context("pruning")?;
                 println!("{}", serde_json::to_string_pretty(&pruned)?);
                 Ok(())
             }
@@ -613,6 +618,7 @@ fn main() -> Result<()> {
                     server_mode: args.server_peer.then_some(session::ZenohMode::Peer),
                     secure: if args.quic { Some("quic") } else { args.tls.then_some("tls") },
                     prune_rows: args.prune_rows,
+                    prune: !args.keep_history,
                     routers: args.routers,
                     // The routers run as processes of this binary, as a site's gateway runs one.
                     router_exe: Some(std::env::current_exe().context("finding this binary")?),

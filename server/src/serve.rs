@@ -2,7 +2,7 @@
 //! that flushes the ingest queue before the database closes.
 
 use crate::bus::{Bus, Reload};
-use crate::db::retention::Retention;
+use crate::db::retention::{Retention, Writes};
 use crate::db::{Db, DbError};
 use crate::http::{self, AppState};
 use crate::ingest::{Ingest, IngestError, IngestOptions};
@@ -123,7 +123,8 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
     let token_watch = tokio::spawn(opts.tokens.clone().watch());
     let bus = Arc::new(tokio::sync::Mutex::new(bus));
     let bus_watch = tokio::spawn(watch_zenoh_config(bus.clone(), ingest.stats(), opts.insecure));
-    let pruner = tokio::spawn(prune_every(db.clone(), opts.ingest.clock.clone(), opts.retention));
+    let pruner =
+        tokio::spawn(prune_every(db.clone(), ingest.prune_writes(), opts.ingest.clock.clone(), opts.retention));
     let (http_stop, stopped) = oneshot::channel::<()>();
     tracing::info!(
         max_connections = opts.http_limits.max_connections,
@@ -204,13 +205,13 @@ async fn watch_zenoh_config(bus: Arc<tokio::sync::Mutex<Bus>>, stats: Arc<crate:
 }
 
 /// Prunes what `retention` no longer keeps, at start and every [`PRUNE_EVERY`], by the server's
-/// clock. A failed pass is logged and tried again at the next.
-async fn prune_every(db: Db, clock: Arc<dyn crate::clock::Clock>, retention: Retention) {
+/// clock, through the ingest's writer (`writes`). A failed pass is logged and tried again at the next.
+async fn prune_every(db: Db, writes: Writes, clock: Arc<dyn crate::clock::Clock>, retention: Retention) {
     let mut tick = tokio::time::interval(PRUNE_EVERY);
     loop {
         tick.tick().await;
-        let (path, gate, now) = (db.path().to_owned(), db.write_gate().clone(), clock.now_ms());
-        match tokio::task::spawn_blocking(move || crate::db::retention::prune(&path, &gate, now, &retention)).await {
+        let (path, writes, now) = (db.path().to_owned(), writes.clone(), clock.now_ms());
+        match tokio::task::spawn_blocking(move || crate::db::retention::prune(&path, writes, now, &retention)).await {
             Ok(Ok(p)) => tracing::info!(
                 telemetry = p.telemetry,
                 probes = p.probes,

@@ -16,6 +16,7 @@ fn small(routers: usize) -> IngestBench {
         server_mode: None,
         secure: Some("quic"),
         prune_rows: 0,
+        prune: true,
         routers,
         // As `fleet-server bench ingest` runs them: processes of the binary.
         router_exe: Some(env!("CARGO_BIN_EXE_fleet-server").into()),

@@ -1,5 +1,6 @@
 //! Retention: thirty days of a fleet's history written by the ingest's real writer, every report
-//! taken, the raw rows older than what is kept pruned, and every report taken again: the same
+//! taken, the raw rows older than what is kept pruned (through the ingest's writer while a robot
+//! streams into it, as `serve` prunes), and every report taken again: the same
 //! bytes, to the last bit of every sum. The series of a pruned range comes from the rollups and
 //! says its resolution; a replayed sample older than the horizon is not stored again; a set-aside
 //! cannot reach before the horizon.
@@ -10,8 +11,8 @@ use common::*;
 use proto::vocab::EventKind;
 use proto::wire::{EventMsg, Phase, ProbeMsg, SCHEMA_VERSION, Telemetry};
 use server::auth::{Role, Tokens};
-use server::db::retention::{Keep, Retention, prune};
-use server::ingest::{BatchWriter, Item, Stats};
+use server::db::retention::{Keep, Retention, Writes, prune};
+use server::ingest::{BatchWriter, Ingest, IngestOptions, Item, Kind, Stats};
 
 const DAY: i64 = 86_400_000;
 const MINUTE: i64 = 60_000;
@@ -150,6 +151,13 @@ async fn a_month_pruned_leaves_every_report_as_it_was() {
         (start + 3 * DAY + 17 * MINUTE + 5_000, start + 4 * DAY + 3 * 3_600_000 + 41 * MINUTE),
         (end - 20 * DAY + 123_456, end - 10 * DAY - 654_321),
     ];
+    // A robot streaming now, through the ingest: its first sample is stored before the reports
+    // are taken (a series running on past a range's last day changes how that day is read).
+    let (ingest, sink) = Ingest::start(db.clone(), IngestOptions::default()).await.expect("ingest");
+    let stats = ingest.stats();
+    let stored = || stats.stored.load(std::sync::atomic::Ordering::Relaxed);
+    sink.message("fleet/rd/telemetry", Kind::Telemetry, &bytes(&telemetry("rd", "b1", 0)));
+    wait_until(std::time::Duration::from_secs(30), "rd's first sample stored", || stored() == 1).await;
     let before = every_report(&state, &ranges).await;
     for (uri, status, body) in &before {
         assert_eq!(*status, 200, "{uri}: {body}");
@@ -163,16 +171,29 @@ async fn a_month_pruned_leaves_every_report_as_it_was() {
         format!("/api/v1/robots/ra/telemetry?from={}&to={}&step=60000", start + DAY, start + DAY + 3 * 3_600_000);
     let raw_series = call(&state, "GET", &series_uri, None, None).await.json();
 
+    // Pruned as `serve` prunes, through the ingest's writer, while rd streams into it: every
+    // sample it sends is stored meanwhile.
     let retention = Retention { raw: Keep::Days(keep_raw as u32), events: Keep::Days(keep_events as u32) };
-    let (path, gate) = (db.path().to_owned(), db.write_gate().clone());
-    let pruned =
-        tokio::task::spawn_blocking(move || prune(&path, &gate, end, &retention)).await.expect("task").expect("pruned");
+    let (path, writes) = (db.path().to_owned(), ingest.prune_writes());
+    let pruning = tokio::task::spawn_blocking(move || prune(&path, writes, end, &retention));
+    let mut streamed = 1u64;
+    while !pruning.is_finished() {
+        sink.message("fleet/rd/telemetry", Kind::Telemetry, &bytes(&telemetry("rd", "b1", streamed)));
+        streamed += 1;
+        tokio::time::sleep(std::time::Duration::from_millis(2)).await;
+    }
+    let pruned = pruning.await.expect("task").expect("pruned");
+    wait_until(std::time::Duration::from_secs(30), "the streamed samples stored", || stored() == streamed).await;
+    assert!(streamed > 10, "the robot streamed while pruning ran: {streamed} samples");
+    drop(sink);
+    ingest.shutdown().await;
+    let streamed = streamed as usize;
     let rows_before_horizon = |r: usize| (0..30 * 1440).filter(|&k| sample(r, k, start).t_ms < horizon).count();
     let expected: usize = (0..ROBOTS.len()).map(rows_before_horizon).sum();
     assert_eq!(pruned.telemetry as usize, expected, "every raw row older than {keep_raw} days: {pruned:?}");
     assert!(pruned.probes > 0 && pruned.events > 0, "{pruned:?}");
     assert!(pruned.transactions > 1, "pruned in small transactions: {pruned:?}");
-    assert_eq!(db.telemetry_count().await.expect("count"), (written - expected) as i64);
+    assert_eq!(db.telemetry_count().await.expect("count"), (written + streamed - expected) as i64);
 
     let after = every_report(&state, &ranges).await;
     for ((uri, s0, b0), (_, s1, b1)) in before.iter().zip(&after) {
@@ -218,10 +239,13 @@ async fn a_month_pruned_leaves_every_report_as_it_was() {
     assert_eq!(refused.fields(), ["from_ms"], "{}", refused.body);
     assert!(refused.body.contains("pruned"), "{}", refused.body);
 
-    // Pruning again at the same time deletes nothing more.
-    let (path, gate) = (db.path().to_owned(), db.write_gate().clone());
-    let twice =
-        tokio::task::spawn_blocking(move || prune(&path, &gate, end, &retention)).await.expect("task").expect("pruned");
+    // Pruning again at the same time, on its own connection as `db prune` does, deletes nothing
+    // more.
+    let (path, writes) = (db.path().to_owned(), Writes::Own(db.write_gate().clone()));
+    let twice = tokio::task::spawn_blocking(move || prune(&path, writes, end, &retention))
+        .await
+        .expect("task")
+        .expect("pruned");
     assert_eq!((twice.telemetry, twice.probes, twice.events), (0, 0, 0), "{twice:?}");
     db.close().await;
 }

@@ -39,6 +39,8 @@ pub struct IngestBench {
     /// Raw telemetry rows of a 30-day history older than the retention (ending 15 days ago),
     /// written first and pruned while the robots publish (0: none).
     pub prune_rows: usize,
+    /// Whether that history is pruned (`false`: the same ingest beside it, unpruned).
+    pub prune: bool,
     /// Site routers the publishing sessions connect through, in turn (0: straight to the
     /// server). Only with `secure`: a site is the PKI's.
     pub routers: usize,
@@ -319,10 +321,10 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     let started = Instant::now();
     let cpu_at_start = (fleet_pki::cpu_s("/proc/self/stat"), fleet.as_ref().map(fleet_pki::Fleet::router_cpu_s));
     // Pruning runs beside the publishing robots, as `serve`'s hourly pass would.
-    let pruning = (cfg.prune_rows > 0).then(|| {
-        let (path, gate, now) = (db.path().to_owned(), db.write_gate().clone(), now_ms());
+    let pruning = (cfg.prune_rows > 0 && cfg.prune).then(|| {
+        let (path, writes, now) = (db.path().to_owned(), ingest.prune_writes(), now_ms());
         tokio::task::spawn_blocking(move || {
-            let p = crate::db::retention::prune(&path, &gate, now, &crate::db::retention::Retention::default());
+            let p = crate::db::retention::prune(&path, writes, now, &crate::db::retention::Retention::default());
             (p, Instant::now())
         })
     });

@@ -1,15 +1,18 @@
 //! Retention and backup. Raw rows older than what the fleet keeps are deleted in small
-//! transactions, paced so that the ingest's writer never waits long for the file; the rollups
+//! transactions, paced, and written by the ingest's own writer between its batches when `serve`
+//! runs (see [`Writes`]); the rollups
 //! (what reports read) and the configuration audit are kept for ever, so a report over a pruned
 //! period is the report it was. Each family's horizon is recorded (`pruned`): the writer refuses
 //! rows older than it, and a telemetry series before it is read from the rollups. A backup is
 //! `VACUUM INTO` a temporary file beside the target, checked, then renamed over it.
 
 use super::DbError;
-use super::writer::WriteGate;
-use rusqlite::{OptionalExtension, params};
+use super::writer::{WriteConn, WriteGate};
+use rusqlite::OptionalExtension;
+use rusqlite::types::Value;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// A day in ms.
@@ -165,16 +168,112 @@ fn open(path: &Path) -> Result<rusqlite::Connection, DbError> {
     Ok(conn)
 }
 
-/// Deletes what `retention` no longer keeps at `now_ms` from the database at `path` (migrated).
-/// Each robot keeps its newest sample whatever its age (the overview shows a silent robot's last
-/// state). The horizon is recorded first, so the writer refuses older rows from then on.
-pub fn prune(path: &Path, gate: &WriteGate, now_ms: i64, retention: &Retention) -> Result<Pruned, DbError> {
+/// Which connection writes what pruning deletes.
+#[derive(Debug, Clone)]
+pub enum Writes {
+    /// Pruning's own, in turns of the gate: no ingest writes in this process (`db prune`).
+    Own(WriteGate),
+    /// The ingest's writer, between its batches, after its queue drained (see
+    /// [`crate::ingest::Ingest::prune_writes`]). Another connection's commit empties the writer's
+    /// page cache (SQLite drops it when the WAL changed under it): beside pruning's own commits,
+    /// 45 a second, the ingest's median went from 5 to 57 ms.
+    Ingest(flume::Sender<PruneWrite>),
+}
+
+/// One statement of pruning, handed to the ingest's writer.
+#[derive(Debug)]
+pub struct PruneWrite {
+    sql: Arc<str>,
+    args: Vec<Value>,
+    asked: Instant,
+    /// Whether the writer held it back for its queue.
+    deferred: bool,
+    reply: flume::Sender<Result<Written, DbError>>,
+}
+
+/// What one statement of pruning changed, and how long its transaction took.
+#[derive(Debug, Clone, Copy)]
+pub struct Written {
+    rows: usize,
+    took: Duration,
+    deferred: bool,
+}
+
+impl PruneWrite {
+    /// How long it has waited for the writer.
+    pub fn waited(&self) -> Duration {
+        self.asked.elapsed()
+    }
+
+    /// Notes that the writer held it back for the ingest's queue.
+    pub fn defer(&mut self) {
+        self.deferred = true;
+    }
+
+    /// Writes it through `conn`, in a transaction of its own, and answers pruning.
+    pub fn write(self, conn: &mut WriteConn) {
+        let done = conn.execute_alone(&self.sql, &self.args);
+        if let Ok((rows, took)) = &done {
+            tracing::debug!(
+                rows,
+                ms = took.as_secs_f64() * 1000.0,
+                waited_ms = self.waited().as_millis() as u64,
+                "pruning's write"
+            );
+        }
+        let _ = self.reply.send(done.map(|(rows, took)| Written { rows, took, deferred: self.deferred }));
+    }
+}
+
+/// Where pruning writes, with its statements: its own connection or the ingest writer's.
+enum Writer<'c> {
+    Own { conn: &'c rusqlite::Connection, gate: WriteGate },
+    Ingest(flume::Sender<PruneWrite>),
+}
+
+impl Writer<'_> {
+    fn write(&mut self, sql: &Arc<str>, args: &[Value]) -> Result<Written, DbError> {
+        match self {
+            Writer::Own { conn, gate } => {
+                let _turn = gate.enter();
+                let started = Instant::now();
+                let rows = conn.prepare_cached(sql)?.execute(rusqlite::params_from_iter(args))?;
+                Ok(Written { rows, took: started.elapsed(), deferred: false })
+            }
+            Writer::Ingest(lane) => {
+                let (reply, answer) = flume::bounded(1);
+                let write =
+                    PruneWrite { sql: sql.clone(), args: args.to_vec(), asked: Instant::now(), deferred: false, reply };
+                let stopped = || DbError::Task("the ingest's writer stopped while pruning".into());
+                lane.send(write).map_err(|_| stopped())?;
+                answer.recv().map_err(|_| stopped())?
+            }
+        }
+    }
+}
+
+/// Deletes what `retention` no longer keeps at `now_ms` from the database at `path` (migrated),
+/// written by `writes`. Each robot keeps its newest sample whatever its age (the overview shows a
+/// silent robot's last state). The horizon is recorded first, so the writer refuses older rows
+/// from then on. What is deleted is looked for on pruning's own connection, which only reads
+/// when the ingest's writer writes.
+pub fn prune(path: &Path, writes: Writes, now_ms: i64, retention: &Retention) -> Result<Pruned, DbError> {
     use rusqlite::types::Value::Integer;
     let started = Instant::now();
     let mut conn = open(path)?;
-    // Its commits' checkpoints off its thread too: pruning never holds the turn through a copy.
-    let checkpointer = super::checkpoint::Checkpointer::start(path, gate.clone())?;
-    checkpointer.hook(&mut conn)?;
+    // Its own commits' checkpoints off its thread too: pruning never holds the turn through a copy.
+    let _checkpointer = match &writes {
+        Writes::Own(gate) => {
+            let checkpointer = super::checkpoint::Checkpointer::start(path, gate.clone())?;
+            checkpointer.hook(&mut conn)?;
+            Some(checkpointer)
+        }
+        Writes::Ingest(_) => None,
+    };
+    let mut writer = match writes {
+        Writes::Own(gate) => Writer::Own { conn: &conn, gate },
+        Writes::Ingest(lane) => Writer::Ingest(lane),
+    };
     let mut out = Pruned::default();
     let robots: Vec<i64> = {
         let mut st = conn.prepare("SELECT id FROM robots ORDER BY id")?;
@@ -182,17 +281,17 @@ pub fn prune(path: &Path, gate: &WriteGate, now_ms: i64, retention: &Retention) 
     };
     let per_robot = |cut: i64| robots.iter().map(|&id| vec![Integer(id), Integer(cut), Integer(CHUNK_ROWS)]).collect();
     if let Some(cut) = retention.raw.cutoff(now_ms) {
-        record_horizon(&conn, gate, "telemetry", cut)?;
+        record_horizon(&mut writer, "telemetry", cut)?;
         let oldest = "SELECT robot_id, boot_id, seq FROM telemetry WHERE robot_id = ?1 AND t_ms < ?2 \
                       AND t_ms < (SELECT MAX(t_ms) FROM telemetry WHERE robot_id = ?1) ORDER BY t_ms LIMIT ?3";
         out.telemetry =
-            chunked(&conn, gate, &mut out, ("telemetry", "(robot_id, boot_id, seq)"), oldest, per_robot(cut))?;
+            chunked(&conn, &mut writer, &mut out, ("telemetry", "(robot_id, boot_id, seq)"), oldest, per_robot(cut))?;
     }
     if let Some(cut) = retention.events.cutoff(now_ms) {
-        record_horizon(&conn, gate, "events", cut)?;
+        record_horizon(&mut writer, "events", cut)?;
         for table in ["probes", "events", "presence"] {
             let oldest = format!("SELECT id FROM {table} WHERE robot_id = ?1 AND t_ms < ?2 ORDER BY t_ms LIMIT ?3");
-            let n = chunked(&conn, gate, &mut out, (table, "id"), &oldest, per_robot(cut))?;
+            let n = chunked(&conn, &mut writer, &mut out, (table, "id"), &oldest, per_robot(cut))?;
             match table {
                 "probes" => out.probes = n,
                 "events" => out.events = n,
@@ -201,7 +300,7 @@ pub fn prune(path: &Path, gate: &WriteGate, now_ms: i64, retention: &Retention) 
         }
         let oldest = "SELECT id FROM ingest_set_aside WHERE t_ms < ?1 ORDER BY t_ms LIMIT ?2";
         let args = vec![vec![Integer(cut), Integer(CHUNK_ROWS)]];
-        out.set_aside = chunked(&conn, gate, &mut out, ("ingest_set_aside", "id"), oldest, args)?;
+        out.set_aside = chunked(&conn, &mut writer, &mut out, ("ingest_set_aside", "id"), oldest, args)?;
     }
     out.seconds = started.elapsed().as_secs_f64();
     Ok(out)
@@ -210,49 +309,44 @@ pub fn prune(path: &Path, gate: &WriteGate, now_ms: i64, retention: &Retention) 
 /// Deletes from `table` the rows whose `key` the select `oldest` finds (at most its last argument,
 /// set to the chunk's rows: see [`CHUNK_ROWS`]),
 /// with each of `args`, until it finds none: one transaction each, then a pause twice as long as
-/// it took (at least [`MIN_PAUSE`]). Whether there is anything to delete is read first, without
-/// the write lock: most robots of an hourly pass have one chunk or none. Returns the rows deleted.
+/// it took (at least [`MIN_PAUSE`]). Whether there is anything to delete is read first, on
+/// pruning's connection: most robots of an hourly pass have one chunk or none. Returns the rows
+/// deleted.
 fn chunked(
     conn: &rusqlite::Connection,
-    gate: &WriteGate,
+    writer: &mut Writer<'_>,
     out: &mut Pruned,
     (table, key): (&str, &str),
     oldest: &str,
-    args: Vec<Vec<rusqlite::types::Value>>,
+    args: Vec<Vec<Value>>,
 ) -> Result<u64, DbError> {
     let mut any = conn.prepare(&format!("SELECT EXISTS ({oldest})"))?;
-    let mut delete = conn.prepare(&format!("DELETE FROM {table} WHERE {key} IN ({oldest})"))?;
+    let delete: Arc<str> = format!("DELETE FROM {table} WHERE {key} IN ({oldest})").into();
     let mut total = 0u64;
     let mut rows = CHUNK_ROWS;
     for mut a in args {
         while any.query_row(rusqlite::params_from_iter(a.iter()), |r| r.get::<_, bool>(0))? {
             // The limit is each select's last argument.
             if let Some(limit) = a.last_mut() {
-                *limit = rusqlite::types::Value::Integer(rows);
+                *limit = Value::Integer(rows);
             }
             let waiting = Instant::now();
-            let (n, took) = loop {
-                // The turn is taken, after the ingest's backlog, before the clock starts: what
-                // is timed is the transaction.
-                let (turn, yielded) = gate.enter_after_ingest();
-                out.yielded += u64::from(yielded);
-                let t = Instant::now();
-                let deleted = delete.execute(rusqlite::params_from_iter(a.iter()));
-                let took = t.elapsed();
-                drop(turn);
-                match deleted {
+            let written = loop {
+                match writer.write(&delete, &a) {
                     // Another process's writer (SQLite's lock is not fair) can hold the lock
                     // through the busy timeout: pruning waits its turn rather than give up.
-                    Err(rusqlite::Error::SqliteFailure(e, _))
+                    Err(DbError::Write(rusqlite::Error::SqliteFailure(e, _)))
                         if e.code == rusqlite::ErrorCode::DatabaseBusy && waiting.elapsed() < GIVE_UP =>
                     {
                         out.busy_retries += 1;
                         std::thread::sleep(MIN_PAUSE);
                     }
-                    done => break (done?, took),
+                    done => break done?,
                 }
             };
+            let (n, took) = (written.rows, written.took);
             out.transactions += 1;
+            out.yielded += u64::from(written.deferred);
             out.longest_transaction_ms = out.longest_transaction_ms.max(took.as_secs_f64() * 1000.0);
             total += n as u64;
             rows = match took {
@@ -270,13 +364,11 @@ fn chunked(
 }
 
 /// Moves `what`'s horizon forward to `before_ms` (never back).
-fn record_horizon(conn: &rusqlite::Connection, gate: &WriteGate, what: &str, before_ms: i64) -> Result<(), DbError> {
-    let _turn = gate.enter();
-    conn.execute(
-        "INSERT INTO pruned (what, before_ms) VALUES (?, ?) \
-         ON CONFLICT (what) DO UPDATE SET before_ms = MAX(before_ms, excluded.before_ms)",
-        params![what, before_ms],
-    )?;
+fn record_horizon(writer: &mut Writer<'_>, what: &str, before_ms: i64) -> Result<(), DbError> {
+    let sql: Arc<str> = "INSERT INTO pruned (what, before_ms) VALUES (?, ?) \
+                         ON CONFLICT (what) DO UPDATE SET before_ms = MAX(before_ms, excluded.before_ms)"
+        .into();
+    writer.write(&sql, &[Value::Text(what.into()), Value::Integer(before_ms)])?;
     Ok(())
 }
 

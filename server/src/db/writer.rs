@@ -15,49 +15,26 @@ use rusqlite::{OptionalExtension, params};
 use std::collections::HashMap;
 use std::time::Duration;
 
-/// Prepared statements kept per connection: the handful the writer uses, with room to spare.
-const STATEMENT_CACHE: usize = 32;
+/// Prepared statements kept per connection: the handful the writer uses and pruning's, with room
+/// to spare.
+const STATEMENT_CACHE: usize = 48;
 
 /// Turns at writing, for the writers of one process. SQLite's own lock is polled: a writer that
 /// finds it taken sleeps, up to 100 ms at a time, and one committing back to back can keep it for
 /// seconds (pruning beside a busy ingest waited 4.9 s, and the ingest up to hundreds of ms after
-/// each of pruning's transactions). Taken for every transaction, this hands the turn over the
-/// moment it is free; SQLite's lock still guards against other processes.
+/// each of pruning's transactions). Taken for every transaction (the ingest's batches and what it
+/// writes for pruning, the checkpoints' second passes, `db prune`'s own connection), this hands
+/// the turn over the moment it is free; SQLite's lock still guards against other processes.
 #[derive(Debug, Clone, Default)]
 pub struct WriteGate {
     turn: std::sync::Arc<std::sync::Mutex<()>>,
-    /// What the ingest's queue held after its last batch: background writers give way to it.
-    backlog: std::sync::Arc<std::sync::atomic::AtomicUsize>,
 }
-
-/// Queued messages above which a background writer waits (a hundredth of a second of 1,000 robots at
-/// 10 Hz), and for how long at most: it never waits for ever behind an ingest that cannot catch up.
-pub const YIELD_BACKLOG: usize = 100;
-pub const YIELD_AT_MOST: std::time::Duration = std::time::Duration::from_secs(1);
 
 impl WriteGate {
     /// Waits for the turn; it is held until the guard drops.
     pub fn enter(&self) -> std::sync::MutexGuard<'_, ()> {
         // Nothing is kept under the lock: a writer that panicked left no state to distrust.
         self.turn.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
-    }
-
-    /// The turn for a background writer (pruning): after the ingest's backlog fell to
-    /// [`YIELD_BACKLOG`], or [`YIELD_AT_MOST`] passed. Returns the guard and whether it waited.
-    pub fn enter_after_ingest(&self) -> (std::sync::MutexGuard<'_, ()>, bool) {
-        let since = std::time::Instant::now();
-        let mut waited = false;
-        while self.backlog.load(std::sync::atomic::Ordering::Relaxed) > YIELD_BACKLOG && since.elapsed() < YIELD_AT_MOST
-        {
-            waited = true;
-            std::thread::sleep(std::time::Duration::from_millis(5));
-        }
-        (self.enter(), waited)
-    }
-
-    /// The ingest's queue after a batch.
-    pub fn note_backlog(&self, queued: usize) {
-        self.backlog.store(queued, std::sync::atomic::Ordering::Relaxed);
     }
 }
 
@@ -106,11 +83,6 @@ impl WriteConn {
         })
     }
 
-    /// The gate this connection writes through.
-    pub fn gate(&self) -> &WriteGate {
-        &self.gate
-    }
-
     /// Lets the file grow to at most `bytes` (rounded down to whole pages) through this
     /// connection: past it SQLite answers "database or disk is full", as a full disk would.
     pub fn limit_size(&self, bytes: u64) -> Result<(), DbError> {
@@ -135,6 +107,21 @@ impl WriteConn {
         let mut st = self.conn.prepare("SELECT id, app FROM robots WHERE app IS NOT NULL")?;
         let rows = st.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))?;
         Ok(rows.collect::<Result<_, _>>()?)
+    }
+
+    /// Runs one statement of `sql` with `args` in a transaction of its own (pruning's, between
+    /// the ingest's batches). Returns the rows it changed and how long the transaction took.
+    pub fn execute_alone(
+        &mut self,
+        sql: &str,
+        args: &[rusqlite::types::Value],
+    ) -> Result<(usize, std::time::Duration), DbError> {
+        let _turn = self.gate.enter();
+        let started = std::time::Instant::now();
+        let tx = self.conn.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+        let changed = tx.prepare_cached(sql)?.execute(rusqlite::params_from_iter(args))?;
+        tx.commit()?;
+        Ok((changed, started.elapsed()))
     }
 
     /// Starts a transaction (`BEGIN IMMEDIATE`: the writer is the only writer, and a reader never
@@ -394,30 +381,5 @@ impl WriteTx<'_> {
     /// Commits the batch.
     pub fn commit(self) -> Result<(), DbError> {
         Ok(self.tx.commit()?)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// A background writer waits while the ingest's backlog is above the bound, and takes its turn
-    /// once it drains; with no backlog it goes at once.
-    #[test]
-    fn pruning_takes_its_turn_after_the_ingest_backlog() {
-        let gate = WriteGate::default();
-        assert!(!gate.enter_after_ingest().1, "no backlog: no wait");
-        gate.note_backlog(YIELD_BACKLOG + 1);
-        let (done_tx, done_rx) = std::sync::mpsc::channel();
-        let background = gate.clone();
-        std::thread::spawn(move || {
-            let waited = background.enter_after_ingest().1;
-            let _ = done_tx.send(waited);
-        });
-        // Held back while the backlog stays: nothing within a tenth of its longest wait.
-        assert!(done_rx.recv_timeout(YIELD_AT_MOST / 10).is_err(), "went ahead of a backlog");
-        gate.note_backlog(0);
-        let waited = done_rx.recv_timeout(Duration::from_secs(10)).expect("its turn after the backlog drained");
-        assert!(waited, "it said it waited");
     }
 }

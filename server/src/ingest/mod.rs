@@ -261,6 +261,8 @@ impl Sink {
 pub struct Ingest {
     stats: Arc<Stats>,
     tx: Option<flume::Sender<Item>>,
+    /// Pruning's writes, for the writer to make between its batches.
+    prunes: flume::Sender<crate::db::retention::PruneWrite>,
     writer: Option<tokio::task::JoinHandle<()>>,
 }
 
@@ -276,9 +278,11 @@ impl Ingest {
         }
         let loop_opts = writer::LoopOptions { batch_max: opts.batch_max, batch_age: opts.batch_age };
         let (s, tracing_span) = (stats.clone(), tracing::Span::current());
+        // Each pruning pass waits for its write's answer: one at a time.
+        let (prunes, pruned) = flume::bounded(1);
         let writer = tokio::task::spawn_blocking(move || {
             let _span = tracing_span.enter();
-            writer::write_loop(batch_writer, rx, s, loop_opts)
+            writer::write_loop(batch_writer, rx, pruned, s, loop_opts)
         });
         let sink = Sink {
             tx: tx.clone(),
@@ -287,7 +291,13 @@ impl Ingest {
             plausible: opts.plausible,
             quotas: Arc::new(quota::Quotas::new(opts.quota)),
         };
-        Ok((Ingest { stats, tx: Some(tx), writer: Some(writer) }, sink))
+        Ok((Ingest { stats, tx: Some(tx), prunes, writer: Some(writer) }, sink))
+    }
+
+    /// Where pruning writes, so that this ingest's writer makes its deletes between batches
+    /// (see [`crate::db::retention::Writes`]).
+    pub fn prune_writes(&self) -> crate::db::retention::Writes {
+        crate::db::retention::Writes::Ingest(self.prunes.clone())
     }
 
     /// The counters.

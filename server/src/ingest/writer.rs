@@ -6,6 +6,7 @@
 use super::Item;
 use super::gaps::Gaps;
 use super::stats::Stats;
+use crate::db::retention::PruneWrite;
 use crate::db::rollup::Inserted;
 use crate::db::writer::{WriteConn, WriteTx};
 use crate::db::{Db, DbError};
@@ -55,9 +56,9 @@ impl BatchWriter {
         })
     }
 
-    /// Tells background writers what the queue holds (see [`crate::db::writer::WriteGate`]).
-    pub fn note_backlog(&self, queued: usize) {
-        self.conn.gate().note_backlog(queued);
+    /// Writes one statement of pruning's, in a transaction of its own.
+    pub fn prune(&mut self, write: PruneWrite) {
+        write.write(&mut self.conn);
     }
 
     /// Caps the database at `bytes` for this writer (see [`WriteConn::limit_size`]).
@@ -252,11 +253,68 @@ pub struct LoopOptions {
     pub batch_age: Duration,
 }
 
-/// Takes batches from the queue and writes them until the queue closes and is empty. Runs on its
-/// own thread: the writer never waits for an async runtime that publishers or HTTP may keep busy.
-pub fn write_loop(mut writer: BatchWriter, rx: flume::Receiver<Item>, stats: std::sync::Arc<Stats>, opts: LoopOptions) {
+/// Queued messages above which pruning's writes wait (a hundredth of a second of 1,000 robots at
+/// 10 Hz), and for how long at most: pruning never waits for ever behind an ingest that cannot
+/// catch up.
+pub const YIELD_BACKLOG: usize = 100;
+pub const YIELD_AT_MOST: Duration = Duration::from_secs(1);
+
+/// What the writer takes next.
+#[expect(clippy::large_enum_variant, reason = "one value at a time, on the loop's stack")]
+enum Next {
+    Item(Item),
+    Prune(PruneWrite),
+    /// Pruning's lane closed (nothing prunes through this writer any more).
+    NoPruning,
+    Closed,
+}
+
+/// Takes batches from the queue and writes them until the queue closes and is empty; between
+/// batches, pruning's writes from `prunes`, once the queue is short (see [`YIELD_BACKLOG`]). Runs on
+/// its own thread: the writer never waits for an async runtime that publishers or HTTP may keep
+/// busy.
+pub fn write_loop(
+    mut writer: BatchWriter,
+    rx: flume::Receiver<Item>,
+    prunes: flume::Receiver<PruneWrite>,
+    stats: std::sync::Arc<Stats>,
+    opts: LoopOptions,
+) {
     let mut batch = Vec::with_capacity(opts.batch_max);
-    while let Ok(first) = rx.recv() {
+    let mut prunes = Some(prunes);
+    let mut pending: Option<PruneWrite> = None;
+    loop {
+        if pending.is_none() {
+            pending = prunes.as_ref().and_then(|p| p.try_recv().ok());
+        }
+        if let Some(mut write) = pending.take() {
+            if rx.len() <= YIELD_BACKLOG || write.waited() >= YIELD_AT_MOST {
+                writer.prune(write);
+                continue;
+            }
+            write.defer();
+            pending = Some(write);
+        }
+        // With a write of pruning's held back, the queue is long: the next batch at once.
+        let next = match (&pending, &prunes) {
+            (None, Some(lane)) => flume::Selector::new()
+                .recv(&rx, |r| r.map_or(Next::Closed, Next::Item))
+                .recv(lane, |r| r.map_or(Next::NoPruning, Next::Prune))
+                .wait(),
+            _ => rx.recv().map_or(Next::Closed, Next::Item),
+        };
+        let first = match next {
+            Next::Item(item) => item,
+            Next::Prune(write) => {
+                pending = Some(write);
+                continue;
+            }
+            Next::NoPruning => {
+                prunes = None;
+                continue;
+            }
+            Next::Closed => break,
+        };
         batch.push(first);
         if rx.is_empty() && !opts.batch_age.is_zero() {
             std::thread::sleep(opts.batch_age);
@@ -282,7 +340,6 @@ pub fn write_loop(mut writer: BatchWriter, rx: flume::Receiver<Item>, stats: std
             }
         }
         batch.clear();
-        writer.note_backlog(rx.len());
     }
 }
 
