@@ -177,7 +177,9 @@ async fn a_month_pruned_leaves_every_report_as_it_was() {
     let (path, writes) = (db.path().to_owned(), ingest.prune_writes());
     let pruning = tokio::task::spawn_blocking(move || prune(&path, writes, end, &retention));
     let mut streamed = 1u64;
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(300);
     while !pruning.is_finished() {
+        assert!(std::time::Instant::now() < deadline, "pruning did not end within 300 s");
         sink.message("fleet/rd/telemetry", Kind::Telemetry, &bytes(&telemetry("rd", "b1", streamed)));
         streamed += 1;
         tokio::time::sleep(std::time::Duration::from_millis(2)).await;
