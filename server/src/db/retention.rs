@@ -175,8 +175,8 @@ pub enum Writes {
     Own(WriteGate),
     /// The ingest's writer, between its batches, after its queue drained (see
     /// [`crate::ingest::Ingest::prune_writes`]). Another connection's commit empties the writer's
-    /// page cache (SQLite drops it when the WAL changed under it): beside pruning's own commits,
-    /// 45 a second, the ingest's median went from 5 to 57 ms.
+    /// page cache (SQLite drops it when the WAL changed under it), and pruning on its own
+    /// connection committed about 45 times a second beside the ingest.
     Ingest(flume::Sender<PruneWrite>),
 }
 
