@@ -18,9 +18,9 @@ use zenoh::bytes::Encoding;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
-use zenoh_ext::{AdvancedPublisher, AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
+use zenoh_ext::{AdvancedPublisher, AdvancedPublisherBuilderExt, MissDetectionConfig};
 
-use session::zerr;
+use session::{BLOCKING_PRIORITY, cache, zerr};
 pub use session::{BusError, ZenohArgs, ZenohOptions};
 
 /// A configuration proposal handed to the control loop, with where to send the answer.
@@ -141,7 +141,8 @@ impl RobotLink {
             .declare_publisher(wire::key(&robot, "telemetry"))
             .encoding(json())
             .congestion_control(CongestionControl::Block)
-            .cache(CacheConfig::default().max_samples(cache_samples(period)))
+            .priority(BLOCKING_PRIORITY)
+            .cache(cache(cache_samples(period)))
             .sample_miss_detection(MissDetectionConfig::default().heartbeat(period.max(Duration::from_millis(100))))
             .publisher_detection()
             .await
@@ -152,7 +153,8 @@ impl RobotLink {
                 .declare_publisher(wire::key(&robot, kind))
                 .encoding(json())
                 .congestion_control(CongestionControl::Block)
-                .cache(CacheConfig::default().max_samples(EVENT_CACHE))
+                .priority(BLOCKING_PRIORITY)
+                .cache(cache(EVENT_CACHE))
                 .sample_miss_detection(MissDetectionConfig::default().heartbeat(Duration::from_secs(1)))
                 .publisher_detection()
         };
@@ -162,6 +164,7 @@ impl RobotLink {
             .declare_publisher(wire::key(&robot, "info"))
             .encoding(json())
             .congestion_control(CongestionControl::Block)
+            .priority(BLOCKING_PRIORITY)
             .await
             .map_err(zerr("declaring the info publisher"))?;
         let reported = Arc::new(Mutex::new(info.config.clone()));

@@ -26,6 +26,25 @@ pub fn zerr(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> BusError {
 /// Zenoh gives the transport up: a minute (Zenoh's default is 5 s).
 pub const BLOCK_WAIT_US: u64 = 60_000_000;
 
+/// The priority of everything that may wait for room in a congested link (congestion control
+/// `Block`): robots' samples and info, their caches' replies, and the server's queries to robots
+/// (an answer travels at its query's priority). Zenoh's own periodic messages (an advanced
+/// publisher's heartbeat) go at the default priority from a task on its one network thread, and a
+/// message waits for the lock of its priority's queue while a blocked one holds it
+/// (eclipse-zenoh/zenoh#2584). A heartbeat behind a blocked sample held that thread, and with it
+/// the tasks of the QUIC links Zenoh connected from it (quinn spawns them where a link is opened):
+/// the link could not drain, so nothing unblocked until Zenoh closed the transport
+/// (BENCHMARKS.md). On a queue of its own, a blocked sample holds only its own publishers.
+pub const BLOCKING_PRIORITY: zenoh::qos::Priority = zenoh::qos::Priority::DataHigh;
+
+/// A robot's cache of its last `samples` messages, its replies (what a server recovers from it)
+/// at [`BLOCKING_PRIORITY`] like the samples themselves: they block as the samples do.
+pub fn cache(samples: usize) -> zenoh_ext::CacheConfig {
+    zenoh_ext::CacheConfig::default()
+        .max_samples(samples)
+        .replies_config(zenoh_ext::RepliesConfig::default().priority(BLOCKING_PRIORITY))
+}
+
 /// The largest message Zenoh reassembles (bytes): a fleet message is at most
 /// [`proto::wire::MAX_MESSAGE_BYTES`], so a peer cannot make a session buffer more than this
 /// (Zenoh's default is 1 GiB); larger fragmented messages are dropped by Zenoh before any copy.

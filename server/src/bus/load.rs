@@ -6,7 +6,7 @@ use session::{BusError, ZenohMode, ZenohOptions, zerr};
 use std::time::Duration;
 use zenoh::Session;
 use zenoh::qos::CongestionControl;
-use zenoh_ext::{AdvancedPublisher, AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
+use zenoh_ext::{AdvancedPublisher, AdvancedPublisherBuilderExt, MissDetectionConfig};
 
 enum Publisher {
     Plain(zenoh::pubsub::Publisher<'static>),
@@ -38,14 +38,16 @@ impl LoadSession {
         let session = ZenohOptions { mode, ..joins }.open().await?;
         let mut out = Vec::with_capacity(robots.len());
         for robot in robots {
-            let builder =
-                session.declare_publisher(wire::key(robot, "telemetry")).congestion_control(CongestionControl::Block);
+            let builder = session
+                .declare_publisher(wire::key(robot, "telemetry"))
+                .congestion_control(CongestionControl::Block)
+                .priority(session::BLOCKING_PRIORITY);
             let p = if plain {
                 Publisher::Plain(builder.await.map_err(zerr("declaring a publisher"))?)
             } else {
                 Publisher::Advanced(
                     builder
-                        .cache(CacheConfig::default().max_samples(10))
+                        .cache(session::cache(10))
                         .sample_miss_detection(MissDetectionConfig::default().heartbeat(Duration::from_secs(1)))
                         .publisher_detection()
                         .await

@@ -315,7 +315,7 @@ fn read_config_file(opts: &ZenohOptions) -> Result<Option<Vec<u8>>, BusError> {
 
 /// Asks `key` (one robot's info, or every robot's) and hands the answers to the ingest.
 async fn ask_info(session: Session, key: String, sink: Sink) {
-    let replies = match session.get(&key).timeout(INFO_QUERY_TIMEOUT).await {
+    let replies = match session.get(&key).priority(session::BLOCKING_PRIORITY).timeout(INFO_QUERY_TIMEOUT).await {
         Ok(r) => r,
         Err(e) => {
             tracing::warn!(key, error = %e, "cannot ask for robots' info");
@@ -361,6 +361,8 @@ async fn query<T: for<'de> serde::Deserialize<'de> + wire::Versioned>(
     let replies = session
         .get(&key)
         .payload(body)
+        // A robot answers at its query's priority: with its samples, which may block.
+        .priority(session::BLOCKING_PRIORITY)
         .timeout(QUERY_TIMEOUT)
         .await
         .map_err(|e| LinkError::Transport(e.to_string()))?;
