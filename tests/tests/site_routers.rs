@@ -82,6 +82,16 @@ async fn more(db: &server::db::Db, robot: &str, n: usize) {
     stored(db, robot, from + n).await;
 }
 
+/// Waits until the server has reopened its Zenoh session more than `reloads` times in all (a
+/// rewritten file taken); returns how many times it has.
+async fn reloaded_after(srv: &server::serve::Running, reloads: u64) -> u64 {
+    eventually(T, &format!("the server's zenoh file taken after reload {reloads}"), || async {
+        let bus = srv.stats().bus();
+        if bus.reloads > reloads { Ok(bus.reloads) } else { Err(bus) }
+    })
+    .await
+}
+
 /// A session of a Zenoh client of `endpoint` trusting the server's CA and presenting `identity`.
 async fn client(endpoint: &str, pki: &PkiDir, (cert, key): &(PathBuf, PathBuf)) -> zenoh::Session {
     let config = tls_client(endpoint, &pki.server_ca_cert(), Some((cert, key)));
@@ -256,11 +266,16 @@ async fn a_refused_router_file_leaves_the_site_up_and_renewal_shuts_the_old_cert
     stay.stop().await;
     router.close().await;
     let server_ep = pki.server_endpoint().expect("server endpoint");
+    // Each rewrite of the server's file is waited for until the server has taken it: the old
+    // generation must meet the renewed file, not the one it replaced.
+    let taken = srv.stats().bus().reloads;
     pki.router(&north, (&listen, &server_ep), &["127.0.0.1".into()], &north_file, true).expect("renew");
+    let taken = reloaded_after(&srv, taken).await;
     // The old generation at the site, with the robot enrolled before (which admits it): the
     // server admits nothing from it, while a robot straight at the server flows meanwhile.
     let direct_file = dir.path().join("r-direct.json5");
     pki.enroll("r-direct", &server_ep, &direct_file).expect("enroll direct");
+    reloaded_after(&srv, taken).await;
     let direct = robot(fast("r-direct"), joins(&direct_file)).await;
     let old = start(&north, &stolen).await;
     let before = seqs(&srv.db, "r-stay").await.len();
