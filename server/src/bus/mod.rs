@@ -6,6 +6,7 @@ pub mod load;
 pub mod pace;
 mod replay;
 pub mod router;
+pub mod routes;
 
 use crate::ingest::{Kind, Sink};
 use crate::service::{FleetLink, LinkError};
@@ -164,30 +165,33 @@ impl Bus {
 
     async fn declare(&mut self, sink: Sink) -> Result<(), BusError> {
         let session = current(&self.session);
+        let keys = routes::DeclaredKeys::start(session.clone(), routes::MAX_DECLARED_KEYS);
         for kind in [Kind::Telemetry, Kind::Probe, Kind::Event] {
             // Samples of advanced publishers (the agents': sequence numbers, caches) go through an
             // advanced subscriber, which recovers what it missed. Samples without a sequence
             // number (a plain Zenoh publisher, any language) go through a plain subscriber: the
             // advanced one orders those by timestamp per clock and drops any that arrive behind
             // another from the same clock, which a router's clock makes every robot's.
-            let s = sink.clone();
+            let (s, k) = (sink.clone(), keys.clone());
             let advanced = session
                 .declare_subscriber(format!("fleet/*/{}", kind.segment()))
                 .recovery(RecoveryConfig::default().heartbeat())
                 .subscriber_detection()
                 .callback(move |sample| {
                     if sample.source_info().is_some() {
+                        k.note(sample.key_expr().as_str(), kind.segment());
                         s.message(sample.key_expr().as_str(), kind, &sample.payload().to_bytes());
                     }
                 })
                 .await
                 .map_err(zerr(format!("subscribing to {}", kind.segment())))?;
             self.subscribers.push(Box::new(advanced));
-            let s = sink.clone();
+            let (s, k) = (sink.clone(), keys.clone());
             let plain = session
                 .declare_subscriber(format!("fleet/*/{}", kind.segment()))
                 .callback(move |sample| {
                     if sample.source_info().is_none() {
+                        k.note(sample.key_expr().as_str(), kind.segment());
                         s.message(sample.key_expr().as_str(), kind, &sample.payload().to_bytes());
                     }
                 })

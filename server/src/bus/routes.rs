@@ -1,0 +1,138 @@
+//! Each robot's keys declared on the server's session, so that Zenoh routes the robot's samples
+//! from a cached route. Zenoh keeps a sample's route only on a key declared in its routing
+//! tables, and computes it otherwise by matching the key against every declaration it holds. A
+//! robot connected to the server declares its publishers' keys itself; through a site router its
+//! samples arrive under keys that nobody declared here, and at 2,000 robots through two routers
+//! that matching took half the server's CPU and seconds of latency (BENCHMARKS.md). The server
+//! declares the key of the first sample it hears on it, paced, for at most [`MAX_DECLARED_KEYS`]
+//! keys.
+
+use proto::wire;
+use std::collections::HashSet;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, PoisonError, RwLock};
+use zenoh::Session;
+
+/// Keys declared at most: three (telemetry, probes, events) for each of a site's many thousand
+/// robots, a few hundred bytes of Zenoh's tables each. Beyond it a key is routed as before, by
+/// matching (only slower): without access control anyone can make up robot ids.
+pub const MAX_DECLARED_KEYS: usize = 100_000;
+
+/// Keys waiting for the declaring task; a key that finds it full is tried again with its next
+/// sample.
+const PENDING: usize = 1024;
+
+/// The pause after each declaration. A declaration takes the session's lock that every sample's
+/// delivery reads, scans the keys declared before it and matches the new key against every
+/// declaration in Zenoh's tables; 10,000 made at once while samples flowed stopped the ingest
+/// (BENCHMARKS.md). Paced, a site of 10,000 new robots is declared within 20 s.
+const DECLARE_EVERY: std::time::Duration = std::time::Duration::from_millis(2);
+
+/// The keys declared (or on their way) on one session; dropping every handle ends the task that
+/// declares them, and the session's close takes the declarations with it.
+#[derive(Debug)]
+pub struct DeclaredKeys {
+    seen: RwLock<HashSet<String>>,
+    pending: flume::Sender<String>,
+    declared: Arc<AtomicUsize>,
+    cap: usize,
+}
+
+impl DeclaredKeys {
+    /// Starts declaring on `session`, on the current Tokio runtime, at most `cap` keys.
+    pub fn start(session: Session, cap: usize) -> Arc<DeclaredKeys> {
+        let (pending, keys) = flume::bounded::<String>(PENDING);
+        let declared = Arc::new(AtomicUsize::new(0));
+        let count = declared.clone();
+        tokio::spawn(async move {
+            // Held for the session's life: dropping a declared key undeclares it.
+            let mut held = Vec::new();
+            while let Ok(key) = keys.recv_async().await {
+                match session.declare_keyexpr(key).await {
+                    Ok(k) => {
+                        held.push(k);
+                        count.fetch_add(1, Ordering::Relaxed);
+                    }
+                    Err(e) => {
+                        tracing::debug!(error = %e, "cannot declare a robot's key; its samples are routed by matching")
+                    }
+                }
+                tokio::time::sleep(DECLARE_EVERY).await;
+            }
+        });
+        Arc::new(DeclaredKeys { seen: RwLock::new(HashSet::new()), pending, declared, cap })
+    }
+
+    /// A sample arrived on `key` (of messages of `segment`): its key is declared unless it is,
+    /// or is not a robot's key, or the cap is reached.
+    pub fn note(&self, key: &str, segment: &str) {
+        if self.seen.read().unwrap_or_else(PoisonError::into_inner).contains(key) {
+            return;
+        }
+        if !wire::robot_of_key(key, segment).is_some_and(wire::valid_robot_id) {
+            return;
+        }
+        let mut seen = self.seen.write().unwrap_or_else(PoisonError::into_inner);
+        if seen.len() < self.cap && !seen.contains(key) && self.pending.try_send(key.to_owned()).is_ok() {
+            seen.insert(key.to_owned());
+        }
+    }
+
+    /// Keys taken to be declared (declared, or waiting for the task).
+    pub fn noted(&self) -> usize {
+        self.seen.read().unwrap_or_else(PoisonError::into_inner).len()
+    }
+
+    /// Keys declared so far.
+    pub fn declared(&self) -> usize {
+        self.declared.load(Ordering::Relaxed)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::{Duration, Instant};
+
+    async fn local_session() -> Session {
+        let opened = tokio::time::timeout(Duration::from_secs(30), session::ZenohOptions::default().open()).await;
+        opened.expect("opens in time").expect("session")
+    }
+
+    /// Waits (at most 30 s) until every noted key is declared.
+    async fn declared(keys: &DeclaredKeys) -> usize {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while keys.declared() < keys.noted() {
+            assert!(Instant::now() < deadline, "{} of {} keys declared in 30 s", keys.declared(), keys.noted());
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        keys.declared()
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn each_robot_key_is_declared_once_and_nothing_else_is() {
+        let keys = DeclaredKeys::start(local_session().await, 100);
+        for _ in 0..3 {
+            keys.note("fleet/r1/telemetry", "telemetry");
+            keys.note("fleet/r2/telemetry", "telemetry");
+            keys.note("fleet/r1/probe", "probe");
+        }
+        // Not a robot's key for its kind, or not a robot id.
+        keys.note("fleet/r1/telemetry", "probe");
+        keys.note("fleet/a b/telemetry", "telemetry");
+        keys.note("fleet/*/telemetry", "telemetry");
+        keys.note("other/r1/telemetry", "telemetry");
+        assert_eq!(keys.noted(), 3, "r1 and r2's telemetry and r1's probes, once each");
+        assert_eq!(declared(&keys).await, 3);
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn no_more_keys_are_declared_than_the_cap() {
+        let keys = DeclaredKeys::start(local_session().await, 5);
+        for r in 0..50 {
+            keys.note(&format!("fleet/r{r}/telemetry"), "telemetry");
+        }
+        assert_eq!(keys.noted(), 5);
+        assert_eq!(declared(&keys).await, 5);
+    }
+}
