@@ -178,9 +178,12 @@ impl Bus {
                 .recovery(RecoveryConfig::default().heartbeat())
                 .subscriber_detection()
                 .callback(move |sample| {
-                    if sample.source_info().is_some() {
+                    // Only a sample the ingest took has its key declared: refused ones (over quota,
+                    // malformed) take no place among the declared keys.
+                    if sample.source_info().is_some()
+                        && s.message(sample.key_expr().as_str(), kind, &sample.payload().to_bytes())
+                    {
                         k.note(sample.key_expr().as_str(), kind.segment());
-                        s.message(sample.key_expr().as_str(), kind, &sample.payload().to_bytes());
                     }
                 })
                 .await
@@ -190,9 +193,10 @@ impl Bus {
             let plain = session
                 .declare_subscriber(format!("fleet/*/{}", kind.segment()))
                 .callback(move |sample| {
-                    if sample.source_info().is_none() {
+                    if sample.source_info().is_none()
+                        && s.message(sample.key_expr().as_str(), kind, &sample.payload().to_bytes())
+                    {
                         k.note(sample.key_expr().as_str(), kind.segment());
-                        s.message(sample.key_expr().as_str(), kind, &sample.payload().to_bytes());
                     }
                 })
                 .await
@@ -204,7 +208,9 @@ impl Bus {
         let s = sink.clone();
         let info = session
             .declare_subscriber("fleet/*/info")
-            .callback(move |sample| s.message(sample.key_expr().as_str(), Kind::Info, &sample.payload().to_bytes()))
+            .callback(move |sample| {
+                s.message(sample.key_expr().as_str(), Kind::Info, &sample.payload().to_bytes());
+            })
             .await
             .map_err(zerr("subscribing to info"))?;
         self.subscribers.push(Box::new(info));

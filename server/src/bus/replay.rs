@@ -109,6 +109,8 @@ async fn run(session: Session, kind: Kind, sink: Sink, rx: flume::Receiver<(Stri
 async fn replay(session: &Session, kind: Kind, sink: &Sink, token: &str, key: &str) {
     let replies = match session
         .get(token)
+        // Answered from the cache at its own priority; the query itself waits as a sample does.
+        .priority(session::BLOCKING_PRIORITY)
         .consolidation(ConsolidationMode::None)
         .accept_replies(ReplyKeyExpr::Any)
         .timeout(REPLAY_TIMEOUT)

@@ -11,12 +11,15 @@ use proto::wire;
 use std::collections::HashSet;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, PoisonError, RwLock};
+use std::time::Duration;
 use zenoh::Session;
 
-/// Keys declared at most: three (telemetry, probes, events) for each of a site's many thousand
-/// robots, a few hundred bytes of Zenoh's tables each. Beyond it a key is routed as before, by
-/// matching (only slower): without access control anyone can make up robot ids.
-pub const MAX_DECLARED_KEYS: usize = 100_000;
+/// Keys declared at most: three (telemetry, probes, events) for each of 10,000 robots, the
+/// largest fleet measured here. Beyond it a key is routed as before, by matching (only slower).
+/// Bounded because each costs Zenoh's tables on every declaration after it and again when the
+/// session closes (a reload: enrolling a robot is one), and without access control anyone can
+/// make up robot ids; only keys of samples the ingest took are declared.
+pub const MAX_DECLARED_KEYS: usize = 30_000;
 
 /// Keys waiting for the declaring task; a key that finds it full is tried again with its next
 /// sample.
@@ -26,10 +29,10 @@ const PENDING: usize = 1024;
 /// delivery reads, scans the keys declared before it and matches the new key against every
 /// declaration in Zenoh's tables; 10,000 made at once while samples flowed stopped the ingest
 /// (BENCHMARKS.md). Paced, a site of 10,000 new robots is declared within 20 s.
-const DECLARE_EVERY: std::time::Duration = std::time::Duration::from_millis(2);
+const DECLARE_EVERY: Duration = Duration::from_millis(2);
 
-/// The keys declared (or on their way) on one session; dropping every handle ends the task that
-/// declares them, and the session's close takes the declarations with it.
+/// The keys declared (or on their way) on one session. Dropping every handle (the subscriptions'
+/// callbacks hold them) ends the task that declares them, which undeclares them as it ends.
 #[derive(Debug)]
 pub struct DeclaredKeys {
     seen: RwLock<HashSet<String>>,
@@ -66,8 +69,11 @@ impl DeclaredKeys {
     /// A sample arrived on `key` (of messages of `segment`): its key is declared unless it is,
     /// or is not a robot's key, or the cap is reached.
     pub fn note(&self, key: &str, segment: &str) {
-        if self.seen.read().unwrap_or_else(PoisonError::into_inner).contains(key) {
-            return;
+        {
+            let seen = self.seen.read().unwrap_or_else(PoisonError::into_inner);
+            if seen.len() >= self.cap || seen.contains(key) {
+                return;
+            }
         }
         if !wire::robot_of_key(key, segment).is_some_and(wire::valid_robot_id) {
             return;
@@ -92,7 +98,7 @@ impl DeclaredKeys {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::time::{Duration, Instant};
+    use std::time::Instant;
 
     async fn local_session() -> Session {
         let opened = tokio::time::timeout(Duration::from_secs(30), session::ZenohOptions::default().open()).await;

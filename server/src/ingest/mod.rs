@@ -185,8 +185,8 @@ pub struct Sink {
 
 impl Sink {
     /// A message on `key`, from a Zenoh thread: refused (counted) or queued; waits while the queue
-    /// is full (counted as back-pressure).
-    pub fn message(&self, key: &str, kind: Kind, bytes: &[u8]) {
+    /// is full (counted as back-pressure). Whether it was queued.
+    pub fn message(&self, key: &str, kind: Kind, bytes: &[u8]) -> bool {
         if kind == Kind::Telemetry {
             self.stats.received.fetch_add(1, Ordering::Relaxed);
         }
@@ -195,7 +195,8 @@ impl Sink {
         if let Some(robot) = wire::robot_of_key(key, kind.segment()).filter(|r| wire::valid_robot_id(r))
             && let Err(e) = self.quotas.admit(robot, bytes.len(), now)
         {
-            return self.stats.refuse_over_quota(key, robot, &e);
+            self.stats.refuse_over_quota(key, robot, &e);
+            return false;
         }
         match decode(key, kind, bytes, &self.window, &self.plausible, now) {
             Ok(item) => {
@@ -204,7 +205,10 @@ impl Sink {
                 }
                 self.send(item)
             }
-            Err((robot, e)) => self.stats.refuse(key, robot.as_deref(), &e),
+            Err((robot, e)) => {
+                self.stats.refuse(key, robot.as_deref(), &e);
+                false
+            }
         }
     }
 
@@ -238,19 +242,23 @@ impl Sink {
         }
     }
 
-    fn send(&self, item: Item) {
+    /// Queues `item`, waiting while the queue is full; whether it was queued.
+    fn send(&self, item: Item) -> bool {
         match self.tx.try_send(item) {
-            Ok(()) => {}
+            Ok(()) => true,
             Err(flume::TrySendError::Full(item)) => {
                 // Back-pressure: this Zenoh thread waits for the writer, so the network slows the
                 // publishers (their congestion control blocks) instead of anything being dropped.
                 self.stats.backpressure.fetch_add(1, Ordering::Relaxed);
-                if self.tx.send(item).is_err() {
+                let queued = self.tx.send(item).is_ok();
+                if !queued {
                     tracing::error!("ingest queue closed while a message waited: it was not stored");
                 }
+                queued
             }
             Err(flume::TrySendError::Disconnected(_)) => {
                 tracing::error!("ingest queue closed: a message arrived during shutdown and was not stored");
+                false
             }
         }
     }
