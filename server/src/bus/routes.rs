@@ -27,8 +27,8 @@ const PENDING: usize = 1024;
 
 /// The pause after each declaration. A declaration takes the session's lock that every sample's
 /// delivery reads, scans the keys declared before it and matches the new key against every
-/// declaration in Zenoh's tables; 10,000 made at once while samples flowed stopped the ingest
-/// (BENCHMARKS.md). Paced, a site of 10,000 new robots is declared within 20 s.
+/// declaration in Zenoh's tables; 10,000 made at once while samples flowed broke a 10,000-robot
+/// run (transports closed, BENCHMARKS.md). Paced, a site of 10,000 new robots is declared within 20 s.
 const DECLARE_EVERY: Duration = Duration::from_millis(2);
 
 /// The keys declared (or on their way) on one session. Dropping every handle (the subscriptions'
