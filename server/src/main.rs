@@ -439,6 +439,11 @@ struct IngestArgs {
     /// connect through, in turn, with the PKI's sites and access control; needs --tls or --quic.
     #[arg(long, default_value_t = 0)]
     routers: usize,
+    /// Robots the server has never heard of, as at a fleet's first start, so that each robot's
+    /// keys are declared at its first sample; by default the robots are in the server's database
+    /// already, as after a restart of the server.
+    #[arg(long)]
+    new_fleet: bool,
     /// Also write the figures as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -622,6 +627,7 @@ fn main() -> Result<()> {
                     routers: args.routers,
                     // The routers run as processes of this binary, as a site's gateway runs one.
                     router_exe: Some(std::env::current_exe().context("finding this binary")?),
+                    new_fleet: args.new_fleet,
                 };
                 let report = server::bench::run(&cfg, dir.path()).await?;
                 let text = serde_json::to_string_pretty(&report)?;

@@ -9,7 +9,7 @@ pub use api::{ApiBench, ApiReport, RouteLatency, api};
 use crate::bus::Bus;
 use crate::bus::load::LoadSession;
 use crate::db::Db;
-use crate::ingest::{BatchWriter, Ingest, IngestOptions, Item};
+use crate::ingest::{BatchWriter, Ingest, IngestOptions, Item, Kind};
 use proto::clock::now_ms;
 use proto::wire::{self, SCHEMA_VERSION, Telemetry};
 use serde::Serialize;
@@ -46,6 +46,10 @@ pub struct IngestBench {
     pub routers: usize,
     /// The `fleet-server` the routers run as processes of their own (needed with `routers`).
     pub router_exe: Option<std::path::PathBuf>,
+    /// Robots the server has never heard of, as a fleet's first start (`false`: robots already in
+    /// its database, as after the server's restart, so that their keys are declared as it
+    /// subscribes).
+    pub new_fleet: bool,
 }
 
 /// Latency quantiles, publish to committed.
@@ -70,6 +74,11 @@ pub struct IngestReport {
     pub transport: String,
     /// Site routers between the robots and the server.
     pub routers: usize,
+    /// Whether the server had never heard of the robots (their keys declared at their first
+    /// samples) or knew them (declared as it subscribed).
+    pub new_fleet: bool,
+    /// Robots' keys the server had declared when the queue drained.
+    pub declared_keys: usize,
     /// CPU seconds over the run: this process (the server and the simulated robots), and each
     /// router process.
     pub cpu_s: f64,
@@ -229,7 +238,32 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     };
     let (ingest, sink) =
         Ingest::start(db.clone(), IngestOptions { quota, ..IngestOptions::default() }).await.map_err(err)?;
+    if !cfg.new_fleet {
+        let (path, robots, seen_ms) = (db.path().to_owned(), cfg.robots, now_ms());
+        tokio::task::spawn_blocking(move || crate::db::bench::known_robots(&path, robots, seen_ms))
+            .await
+            .map_err(err)?
+            .map_err(err)?;
+    }
+    // As `serve` does: the robots in the database have their keys declared as it subscribes.
+    let known =
+        db.robot_names_by_recency(crate::bus::routes::MAX_DECLARED_KEYS / Kind::STREAMS.len()).await.map_err(err)?;
+    server.know_robots(known.iter().map(String::as_str));
     server.subscribe(sink).await.map_err(err)?;
+    // A server that knows its fleet has declared the robots' keys by the time they are back: the
+    // declarations (each scans Zenoh's tables, paced) are part of its start, not of the load.
+    let declaring = Instant::now();
+    let known_keys = crate::bus::routes::DeclaredKeys::of_robots(known.iter().map(String::as_str)).len();
+    while server.declared_keys() < known_keys.min(crate::bus::routes::MAX_DECLARED_KEYS) {
+        if declaring.elapsed() > Duration::from_secs(300) {
+            return Err(BenchError::Setup(format!(
+                "{} of {known_keys} known keys declared after 300 s",
+                server.declared_keys()
+            )));
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let declare_s = declaring.elapsed().as_secs_f64();
     let stats = ingest.stats();
 
     let published = Arc::new(AtomicU64::new(0));
@@ -360,6 +394,7 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     }
     let snap = stats.snapshot();
     let stored_n = stored();
+    let declared_keys = server.declared_keys();
     for g in groups {
         if let Ok(g) = Arc::try_unwrap(g) {
             g.close().await;
@@ -376,7 +411,12 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     server.close().await;
     ingest.shutdown().await;
     db.close().await;
-    tracing::info!(warm_up_s = warm_up.as_secs_f64(), publishing_s = publishing.as_secs_f64(), "bench phases");
+    tracing::info!(
+        declare_s,
+        warm_up_s = warm_up.as_secs_f64(),
+        publishing_s = publishing.as_secs_f64(),
+        "bench phases"
+    );
 
     let samples_per_s = stored_n as f64 / elapsed.as_secs_f64().max(1e-9);
     Ok(IngestReport {
@@ -388,6 +428,8 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
         server_mode: cfg.server_mode.map_or("router", |m| m.as_str()).into(),
         transport: cfg.secure.unwrap_or("tcp").into(),
         routers: cfg.routers,
+        new_fleet: cfg.new_fleet,
+        declared_keys,
         cpu_s,
         router_cpu_s,
         published: total,

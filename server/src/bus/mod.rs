@@ -43,6 +43,10 @@ pub struct Bus {
     subscribers: Vec<Box<dyn std::any::Any + Send>>,
     /// What the subscriptions feed, kept to subscribe again after a reload.
     sink: Option<Sink>,
+    /// Robots' keys to declare as the subscriptions are made ([`routes`]): the known robots'
+    /// at first, then after a reload those the session before had declared.
+    known_keys: Vec<String>,
+    keys: Option<Arc<routes::DeclaredKeys>>,
 }
 
 impl std::fmt::Debug for Bus {
@@ -80,6 +84,8 @@ impl Bus {
             file_bytes,
             subscribers: Vec::new(),
             sink: None,
+            known_keys: Vec::new(),
+            keys: None,
         })
     }
 
@@ -155,18 +161,35 @@ impl Bus {
         outcome
     }
 
+    /// Robots the server knows (most recently seen first): their keys are declared as soon as
+    /// [`Bus::subscribe`] subscribes, rather than at each one's first sample.
+    pub fn know_robots<'a>(&mut self, robots: impl IntoIterator<Item = &'a str> + Clone) {
+        self.known_keys = routes::DeclaredKeys::of_robots(robots);
+    }
+
+    /// Robots' keys declared on the session in force so far.
+    pub fn declared_keys(&self) -> usize {
+        self.keys.as_ref().map_or(0, |k| k.declared())
+    }
+
     /// Subscribes to the fleet and hands everything to `sink`: telemetry, probes and events with
     /// recovery of gaps and a replay of each robot's cache when it (re)appears, info, liveliness (asking each robot that appears for its info), and
     /// once at start every running robot's info.
     pub async fn subscribe(&mut self, sink: Sink) -> Result<(), BusError> {
+        self.keys = None;
         self.sink = Some(sink.clone());
         self.declare(sink).await
     }
 
     async fn declare(&mut self, sink: Sink) -> Result<(), BusError> {
         let session = current(&self.session);
-        let keys = routes::DeclaredKeys::start(session.clone(), routes::MAX_DECLARED_KEYS);
-        for kind in [Kind::Telemetry, Kind::Probe, Kind::Event] {
+        let known = match &self.keys {
+            Some(before) => before.keys(),
+            None => std::mem::take(&mut self.known_keys),
+        };
+        let keys = routes::DeclaredKeys::start(session.clone(), routes::MAX_DECLARED_KEYS, known);
+        self.keys = Some(keys.clone());
+        for kind in Kind::STREAMS {
             // Samples of advanced publishers (the agents': sequence numbers, caches) go through an
             // advanced subscriber, which recovers what it missed. Samples without a sequence
             // number (a plain Zenoh publisher, any language) go through a plain subscriber: the

@@ -4,9 +4,11 @@
 //! robot connected to the server declares its publishers' keys itself; through a site router its
 //! samples arrive under keys that nobody declared here, and at 2,000 robots through two routers
 //! that matching took half the server's CPU and seconds of latency (BENCHMARKS.md). The server
-//! declares the key of the first sample it hears on it, paced, for at most [`MAX_DECLARED_KEYS`]
-//! keys.
+//! declares the keys of the robots it already knows as it subscribes (those the database holds,
+//! most recently seen first, and those a reopened session had declared), and the key of the first
+//! sample it hears on any other, paced, for at most [`MAX_DECLARED_KEYS`] keys.
 
+use crate::ingest::Kind;
 use proto::wire;
 use std::collections::HashSet;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -42,15 +44,31 @@ pub struct DeclaredKeys {
 }
 
 impl DeclaredKeys {
-    /// Starts declaring on `session`, on the current Tokio runtime, at most `cap` keys.
-    pub fn start(session: Session, cap: usize) -> Arc<DeclaredKeys> {
+    /// Starts declaring on `session`, on the current Tokio runtime, at most `cap` keys: first
+    /// `known` (in order, the cap counting them), each paced as a sample's, and a key noted while
+    /// they are declared goes before the rest of them, since its robot is publishing now.
+    pub fn start(session: Session, cap: usize, known: Vec<String>) -> Arc<DeclaredKeys> {
         let (pending, keys) = flume::bounded::<String>(PENDING);
         let declared = Arc::new(AtomicUsize::new(0));
         let count = declared.clone();
+        let mut seen = HashSet::new();
+        let mut known: std::collections::VecDeque<String> =
+            known.into_iter().filter(|k| seen.len() < cap && seen.insert(k.clone())).collect();
         tokio::spawn(async move {
             // Held for the session's life: dropping a declared key undeclares it.
             let mut held = Vec::new();
-            while let Ok(key) = keys.recv_async().await {
+            loop {
+                let key = match keys.try_recv() {
+                    Ok(key) => key,
+                    Err(flume::TryRecvError::Disconnected) => break,
+                    Err(flume::TryRecvError::Empty) => match known.pop_front() {
+                        Some(key) => key,
+                        None => match keys.recv_async().await {
+                            Ok(key) => key,
+                            Err(_) => break,
+                        },
+                    },
+                };
                 match session.declare_keyexpr(key).await {
                     Ok(k) => {
                         held.push(k);
@@ -63,7 +81,28 @@ impl DeclaredKeys {
                 tokio::time::sleep(DECLARE_EVERY).await;
             }
         });
-        Arc::new(DeclaredKeys { seen: RwLock::new(HashSet::new()), pending, declared, cap })
+        Arc::new(DeclaredKeys { seen: RwLock::new(seen), pending, declared, cap })
+    }
+
+    /// The keys of `robots` (valid ids only): every telemetry key first, then probes, then
+    /// events, so that the keys that carry most samples are declared first.
+    pub fn of_robots<'a>(robots: impl IntoIterator<Item = &'a str> + Clone) -> Vec<String> {
+        Kind::STREAMS
+            .into_iter()
+            .flat_map(|kind| {
+                let robots = robots.clone().into_iter().filter(|r| wire::valid_robot_id(r));
+                robots.map(move |r| wire::key(r, kind.segment()))
+            })
+            .collect()
+    }
+
+    /// Every key taken to be declared, for a session that replaces this one: telemetry first, as
+    /// [`DeclaredKeys::of_robots`] orders them.
+    pub fn keys(&self) -> Vec<String> {
+        let mut keys: Vec<String> = self.seen.read().unwrap_or_else(PoisonError::into_inner).iter().cloned().collect();
+        let rank = |key: &str| Kind::STREAMS.iter().position(|k| key.ends_with(k.segment()));
+        keys.sort_by(|a, b| (rank(a), a).cmp(&(rank(b), b)));
+        keys
     }
 
     /// A sample arrived on `key` (of messages of `segment`): its key is declared unless it is,
@@ -117,7 +156,7 @@ mod tests {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn each_robot_key_is_declared_once_and_nothing_else_is() {
-        let keys = DeclaredKeys::start(local_session().await, 100);
+        let keys = DeclaredKeys::start(local_session().await, 100, Vec::new());
         for _ in 0..3 {
             keys.note("fleet/r1/telemetry", "telemetry");
             keys.note("fleet/r2/telemetry", "telemetry");
@@ -134,11 +173,30 @@ mod tests {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn no_more_keys_are_declared_than_the_cap() {
-        let keys = DeclaredKeys::start(local_session().await, 5);
+        let keys = DeclaredKeys::start(local_session().await, 5, Vec::new());
         for r in 0..50 {
             keys.note(&format!("fleet/r{r}/telemetry"), "telemetry");
         }
         assert_eq!(keys.noted(), 5);
         assert_eq!(declared(&keys).await, 5);
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn known_robots_are_declared_up_to_the_cap_telemetry_first() {
+        let known = DeclaredKeys::of_robots(["r1", "r2", "a b", "r1"]);
+        assert_eq!(
+            &known[..4],
+            ["fleet/r1/telemetry", "fleet/r2/telemetry", "fleet/r1/telemetry", "fleet/r1/probe"],
+            "telemetry keys first, invalid ids left out"
+        );
+        let keys = DeclaredKeys::start(local_session().await, 4, known);
+        // Known already: noting them again declares nothing more, and the cap counts them.
+        keys.note("fleet/r2/telemetry", "telemetry");
+        keys.note("fleet/r9/telemetry", "telemetry");
+        assert_eq!(keys.noted(), 4, "r1, r2 telemetry, r1 and r2 probes; r9 is past the cap");
+        assert_eq!(declared(&keys).await, 4);
+        let mut declared_keys = keys.keys();
+        declared_keys.sort();
+        assert_eq!(declared_keys, ["fleet/r1/probe", "fleet/r1/telemetry", "fleet/r2/probe", "fleet/r2/telemetry"]);
     }
 }

@@ -23,6 +23,23 @@ pub struct GeneratedFleet {
 const SCENES: [f64; 3] = [5.73, 6.54, 7.39];
 const DAY_MS: i64 = 86_400_000;
 
+/// Writes the robots `bench-0` .. `bench-{robots - 1}` (as if each had published once, at
+/// `seen_ms`) into the database at `path`, for a bench of a fleet the server knows; robots
+/// already there are left as they are.
+pub fn known_robots(path: &Path, robots: usize, seen_ms: i64) -> Result<(), super::DbError> {
+    let mut conn = rusqlite::Connection::open(path)?;
+    conn.busy_timeout(std::time::Duration::from_secs(5))?;
+    let tx = conn.transaction()?;
+    for r in 0..robots {
+        tx.execute(
+            "INSERT INTO robots (name, last_seen_ms) VALUES (?, ?) ON CONFLICT (name) DO NOTHING",
+            rusqlite::params![format!("bench-{r}"), seen_ms],
+        )?;
+    }
+    tx.commit()?;
+    Ok(())
+}
+
 impl GeneratedFleet {
     /// Writes robots (with `info(name)` as their info), boots, the last days' telemetry and every
     /// day's rollups into the database at `path`, whose schema the server's migrations made.

@@ -239,6 +239,14 @@ impl Db {
             .await?)
     }
 
+    /// At most `limit` robots' names, the most recently seen first (never seen last).
+    pub async fn robot_names_by_recency(&self, limit: usize) -> Result<Vec<String>, DbError> {
+        Ok(sqlx::query_scalar("SELECT name FROM robots ORDER BY last_seen_ms IS NULL, last_seen_ms DESC, name LIMIT ?")
+            .bind(i64::try_from(limit).unwrap_or(i64::MAX))
+            .fetch_all(&self.pool)
+            .await?)
+    }
+
     /// The newest sample of a robot.
     pub async fn latest(&self, robot_id: i64) -> Result<Option<Latest>, DbError> {
         Ok(sqlx::query_as(
@@ -540,5 +548,24 @@ impl Db {
         )
         .fetch_all(&self.pool)
         .await?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn robot_names_come_most_recently_seen_first_never_seen_last_and_bounded() {
+        let dir = tempfile::tempdir().expect("dir");
+        let db = Db::open(&format!("sqlite://{}?mode=rwc", dir.path().join("a.db").display())).await.expect("db");
+        sqlx::query(
+            "INSERT INTO robots (name, last_seen_ms) VALUES ('old', 1000), ('never', NULL), ('new', 9000), ('mid', 5000)",
+        )
+        .execute(db.pool())
+        .await
+        .expect("robots");
+        assert_eq!(db.robot_names_by_recency(10).await.expect("names"), ["new", "mid", "old", "never"]);
+        assert_eq!(db.robot_names_by_recency(2).await.expect("names"), ["new", "mid"]);
     }
 }

@@ -108,6 +108,9 @@ pub enum Kind {
 }
 
 impl Kind {
+    /// The kinds a robot streams with sequence numbers and a cache, most frequent first.
+    pub const STREAMS: [Kind; 3] = [Kind::Telemetry, Kind::Probe, Kind::Event];
+
     /// The key segment: `fleet/<robot>/<segment>`.
     pub fn segment(self) -> &'static str {
         match self {
