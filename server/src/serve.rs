@@ -5,7 +5,7 @@ use crate::bus::{Bus, Reload};
 use crate::db::retention::{Retention, Writes};
 use crate::db::{Db, DbError};
 use crate::http::{self, AppState};
-use crate::ingest::{Ingest, IngestError, IngestOptions, Kind};
+use crate::ingest::{Ingest, IngestError, IngestOptions};
 use crate::service::Fleet;
 use session::{BusError, ZenohOptions};
 use std::net::SocketAddr;
@@ -104,7 +104,7 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
     let (ingest, sink) = Ingest::start(db.clone(), opts.ingest.clone()).await?;
     ingest.stats().bus_loaded(ingest.stats().now_ms(), false, open);
     // The robots that will be back: their keys are declared before their samples arrive.
-    let known = db.robot_names_by_recency(crate::bus::routes::MAX_DECLARED_KEYS / Kind::STREAMS.len()).await?;
+    let known = db.robot_names_by_recency(crate::bus::routes::KNOWN_SHARE).await?;
     bus.know_robots(known.iter().map(String::as_str));
     bus.subscribe(sink).await?;
     let listener = tokio::net::TcpListener::bind(opts.http)

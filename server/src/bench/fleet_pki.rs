@@ -20,8 +20,8 @@ pub(super) struct Fleet {
 
 impl Fleet {
     /// Stops the routers: SIGTERM, waited for at most 10 s, then killed.
-    pub async fn stop(self) {
-        for mut child in self.routers {
+    pub async fn stop(mut self) {
+        for mut child in std::mem::take(&mut self.routers) {
             let _ = std::process::Command::new("kill").args(["-TERM", &child.id().to_string()]).status();
             let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
             while matches!(child.try_wait(), Ok(None)) && std::time::Instant::now() < deadline {
@@ -35,6 +35,16 @@ impl Fleet {
     /// The CPU time each router process has used so far, in seconds, from `/proc/PID/stat`.
     pub fn router_cpu_s(&self) -> Vec<f64> {
         self.routers.iter().filter_map(|child| cpu_s(&format!("/proc/{}/stat", child.id()))).collect()
+    }
+}
+
+/// A bench that ends early (an error, a panic) leaves no router behind.
+impl Drop for Fleet {
+    fn drop(&mut self) {
+        for child in &mut self.routers {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
     }
 }
 
@@ -100,7 +110,12 @@ pub(super) async fn make(
     let widen = |rule: &str| rule.starts_with("own-bench-load-") || rule.starts_with("site-") || rule == "to-server";
     let server_file = dir.join("bench-server.json5");
     widened(&pki.server_config(), &server_file, widen)?;
-    let mut running = Vec::new();
+    // Made before the routers start, so that one that fails to start stops those started.
+    let mut fleet = Fleet {
+        server: ZenohOptions { config_file: Some(server_file), ..ZenohOptions::default() },
+        sessions: out,
+        routers: Vec::new(),
+    };
     for (site, file, _) in &sites {
         let exe = router_exe.ok_or_else(|| BenchError::Setup("site routers need the fleet-server binary".into()))?;
         widened(file, file, widen)?;
@@ -112,13 +127,9 @@ pub(super) async fn make(
             .stderr(log)
             .spawn()
             .map_err(err)?;
-        running.push(child);
+        fleet.routers.push(child);
     }
-    Ok(Fleet {
-        server: ZenohOptions { config_file: Some(server_file), ..ZenohOptions::default() },
-        sessions: out,
-        routers: running,
-    })
+    Ok(fleet)
 }
 
 /// Writes the Zenoh file `from` to `to` with the keys of the rules `widen` names opened to every

@@ -9,7 +9,7 @@ pub use api::{ApiBench, ApiReport, RouteLatency, api};
 use crate::bus::Bus;
 use crate::bus::load::LoadSession;
 use crate::db::Db;
-use crate::ingest::{BatchWriter, Ingest, IngestOptions, Item, Kind};
+use crate::ingest::{BatchWriter, Ingest, IngestOptions, Item};
 use proto::clock::now_ms;
 use proto::wire::{self, SCHEMA_VERSION, Telemetry};
 use serde::Serialize;
@@ -79,6 +79,9 @@ pub struct IngestReport {
     pub new_fleet: bool,
     /// Robots' keys the server had declared when the queue drained.
     pub declared_keys: usize,
+    /// Seconds the server took to declare the keys of the robots it knew, before they connected
+    /// (0 for a new fleet).
+    pub declare_s: f64,
     /// CPU seconds over the run: this process (the server and the simulated robots), and each
     /// router process.
     pub cpu_s: f64,
@@ -238,32 +241,32 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
     };
     let (ingest, sink) =
         Ingest::start(db.clone(), IngestOptions { quota, ..IngestOptions::default() }).await.map_err(err)?;
+    // A fleet the server knows (`serve` reads it from the database as it starts) has its keys
+    // declared before the robots are back: the declarations (each scans Zenoh's tables, paced)
+    // are part of the server's start, not of the load. A new fleet's are declared at the robots'
+    // first samples.
+    let declaring = Instant::now();
     if !cfg.new_fleet {
         let (path, robots, seen_ms) = (db.path().to_owned(), cfg.robots, now_ms());
         tokio::task::spawn_blocking(move || crate::db::bench::known_robots(&path, robots, seen_ms))
             .await
             .map_err(err)?
             .map_err(err)?;
+        let known = db.robot_names_by_recency(crate::bus::routes::KNOWN_SHARE).await.map_err(err)?;
+        server.know_robots(known.iter().map(String::as_str));
     }
-    // As `serve` does: the robots in the database have their keys declared as it subscribes.
-    let known =
-        db.robot_names_by_recency(crate::bus::routes::MAX_DECLARED_KEYS / Kind::STREAMS.len()).await.map_err(err)?;
-    server.know_robots(known.iter().map(String::as_str));
     server.subscribe(sink).await.map_err(err)?;
-    // A server that knows its fleet has declared the robots' keys by the time they are back: the
-    // declarations (each scans Zenoh's tables, paced) are part of its start, not of the load.
-    let declaring = Instant::now();
-    let known_keys = crate::bus::routes::DeclaredKeys::of_robots(known.iter().map(String::as_str)).len();
-    while server.declared_keys() < known_keys.min(crate::bus::routes::MAX_DECLARED_KEYS) {
-        if declaring.elapsed() > Duration::from_secs(300) {
-            return Err(BenchError::Setup(format!(
-                "{} of {known_keys} known keys declared after 300 s",
-                server.declared_keys()
-            )));
+    // Waited for while the declarations go on; a minute without one is a failure.
+    let (mut progress, mut last_progress) = (0, Instant::now());
+    while !server.keys_settled() {
+        if server.declared_keys() != progress {
+            (progress, last_progress) = (server.declared_keys(), Instant::now());
+        } else if last_progress.elapsed() > Duration::from_secs(60) {
+            return Err(BenchError::Setup(format!("no key declared in 60 s, {progress} declared")));
         }
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
-    let declare_s = declaring.elapsed().as_secs_f64();
+    let declare_s = if cfg.new_fleet { 0.0 } else { declaring.elapsed().as_secs_f64() };
     let stats = ingest.stats();
 
     let published = Arc::new(AtomicU64::new(0));
@@ -430,6 +433,7 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
         routers: cfg.routers,
         new_fleet: cfg.new_fleet,
         declared_keys,
+        declare_s,
         cpu_s,
         router_cpu_s,
         published: total,

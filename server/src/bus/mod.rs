@@ -161,10 +161,13 @@ impl Bus {
         outcome
     }
 
-    /// Robots the server knows (most recently seen first): their keys are declared as soon as
-    /// [`Bus::subscribe`] subscribes, rather than at each one's first sample.
+    /// Robots the server knows (most recently seen first): their keys (at most
+    /// [`routes::KNOWN_SHARE`]) are declared as soon as [`Bus::subscribe`] first subscribes,
+    /// rather than at each one's first sample.
     pub fn know_robots<'a>(&mut self, robots: impl IntoIterator<Item = &'a str> + Clone) {
-        self.known_keys = routes::DeclaredKeys::of_robots(robots);
+        let mut keys = routes::DeclaredKeys::of_robots(robots);
+        keys.truncate(routes::KNOWN_SHARE);
+        self.known_keys = keys;
     }
 
     /// Robots' keys declared on the session in force so far.
@@ -172,11 +175,17 @@ impl Bus {
         self.keys.as_ref().map_or(0, |k| k.declared())
     }
 
+    /// Whether the keys known when the session was subscribed, and those noted since, have all
+    /// been tried (declared or failed).
+    pub fn keys_settled(&self) -> bool {
+        self.keys.as_ref().is_none_or(|k| k.progress() == (k.noted(), 0))
+    }
+
     /// Subscribes to the fleet and hands everything to `sink`: telemetry, probes and events with
     /// recovery of gaps and a replay of each robot's cache when it (re)appears, info, liveliness (asking each robot that appears for its info), and
     /// once at start every running robot's info.
     pub async fn subscribe(&mut self, sink: Sink) -> Result<(), BusError> {
-        self.keys = None;
+        self.subscribers.clear();
         self.sink = Some(sink.clone());
         self.declare(sink).await
     }
@@ -283,6 +292,7 @@ impl Bus {
     pub async fn close(&mut self) {
         self.subscribers.clear();
         self.sink = None;
+        self.keys = None;
         close(&current(&self.session)).await;
     }
 }

@@ -16,12 +16,17 @@ use std::sync::{Arc, PoisonError, RwLock};
 use std::time::Duration;
 use zenoh::Session;
 
-/// Keys declared at most: three (telemetry, probes, events) for each of 10,000 robots, the
-/// largest fleet measured here. Beyond it a key is routed as before, by matching (only slower).
-/// Bounded because each costs Zenoh's tables on every declaration after it and again when the
-/// session closes (a reload: enrolling a robot is one), and without access control anyone can
-/// make up robot ids; only keys of samples the ingest took are declared.
-pub const MAX_DECLARED_KEYS: usize = 30_000;
+/// Keys declared at most: three (telemetry, probes, events) for each of 10,000 robots the server
+/// knows at start ([`KNOWN_SHARE`]) and as many again for robots new to it. Beyond it a key is
+/// routed as before, by matching (only slower). Bounded because each costs Zenoh's tables on
+/// every declaration after it and again when the session closes (a reload: enrolling a robot is
+/// one), and without access control anyone can make up robot ids; only keys of robots that the
+/// ingest stored a sample of are declared.
+pub const MAX_DECLARED_KEYS: usize = 60_000;
+
+/// The part of [`MAX_DECLARED_KEYS`] the robots known at start may take, so that robots new to
+/// the server still have their keys declared.
+pub const KNOWN_SHARE: usize = MAX_DECLARED_KEYS / 2;
 
 /// Keys waiting for the declaring task; a key that finds it full is tried again with its next
 /// sample.
@@ -30,30 +35,64 @@ const PENDING: usize = 1024;
 /// The pause after each declaration. A declaration takes the session's lock that every sample's
 /// delivery reads, scans the keys declared before it and matches the new key against every
 /// declaration in Zenoh's tables; 10,000 made at once while samples flowed broke a 10,000-robot
-/// run (transports closed, BENCHMARKS.md). Paced, a site of 10,000 new robots is declared within 20 s.
+/// run (transports closed, BENCHMARKS.md). Paced, with the declaration's own 1.6-3.9 ms (at
+/// 2,000-10,000 robots), 10,000 keys take about a minute.
 const DECLARE_EVERY: Duration = Duration::from_millis(2);
+
+/// The keys taken to be declared, in the order they were taken.
+#[derive(Debug, Default)]
+struct Taken {
+    set: HashSet<String>,
+    order: Vec<String>,
+}
+
+impl Taken {
+    fn take(&mut self, key: &str) -> bool {
+        if self.set.contains(key) {
+            return false;
+        }
+        self.set.insert(key.to_owned());
+        self.order.push(key.to_owned());
+        true
+    }
+}
 
 /// The keys declared (or on their way) on one session. Dropping every handle (the subscriptions'
 /// callbacks hold them) ends the task that declares them, which undeclares them as it ends.
 #[derive(Debug)]
 pub struct DeclaredKeys {
-    seen: RwLock<HashSet<String>>,
+    taken: Arc<RwLock<Taken>>,
+    /// The known keys (within the cap), and how many of them the task has not taken yet: the cap
+    /// counts those.
+    known: HashSet<String>,
+    known_left: Arc<AtomicUsize>,
     pending: flume::Sender<String>,
     declared: Arc<AtomicUsize>,
+    /// Declarations made or failed.
+    tried: Arc<AtomicUsize>,
     cap: usize,
 }
 
 impl DeclaredKeys {
-    /// Starts declaring on `session`, on the current Tokio runtime, at most `cap` keys: first
-    /// `known` (in order, the cap counting them), each paced as a sample's, and a key noted while
-    /// they are declared goes before the rest of them, since its robot is publishing now.
+    /// Starts declaring on `session`, on the current Tokio runtime, at most `cap` keys: `known`
+    /// (the first `cap` of them, in order) unless a sample notes one first, and each noted key
+    /// before the known ones left, since its robot is publishing now. Each is paced.
     pub fn start(session: Session, cap: usize, known: Vec<String>) -> Arc<DeclaredKeys> {
         let (pending, keys) = flume::bounded::<String>(PENDING);
-        let declared = Arc::new(AtomicUsize::new(0));
-        let count = declared.clone();
-        let mut seen = HashSet::new();
+        let mut unique = HashSet::new();
         let mut known: std::collections::VecDeque<String> =
-            known.into_iter().filter(|k| seen.len() < cap && seen.insert(k.clone())).collect();
+            known.into_iter().filter(|k| unique.len() < cap && unique.insert(k.clone())).collect();
+        let this = DeclaredKeys {
+            taken: Arc::default(),
+            known: unique,
+            known_left: Arc::new(AtomicUsize::new(known.len())),
+            pending,
+            declared: Arc::default(),
+            tried: Arc::default(),
+            cap,
+        };
+        let (taken, known_left, declared, tried) =
+            (this.taken.clone(), this.known_left.clone(), this.declared.clone(), this.tried.clone());
         tokio::spawn(async move {
             // Held for the session's life: dropping a declared key undeclares it.
             let mut held = Vec::new();
@@ -62,7 +101,15 @@ impl DeclaredKeys {
                     Ok(key) => key,
                     Err(flume::TryRecvError::Disconnected) => break,
                     Err(flume::TryRecvError::Empty) => match known.pop_front() {
-                        Some(key) => key,
+                        Some(key) => {
+                            let fresh = taken.write().unwrap_or_else(PoisonError::into_inner).take(&key);
+                            known_left.fetch_sub(1, Ordering::Relaxed);
+                            if !fresh {
+                                // A sample noted it first: declared already, or queued.
+                                continue;
+                            }
+                            key
+                        }
                         None => match keys.recv_async().await {
                             Ok(key) => key,
                             Err(_) => break,
@@ -72,16 +119,17 @@ impl DeclaredKeys {
                 match session.declare_keyexpr(key).await {
                     Ok(k) => {
                         held.push(k);
-                        count.fetch_add(1, Ordering::Relaxed);
+                        declared.fetch_add(1, Ordering::Relaxed);
                     }
                     Err(e) => {
                         tracing::debug!(error = %e, "cannot declare a robot's key; its samples are routed by matching")
                     }
                 }
+                tried.fetch_add(1, Ordering::Relaxed);
                 tokio::time::sleep(DECLARE_EVERY).await;
             }
         });
-        Arc::new(DeclaredKeys { seen: RwLock::new(seen), pending, declared, cap })
+        Arc::new(this)
     }
 
     /// The keys of `robots` (valid ids only): every telemetry key first, then probes, then
@@ -96,41 +144,47 @@ impl DeclaredKeys {
             .collect()
     }
 
-    /// Every key taken to be declared, for a session that replaces this one: telemetry first, as
-    /// [`DeclaredKeys::of_robots`] orders them.
+    /// Every key taken to be declared, in the order taken, for a session that replaces this one.
     pub fn keys(&self) -> Vec<String> {
-        let mut keys: Vec<String> = self.seen.read().unwrap_or_else(PoisonError::into_inner).iter().cloned().collect();
-        let rank = |key: &str| Kind::STREAMS.iter().position(|k| key.ends_with(k.segment()));
-        keys.sort_by(|a, b| (rank(a), a).cmp(&(rank(b), b)));
-        keys
+        self.taken.read().unwrap_or_else(PoisonError::into_inner).order.clone()
     }
 
     /// A sample arrived on `key` (of messages of `segment`): its key is declared unless it is,
-    /// or is not a robot's key, or the cap is reached.
+    /// or is not a robot's key, or the cap is reached (a known key has its place already).
     pub fn note(&self, key: &str, segment: &str) {
+        let full = |taken: &Taken| {
+            !self.known.contains(key) && taken.set.len() + self.known_left.load(Ordering::Relaxed) >= self.cap
+        };
         {
-            let seen = self.seen.read().unwrap_or_else(PoisonError::into_inner);
-            if seen.len() >= self.cap || seen.contains(key) {
+            let taken = self.taken.read().unwrap_or_else(PoisonError::into_inner);
+            if taken.set.contains(key) || full(&taken) {
                 return;
             }
         }
         if !wire::robot_of_key(key, segment).is_some_and(wire::valid_robot_id) {
             return;
         }
-        let mut seen = self.seen.write().unwrap_or_else(PoisonError::into_inner);
-        if seen.len() < self.cap && !seen.contains(key) && self.pending.try_send(key.to_owned()).is_ok() {
-            seen.insert(key.to_owned());
+        let mut taken = self.taken.write().unwrap_or_else(PoisonError::into_inner);
+        if !taken.set.contains(key) && !full(&taken) && self.pending.try_send(key.to_owned()).is_ok() {
+            taken.take(key);
         }
     }
 
-    /// Keys taken to be declared (declared, or waiting for the task).
+    /// Keys taken to be declared (declared, or waiting for the task), known ones not yet taken
+    /// left out.
     pub fn noted(&self) -> usize {
-        self.seen.read().unwrap_or_else(PoisonError::into_inner).len()
+        self.taken.read().unwrap_or_else(PoisonError::into_inner).set.len()
     }
 
     /// Keys declared so far.
     pub fn declared(&self) -> usize {
         self.declared.load(Ordering::Relaxed)
+    }
+
+    /// Declarations made or failed so far, and known keys not yet taken: the task is idle once
+    /// the first equals [`DeclaredKeys::noted`] and the second is 0.
+    pub fn progress(&self) -> (usize, usize) {
+        (self.tried.load(Ordering::Relaxed), self.known_left.load(Ordering::Relaxed))
     }
 }
 
@@ -144,11 +198,12 @@ mod tests {
         opened.expect("opens in time").expect("session")
     }
 
-    /// Waits (at most 30 s) until every noted key is declared.
+    /// Waits (at most 30 s) until the task is idle: every key it took tried, no known key left.
     async fn declared(keys: &DeclaredKeys) -> usize {
         let deadline = Instant::now() + Duration::from_secs(30);
-        while keys.declared() < keys.noted() {
-            assert!(Instant::now() < deadline, "{} of {} keys declared in 30 s", keys.declared(), keys.noted());
+        while keys.progress() != (keys.noted(), 0) {
+            let (tried, left) = keys.progress();
+            assert!(Instant::now() < deadline, "{tried} of {} keys tried, {left} known left, in 30 s", keys.noted());
             tokio::time::sleep(Duration::from_millis(10)).await;
         }
         keys.declared()
@@ -182,21 +237,47 @@ mod tests {
     }
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-    async fn known_robots_are_declared_up_to_the_cap_telemetry_first() {
-        let known = DeclaredKeys::of_robots(["r1", "r2", "a b", "r1"]);
+    async fn known_robots_are_declared_in_order_within_the_cap() {
+        let known = DeclaredKeys::of_robots(["r1", "r2", "a b", "r1", "r3"]);
         assert_eq!(
-            &known[..4],
-            ["fleet/r1/telemetry", "fleet/r2/telemetry", "fleet/r1/telemetry", "fleet/r1/probe"],
+            &known[..5],
+            ["fleet/r1/telemetry", "fleet/r2/telemetry", "fleet/r1/telemetry", "fleet/r3/telemetry", "fleet/r1/probe"],
             "telemetry keys first, invalid ids left out"
         );
-        let keys = DeclaredKeys::start(local_session().await, 4, known);
-        // Known already: noting them again declares nothing more, and the cap counts them.
-        keys.note("fleet/r2/telemetry", "telemetry");
+        let keys = DeclaredKeys::start(local_session().await, 5, known);
+        // The cap counts the known keys: a new robot finds no place; a known one is not taken twice.
         keys.note("fleet/r9/telemetry", "telemetry");
-        assert_eq!(keys.noted(), 4, "r1, r2 telemetry, r1 and r2 probes; r9 is past the cap");
-        assert_eq!(declared(&keys).await, 4);
-        let mut declared_keys = keys.keys();
-        declared_keys.sort();
-        assert_eq!(declared_keys, ["fleet/r1/probe", "fleet/r1/telemetry", "fleet/r2/probe", "fleet/r2/telemetry"]);
+        keys.note("fleet/r3/telemetry", "telemetry");
+        assert_eq!(declared(&keys).await, 5);
+        let order = keys.keys();
+        assert_eq!(order.len(), 5, "{order:?}");
+        let mut sorted = order.clone();
+        sorted.sort();
+        let expected =
+            ["fleet/r1/probe", "fleet/r1/telemetry", "fleet/r2/probe", "fleet/r2/telemetry", "fleet/r3/telemetry"];
+        assert_eq!(sorted, expected, "the first five distinct known keys, r9 left out");
+        // Unnoted known keys keep their order: r1's and r2's telemetry before their probes.
+        let at = |k: &str| order.iter().position(|o| o == k).expect("taken");
+        assert!(
+            at("fleet/r1/telemetry") < at("fleet/r1/probe") && at("fleet/r2/telemetry") < at("fleet/r2/probe"),
+            "{order:?}"
+        );
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_robot_publishing_now_goes_before_the_known_ones_left() {
+        let robots: Vec<String> = (0..100).map(|r| format!("k{r}")).collect();
+        let keys = DeclaredKeys::start(
+            local_session().await,
+            1000,
+            DeclaredKeys::of_robots(robots.iter().map(String::as_str)),
+        );
+        // Known keys take 2 ms each at least: 300 of them outlast the notes by far.
+        keys.note("fleet/k99/event", "event");
+        keys.note("fleet/new/telemetry", "telemetry");
+        assert_eq!(declared(&keys).await, 301, "the 300 known keys and the new one, each once");
+        let order = keys.keys();
+        let at = |k: &str| order.iter().position(|o| o == k).expect("taken");
+        assert!(at("fleet/k99/event") < 100 && at("fleet/new/telemetry") < 100, "noted keys went first: {order:?}");
     }
 }

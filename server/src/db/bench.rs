@@ -23,17 +23,23 @@ pub struct GeneratedFleet {
 const SCENES: [f64; 3] = [5.73, 6.54, 7.39];
 const DAY_MS: i64 = 86_400_000;
 
-/// Writes the robots `bench-0` .. `bench-{robots - 1}` (as if each had published once, at
-/// `seen_ms`) into the database at `path`, for a bench of a fleet the server knows; robots
-/// already there are left as they are.
+/// Writes the robots `bench-0` .. `bench-{robots - 1}` (as if each had published in a boot of
+/// its own, at `seen_ms`) into the database at `path`, for a bench of a fleet the server knows;
+/// robots and boots already there are left as they are.
 pub fn known_robots(path: &Path, robots: usize, seen_ms: i64) -> Result<(), super::DbError> {
     let mut conn = rusqlite::Connection::open(path)?;
     conn.busy_timeout(std::time::Duration::from_secs(5))?;
     let tx = conn.transaction()?;
     for r in 0..robots {
+        let name = format!("bench-{r}");
         tx.execute(
             "INSERT INTO robots (name, last_seen_ms) VALUES (?, ?) ON CONFLICT (name) DO NOTHING",
-            rusqlite::params![format!("bench-{r}"), seen_ms],
+            rusqlite::params![name, seen_ms],
+        )?;
+        tx.execute(
+            "INSERT INTO boots (robot_id, boot, first_ms) SELECT id, 'before', ? FROM robots WHERE name = ? \
+             ON CONFLICT (robot_id, boot) DO NOTHING",
+            rusqlite::params![seen_ms, name],
         )?;
     }
     tx.commit()?;

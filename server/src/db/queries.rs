@@ -239,12 +239,17 @@ impl Db {
             .await?)
     }
 
-    /// At most `limit` robots' names, the most recently seen first (never seen last).
+    /// At most `limit` names of robots with a stored boot (a sample or an info of theirs was
+    /// stored; a liveliness token alone makes a robot's row, not a boot), the most recently seen
+    /// first.
     pub async fn robot_names_by_recency(&self, limit: usize) -> Result<Vec<String>, DbError> {
-        Ok(sqlx::query_scalar("SELECT name FROM robots ORDER BY last_seen_ms IS NULL, last_seen_ms DESC, name LIMIT ?")
-            .bind(i64::try_from(limit).unwrap_or(i64::MAX))
-            .fetch_all(&self.pool)
-            .await?)
+        Ok(sqlx::query_scalar(
+            "SELECT name FROM robots r WHERE EXISTS (SELECT 1 FROM boots b WHERE b.robot_id = r.id) \
+             ORDER BY last_seen_ms IS NULL, last_seen_ms DESC, name LIMIT ?",
+        )
+        .bind(i64::try_from(limit).unwrap_or(i64::MAX))
+        .fetch_all(&self.pool)
+        .await?)
     }
 
     /// The newest sample of a robot.
@@ -556,16 +561,17 @@ mod tests {
     use super::*;
 
     #[tokio::test]
-    async fn robot_names_come_most_recently_seen_first_never_seen_last_and_bounded() {
+    async fn robot_names_are_of_robots_with_a_boot_most_recently_seen_first_and_bounded() {
         let dir = tempfile::tempdir().expect("dir");
         let db = Db::open(&format!("sqlite://{}?mode=rwc", dir.path().join("a.db").display())).await.expect("db");
-        sqlx::query(
-            "INSERT INTO robots (name, last_seen_ms) VALUES ('old', 1000), ('never', NULL), ('new', 9000), ('mid', 5000)",
-        )
-        .execute(db.pool())
-        .await
-        .expect("robots");
-        assert_eq!(db.robot_names_by_recency(10).await.expect("names"), ["new", "mid", "old", "never"]);
-        assert_eq!(db.robot_names_by_recency(2).await.expect("names"), ["new", "mid"]);
+        let rows = "INSERT INTO robots (id, name, last_seen_ms) VALUES \
+                    (1, 'old', 1000), (2, 'never', NULL), (3, 'new', 9000), (4, 'mid', 5000), (5, 'b-tie', 5000), \
+                    (6, 'token-only', 9999)";
+        sqlx::query(rows).execute(db.pool()).await.expect("robots");
+        let boots = "INSERT INTO boots (robot_id, boot, first_ms) VALUES (1, 'a', 0), (2, 'a', 0), (3, 'a', 0), (4, 'a', 0), (5, 'a', 0)";
+        sqlx::query(boots).execute(db.pool()).await.expect("boots");
+        let names = db.robot_names_by_recency(10).await.expect("names");
+        assert_eq!(names, ["new", "b-tie", "mid", "old", "never"], "no stored boot, not known: token-only");
+        assert_eq!(db.robot_names_by_recency(2).await.expect("names"), ["new", "b-tie"]);
     }
 }
