@@ -104,8 +104,7 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
     let (ingest, sink) = Ingest::start(db.clone(), opts.ingest.clone()).await?;
     ingest.stats().bus_loaded(ingest.stats().now_ms(), false, open);
     // The robots that will be back: their keys are declared before their samples arrive.
-    let known = db.robot_names_by_recency(crate::bus::routes::KNOWN_SHARE).await?;
-    bus.know_robots(known.iter().map(String::as_str));
+    bus.know_robots_in(&db).await?;
     bus.subscribe(sink).await?;
     let listener = tokio::net::TcpListener::bind(opts.http)
         .await

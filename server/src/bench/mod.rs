@@ -252,8 +252,7 @@ pub async fn run(cfg: &IngestBench, dir: &Path) -> Result<IngestReport, BenchErr
             .await
             .map_err(err)?
             .map_err(err)?;
-        let known = db.robot_names_by_recency(crate::bus::routes::KNOWN_SHARE).await.map_err(err)?;
-        server.know_robots(known.iter().map(String::as_str));
+        server.know_robots_in(&db).await.map_err(err)?;
     }
     server.subscribe(sink).await.map_err(err)?;
     // Waited for while the declarations go on; a minute without one is a failure.

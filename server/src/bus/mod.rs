@@ -161,13 +161,15 @@ impl Bus {
         outcome
     }
 
-    /// Robots the server knows (most recently seen first): their keys (at most
+    /// The robots `db` knows (with a stored boot, most recently seen first): their keys (at most
     /// [`routes::KNOWN_SHARE`]) are declared as soon as [`Bus::subscribe`] first subscribes,
     /// rather than at each one's first sample.
-    pub fn know_robots<'a>(&mut self, robots: impl IntoIterator<Item = &'a str> + Clone) {
-        let mut keys = routes::DeclaredKeys::of_robots(robots);
+    pub async fn know_robots_in(&mut self, db: &crate::db::Db) -> Result<(), crate::db::DbError> {
+        let robots = db.robot_names_by_recency(routes::KNOWN_SHARE).await?;
+        let mut keys = routes::DeclaredKeys::of_robots(robots.iter().map(String::as_str));
         keys.truncate(routes::KNOWN_SHARE);
         self.known_keys = keys;
+        Ok(())
     }
 
     /// Robots' keys declared on the session in force so far.
