@@ -14,10 +14,12 @@ use std::time::Duration;
 /// The fleet-energy robot agent: tunes CPU frequency and motor speed together for the least energy
 /// per metre without losing camera events.
 #[derive(Debug, Parser)]
-#[command(version, about)]
+#[command(name = "fleet-agent", version, about)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    #[command(flatten)]
+    log: settings::log::LogArgs,
 }
 
 #[derive(Debug, Subcommand)]
@@ -204,6 +206,8 @@ enum PlantKind {
 
 #[derive(Debug, clap::Args)]
 struct RunArgs {
+    #[command(flatten)]
+    settings: settings::ConfigArgs,
     /// Robot id, `[a-z0-9-]{1,64}`.
     #[arg(long, env = "FLEET_ROBOT_ID")]
     robot_id: String,
@@ -274,12 +278,9 @@ impl RunArgs {
 }
 
 fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
-    match Cli::parse().command {
+    let cli: Cli = settings::parse();
+    settings::log::init(&cli.log, "info");
+    match cli.command {
         Command::Bench(args) => bench_command(args),
         Command::Figures(args) => figures_command(args),
         Command::Calibrate(args) => calibrate_command(args),

@@ -31,7 +31,7 @@ struct Cli {
 }
 
 fn main() -> Result<()> {
-    server::logging::init();
+    server::logging::init(&settings::log::LogArgs::from_env());
     let cli = Cli::parse();
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     rt.block_on(async move {

@@ -12,10 +12,12 @@ use std::path::PathBuf;
 
 /// The fleet-energy server: Zenoh ingest into SQLite, REST API, dashboard.
 #[derive(Debug, Parser)]
-#[command(version = server::VERSION, about)]
+#[command(name = "fleet-server", version = server::VERSION, about)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    #[command(flatten)]
+    log: settings::log::LogArgs,
 }
 
 #[derive(Debug, Subcommand)]
@@ -202,6 +204,8 @@ enum TokenCommand {
 
 #[derive(Debug, clap::Args)]
 struct ServeArgs {
+    #[command(flatten)]
+    settings: settings::ConfigArgs,
     /// SQLite database URL.
     #[arg(long, env = "FLEET_DB", default_value = server::db::DEFAULT_URL)]
     db: String,
@@ -450,8 +454,8 @@ struct IngestArgs {
 }
 
 fn main() -> Result<()> {
-    server::logging::init();
-    let cli = Cli::parse();
+    let cli: Cli = settings::parse();
+    server::logging::init(&cli.log);
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     rt.block_on(async move {
         match cli.command {

@@ -49,3 +49,56 @@ pub fn http_until(port: u16, timeout: Duration, path: &str, what: &str, done: im
         std::thread::sleep(Duration::from_millis(100));
     }
 }
+
+/// The words of a command line as a POSIX shell splits them, for the quoting a program prints
+/// (plain words, and single quotes with `'\''` inside).
+pub fn shell_words(line: &str) -> Vec<String> {
+    let (mut words, mut word, mut quoted, mut any) = (Vec::new(), String::new(), false, false);
+    let mut chars = line.chars().peekable();
+    while let Some(c) = chars.next() {
+        match c {
+            '\'' => (quoted, any) = (!quoted, true),
+            '\\' if !quoted => word.extend(chars.next()),
+            c if c.is_whitespace() && !quoted => {
+                if any || !word.is_empty() {
+                    words.push(std::mem::take(&mut word));
+                }
+                any = false;
+            }
+            c => word.push(c),
+        }
+    }
+    if any || !word.is_empty() {
+        words.push(word);
+    }
+    words
+}
+
+/// Fails unless `example` (a packaged configuration file) is what `bin` writes today: its first
+/// line names the command that wrote it (`--print-config=example ...`), which is run again.
+pub fn assert_example_current(bin: &str, example: &std::path::Path) {
+    let text = std::fs::read_to_string(example).unwrap_or_else(|e| panic!("reading {}: {e}", example.display()));
+    let command = text
+        .lines()
+        .next()
+        .and_then(|l| l.strip_prefix("# Written by `"))
+        .and_then(|l| l.strip_suffix("`."))
+        .unwrap_or_else(|| panic!("{} does not open with the command that wrote it", example.display()));
+    let words = shell_words(command);
+    let out = std::process::Command::new(bin).args(&words[1..]).output().expect("the binary runs");
+    assert!(out.status.success(), "{command}: {}", String::from_utf8_lossy(&out.stderr));
+    let now = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        now == text,
+        "{} is not what `{command}` writes now (a flag or its help changed): write it again with\n  \
+         cargo run -p {} -- {} > {}",
+        example.display(),
+        if words[0] == "fleet-agent" { "agent" } else { "server" },
+        words[1..]
+            .iter()
+            .map(|w| if w.contains(['?', ' ', '\'']) { format!("'{w}'") } else { w.clone() })
+            .collect::<Vec<_>>()
+            .join(" "),
+        example.display()
+    );
+}
