@@ -39,6 +39,9 @@ enum Command {
     /// The event-vision apps (reconstruction, corners, filtered corners) on a recording.
     #[command(subcommand)]
     Vision(VisionCommand),
+    /// Prints the manual page (roff), as the package installs it.
+    #[command(hide = true)]
+    Manpage,
 }
 
 #[derive(Debug, Subcommand)]
@@ -289,6 +292,11 @@ fn main() -> Result<()> {
         Command::SimPeripherals(args) => sim_peripherals(args),
         Command::Vision(VisionCommand::Bench(args)) => vision_bench(args),
         Command::Vision(VisionCommand::Run(args)) => vision_run(args),
+        Command::Manpage => {
+            use std::io::Write as _;
+            std::io::stdout().write_all(&settings::manual_page::<Cli>()?)?;
+            Ok(())
+        }
     }
 }
 

@@ -53,6 +53,9 @@ enum Command {
     /// Prints the OpenAPI document `serve` serves at `/api/v1/openapi.json` (to generate a client
     /// without a running server).
     Openapi,
+    /// Prints the manual page (roff), as the package installs it.
+    #[command(hide = true)]
+    Manpage,
 }
 
 #[derive(Debug, Subcommand)]
@@ -486,6 +489,11 @@ fn main() -> Result<()> {
                 for (name, role) in server::auth::Tokens::load(&tokens)?.list() {
                     println!("{name}\t{role:?}");
                 }
+                Ok(())
+            }
+            Command::Manpage => {
+                use std::io::Write as _;
+                std::io::stdout().write_all(&settings::manual_page::<Cli>()?)?;
                 Ok(())
             }
             Command::Openapi => {

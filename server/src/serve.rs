@@ -112,7 +112,17 @@ pub async fn start(opts: &ServeOptions) -> Result<Running, ServeError> {
     let http_addr = listener.local_addr().map_err(|source| ServeError::Http { addr: opts.http, source })?;
     // One clock for the whole server: the ingest's and the service's are the same.
     let fleet = Fleet::new(db.clone(), Arc::new(bus.link()), opts.ingest.clock.clone());
-    let web = http::WebSettings { secure_cookie: opts.secure_cookie, metrics: opts.metrics, ..Default::default() };
+    let watched = http::watched::Watched {
+        db_file: crate::db::path_of(&opts.db_url).ok().filter(|p| !p.as_os_str().is_empty() && p != ":memory:"),
+        max_db_bytes: opts.ingest.max_db_bytes,
+        zenoh_file: opts.zenoh.config_file.clone(),
+    };
+    let web = http::WebSettings {
+        secure_cookie: opts.secure_cookie,
+        metrics: opts.metrics,
+        watched: Arc::new(watched),
+        ..Default::default()
+    };
     let streams = web.streams.clone();
     let app = http::app(AppState {
         stats: ingest.stats(),

@@ -21,3 +21,10 @@ pub struct ConfigArgs {
     #[arg(long, value_enum, num_args = 0..=1, require_equals = true, default_missing_value = "settings")]
     pub print_config: Option<file::Print>,
 }
+
+/// The manual page (roff) of the command `C`, as the packages install it in section 1.
+pub fn manual_page<C: clap::CommandFactory>() -> std::io::Result<Vec<u8>> {
+    let mut page = Vec::new();
+    clap_mangen::Man::new(C::command()).render(&mut page)?;
+    Ok(page)
+}

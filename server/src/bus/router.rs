@@ -174,18 +174,8 @@ fn read_checked(site: &str, file: &Path) -> Result<(Vec<u8>, Config), RouterErro
 
 /// The common name of the certificate the file listens with.
 fn certificate_name(config: &Config) -> Result<String, String> {
-    use base64::Engine as _;
-    let field = |key: &str| config.get_json(key).ok().and_then(|j| serde_json::from_str::<String>(&j).ok());
-    let pem =
-        match (field("transport/link/tls/listen_certificate_base64"), field("transport/link/tls/listen_certificate")) {
-            (Some(b64), _) => base64::engine::general_purpose::STANDARD
-                .decode(b64.trim())
-                .map_err(|e| format!("listen_certificate_base64: {e}"))?,
-            (None, Some(path)) => std::fs::read(&path).map_err(|e| format!("{path}: {e}"))?,
-            (None, None) => return Err("it names no listen certificate".into()),
-        };
-    let (_, pem) = x509_parser::pem::parse_x509_pem(&pem).map_err(|e| format!("its listen certificate: {e}"))?;
-    let cert = pem.parse_x509().map_err(|e| format!("its listen certificate: {e}"))?;
-    let cn = cert.subject().iter_common_name().next().and_then(|cn| cn.as_str().ok()).map(str::to_owned);
+    use crate::pki::expiry::{self, Certificate};
+    let pem = expiry::pem_of(config, Certificate::Listen)?.ok_or("it names no listen certificate")?;
+    let (cn, _) = expiry::read(&pem).map_err(|e| format!("its listen certificate: {e}"))?;
     cn.ok_or_else(|| "its listen certificate has no common name".into())
 }

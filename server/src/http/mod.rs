@@ -16,6 +16,7 @@ pub mod reports;
 mod robots;
 pub mod throttle;
 mod time_arg;
+pub mod watched;
 
 use crate::auth::Tokens;
 use crate::ingest::Stats;
@@ -52,6 +53,8 @@ pub struct WebSettings {
     pub secure_cookie: bool,
     /// Which robots `/metrics` gives series of their own.
     pub metrics: ops::MetricsScope,
+    /// The database's disk and the certificates' expiry, for `/metrics`.
+    pub watched: Arc<watched::Watched>,
     pub login_throttle: Arc<throttle::LoginThrottle>,
     /// The live pages' server-push streams.
     pub streams: Arc<live::Streams>,

@@ -116,6 +116,8 @@ impl Default for MetricsScope {
 enum Fold {
     Sum,
     Mean,
+    /// The oldest: a timestamp's fleet-wide series is its stalest robot's.
+    Min,
 }
 
 /// Prometheus text format: energy and distance as `_total` counters per robot, power gauges in
@@ -147,13 +149,20 @@ pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
             }
             // Counters and counts sum over every robot (a counter must not go back); the gauges'
             // mean is over the robots reporting.
-            let fold =
-                if kind == "counter" || !recent_only || name.ends_with("_open") { Fold::Sum } else { Fold::Mean };
-            let values = values.filter(|(r, _)| matches!(fold, Fold::Sum) || recent.contains(r.as_str()));
-            let (n, sum) = values.fold((0usize, 0.0), |(n, sum), (_, v)| (n + 1, sum + v));
+            let fold = if name.ends_with("_timestamp_seconds") {
+                Fold::Min
+            } else if kind == "counter" || !recent_only || name.ends_with("_open") {
+                Fold::Sum
+            } else {
+                Fold::Mean
+            };
+            let values = values.filter(|(r, _)| !matches!(fold, Fold::Mean) || recent.contains(r.as_str()));
+            let (n, sum, min) =
+                values.fold((0usize, 0.0, f64::INFINITY), |(n, sum, min), (_, v)| (n + 1, sum + v, min.min(v)));
             let v = match fold {
                 Fold::Sum => Some(sum),
                 Fold::Mean => (n > 0).then(|| sum / n as f64),
+                Fold::Min => (n > 0).then_some(min),
             };
             if let Some(v) = v.filter(|v| v.is_finite()) {
                 let _ = writeln!(out, "{name}{{robot=\"{}\"}} {v}", MetricsScope::FLEET);
@@ -171,6 +180,26 @@ pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
         out,
         "# HELP fleet_metrics_per_robot 1 when the per-robot metrics have a series per robot seen in the last hour, 0 when they are one robot=\"(fleet)\" series (more robots than --metrics-max-robots).\n# TYPE fleet_metrics_per_robot gauge\nfleet_metrics_per_robot {}",
         u8::from(per_robot)
+    );
+    // Every robot the server has heard from since it started, reporting or not: the alert on a
+    // robot gone silent needs the series to stay (the oldest, fleet-wide).
+    write(
+        &mut out,
+        "fleet_robot_last_sample_timestamp_seconds",
+        "gauge",
+        "When the robot's newest sample was taken (Unix time).",
+        latest.iter().map(|(r, t)| (r.clone(), t.t_ms as f64 / 1000.0)).collect(),
+        false,
+    );
+    section(
+        &mut out,
+        "fleet_robot_fallback",
+        "gauge",
+        "1 while the robot's newest sample is in safety fallback (robot=\"(fleet)\": the share of robots reporting).",
+        latest
+            .iter()
+            .map(|(r, t)| (r.clone(), f64::from(u8::from(t.phase == proto::vocab::Phase::Fallback))))
+            .collect(),
     );
     section(
         &mut out,
@@ -274,6 +303,7 @@ pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
         out,
         "# HELP fleet_ingest_writer_failing 1 while the writer's commits fail (it retries).\n# TYPE fleet_ingest_writer_failing gauge\nfleet_ingest_writer_failing {failing}"
     );
+    s.web.watched.write(&mut out);
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")], out).into_response()
 }
 
