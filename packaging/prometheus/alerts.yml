@@ -13,15 +13,16 @@ groups:
   - name: fleet-energy-robots
     rules:
       - alert: FleetRobotOffline
-        expr: time() - fleet_robot_last_sample_timestamp_seconds > 300
+        expr: time() - fleet_robot_last_seen_timestamp_seconds > 300
         for: 1m
         labels:
           severity: warning
         annotations:
           summary: "robot {{ $labels.robot }} has sent nothing for {{ $value | humanizeDuration }}"
           description: >-
-            Its newest sample is more than five minutes old: the robot is off, out of reach, or
-            its agent stopped. The fleet page shows when it was last seen.
+            Nothing from it for more than five minutes: the robot is off, out of reach, or its
+            agent stopped. A robot silent for a day leaves the series (taken as gone; the fleet
+            page still lists it).
 
       - alert: FleetRobotInSafetyFallback
         expr: fleet_robot_fallback > 0
@@ -76,8 +77,19 @@ groups:
 
   - name: fleet-energy-server
     rules:
+      - alert: FleetServerMetricsAbsent
+        expr: absent(fleet_ingest_received_total)
+        for: 5m
+        labels:
+          severity: critical
+        annotations:
+          summary: "no fleet-energy server has been scraped for five minutes"
+          description: >-
+            fleet-server is down, or Prometheus cannot reach its /metrics (the token, the
+            address): nothing else here can fire meanwhile.
+
       - alert: FleetIngestRefusingMessages
-        expr: sum by (robot) (rate(fleet_ingest_rejected_messages_total[5m])) > 0
+        expr: sum by (instance, robot) (rate(fleet_ingest_rejected_messages_total[5m])) > 0
         for: 10m
         labels:
           severity: warning
@@ -120,7 +132,11 @@ groups:
             writer fails.
 
       - alert: FleetDatabaseDiskFillsWithinADay
-        expr: predict_linear(fleet_database_disk_available_bytes[6h], 86400) < 0
+        # Only once a quarter or less is left: a nightly backup to the same disk is a steep but
+        # short descent.
+        expr: |
+          predict_linear(fleet_database_disk_available_bytes[6h], 86400) < 0
+          and fleet_database_disk_available_bytes / fleet_database_disk_size_bytes < 0.25
         for: 30m
         labels:
           severity: warning
@@ -128,7 +144,7 @@ groups:
           summary: "at the last six hours' pace the database's disk is full within a day"
 
       - alert: FleetDatabaseNearItsLimit
-        expr: fleet_database_size_bytes / fleet_database_max_bytes > 0.90
+        expr: fleet_database_size_bytes / (fleet_database_max_bytes > 0) > 0.90
         for: 5m
         labels:
           severity: warning
@@ -137,7 +153,8 @@ groups:
           description: Past the limit the ingest waits and /readyz answers 503.
 
       - alert: FleetCertificateExpiresSoon
-        expr: fleet_certificate_expiry_timestamp_seconds - time() < 21 * 86400
+        # Above three days: FleetCertificateExpiresInDays takes over.
+        expr: (fleet_certificate_expiry_timestamp_seconds - time() < 21 * 86400) >= 3 * 86400
         labels:
           severity: warning
         annotations:

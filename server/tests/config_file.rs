@@ -74,6 +74,8 @@ fn precedence_is_flag_then_environment_then_file_then_default() {
         (Some("10"), Some("20"), true, "10", "flag"),
         (Some("10"), None, true, "10", "flag"),
         (None, Some("forever"), false, "forever", "environment"),
+        // Set to nothing (`FLEET_RETAIN_RAW=` in a unit file): the file still counts.
+        (None, Some(""), true, "30", "file"),
     ];
     for &(flag, env, file, value, source) in cases {
         let mut args = vec!["--print-config"];
@@ -110,6 +112,15 @@ fn a_refused_file_names_its_key_and_line_and_starts_nothing() {
             "server.toml:2: key `public-read`: expected true or false",
         ),
         ("db = \"sqlite://made.db?mode=rwc\"\nhttp = \n", "not TOML"),
+        (
+            "db = \"sqlite://made.db?mode=rwc\"\nlog-filter = \"info,[[[bad\"\n",
+            "server.toml:2: key `log-filter`: invalid value",
+        ),
+        (
+            "db = \"sqlite://made.db?mode=rwc\"\nmax-db-bytes = 1.5e9\n",
+            "server.toml:2: key `max-db-bytes`: expected an integer, found a float",
+        ),
+        ("db = \"sqlite://made.db?mode=rwc\"\nconnect = []\n", "server.toml:2: key `connect`: an empty list"),
     ];
     for (text, expected) in cases {
         std::fs::write(dir.path().join("server.toml"), text).expect("file");

@@ -22,8 +22,8 @@ pub const PRINT_FLAG: &str = "print_config";
 /// Largest configuration file read: a file of every flag is a few kilobytes.
 pub const MAX_FILE_BYTES: u64 = 1 << 20;
 
-/// Flags that are never settings.
-const NOT_SETTINGS: &[&str] = &[CONFIG_FLAG, PRINT_FLAG, "help", "version"];
+/// Flags that are never settings, by their long names.
+const NOT_SETTINGS: &[&str] = &["config", "print-config", "help", "version"];
 
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
@@ -158,7 +158,8 @@ pub fn describe<C: clap::Parser>(argv: impl IntoIterator<Item = OsString>, style
         let value = if is_flag {
             Some(m.get_flag(id).to_string())
         } else if matches!(arg.get_action(), ArgAction::Append) {
-            Some(format!("[{}]", values.iter().map(|v| toml_string(v)).collect::<Vec<_>>().join(", ")))
+            (!values.is_empty())
+                .then(|| format!("[{}]", values.iter().map(|v| toml_string(v)).collect::<Vec<_>>().join(", ")))
         } else {
             values.first().map(|v| toml_string(v))
         };
@@ -212,8 +213,10 @@ fn wrap(text: &str, width: usize) -> Vec<String> {
 /// A value as a file would spell it: a number bare, anything else a TOML string (the file's
 /// values reach clap as text either way, so both read back the same).
 fn toml_string(v: &str) -> String {
-    let number = v.parse::<i64>().is_ok() || v.parse::<f64>().is_ok_and(|f| f.is_finite() && v.contains('.'));
-    if number && !v.starts_with('+') { v.to_owned() } else { toml::Value::String(v.to_owned()).to_string() }
+    let read_back = toml::from_str::<toml::Table>(&format!("v = {v}")).ok().and_then(|t| t.get("v").cloned());
+    let number = matches!(&read_back, Some(toml::Value::Integer(i)) if i.to_string() == v)
+        || matches!(&read_back, Some(toml::Value::Float(f)) if f.is_finite() && f.to_string() == v);
+    if number { v.to_owned() } else { toml::Value::String(v.to_owned()).to_string() }
 }
 
 struct Resolved {
@@ -254,7 +257,14 @@ fn resolve(mut command: Command, argv: Vec<OsString>, lenient: bool) -> Result<R
             return Err(unknown_key(&path, cmd, entry));
         };
         let id = arg.get_id().as_str();
-        if matches!(m.value_source(id), Some(ValueSource::CommandLine | ValueSource::EnvVariable)) {
+        // An environment variable set to nothing (`FLEET_DB=` in a unit file) does not hide the file.
+        let env_set = arg.get_env().and_then(std::env::var_os).is_some_and(|v| !v.is_empty());
+        let given = match m.value_source(id) {
+            Some(ValueSource::CommandLine) => true,
+            Some(ValueSource::EnvVariable) => env_set,
+            _ => false,
+        };
+        if given {
             continue;
         }
         let flag = format!("--{}", entry.key);
@@ -268,13 +278,16 @@ fn resolve(mut command: Command, argv: Vec<OsString>, lenient: bool) -> Result<R
             (ArgAction::SetTrue, other) => {
                 return Err(bad_value(&path, entry, format!("expected true or false, found {}", kind(other))));
             }
+            (ArgAction::Append, toml::Value::Array(items)) if items.is_empty() => {
+                return Err(bad_value(&path, entry, "an empty list: leave the key out for the default".into()));
+            }
             (ArgAction::Append, toml::Value::Array(items)) => {
                 for item in items {
-                    extra.push(OsString::from(format!("{flag}={}", scalar(&path, entry, item)?)));
+                    extra.push(OsString::from(format!("{flag}={}", scalar(&path, entry, arg, item)?)));
                 }
             }
             (ArgAction::Set | ArgAction::Append, value) => {
-                extra.push(OsString::from(format!("{flag}={}", scalar(&path, entry, value)?)));
+                extra.push(OsString::from(format!("{flag}={}", scalar(&path, entry, arg, value)?)));
             }
             (action, _) => {
                 return Err(bad_value(&path, entry, format!("--{} ({action:?}) cannot be set from a file", entry.key)));
@@ -306,7 +319,7 @@ fn deepest<'a>(mut cmd: &'a Command, mut m: &'a ArgMatches) -> (&'a Command, &'a
 
 /// The command's flags that a file may set: named, not positional, not --help or --config.
 fn settings(cmd: &Command) -> impl Iterator<Item = &clap::Arg> {
-    cmd.get_arguments().filter(|a| a.get_long().is_some() && !NOT_SETTINGS.contains(&a.get_id().as_str()))
+    cmd.get_arguments().filter(|a| a.get_long().is_some_and(|long| !NOT_SETTINGS.contains(&long)))
 }
 
 fn read(path: &Path) -> Result<String, Error> {
@@ -346,14 +359,56 @@ fn entries(path: &Path, text: &str) -> Result<Vec<Entry>, Error> {
     Ok(entries)
 }
 
-/// A single value as the command line would spell it.
-fn scalar(path: &Path, entry: &Entry, value: &toml::Value) -> Result<String, Error> {
-    match value {
-        toml::Value::String(s) => Ok(s.clone()),
-        toml::Value::Integer(i) => Ok(i.to_string()),
-        toml::Value::Float(f) => Ok(f.to_string()),
-        toml::Value::Boolean(b) => Ok(b.to_string()),
-        other => Err(bad_value(path, entry, format!("expected a string, number or boolean, found {}", kind(other)))),
+/// What a flag's values are, as far as a file's value must match: text, a whole number, any
+/// number, or something its own parser reads (`forever` or a number of days, an address, ...).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Shape {
+    Text,
+    Integer,
+    Number,
+    Parsed,
+}
+
+fn shape(arg: &clap::Arg) -> Shape {
+    use std::any::TypeId;
+    let t = arg.get_value_parser().type_id();
+    let any = |ids: &[TypeId]| ids.iter().any(|id| t == *id);
+    if any(&[TypeId::of::<String>(), TypeId::of::<PathBuf>(), TypeId::of::<OsString>()]) {
+        Shape::Text
+    } else if any(&[
+        TypeId::of::<u8>(),
+        TypeId::of::<u16>(),
+        TypeId::of::<u32>(),
+        TypeId::of::<u64>(),
+        TypeId::of::<usize>(),
+        TypeId::of::<i8>(),
+        TypeId::of::<i16>(),
+        TypeId::of::<i32>(),
+        TypeId::of::<i64>(),
+        TypeId::of::<isize>(),
+    ]) {
+        Shape::Integer
+    } else if any(&[TypeId::of::<f32>(), TypeId::of::<f64>()]) {
+        Shape::Number
+    } else {
+        Shape::Parsed
+    }
+}
+
+/// A single value as the command line would spell it, if it has the flag's shape.
+fn scalar(path: &Path, entry: &Entry, arg: &clap::Arg, value: &toml::Value) -> Result<String, Error> {
+    let refuse = |expected: &str| Err(bad_value(path, entry, format!("expected {expected}, found {}", kind(value))));
+    match (shape(arg), value) {
+        (_, toml::Value::Float(f)) if !f.is_finite() => refuse("a finite number"),
+        (Shape::Text | Shape::Parsed, toml::Value::String(s)) => Ok(s.clone()),
+        (Shape::Text, _) => refuse("a string"),
+        (Shape::Integer | Shape::Parsed, toml::Value::Integer(i)) => Ok(i.to_string()),
+        (Shape::Integer, _) => refuse("an integer"),
+        (Shape::Number, toml::Value::Integer(i)) => Ok(i.to_string()),
+        (Shape::Number | Shape::Parsed, toml::Value::Float(f)) => Ok(f.to_string()),
+        (Shape::Number, _) => refuse("a number"),
+        (Shape::Parsed, toml::Value::Boolean(b)) => Ok(b.to_string()),
+        (Shape::Parsed, _) => refuse("a string, number or boolean"),
     }
 }
 

@@ -90,10 +90,19 @@ fn refusals_name_the_key_and_its_line() {
         ),
         ("help = true\n", "unknown key `help`"),
         ("name = \"n\"\npublic = \"yes\"\n", ":2: key `public`: expected true or false, found a string"),
-        ("name = \"n\"\n[port]\nx = 1\n", ":2: key `port`: expected a string, number or boolean, found a table"),
-        ("name = [\"a\", \"b\"]\n", "key `name`: expected a string, number or boolean, found an array"),
+        ("name = \"n\"\n[port]\nx = 1\n", ":2: key `port`: expected an integer, found a table"),
+        ("name = true\n", ":1: key `name`: expected a string, found a boolean"),
+        ("name = 1e3\n", ":1: key `name`: expected a string, found a float"),
+        ("name = \"n\"\nport = 1.5\n", ":2: key `port`: expected an integer, found a float"),
+        ("name = \"n\"\nport = \"9000\"\n", ":2: key `port`: expected an integer, found a string"),
+        ("name = \"n\"\nratio = inf\n", ":2: key `ratio`: expected a finite number, found a float"),
+        ("name = \"n\"\nratio = true\n", ":2: key `ratio`: expected a number, found a boolean"),
+        ("name = \"n\"\nconnect = []\n", ":2: key `connect`: an empty list"),
+        ("name = \"n\"\nconnect = [\"tcp/a:1\", true]\n", ":2: key `connect`: expected a string, found a boolean"),
+        ("print-config = true\n", "unknown key `print-config`"),
+        ("name = [\"a\", \"b\"]\n", "key `name`: expected a string, found an array"),
         ("name = \"n\"\nport = 0\n", ":2: key `port`: invalid value '0' for '--port <PORT>'"),
-        ("name = \"n\"\nport = \"http\"\n", ":2: key `port`: invalid value 'http'"),
+        ("name = \"n\"\nport = 70000\n", ":2: key `port`: invalid value '70000'"),
         ("name = \"n\"\nlimit = -1\n", ":2: key `limit`: invalid value '-1'"),
         ("name = \"n\"\nport = 1\nport = 2\n", "not TOML"),
         ("name = \n", "not TOML"),
@@ -132,6 +141,7 @@ fn describe_says_where_each_value_came_from() {
     let text = describe::<Cli>(argv.iter().map(OsString::from), Print::Settings).expect("describe");
     for line in [
         "name = \"north\"  # file",
+        "# connect =  (not set)",
         "port = 9001  # flag",
         "ratio = 0.5  # default",
         "public = true  # flag",
@@ -178,4 +188,21 @@ fn an_example_is_a_commented_file_that_reads_back_the_same() {
     let f = file(&text);
     let s = serve(&["--config", f.path().to_str().expect("utf-8")]).expect("the example parses");
     assert_eq!((s.name.as_str(), s.port, s.connect.as_slice()), ("north", 8080, ["tcp/a:1".to_owned()].as_slice()));
+}
+
+#[test]
+fn text_that_looks_like_a_number_is_printed_as_text() {
+    for name in ["007", "1.", ".5", "1e3", "inf", "12", "-3", "+4"] {
+        let flag = format!("--name={name}");
+        let argv = ["prog", "serve", flag.as_str()];
+        let text = describe::<Cli>(argv.iter().map(OsString::from), Print::Settings).expect("describe");
+        let line = text.lines().find(|l| l.starts_with("name = ")).expect("a name line");
+        let value = line.trim_start_matches("name = ").split("  #").next().expect("value");
+        let read: toml::Table = toml::from_str(&format!("name = {value}")).unwrap_or_else(|e| panic!("{line:?}: {e}"));
+        let back = match &read["name"] {
+            toml::Value::String(s) => s.clone(),
+            other => other.to_string(),
+        };
+        assert_eq!(back, name, "{line:?} does not read back as {name:?}");
+    }
 }

@@ -24,7 +24,7 @@ pub struct LogArgs {
     #[arg(long, global = true, env = "FLEET_LOG_FORMAT", value_enum, default_value_t)]
     pub log_format: LogFormat,
     /// What is logged, as `RUST_LOG` spells it (`info`, `warn,server::ingest=debug`, ...).
-    #[arg(long, global = true, env = "RUST_LOG")]
+    #[arg(long, global = true, env = "RUST_LOG", value_parser = filter)]
     pub log_filter: Option<String>,
 }
 
@@ -37,6 +37,15 @@ impl LogArgs {
         };
         LogArgs { log_format: format, log_filter: std::env::var("RUST_LOG").ok() }
     }
+}
+
+/// A filter as `RUST_LOG` spells it, refused with the reason if it is not one (an empty one
+/// would log nothing, warnings included).
+fn filter(s: &str) -> Result<String, String> {
+    if s.trim().is_empty() {
+        return Err("an empty filter logs nothing: give a level such as `info`".into());
+    }
+    tracing_subscriber::EnvFilter::builder().parse(s).map(|_| s.to_owned()).map_err(|e| e.to_string())
 }
 
 /// Installs the log for the process (once, as soon as the arguments are parsed); `default_filter`

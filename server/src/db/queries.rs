@@ -252,6 +252,18 @@ impl Db {
         .await?)
     }
 
+    /// Each robot with a stored boot seen (a sample, or its presence changing) at or after
+    /// `since_ms`, and when it was last seen.
+    pub async fn robots_seen_since(&self, since_ms: i64) -> Result<Vec<(String, i64)>, DbError> {
+        Ok(sqlx::query_as(
+            "SELECT name, last_seen_ms FROM robots r WHERE last_seen_ms >= ? \
+             AND EXISTS (SELECT 1 FROM boots b WHERE b.robot_id = r.id) ORDER BY name",
+        )
+        .bind(since_ms)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
     /// The newest sample of a robot.
     pub async fn latest(&self, robot_id: i64) -> Result<Option<Latest>, DbError> {
         Ok(sqlx::query_as(

@@ -181,16 +181,19 @@ pub async fn metrics(State(s): State<AppState>, _r: Reader) -> Response {
         "# HELP fleet_metrics_per_robot 1 when the per-robot metrics have a series per robot seen in the last hour, 0 when they are one robot=\"(fleet)\" series (more robots than --metrics-max-robots).\n# TYPE fleet_metrics_per_robot gauge\nfleet_metrics_per_robot {}",
         u8::from(per_robot)
     );
-    // Every robot the server has heard from since it started, reporting or not: the alert on a
-    // robot gone silent needs the series to stay (the oldest, fleet-wide).
-    write(
-        &mut out,
-        "fleet_robot_last_sample_timestamp_seconds",
-        "gauge",
-        "When the robot's newest sample was taken (Unix time).",
-        latest.iter().map(|(r, t)| (r.clone(), t.t_ms as f64 / 1000.0)).collect(),
-        false,
-    );
+    // From the database, reporting or not, across restarts: the alert on a robot gone silent
+    // needs its series to stay (fleet-wide: the stalest robot's).
+    match s.fleet.last_seen_by_robot().await {
+        Ok(seen) => write(
+            &mut out,
+            "fleet_robot_last_seen_timestamp_seconds",
+            "gauge",
+            "When the robot was last heard from (a sample, or its presence changing), Unix time; robots silent for a day are left out.",
+            seen.into_iter().map(|(r, t)| (r, t as f64 / 1000.0)).collect(),
+            false,
+        ),
+        Err(e) => tracing::error!(error = %e, "metrics: robots' last seen not read"),
+    }
     section(
         &mut out,
         "fleet_robot_fallback",

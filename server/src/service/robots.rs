@@ -25,6 +25,8 @@ pub const DEFAULT_POINTS: i64 = 500;
 /// Robots a page of `GET /robots` holds by default, and at most.
 pub const ROBOTS_PAGE: u32 = 100;
 pub const MAX_ROBOTS_PAGE: u32 = 1000;
+/// How long a silent robot keeps its last-seen series in `/metrics` (then it is taken as gone).
+pub const LAST_SEEN_WITHIN_MS: i64 = 86_400_000;
 /// The range a series or a list covers when the client gives no `from`.
 pub const DEFAULT_SPAN_MS: i64 = 3_600_000;
 
@@ -288,6 +290,13 @@ fn view(o: OverviewRow) -> RobotView {
 }
 
 impl Fleet {
+    /// When each robot seen in the last [`LAST_SEEN_WITHIN_MS`] was last seen (a sample, or its
+    /// presence changing), from the database: the offline alert's series, which must outlive a
+    /// server restart and a robot's silence, and end once the robot is taken as gone.
+    pub async fn last_seen_by_robot(&self) -> Result<Vec<(String, i64)>, crate::db::DbError> {
+        self.db.robots_seen_since(self.clock.now_ms() - LAST_SEEN_WITHIN_MS).await
+    }
+
     /// Now, from the injected clock.
     pub fn now_ms(&self) -> i64 {
         self.clock.now_ms()
