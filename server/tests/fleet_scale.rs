@@ -68,7 +68,12 @@ async fn metrics_stay_under_a_megabyte_at_ten_thousand_robots() {
     assert!(all.body.contains("fleet_metrics_per_robot 1"));
     let energy = series(&all.body, "fleet_energy_joules_total");
     assert_eq!(energy.len(), 10_000, "one per robot seen in the last hour");
-    assert!(!all.body.contains("old-00000"), "a robot silent for two hours has no series of its own");
+    // A robot silent for two hours has no series of its own but when it was last seen, which the
+    // offline alert reads (for a day of silence).
+    let old: Vec<&str> = all.body.lines().filter(|l| l.contains("old-00000")).collect();
+    assert_eq!(old.len(), 1, "{old:?}");
+    assert!(old[0].starts_with("fleet_robot_last_seen_timestamp_seconds{robot=\"old-00000\"} "), "{old:?}");
+    assert_eq!(series(&all.body, "fleet_robot_last_seen_timestamp_seconds").len(), 10_002);
     assert!(energy.contains(&"fleet_energy_joules_total{robot=\"r-04243\"} 1.25"), "{:?}", &energy[..3]);
 
     // Zero: always fleet-wide, even for one robot.

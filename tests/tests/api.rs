@@ -268,6 +268,11 @@ async fn every_route_answers_and_every_bad_request_is_refused_with_the_reason() 
         "fleet_cpu_power_watts{robot=\"r-api\"}",
         "fleet_ingest_rejected_messages_total",
         "fleet_ingest_received_total",
+        // What the shipped alerts read (packaging/prometheus/alerts.yml).
+        "fleet_robot_last_seen_timestamp_seconds{robot=\"r-api\"}",
+        "fleet_robot_fallback{robot=\"r-api\"} 0",
+        "fleet_database_size_bytes ",
+        "fleet_database_disk_available_bytes ",
     ] {
         assert!(metrics.body.contains(family), "{family} in\n{}", metrics.body);
     }
