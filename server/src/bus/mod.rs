@@ -2,6 +2,7 @@
 //! queries that ask robots for their info, and [`ZenohLink`], the [`FleetLink`] that pushes
 //! configuration and surveys. Nothing else in the server names `zenoh`.
 
+pub mod certificates;
 pub mod load;
 pub mod pace;
 mod replay;

@@ -174,7 +174,7 @@ fn read_checked(site: &str, file: &Path) -> Result<(Vec<u8>, Config), RouterErro
 
 /// The common name of the certificate the file listens with.
 fn certificate_name(config: &Config) -> Result<String, String> {
-    use crate::pki::expiry::{self, Certificate};
+    use crate::bus::certificates::{self as expiry, Certificate};
     let pem = expiry::pem_of(config, Certificate::Listen)?.ok_or("it names no listen certificate")?;
     let (cn, _) = expiry::read(&pem).map_err(|e| format!("its listen certificate: {e}"))?;
     cn.ok_or_else(|| "its listen certificate has no common name".into())

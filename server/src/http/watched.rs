@@ -59,7 +59,7 @@ impl Watched {
             );
         }
         if let Some(zenoh) = &self.zenoh_file {
-            let expiries = crate::pki::expiry::expiries(zenoh);
+            let expiries = crate::bus::certificates::expiries(zenoh);
             let labels: Vec<(String, f64)> =
                 expiries.iter().map(|(c, t)| (format!("{{certificate=\"{}\"}}", c.field()), *t as f64)).collect();
             let samples: Vec<(&str, f64)> = labels.iter().map(|(l, v)| (l.as_str(), *v)).collect();

@@ -8,7 +8,6 @@
 //! server's key admits nothing at the server. (A directory made before the split has only
 //! `ca.pem`, which then plays both parts; robot ids never take the server's names either way.)
 
-pub mod expiry;
 pub mod site;
 
 use base64::Engine as _;
