@@ -314,3 +314,18 @@ tests:
           - exp_labels: {severity: critical, certificate: root_ca_certificate, instance: old}
             exp_annotations:
               summary: "the server's root_ca_certificate expires in 1d 3h 45m 40s"
+
+  - name: certificates far from expiry
+    interval: 1m
+    input_series:
+      - series: 'fleet_certificate_expiry_timestamp_seconds{certificate="listen_certificate"}'
+        values: '8640000x10'
+      - series: 'fleet_certificate_expiry_timestamp_seconds{certificate="root_ca_certificate"}'
+        values: '1900000x10'
+    alert_rule_test:
+      - eval_time: 1m
+        alertname: FleetCertificateExpiresSoon
+        exp_alerts: []
+      - eval_time: 1m
+        alertname: FleetCertificateExpiresInDays
+        exp_alerts: []
